@@ -1,0 +1,3 @@
+"""wtp: walk-through programming workbench for a simulated KUKA LWR 4+ with a compensated tool."""
+
+__version__ = "0.1.0"
