@@ -1,0 +1,442 @@
+"""The tool on the F/T sensor: mass, centre of mass, inertia, mounting, TCP and grasp.
+
+A tool is read from a TOML file (format: tools/README.md) into a frozen, validated `Tool`.
+Frames: `ft_sensor` (the sensor's measuring frame), `tool` (the file's frame, placed on
+the sensor by `[mount]`), `tcp`. Conventions used throughout:
+
+- quaternions are w-x-y-z;
+- `rpy_deg = [roll, pitch, yaw]` in degrees means R = Rz(yaw) @ Ry(pitch) @ Rx(roll)
+  (rotate about the fixed x, then the fixed y, then the fixed z axis, as in URDF);
+- products of inertia are tensor elements, I_xy = -integral(x y dm).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from wtp.errors import ConfigError
+from wtp.paths import TOOLS_DIR
+
+__all__ = [
+    "FORMAT_VERSION",
+    "ParameterUncertainty",
+    "Tool",
+    "load_tool",
+    "tool_from_dict",
+    "with_mass_scaled",
+]
+
+FORMAT_VERSION = 1
+
+DEFAULT_MASS_UNCERTAINTY = 0.05
+"""Default |dm| as a fraction of the mass."""
+DEFAULT_COM_UNCERTAINTY_M = 0.002
+"""Default |dc| per sensor axis [m]."""
+DEFAULT_INERTIA_UNCERTAINTY = 0.10
+"""Default |dI| of all six elements, as a fraction of the largest diagonal element of the
+inertia about the sensor origin."""
+
+_TOP_KEYS = ("format", "name", "description", "mass_kg", "com_m", "inertia", "geometry",
+             "mount", "tcp", "grasp", "uncertainty")
+_FRAME_KEYS = ("position_m", "quaternion_wxyz", "rpy_deg")
+_INERTIA_KEYS = ("about_com_kgm2", "ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+_SHAPES = {
+    "hollow_cylinder": ("inner_radius_m", "outer_radius_m", "height_m"),
+    "cylinder": ("radius_m", "height_m"),
+    "box": ("size_m",),
+}
+_UNCERTAINTY_KEYS = ("mass_kg", "com_m", "inertia_kgm2")
+
+
+@dataclass(frozen=True, eq=False)
+class ParameterUncertainty:
+    """Bounds |dphi| on the tool's inertial parameters, all in the ft_sensor frame.
+
+    Attributes:
+        mass_kg: |dm| in [kg], >= 0.
+        com_m: (3,) |dc| per sensor axis in [m], >= 0.
+        inertia_kgm2: (6,) |dI| for [Ixx, Ixy, Ixz, Iyy, Iyz, Izz] about the sensor origin,
+            sensor axes, in [kg m^2], >= 0.
+    """
+
+    mass_kg: float
+    com_m: np.ndarray
+    inertia_kgm2: np.ndarray
+
+    def __post_init__(self) -> None:
+        where = "ParameterUncertainty"
+        for name, shape in (("mass_kg", ()), ("com_m", (3,)), ("inertia_kgm2", (6,))):
+            _set(self, name, _non_negative(_as_array(getattr(self, name), shape, where, name), where, name))
+        object.__setattr__(self, "mass_kg", float(self.mass_kg))
+
+
+@dataclass(frozen=True, eq=False)
+class Tool:
+    """A rigid tool on the F/T sensor; arrays are read-only float64.
+
+    Attributes:
+        name: short identifier.
+        source: path of the file it came from.
+        mass_kg: mass in [kg], > 0.
+        com_m: (3,) centre of mass in the tool frame [m].
+        inertia_com_kgm2: (3, 3) inertia about the COM, tool axes [kg m^2].
+        mount_position_m: (3,) tool-frame origin in the ft_sensor frame [m].
+        mount_rotation: (3, 3) R_sensor_tool, tool axes expressed in sensor axes.
+        tcp_position_m: (3,) TCP in the tool frame [m].
+        tcp_rotation: (3, 3) R_tool_tcp.
+        grasp_position_m: (3,) where the operator's hand acts, tool frame [m].
+        uncertainty: parameter bounds for the adaptive threshold.
+        description: free text.
+        com_sensor_m: (3,) COM in the ft_sensor frame [m] (derived).
+        inertia_com_sensor_kgm2: (3, 3) inertia about the COM, sensor axes (derived).
+        tcp_sensor_position_m: (3,) TCP in the ft_sensor frame [m] (derived).
+        tcp_sensor_rotation: (3, 3) R_sensor_tcp (derived).
+        grasp_sensor_position_m: (3,) grasp point in the ft_sensor frame [m] (derived).
+    """
+
+    name: str
+    source: str
+    mass_kg: float
+    com_m: np.ndarray
+    inertia_com_kgm2: np.ndarray
+    mount_position_m: np.ndarray
+    mount_rotation: np.ndarray
+    tcp_position_m: np.ndarray
+    tcp_rotation: np.ndarray
+    grasp_position_m: np.ndarray
+    uncertainty: ParameterUncertainty
+    description: str = ""
+    com_sensor_m: np.ndarray = field(init=False, repr=False)
+    inertia_com_sensor_kgm2: np.ndarray = field(init=False, repr=False)
+    tcp_sensor_position_m: np.ndarray = field(init=False, repr=False)
+    tcp_sensor_rotation: np.ndarray = field(init=False, repr=False)
+    grasp_sensor_position_m: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        src = self.source
+        mass = _as_array(self.mass_kg, (), src, "mass_kg")
+        if mass <= 0.0:
+            raise ConfigError(src, "mass_kg", f"must be positive, got {float(mass)}")
+        object.__setattr__(self, "mass_kg", float(mass))
+        for name in ("com_m", "mount_position_m", "tcp_position_m", "grasp_position_m"):
+            _set(self, name, _as_array(getattr(self, name), (3,), src, name))
+        _set(self, "inertia_com_kgm2",
+             _check_inertia(_as_array(self.inertia_com_kgm2, (3, 3), src, "inertia_com_kgm2"),
+                            src, "inertia_com_kgm2"))
+        for name in ("mount_rotation", "tcp_rotation"):
+            _set(self, name, _check_rotation(_as_array(getattr(self, name), (3, 3), src, name), src, name))
+
+        p, R = self.mount_position_m, self.mount_rotation
+        _set(self, "com_sensor_m", p + R @ self.com_m)
+        _set(self, "inertia_com_sensor_kgm2", _symmetrised(R @ self.inertia_com_kgm2 @ R.T))
+        _set(self, "tcp_sensor_position_m", p + R @ self.tcp_position_m)
+        _set(self, "tcp_sensor_rotation", R @ self.tcp_rotation)
+        _set(self, "grasp_sensor_position_m", p + R @ self.grasp_position_m)
+
+
+def load_tool(path: str | Path) -> Tool:
+    """Loads a tool file, or a bare name resolved in TOOLS_DIR ("gripper" -> tools/gripper.toml)."""
+    p = Path(path)
+    if p.suffix == "" and len(p.parts) == 1:
+        p = TOOLS_DIR / f"{p.name}.toml"
+        if not p.is_file():
+            available = ", ".join(sorted(f.stem for f in TOOLS_DIR.glob("*.toml"))) or "none"
+            raise ConfigError(p, "", f"no tool named {str(path)!r}; available: {available}")
+    try:
+        with open(p, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(p, "", "file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(p, "", f"TOML syntax error: {e}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(p, "", "not UTF-8 text") from None
+    except OSError as e:
+        raise ConfigError(p, "", f"cannot read: {e.strerror}") from None
+    return tool_from_dict(data, str(p))
+
+
+def tool_from_dict(data: dict, source: str) -> Tool:
+    """Builds a Tool from the parsed TOML structure, validating as `load_tool` does."""
+    _check_keys(data, _TOP_KEYS, source, "")
+    version = _require(data, "format", source, "")
+    if not (_is_number(version) and version == FORMAT_VERSION):
+        raise ConfigError(source, "format",
+                          f"unsupported format version {version!r}; this wtp reads format {FORMAT_VERSION}")
+    name = _string(_require(data, "name", source, ""), source, "name")
+    if not name:
+        raise ConfigError(source, "name", "must not be empty")
+    description = _string(data.get("description", ""), source, "description")
+
+    mass = float(_read_array(_require(data, "mass_kg", source, ""), (), source, "mass_kg"))
+    if mass <= 0.0:
+        raise ConfigError(source, "mass_kg", f"must be positive, got {mass}")
+    com = _read_array(_require(data, "com_m", source, ""), (3,), source, "com_m")
+
+    has_inertia, has_geometry = "inertia" in data, "geometry" in data
+    if has_inertia == has_geometry:
+        raise ConfigError(source, "inertia/geometry",
+                          "give exactly one of [inertia] and [geometry], "
+                          + ("not both" if has_inertia else "found neither"))
+    if has_inertia:
+        inertia = _read_inertia(data["inertia"], source)
+    else:
+        inertia = _geometry_inertia(data["geometry"], mass, source)
+
+    mount_p, mount_R = _read_frame(_require(data, "mount", source, ""), source, "mount")
+    tcp_p, tcp_R = _read_frame(_require(data, "tcp", source, ""), source, "tcp")
+    grasp = _table(_require(data, "grasp", source, ""), source, "grasp")
+    _check_keys(grasp, ("position_m",), source, "grasp")
+    grasp_p = _read_array(_require(grasp, "position_m", source, "grasp"), (3,), source, "grasp.position_m")
+
+    uncertainty = _read_uncertainty(data.get("uncertainty", {}), mass, com, inertia, mount_p, mount_R, source)
+    return Tool(name=name, source=source, mass_kg=mass, com_m=com, inertia_com_kgm2=inertia,
+                mount_position_m=mount_p, mount_rotation=mount_R, tcp_position_m=tcp_p,
+                tcp_rotation=tcp_R, grasp_position_m=grasp_p, uncertainty=uncertainty,
+                description=description)
+
+
+def with_mass_scaled(tool: Tool, factor: float) -> Tool:
+    """A copy with mass and inertia scaled by `factor` (> 0), COM and uncertainty kept.
+
+    Used for the "wrong tool file" scenario: the true tool differs from what the file says.
+    """
+    if not (_is_number(factor) and math.isfinite(factor) and factor > 0.0):
+        raise ConfigError(tool.source, "mass_scale", f"must be a positive finite number, got {factor!r}")
+    return dataclasses.replace(tool, mass_kg=tool.mass_kg * factor,
+                               inertia_com_kgm2=tool.inertia_com_kgm2 * factor)
+
+
+def _read_inertia(value: object, source: str) -> np.ndarray:
+    table = _table(value, source, "inertia")
+    _check_keys(table, _INERTIA_KEYS, source, "inertia")
+    components = [k for k in _INERTIA_KEYS[1:] if k in table]
+    if "about_com_kgm2" in table:
+        if components:
+            raise ConfigError(source, "inertia",
+                              f"give either about_com_kgm2 or ixx..iyz, not both (found {', '.join(components)})")
+        key = "inertia.about_com_kgm2"
+        I = _read_array(table["about_com_kgm2"], (3, 3), source, key)
+    else:
+        key = "inertia"
+        if not components:
+            raise ConfigError(source, "inertia.about_com_kgm2", "missing key (or give ixx, iyy, izz [, ixy, ixz, iyz])")
+        v = {}
+        for k in _INERTIA_KEYS[1:]:
+            raw = _require(table, k, source, "inertia") if k in ("ixx", "iyy", "izz") else table.get(k, 0.0)
+            v[k] = float(_read_array(raw, (), source, f"inertia.{k}"))
+        I = np.array([[v["ixx"], v["ixy"], v["ixz"]],
+                      [v["ixy"], v["iyy"], v["iyz"]],
+                      [v["ixz"], v["iyz"], v["izz"]]])
+    return _check_inertia(I, source, key)
+
+
+def _geometry_inertia(value: object, mass: float, source: str) -> np.ndarray:
+    """Inertia [kg m^2] about the COM of a uniform body of `mass`; cylinder axes along tool z."""
+    table = _table(value, source, "geometry")
+    shape = _string(_require(table, "shape", source, "geometry"), source, "geometry.shape")
+    if shape not in _SHAPES:
+        raise ConfigError(source, "geometry.shape",
+                          f"unknown shape {shape!r}; valid shapes: {', '.join(_SHAPES)}")
+    _check_keys(table, ("shape", *_SHAPES[shape]), source, "geometry")
+    dims = {}
+    for k in _SHAPES[shape]:
+        d = _read_array(_require(table, k, source, "geometry"), (3,) if k == "size_m" else (), source, f"geometry.{k}")
+        if np.any(d <= 0.0):
+            hint = ' (a solid one is shape = "cylinder")' if k == "inner_radius_m" else ""
+            raise ConfigError(source, f"geometry.{k}", f"must be positive, got {d.tolist()}{hint}")
+        dims[k] = d
+    if shape == "box":
+        x2, y2, z2 = dims["size_m"] ** 2
+        return np.diag([y2 + z2, x2 + z2, x2 + y2]) * mass / 12.0
+    if shape == "cylinder":
+        r1, r2 = 0.0, float(dims["radius_m"])
+    else:
+        r1, r2 = float(dims["inner_radius_m"]), float(dims["outer_radius_m"])
+        if r1 >= r2:
+            raise ConfigError(source, "geometry.inner_radius_m",
+                              f"must be smaller than outer_radius_m ({r1} >= {r2})")
+    h = float(dims["height_m"])
+    ixx = mass / 12.0 * (3.0 * (r1**2 + r2**2) + h**2)
+    izz = mass / 2.0 * (r1**2 + r2**2)
+    return np.diag([ixx, ixx, izz])
+
+
+def _read_frame(value: object, source: str, key: str) -> tuple[np.ndarray, np.ndarray]:
+    table = _table(value, source, key)
+    _check_keys(table, _FRAME_KEYS, source, key)
+    position = _read_array(_require(table, "position_m", source, key), (3,), source, f"{key}.position_m")
+    if "quaternion_wxyz" in table and "rpy_deg" in table:
+        raise ConfigError(source, key, "give at most one of quaternion_wxyz and rpy_deg")
+    if "quaternion_wxyz" in table:
+        q = _read_array(table["quaternion_wxyz"], (4,), source, f"{key}.quaternion_wxyz")
+        norm = float(np.linalg.norm(q))
+        if norm < 1e-9:
+            raise ConfigError(source, f"{key}.quaternion_wxyz", "quaternion has zero norm")
+        return position, _quat_wxyz_to_matrix(q / norm)
+    if "rpy_deg" in table:
+        rpy = _read_array(table["rpy_deg"], (3,), source, f"{key}.rpy_deg")
+        return position, _rpy_to_matrix(np.radians(rpy))
+    return position, np.eye(3)
+
+
+def _read_uncertainty(value: object, mass: float, com: np.ndarray, inertia: np.ndarray,
+                      mount_p: np.ndarray, mount_R: np.ndarray, source: str) -> ParameterUncertainty:
+    table = _table(value, source, "uncertainty")
+    _check_keys(table, _UNCERTAINTY_KEYS, source, "uncertainty")
+    c = mount_p + mount_R @ com
+    I_origin = mount_R @ inertia @ mount_R.T + mass * (c @ c * np.eye(3) - np.outer(c, c))
+    defaults = {
+        "mass_kg": DEFAULT_MASS_UNCERTAINTY * mass,
+        "com_m": np.full(3, DEFAULT_COM_UNCERTAINTY_M),
+        "inertia_kgm2": np.full(6, DEFAULT_INERTIA_UNCERTAINTY * float(np.max(np.diag(I_origin)))),
+    }
+    shapes = {"mass_kg": (), "com_m": (3,), "inertia_kgm2": (6,)}
+    values = {}
+    for k in _UNCERTAINTY_KEYS:
+        key = f"uncertainty.{k}"
+        values[k] = (_non_negative(_read_array(table[k], shapes[k], source, key), source, key)
+                     if k in table else defaults[k])
+    return ParameterUncertainty(mass_kg=float(values["mass_kg"]), com_m=values["com_m"],
+                                inertia_kgm2=values["inertia_kgm2"])
+
+
+def _check_inertia(I: np.ndarray, source: str, key: str) -> np.ndarray:
+    """Returns the symmetrised inertia after checking symmetry, SPD and the triangle inequality."""
+    scale = float(np.max(np.abs(I)))
+    if np.max(np.abs(I - I.T)) > 1e-9 * scale:
+        raise ConfigError(source, key, "inertia is not symmetric")
+    I = _symmetrised(I)
+    moments = np.linalg.eigvalsh(I)
+    if moments[0] <= 0.0:
+        raise ConfigError(source, key, f"inertia is not positive definite (principal moments {_fmt(moments)})")
+    if moments[2] > moments[0] + moments[1] + 1e-9 * moments.sum():
+        raise ConfigError(source, key, "principal moments break the triangle inequality "
+                          f"({moments[2]:.6g} > {moments[0]:.6g} + {moments[1]:.6g})")
+    return I
+
+
+def _check_rotation(R: np.ndarray, source: str, key: str) -> np.ndarray:
+    if np.max(np.abs(R @ R.T - np.eye(3))) > 1e-9 or np.linalg.det(R) <= 0.0:
+        raise ConfigError(source, key, "not a rotation matrix")
+    return R
+
+
+def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _rpy_to_matrix(rpy_rad: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy_rad), np.sin(rpy_rad)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]) + 0.0  # turns -0.0 into 0.0 for readable printing
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _numeric_tree(x: object) -> bool:
+    return _is_number(x) or (isinstance(x, list) and all(_numeric_tree(v) for v in x))
+
+
+def _shape_words(shape: tuple[int, ...]) -> str:
+    if shape == ():
+        return "a number"
+    if len(shape) == 1:
+        return f"a list of {shape[0]} numbers"
+    return f"a {'x'.join(map(str, shape))} array of numbers (list of lists)"
+
+
+def _read_array(value: object, shape: tuple[int, ...], source: str, key: str) -> np.ndarray:
+    """A TOML value as a float array of `shape` (a 0-d array for a number), finite."""
+    arr = None
+    if _numeric_tree(value):
+        try:
+            arr = np.array(value, dtype=float)
+        except ValueError:
+            arr = None
+    if arr is None or arr.shape != shape:
+        raise ConfigError(source, key, f"expected {_shape_words(shape)}, got {_short(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(source, key, f"non-finite value: {_short(value)}")
+    return arr
+
+
+def _as_array(value: object, shape: tuple[int, ...], source: str, key: str) -> np.ndarray:
+    """Any array-like as a read-only float64 copy of `shape`, finite."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(source, key, f"expected {_shape_words(shape)}, got {_short(value)}") from None
+    if arr.shape != shape:
+        raise ConfigError(source, key, f"expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(source, key, "non-finite value")
+    arr.setflags(write=False)
+    return arr
+
+
+def _non_negative(arr: np.ndarray, source: str, key: str) -> np.ndarray:
+    if np.any(arr < 0.0):
+        raise ConfigError(source, key, f"uncertainty must be >= 0, got {arr.tolist()}")
+    return arr
+
+
+def _symmetrised(I: np.ndarray) -> np.ndarray:
+    return 0.5 * (I + I.T)
+
+
+def _set(obj: object, name: str, arr: np.ndarray) -> None:
+    arr = np.array(arr, dtype=float)
+    arr.setflags(write=False)
+    object.__setattr__(obj, name, arr)
+
+
+def _table(value: object, source: str, key: str) -> dict:
+    if not isinstance(value, dict):
+        raise ConfigError(source, key, f"expected a table, got {_short(value)}")
+    return value
+
+
+def _require(table: dict, key: str, source: str, prefix: str) -> object:
+    if key not in table:
+        raise ConfigError(source, f"{prefix}.{key}" if prefix else key, "missing key")
+    return table[key]
+
+
+def _check_keys(table: dict, valid: tuple[str, ...], source: str, prefix: str) -> None:
+    for k in table:
+        if k not in valid:
+            raise ConfigError(source, f"{prefix}.{k}" if prefix else k,
+                              f"unknown key; valid keys: {', '.join(valid)}")
+
+
+def _string(value: object, source: str, key: str) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(source, key, f"expected a string, got {_short(value)}")
+    return value
+
+
+def _fmt(values: np.ndarray) -> str:
+    return ", ".join(f"{v:.6g}" for v in values)
+
+
+def _short(value: object, limit: int = 60) -> str:
+    text = repr(value).replace("\n", " ")
+    return text if len(text) <= limit else text[: limit - 3] + "..."
