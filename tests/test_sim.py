@@ -1,0 +1,116 @@
+"""The simulated cell: the wrench the sensor sees at rest, the servo, the operator's hand, smoke runs."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import ideal_cell
+
+from wtp.sim import Cell, SimParams
+from wtp.tool import load_tool
+
+
+def test_static_tool_reads_its_weight(any_tool):
+    """At 20 random orientations, held at rest, the noiseless sensor reads the tool's weight and its moment."""
+    cell = ideal_cell(any_tool)
+    rng = np.random.default_rng(3)
+    m, c = any_tool.mass_kg, any_tool.com_sensor_m
+    for _ in range(20):
+        q = np.clip(cell.home + rng.uniform(-1.0, 1.0, 7), cell.limits.position_lower + 0.1,
+                    cell.limits.position_upper - 0.1)
+        cell.reset(q)
+        for _ in range(5):
+            cell.step()
+        weight = m * cell.truth.g_S
+        np.testing.assert_allclose(cell.truth.wrench_S[:3], weight, atol=1e-4)
+        np.testing.assert_allclose(cell.truth.wrench_S[3:], np.cross(c, weight), atol=1e-5)
+        np.testing.assert_allclose(cell.ft_reading, cell.truth.wrench_S, atol=1e-12)
+
+
+def test_every_scene_steps_without_warnings(any_tool):
+    """One simulated second under small random references raises no MuJoCo warning."""
+    cell = ideal_cell(any_tool)
+    rng = np.random.default_rng(11)
+    target = cell.home.copy()
+    for k in range(500):
+        if k % 50 == 0:
+            target = cell.home + rng.uniform(-0.05, 0.05, 7)
+        cell.set_reference(cell.q_ref + 0.02 * (target - cell.q_ref))
+        cell.step()
+    assert cell.warnings() == {}
+    assert np.all(np.isfinite(cell.data.qpos))
+
+
+def test_servo_holds_home_with_heavy_tool(gripper):
+    """The position servo holds `home` with the 2 kg gripper within 0.1 mm at the flange."""
+    cell = Cell(gripper, SimParams())
+    p0 = cell.data.site("flange").xpos.copy()
+    for _ in range(500):
+        cell.step()
+        assert np.linalg.norm(cell.data.site("flange").xpos - p0) < 1e-4
+
+
+def test_servo_follows_a_500hz_reference_with_little_lag(gripper):
+    """A smooth 0.3 rad, 0.5 Hz motion of every joint is followed with less than 2 ms of lag."""
+    cell = ideal_cell(gripper)
+    w = 2 * np.pi * 0.5
+    errors = []
+    for _ in range(1000):
+        t = cell.time + cell.params.control_dt
+        cell.set_reference(cell.home + 0.3 * np.sin(w * t) ** 2, 0.3 * w * np.sin(2 * w * t))
+        cell.step()
+        errors.append(cell.truth.q - (cell.home + 0.3 * np.sin(w * cell.time) ** 2))
+    errors = np.abs(np.array(errors))
+    peak_velocity = 0.3 * w
+    assert errors.max() < 0.002 * peak_velocity
+    assert np.all(np.abs(cell.actuator_torques()) <= cell.limits.torque + 1e-9)
+
+
+def test_operator_truth_is_the_applied_wrench_at_the_sensor(gripper):
+    """The operator's wrench, moved from the grasp to the sensor origin, is what the sensor loses (arm held at rest)."""
+    cell = ideal_cell(gripper)
+    force, torque = np.array([10.0, -4.0, 6.0]), np.array([0.3, 0.1, -0.2])
+    cell.step()
+    at_rest = cell.truth.wrench_S.copy()
+    cell.set_operator_wrench(force, torque)
+    for _ in range(250):
+        cell.step()
+    R = cell.truth.R_world_sensor
+    kin_lever = cell.data.site("grasp").xpos - cell.truth.p_world_sensor
+    expected = np.concatenate([R.T @ force, R.T @ (torque + np.cross(kin_lever, force))])
+    np.testing.assert_allclose(cell.truth.operator_S, expected, atol=1e-12)
+    # Once the stiff servo has settled, the reading has changed by the operator's wrench.
+    np.testing.assert_allclose(cell.truth.wrench_S - at_rest, cell.truth.operator_S, atol=0.05)
+
+
+def test_true_motion_of_the_sensor_frame(cylinder):
+    """The truth's a, omega, alpha of ft_sensor match finite differences of its pose along a motion."""
+    cell = ideal_cell(cylinder)
+    w = 2 * np.pi * 1.0
+    poses, truths = [], []
+    for _ in range(300):
+        t = cell.time + cell.params.control_dt
+        cell.set_reference(cell.home + 0.2 * np.sin(w * t), 0.2 * w * np.cos(w * t))
+        cell.step()
+        poses.append((cell.truth.R_world_sensor.copy(), cell.truth.p_world_sensor.copy()))
+        truths.append((cell.truth.a_S.copy(), cell.truth.omega_S.copy(), cell.truth.alpha_S.copy()))
+    dt = cell.params.control_dt
+    for k in range(100, 290, 17):
+        (R0, p0), (R1, p1), (R2, p2) = poses[k - 1], poses[k], poses[k + 1]
+        a_W = (p2 - 2 * p1 + p0) / dt**2
+        np.testing.assert_allclose(R1.T @ a_W, truths[k][0], atol=0.02 * max(1.0, np.abs(a_W).max()))
+        omega_W = pin.log3(R2 @ R0.T) / (2 * dt)
+        # Semi-implicit Euler moves positions with each step's end velocity: up to a step's worth of alpha.
+        tolerance = 1e-3 + cell.params.physics_dt * np.abs(truths[k][2]).max()
+        np.testing.assert_allclose(R1.T @ omega_W, truths[k][1], atol=tolerance)
+
+
+def test_seeded_runs_are_deterministic(cylinder):
+    """The same seed gives bit-identical sensor and encoder readings."""
+    readings = []
+    for _ in range(2):
+        cell = Cell(cylinder, SimParams(seed=42))
+        for _ in range(50):
+            cell.step()
+        readings.append((cell.ft_reading.copy(), cell.q_measured.copy()))
+    np.testing.assert_array_equal(readings[0][0], readings[1][0])
+    np.testing.assert_array_equal(readings[0][1], readings[1][1])

@@ -1,0 +1,75 @@
+"""The `wtp` command line. Heavy packages are imported inside the commands so that `--help` stays fast."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NoReturn
+
+import typer
+
+app = typer.Typer(
+    name="wtp",
+    help="Walk-through programming of a simulated KUKA LWR 4+ with a compensated tool: "
+    "teach by hand-guiding, re-time, replay, report.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    typer.secho(f"wtp: {message}", err=True, fg=typer.colors.RED)
+    raise typer.Exit(code)
+
+
+def _not_built(command: str, issue: str) -> NoReturn:
+    _fail(f"`wtp {command}` is not built yet ({issue}); nothing was run.", code=3)
+
+
+@app.command()
+def teach(
+    program: Path = typer.Argument(..., help="Teach scenario, programs/*.toml."),
+    out: Path = typer.Option(Path("runs/teach"), "--out", help="Output folder."),
+) -> None:
+    """Hand-guide the arm through a program and record it (not built yet)."""
+    _not_built("teach", "admittance walk-through, issue 4")
+
+
+@app.command()
+def replay(directory: Path = typer.Argument(..., help="A teach output folder.")) -> None:
+    """Re-time the taught poses and replay them on the arm (not built yet)."""
+    _not_built("replay", "TOPP-RA/Ruckig replay, issue 5")
+
+
+@app.command()
+def report(directory: Path = typer.Argument(..., help="A teach/replay output folder.")) -> None:
+    """Write the tracking and compensation report (not built yet)."""
+    _not_built("report", "issue 6")
+
+
+@app.command()
+def batch() -> None:
+    """Run the scenario suite with fault injection (not built yet)."""
+    _not_built("batch", "issue 7")
+
+
+@app.command()
+def demo(
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
+) -> None:
+    """Run what exists of the pipeline on the paper's tool and say what does not exist yet."""
+    from wtp.demo import run_demo
+    from wtp.errors import WtpError
+
+    try:
+        run_demo(seed=seed)
+    except WtpError as error:
+        _fail(str(error))
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

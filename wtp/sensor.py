@@ -1,0 +1,192 @@
+"""Models of the measuring chain: the wrist force/torque sensor and the joint encoders.
+
+Sign convention of every wrench in wtp (written once, here): a sensor wrench [f; tau] is the
+wrench that the TOOL (and whatever holds it) exerts ON the sensor, at the ft_sensor origin, in
+ft_sensor axes [N, N m]. A tool at rest therefore reads its own weight m g_S and the moment
+c x m g_S of that weight about the sensor origin (g_S: gravity in sensor axes).
+
+The sensor adds to the true wrench: a constant offset, a slow linear thermal drift, white Gaussian
+noise, quantisation, and saturation at its range. It samples at its own rate; between samples the
+last sample is held and reported as stale. Faults (NaN bursts, dropped samples) can be scheduled.
+Everything is deterministic under the generator the simulator passes in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wtp.errors import ConfigError
+
+IIT_NOISE_STD = (0.25, 0.25, 0.25, 0.005, 0.005, 0.005)
+IIT_RANGE = (1500.0, 1500.0, 2000.0, 35.0, 35.0, 25.0)
+FAULT_KINDS = ("nan", "drop")
+
+
+def _vector6(name: str, values) -> np.ndarray:
+    out = np.array(values, dtype=float).reshape(-1)
+    if out.shape != (6,) or not np.all(np.isfinite(out)):
+        raise ConfigError("sensor", name, f"expected 6 finite numbers, got {values!r}")
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class SensorFault:
+    """A scheduled sensor fault: `nan` samples or `drop`ped samples (none arrive) in [start_s, start_s + duration_s)."""
+
+    kind: str
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self):
+        if self.kind not in FAULT_KINDS:
+            raise ConfigError("sensor", "faults.kind", f"{self.kind!r} is not one of {', '.join(FAULT_KINDS)}")
+        if not (self.duration_s > 0 and np.isfinite(self.start_s)):
+            raise ConfigError("sensor", "faults", "start_s must be finite and duration_s positive")
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.start_s + self.duration_s
+
+
+@dataclass(frozen=True)
+class FTSensorParams:
+    """The simulated six-axis sensor; defaults are the paper's IIT FTSens.
+
+    Attributes:
+        noise_std: white noise standard deviation per axis [N, N m].
+        offset: constant offset [N, N m] (what a tare removes).
+        drift_per_s: linear thermal drift rate [N/s, N m/s].
+        quantum: quantisation step [N, N m] (0 disables).
+        range: saturation limit per axis [N, N m]; a clipped sample is flagged saturated.
+        sample_rate_hz: samples per second; the sensor is sampled at control ticks when a sample is due.
+        faults: scheduled faults.
+    """
+
+    noise_std: np.ndarray = field(default_factory=lambda: np.array(IIT_NOISE_STD))
+    offset: np.ndarray = field(default_factory=lambda: np.array([1.8, -2.4, 3.1, 0.06, -0.045, 0.02]))
+    drift_per_s: np.ndarray = field(default_factory=lambda: np.array([0.005, -0.004, 0.006, 1e-4, -8e-5, 5e-5]))
+    quantum: np.ndarray = field(default_factory=lambda: np.array([1 / 32] * 3 + [1 / 1600] * 3))
+    range: np.ndarray = field(default_factory=lambda: np.array(IIT_RANGE))
+    sample_rate_hz: float = 1000.0
+    faults: tuple[SensorFault, ...] = ()
+
+    def __post_init__(self):
+        for name in ("noise_std", "offset", "drift_per_s", "quantum", "range"):
+            object.__setattr__(self, name, _vector6(name, getattr(self, name)))
+        if np.any(self.noise_std < 0) or np.any(self.quantum < 0) or np.any(self.range <= 0):
+            raise ConfigError("sensor", "noise_std/quantum/range", "noise and quantum must be >= 0, range > 0")
+        if not self.sample_rate_hz > 0:
+            raise ConfigError("sensor", "sample_rate_hz", f"must be positive, got {self.sample_rate_hz}")
+        object.__setattr__(self, "faults", tuple(self.faults))
+
+    @classmethod
+    def ideal(cls) -> FTSensorParams:
+        """A perfect sensor: no offset, drift, noise or quantisation (for tests against the truth)."""
+        zero = np.zeros(6)
+        return cls(noise_std=zero, offset=zero, drift_per_s=zero, quantum=zero)
+
+
+@dataclass(frozen=True)
+class EncoderParams:
+    """Joint position encoders: quantisation step [rad] and white noise [rad] (0 disables either)."""
+
+    resolution_rad: float = 1e-6
+    noise_std_rad: float = 0.0
+
+    def __post_init__(self):
+        if not (self.resolution_rad >= 0 and self.noise_std_rad >= 0):
+            raise ConfigError("encoder", "resolution_rad/noise_std_rad", "must be >= 0")
+
+    @classmethod
+    def ideal(cls) -> EncoderParams:
+        return cls(resolution_rad=0.0, noise_std_rad=0.0)
+
+
+class FTSensor:
+    """The sensor at run time: `sample(t, true_wrench)` fills `wrench` and the status fields.
+
+    Attributes after each call:
+        wrench: (6,) the latest reading [N, N m] (NaN during a `nan` fault).
+        time_s: time of the latest sample [s].
+        sequence: number of samples taken so far (unchanged when none arrived: stale).
+        fresh: a new sample arrived at this call.
+        saturated: the latest sample was clipped at the range.
+    """
+
+    def __init__(self, params: FTSensorParams, rng: np.random.Generator):
+        self.params = params
+        self.rng = rng
+        self.period_s = 1.0 / params.sample_rate_hz
+        self.wrench = np.zeros(6)
+        self._noise = np.zeros(6)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start sampling afresh at t = 0 (the noise generator runs on)."""
+        self.wrench.fill(0.0)
+        self.time_s = -np.inf
+        self.next_sample_s = 0.0
+        self.sequence = 0
+        self.fresh = False
+        self.saturated = False
+
+    def sample(self, t: float, true_wrench: np.ndarray) -> None:
+        """Take a sample of the true wrench at time t [s] if one is due."""
+        p = self.params
+        self.fresh = False
+        if t + 1e-12 < self.next_sample_s:
+            return
+        self.next_sample_s += self.period_s * max(1.0, np.floor((t - self.next_sample_s) / self.period_s) + 1)
+        for fault in p.faults:
+            if fault.active(t):
+                if fault.kind == "drop":
+                    return
+                self.wrench.fill(np.nan)
+                self._mark_sample(t, saturated=False)
+                return
+        w = self.wrench
+        np.multiply(p.drift_per_s, t, out=w)
+        w += p.offset
+        w += true_wrench
+        w += np.multiply(p.noise_std, self.rng.standard_normal(6, out=self._noise), out=self._noise)
+        if p.quantum.any():
+            q = p.quantum
+            np.divide(w, np.where(q > 0, q, 1.0), out=self._noise)
+            np.round(self._noise, out=self._noise)
+            w[:] = np.where(q > 0, self._noise * q, w)
+        saturated = bool(np.any(np.abs(w) >= p.range))
+        if saturated:
+            np.clip(w, -p.range, p.range, out=w)
+        self._mark_sample(t, saturated)
+
+    def _mark_sample(self, t: float, saturated: bool) -> None:
+        self.time_s = t
+        self.sequence += 1
+        self.fresh = True
+        self.saturated = saturated
+
+    def bias_at(self, t: float) -> np.ndarray:
+        """Offset plus drift at time t [N, N m]: what zeroing the sensor with no tool mounted would remove."""
+        return self.params.offset + self.params.drift_per_s * t
+
+
+class Encoders:
+    """Joint encoders: `read(q_true)` returns the measured joint positions [rad] (a reused buffer)."""
+
+    def __init__(self, params: EncoderParams, n_joints: int, rng: np.random.Generator):
+        self.params = params
+        self.rng = rng
+        self.q = np.zeros(n_joints)
+        self._noise = np.zeros(n_joints)
+
+    def read(self, q_true: np.ndarray) -> np.ndarray:
+        p = self.params
+        self.q[:] = q_true
+        if p.noise_std_rad > 0:
+            self.q += p.noise_std_rad * self.rng.standard_normal(self.q.shape[0], out=self._noise)
+        if p.resolution_rad > 0:
+            np.round(self.q / p.resolution_rad, out=self.q)
+            self.q *= p.resolution_rad
+        return self.q
