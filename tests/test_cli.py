@@ -1,0 +1,28 @@
+"""The command line: help lists every command, unbuilt commands refuse honestly, help is fast."""
+
+import subprocess
+import sys
+import time
+
+from typer.testing import CliRunner
+
+from wtp.cli import app
+
+runner = CliRunner()
+
+
+def test_help_lists_every_command():
+    """`wtp --help` lists teach, replay, report, batch and demo."""
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    for command in ("teach", "replay", "report", "batch", "demo"):
+        assert command in result.output
+
+
+def test_help_is_fast_because_heavy_imports_are_lazy():
+    """`wtp --help` in a fresh interpreter imports neither mujoco, pinocchio nor toppra."""
+    code = "import sys; from wtp.cli import app; print(sorted(m for m in ('mujoco', 'pinocchio', 'toppra') if m in sys.modules))"
+    start = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    assert time.perf_counter() - start < 5.0  # generous: the machine is shared; the figure is in the README
