@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from wtp.config import (check_keys, is_number, read_array, read_frame, read_toml,
+                        require, resolve_named_file, short, shape_words, read_string, read_table)
 from wtp.errors import ConfigError
 from wtp.paths import TOOLS_DIR
 
@@ -44,7 +45,6 @@ inertia about the sensor origin."""
 
 _TOP_KEYS = ("format", "name", "description", "mass_kg", "com_m", "inertia", "geometry",
              "mount", "tcp", "grasp", "uncertainty")
-_FRAME_KEYS = ("position_m", "quaternion_wxyz", "rpy_deg")
 _INERTIA_KEYS = ("about_com_kgm2", "ixx", "iyy", "izz", "ixy", "ixz", "iyz")
 _SHAPES = {
     "hollow_cylinder": ("inner_radius_m", "outer_radius_m", "height_m"),
@@ -142,42 +142,26 @@ class Tool:
 
 def load_tool(path: str | Path) -> Tool:
     """Loads a tool file, or a bare name resolved in TOOLS_DIR ("gripper" -> tools/gripper.toml)."""
-    p = Path(path)
-    if p.suffix == "" and len(p.parts) == 1:
-        p = TOOLS_DIR / f"{p.name}.toml"
-        if not p.is_file():
-            available = ", ".join(sorted(f.stem for f in TOOLS_DIR.glob("*.toml"))) or "none"
-            raise ConfigError(p, "", f"no tool named {str(path)!r}; available: {available}")
-    try:
-        with open(p, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(p, "", "file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(p, "", f"TOML syntax error: {e}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(p, "", "not UTF-8 text") from None
-    except OSError as e:
-        raise ConfigError(p, "", f"cannot read: {e.strerror}") from None
-    return tool_from_dict(data, str(p))
+    p = resolve_named_file(path, TOOLS_DIR, "tool")
+    return tool_from_dict(read_toml(p), str(p))
 
 
 def tool_from_dict(data: dict, source: str) -> Tool:
     """Builds a Tool from the parsed TOML structure, validating as `load_tool` does."""
-    _check_keys(data, _TOP_KEYS, source, "")
-    version = _require(data, "format", source, "")
-    if not (_is_number(version) and version == FORMAT_VERSION):
+    check_keys(data, _TOP_KEYS, source, "")
+    version = require(data, "format", source, "")
+    if not (is_number(version) and version == FORMAT_VERSION):
         raise ConfigError(source, "format",
                           f"unsupported format version {version!r}; this wtp reads format {FORMAT_VERSION}")
-    name = _string(_require(data, "name", source, ""), source, "name")
+    name = read_string(require(data, "name", source, ""), source, "name")
     if not name:
         raise ConfigError(source, "name", "must not be empty")
-    description = _string(data.get("description", ""), source, "description")
+    description = read_string(data.get("description", ""), source, "description")
 
-    mass = float(_read_array(_require(data, "mass_kg", source, ""), (), source, "mass_kg"))
+    mass = float(read_array(require(data, "mass_kg", source, ""), (), source, "mass_kg"))
     if mass <= 0.0:
         raise ConfigError(source, "mass_kg", f"must be positive, got {mass}")
-    com = _read_array(_require(data, "com_m", source, ""), (3,), source, "com_m")
+    com = read_array(require(data, "com_m", source, ""), (3,), source, "com_m")
 
     has_inertia, has_geometry = "inertia" in data, "geometry" in data
     if has_inertia == has_geometry:
@@ -189,11 +173,11 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     else:
         inertia = _geometry_inertia(data["geometry"], mass, source)
 
-    mount_p, mount_R = _read_frame(_require(data, "mount", source, ""), source, "mount")
-    tcp_p, tcp_R = _read_frame(_require(data, "tcp", source, ""), source, "tcp")
-    grasp = _table(_require(data, "grasp", source, ""), source, "grasp")
-    _check_keys(grasp, ("position_m",), source, "grasp")
-    grasp_p = _read_array(_require(grasp, "position_m", source, "grasp"), (3,), source, "grasp.position_m")
+    mount_p, mount_R = read_frame(require(data, "mount", source, ""), source, "mount")
+    tcp_p, tcp_R = read_frame(require(data, "tcp", source, ""), source, "tcp")
+    grasp = read_table(require(data, "grasp", source, ""), source, "grasp")
+    check_keys(grasp, ("position_m",), source, "grasp")
+    grasp_p = read_array(require(grasp, "position_m", source, "grasp"), (3,), source, "grasp.position_m")
 
     uncertainty = _read_uncertainty(data.get("uncertainty", {}), mass, com, inertia, mount_p, mount_R, source)
     return Tool(name=name, source=source, mass_kg=mass, com_m=com, inertia_com_kgm2=inertia,
@@ -207,30 +191,30 @@ def with_mass_scaled(tool: Tool, factor: float) -> Tool:
 
     Used for the "wrong tool file" scenario: the true tool differs from what the file says.
     """
-    if not (_is_number(factor) and math.isfinite(factor) and factor > 0.0):
+    if not (is_number(factor) and math.isfinite(factor) and factor > 0.0):
         raise ConfigError(tool.source, "mass_scale", f"must be a positive finite number, got {factor!r}")
     return dataclasses.replace(tool, mass_kg=tool.mass_kg * factor,
                                inertia_com_kgm2=tool.inertia_com_kgm2 * factor)
 
 
 def _read_inertia(value: object, source: str) -> np.ndarray:
-    table = _table(value, source, "inertia")
-    _check_keys(table, _INERTIA_KEYS, source, "inertia")
+    table = read_table(value, source, "inertia")
+    check_keys(table, _INERTIA_KEYS, source, "inertia")
     components = [k for k in _INERTIA_KEYS[1:] if k in table]
     if "about_com_kgm2" in table:
         if components:
             raise ConfigError(source, "inertia",
                               f"give either about_com_kgm2 or ixx..iyz, not both (found {', '.join(components)})")
         key = "inertia.about_com_kgm2"
-        I = _read_array(table["about_com_kgm2"], (3, 3), source, key)
+        I = read_array(table["about_com_kgm2"], (3, 3), source, key)
     else:
         key = "inertia"
         if not components:
             raise ConfigError(source, "inertia.about_com_kgm2", "missing key (or give ixx, iyy, izz [, ixy, ixz, iyz])")
         v = {}
         for k in _INERTIA_KEYS[1:]:
-            raw = _require(table, k, source, "inertia") if k in ("ixx", "iyy", "izz") else table.get(k, 0.0)
-            v[k] = float(_read_array(raw, (), source, f"inertia.{k}"))
+            raw = require(table, k, source, "inertia") if k in ("ixx", "iyy", "izz") else table.get(k, 0.0)
+            v[k] = float(read_array(raw, (), source, f"inertia.{k}"))
         I = np.array([[v["ixx"], v["ixy"], v["ixz"]],
                       [v["ixy"], v["iyy"], v["iyz"]],
                       [v["ixz"], v["iyz"], v["izz"]]])
@@ -239,15 +223,15 @@ def _read_inertia(value: object, source: str) -> np.ndarray:
 
 def _geometry_inertia(value: object, mass: float, source: str) -> np.ndarray:
     """Inertia [kg m^2] about the COM of a uniform body of `mass`; cylinder axes along tool z."""
-    table = _table(value, source, "geometry")
-    shape = _string(_require(table, "shape", source, "geometry"), source, "geometry.shape")
+    table = read_table(value, source, "geometry")
+    shape = read_string(require(table, "shape", source, "geometry"), source, "geometry.shape")
     if shape not in _SHAPES:
         raise ConfigError(source, "geometry.shape",
                           f"unknown shape {shape!r}; valid shapes: {', '.join(_SHAPES)}")
-    _check_keys(table, ("shape", *_SHAPES[shape]), source, "geometry")
+    check_keys(table, ("shape", *_SHAPES[shape]), source, "geometry")
     dims = {}
     for k in _SHAPES[shape]:
-        d = _read_array(_require(table, k, source, "geometry"), (3,) if k == "size_m" else (), source, f"geometry.{k}")
+        d = read_array(require(table, k, source, "geometry"), (3,) if k == "size_m" else (), source, f"geometry.{k}")
         if np.any(d <= 0.0):
             hint = ' (a solid one is shape = "cylinder")' if k == "inner_radius_m" else ""
             raise ConfigError(source, f"geometry.{k}", f"must be positive, got {d.tolist()}{hint}")
@@ -268,28 +252,10 @@ def _geometry_inertia(value: object, mass: float, source: str) -> np.ndarray:
     return np.diag([ixx, ixx, izz])
 
 
-def _read_frame(value: object, source: str, key: str) -> tuple[np.ndarray, np.ndarray]:
-    table = _table(value, source, key)
-    _check_keys(table, _FRAME_KEYS, source, key)
-    position = _read_array(_require(table, "position_m", source, key), (3,), source, f"{key}.position_m")
-    if "quaternion_wxyz" in table and "rpy_deg" in table:
-        raise ConfigError(source, key, "give at most one of quaternion_wxyz and rpy_deg")
-    if "quaternion_wxyz" in table:
-        q = _read_array(table["quaternion_wxyz"], (4,), source, f"{key}.quaternion_wxyz")
-        norm = float(np.linalg.norm(q))
-        if norm < 1e-9:
-            raise ConfigError(source, f"{key}.quaternion_wxyz", "quaternion has zero norm")
-        return position, _quat_wxyz_to_matrix(q / norm)
-    if "rpy_deg" in table:
-        rpy = _read_array(table["rpy_deg"], (3,), source, f"{key}.rpy_deg")
-        return position, _rpy_to_matrix(np.radians(rpy))
-    return position, np.eye(3)
-
-
 def _read_uncertainty(value: object, mass: float, com: np.ndarray, inertia: np.ndarray,
                       mount_p: np.ndarray, mount_R: np.ndarray, source: str) -> ParameterUncertainty:
-    table = _table(value, source, "uncertainty")
-    _check_keys(table, _UNCERTAINTY_KEYS, source, "uncertainty")
+    table = read_table(value, source, "uncertainty")
+    check_keys(table, _UNCERTAINTY_KEYS, source, "uncertainty")
     c = mount_p + mount_R @ com
     I_origin = mount_R @ inertia @ mount_R.T + mass * (c @ c * np.eye(3) - np.outer(c, c))
     defaults = {
@@ -301,7 +267,7 @@ def _read_uncertainty(value: object, mass: float, com: np.ndarray, inertia: np.n
     values = {}
     for k in _UNCERTAINTY_KEYS:
         key = f"uncertainty.{k}"
-        values[k] = (_non_negative(_read_array(table[k], shapes[k], source, key), source, key)
+        values[k] = (_non_negative(read_array(table[k], shapes[k], source, key), source, key)
                      if k in table else defaults[k])
     return ParameterUncertainty(mass_kg=float(values["mass_kg"]), com_m=values["com_m"],
                                 inertia_kgm2=values["inertia_kgm2"])
@@ -328,62 +294,12 @@ def _check_rotation(R: np.ndarray, source: str, key: str) -> np.ndarray:
     return R
 
 
-def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def _rpy_to_matrix(rpy_rad: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
-    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy_rad), np.sin(rpy_rad)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]) + 0.0  # turns -0.0 into 0.0 for readable printing
-
-
-def _is_number(x: object) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _numeric_tree(x: object) -> bool:
-    return _is_number(x) or (isinstance(x, list) and all(_numeric_tree(v) for v in x))
-
-
-def _shape_words(shape: tuple[int, ...]) -> str:
-    if shape == ():
-        return "a number"
-    if len(shape) == 1:
-        return f"a list of {shape[0]} numbers"
-    return f"a {'x'.join(map(str, shape))} array of numbers (list of lists)"
-
-
-def _read_array(value: object, shape: tuple[int, ...], source: str, key: str) -> np.ndarray:
-    """A TOML value as a float array of `shape` (a 0-d array for a number), finite."""
-    arr = None
-    if _numeric_tree(value):
-        try:
-            arr = np.array(value, dtype=float)
-        except ValueError:
-            arr = None
-    if arr is None or arr.shape != shape:
-        raise ConfigError(source, key, f"expected {_shape_words(shape)}, got {_short(value)}")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(source, key, f"non-finite value: {_short(value)}")
-    return arr
-
-
 def _as_array(value: object, shape: tuple[int, ...], source: str, key: str) -> np.ndarray:
     """Any array-like as a read-only float64 copy of `shape`, finite."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ConfigError(source, key, f"expected {_shape_words(shape)}, got {_short(value)}") from None
+        raise ConfigError(source, key, f"expected {shape_words(shape)}, got {short(value)}") from None
     if arr.shape != shape:
         raise ConfigError(source, key, f"expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -408,35 +324,7 @@ def _set(obj: object, name: str, arr: np.ndarray) -> None:
     object.__setattr__(obj, name, arr)
 
 
-def _table(value: object, source: str, key: str) -> dict:
-    if not isinstance(value, dict):
-        raise ConfigError(source, key, f"expected a table, got {_short(value)}")
-    return value
-
-
-def _require(table: dict, key: str, source: str, prefix: str) -> object:
-    if key not in table:
-        raise ConfigError(source, f"{prefix}.{key}" if prefix else key, "missing key")
-    return table[key]
-
-
-def _check_keys(table: dict, valid: tuple[str, ...], source: str, prefix: str) -> None:
-    for k in table:
-        if k not in valid:
-            raise ConfigError(source, f"{prefix}.{k}" if prefix else k,
-                              f"unknown key; valid keys: {', '.join(valid)}")
-
-
-def _string(value: object, source: str, key: str) -> str:
-    if not isinstance(value, str):
-        raise ConfigError(source, key, f"expected a string, got {_short(value)}")
-    return value
-
-
 def _fmt(values: np.ndarray) -> str:
     return ", ".join(f"{v:.6g}" for v in values)
 
 
-def _short(value: object, limit: int = 60) -> str:
-    text = repr(value).replace("\n", " ")
-    return text if len(text) <= limit else text[: limit - 3] + "..."

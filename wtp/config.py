@@ -1,0 +1,139 @@
+"""Reading and validating TOML configuration (tool files, teach programs).
+
+Every fault is a `ConfigError(file, dotted key, problem)`: one line naming the file, the key and
+what is wrong. Rotations: quaternions are w-x-y-z; `rpy_deg = [roll, pitch, yaw]` in degrees means
+R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (about the fixed x, then y, then z axis, as in URDF).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from wtp.errors import ConfigError
+
+FRAME_KEYS = ("position_m", "quaternion_wxyz", "rpy_deg")
+
+
+def read_toml(path: Path) -> dict:
+    """The parsed TOML file, or a ConfigError naming it (missing, unreadable, bad syntax)."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(path, "", "file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(path, "", f"TOML syntax error: {e}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(path, "", "not UTF-8 text") from None
+    except OSError as e:
+        raise ConfigError(path, "", f"cannot read: {e.strerror}") from None
+
+
+def resolve_named_file(path: str | Path, folder: Path, what: str) -> Path:
+    """A path as given, or a bare name ("gripper") resolved to folder/name.toml."""
+    p = Path(path)
+    if p.suffix == "" and len(p.parts) == 1:
+        p = folder / f"{p.name}.toml"
+        if not p.is_file():
+            available = ", ".join(sorted(f.stem for f in folder.glob("*.toml"))) or "none"
+            raise ConfigError(p, "", f"no {what} named {str(path)!r}; available: {available}")
+    return p
+
+
+def is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def numeric_tree(x: object) -> bool:
+    return is_number(x) or (isinstance(x, list) and all(numeric_tree(v) for v in x))
+
+
+def shape_words(shape: tuple[int, ...]) -> str:
+    if shape == ():
+        return "a number"
+    if len(shape) == 1:
+        return f"a list of {shape[0]} numbers"
+    return f"a {'x'.join(map(str, shape))} array of numbers (list of lists)"
+
+
+def read_array(value: object, shape: tuple[int, ...], source: str, key: str) -> np.ndarray:
+    """A TOML value as a float array of `shape` (a 0-d array for a number), finite."""
+    arr = None
+    if numeric_tree(value):
+        try:
+            arr = np.array(value, dtype=float)
+        except ValueError:
+            arr = None
+    if arr is None or arr.shape != shape:
+        raise ConfigError(source, key, f"expected {shape_words(shape)}, got {short(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(source, key, f"non-finite value: {short(value)}")
+    return arr
+
+
+def read_table(value: object, source: str, key: str) -> dict:
+    if not isinstance(value, dict):
+        raise ConfigError(source, key, f"expected a table, got {short(value)}")
+    return value
+
+
+def require(table: dict, key: str, source: str, prefix: str) -> object:
+    if key not in table:
+        raise ConfigError(source, f"{prefix}.{key}" if prefix else key, "missing key")
+    return table[key]
+
+
+def check_keys(table: dict, valid: tuple[str, ...], source: str, prefix: str) -> None:
+    for k in table:
+        if k not in valid:
+            raise ConfigError(source, f"{prefix}.{k}" if prefix else k,
+                              f"unknown key; valid keys: {', '.join(valid)}")
+
+
+def read_string(value: object, source: str, key: str) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(source, key, f"expected a string, got {short(value)}")
+    return value
+
+
+def short(value: object, limit: int = 60) -> str:
+    text = repr(value).replace("\n", " ")
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+def read_frame(value: object, source: str, key: str) -> tuple[np.ndarray, np.ndarray]:
+    table = read_table(value, source, key)
+    check_keys(table, FRAME_KEYS, source, key)
+    position = read_array(require(table, "position_m", source, key), (3,), source, f"{key}.position_m")
+    if "quaternion_wxyz" in table and "rpy_deg" in table:
+        raise ConfigError(source, key, "give at most one of quaternion_wxyz and rpy_deg")
+    if "quaternion_wxyz" in table:
+        q = read_array(table["quaternion_wxyz"], (4,), source, f"{key}.quaternion_wxyz")
+        norm = float(np.linalg.norm(q))
+        if norm < 1e-9:
+            raise ConfigError(source, f"{key}.quaternion_wxyz", "quaternion has zero norm")
+        return position, quat_wxyz_to_matrix(q / norm)
+    if "rpy_deg" in table:
+        rpy = read_array(table["rpy_deg"], (3,), source, f"{key}.rpy_deg")
+        return position, rpy_to_matrix(np.radians(rpy))
+    return position, np.eye(3)
+
+
+def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rpy_to_matrix(rpy_rad: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy_rad), np.sin(rpy_rad)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]) + 0.0  # turns -0.0 into 0.0 for readable printing
