@@ -5,14 +5,16 @@ physics at `physics_dt`; then the state is brought up to date (`mj_forward`) so 
 measurements (encoders, F/T sensor) and the truth all describe the same instant, the tick's end.
 
 The servo stands for the industrial controller (the paper ran the LWR in its embedded joint
-position mode). It is a computed-torque position controller with the arm's own model (as
-industrial controllers with load data are): tau = M(q) (qdd_r + kp e + kv de) + c(q, qd) + g(q),
-e = q_r - q, clipped at the torque limits, which makes every joint a critically damped
-second-order follower of natural frequency `servo_hz`. It does not know the operator's wrench,
-which deflects the arm slightly, as on a real stiff position-controlled arm. Like an industrial
+position mode): a decoupled PD with the arm's own model, tau = M(q) (kp (q_r - q) - kv qd)
++ c(q, qd) + g(q), clipped at the torque limits, so that every joint follows its reference as a
+critically damped second-order system of natural frequency `servo_hz` (lag 2 / omega_n: 6 ms
+at 50 Hz). It has no velocity or acceleration feed-forward, like a position-controlled arm of
+finite bandwidth: the feed-forward version followed every tick-to-tick step of the admittance's
+acceleration, which put the tool's inertia straight back into the next sensor sample and made
+hand-guiding a heavy tool unstable unless compensated perfectly and without delay. The servo
+does not know the operator's wrench, which deflects the arm slightly. Like an industrial
 interpolator, it joins the reference samples (q, qd) of consecutive ticks by a cubic Hermite
-curve, so that the reference velocity has no steps (a step would put a sawtooth into the joint
-accelerations, and so into the wrench that the tool's inertia puts on the sensor).
+curve.
 
 MuJoCo integrates with explicit (semi-implicit) Euler and no joint damping, so the accelerations
 that it reports, and that its force sensors are computed from, are exactly the ones it integrates.
@@ -41,7 +43,7 @@ class SimParams:
 
     physics_dt: float = 0.001
     control_dt: float = 0.002
-    servo_hz: float = 25.0
+    servo_hz: float = 50.0
     sensor: FTSensorParams = field(default_factory=FTSensorParams)
     encoder: EncoderParams = field(default_factory=EncoderParams)
     seed: int = 0
@@ -129,19 +131,17 @@ class Cell:
         self.reset()
 
     def _servo_weights(self) -> np.ndarray:
-        """Per substep, the weights w such that w @ [q0, v0, q1, v1] = qdd_r + kv qd_r + kp q_r.
+        """Per substep, the weights w such that w @ [q0, v0, q1, v1] = kp q_r.
 
-        q_r, qd_r, qdd_r: the cubic Hermite curve through (q0, v0) at the tick's start and (q1, v1)
+        q_r: the cubic Hermite curve through (q0, v0) at the tick's start and (q1, v1)
         at its end, evaluated at the substep's start s = k / n (k = n: the tick's end).
         """
-        T, kp, kv = self.params.control_dt, self._kp, self._kv
+        T, kp = self.params.control_dt, self._kp
         weights = np.zeros((self.n_substeps + 1, 4))
         for k in range(self.n_substeps + 1):
             s = k / self.n_substeps
             position = [2 * s**3 - 3 * s**2 + 1, T * (s**3 - 2 * s**2 + s), 3 * s**2 - 2 * s**3, T * (s**3 - s**2)]
-            velocity = [(6 * s**2 - 6 * s) / T, 3 * s**2 - 4 * s + 1, (6 * s - 6 * s**2) / T, 3 * s**2 - 2 * s]
-            acceleration = [(12 * s - 6) / T**2, (6 * s - 4) / T, (6 - 12 * s) / T**2, (6 * s - 2) / T]
-            weights[k] = np.add(np.multiply(kp, position), np.multiply(kv, velocity)) + acceleration
+            weights[k] = np.multiply(kp, position)
         weights.setflags(write=False)
         return weights
 
