@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from enum import Enum
 from pathlib import Path
 from typing import NoReturn
 
@@ -26,13 +27,45 @@ def _not_built(command: str, issue: str) -> NoReturn:
     _fail(f"`wtp {command}` is not built yet ({issue}); nothing was run.", code=3)
 
 
+class Compensation(str, Enum):
+    none = "none"
+    tare = "tare"
+    static = "static"
+    full = "full"
+
+
+class Motion(str, Enum):
+    kalman = "kalman"
+    reference = "reference"
+
+
+class Operator(str, Enum):
+    scripted = "scripted"
+    keyboard = "keyboard"
+    viewer = "viewer"
+
+
 @app.command()
 def teach(
-    program: Path = typer.Argument(..., help="Teach scenario, programs/*.toml."),
-    out: Path = typer.Option(Path("runs/teach"), "--out", help="Output folder."),
+    program: Path = typer.Argument(..., help="Teach program: programs/NAME.toml, or a bare NAME."),
+    out: Path = typer.Option(None, "--out", help="Output folder (default: runs/NAME)."),
+    operator: Operator = typer.Option(Operator.scripted, "--operator",
+                                      help="Who guides the arm: the program's script, you at the keyboard, "
+                                           "or the mouse in the MuJoCo viewer (needs a display)."),
+    compensation: Compensation = typer.Option(None, "--compensation",
+                                              help="Tool compensation (default: the program's)."),
+    motion: Motion = typer.Option(None, "--motion", help="Motion source for the compensation (default: the program's)."),
+    seed: int = typer.Option(None, "--seed", help="Seed of the sensor and encoder noise (default: the program's)."),
 ) -> None:
-    """Hand-guide the arm through a program and record it (not built yet)."""
-    _not_built("teach", "admittance walk-through, issue 4")
+    """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
+    from wtp.errors import WtpError
+    from wtp.teach_cli import run_teach
+
+    try:
+        run_teach(program, out, operator.value, compensation.value if compensation else None,
+                  motion.value if motion else None, seed)
+    except WtpError as error:
+        _fail(str(error))
 
 
 @app.command()

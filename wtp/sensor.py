@@ -121,6 +121,10 @@ class FTSensor:
         self.period_s = 1.0 / params.sample_rate_hz
         self.wrench = np.zeros(6)
         self._noise = np.zeros(6)
+        # axes without quantisation get a step of 2^-900: rounding to it changes nothing, exactly
+        self._quantised = bool(params.quantum.any())
+        self._quantum = np.where(params.quantum > 0, params.quantum, 2.0**-900)
+        self._inverse_quantum = 1.0 / self._quantum
         self.reset()
 
     def reset(self) -> None:
@@ -150,13 +154,14 @@ class FTSensor:
         np.multiply(p.drift_per_s, t, out=w)
         w += p.offset
         w += true_wrench
-        w += np.multiply(p.noise_std, self.rng.standard_normal(6, out=self._noise), out=self._noise)
-        if p.quantum.any():
-            q = p.quantum
-            np.divide(w, np.where(q > 0, q, 1.0), out=self._noise)
-            np.round(self._noise, out=self._noise)
-            w[:] = np.where(q > 0, self._noise * q, w)
-        saturated = bool(np.any(np.abs(w) >= p.range))
+        noise = self.rng.standard_normal(6, out=self._noise)
+        noise *= p.noise_std
+        w += noise
+        if self._quantised:
+            np.multiply(w, self._inverse_quantum, out=w)
+            np.rint(w, out=w)
+            w *= self._quantum
+        saturated = bool((np.abs(w, out=self._noise) >= p.range).any())
         if saturated:
             np.clip(w, -p.range, p.range, out=w)
         self._mark_sample(t, saturated)

@@ -182,21 +182,29 @@ class Cell:
     def step(self) -> None:
         """Advance one control tick; afterwards the measurements and `truth` describe the tick's end."""
         m, d = self.model, self.data
-        for k in range(self.n_substeps):
+        # The first substep starts from the state that the last tick's end evaluated, with the
+        # same servo torque (the Hermite curve is continuous): only the operator may have changed.
+        self._apply_operator()
+        mujoco.mj_step2(m, d)
+        for k in range(1, self.n_substeps):
             mujoco.mj_step1(m, d)
             self._apply_servo(k)
-            self._apply_operator()
             mujoco.mj_step2(m, d)
-        self._forward_with_servo()
+        self._forward_with_servo(operator_changed=False)
         self._q_start[:] = self.q_ref
         self._qd_start[:] = self.qd_ref
 
-    def _forward_with_servo(self) -> None:
-        """Position and velocity stages, the servo's torque at the tick's end, then accelerations and sensors."""
+    def _forward_with_servo(self, operator_changed: bool = True) -> None:
+        """Position and velocity stages, the servo's torque at the tick's end, then accelerations and sensors.
+
+        The operator's wrench is moved to the tool's centre of mass once per tick (the lever
+        barely turns within 2 ms).
+        """
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)  # position and velocity stages with their sensors; does not integrate
         self._apply_servo(self.n_substeps)
-        self._apply_operator()
+        if operator_changed:
+            self._apply_operator()
         mujoco.mj_forwardSkip(m, d, int(mujoco.mjtStage.mjSTAGE_VEL), 0)
         self._measure()
 

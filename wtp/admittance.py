@@ -1,0 +1,78 @@
+"""Admittance (paper eq. 2) on SE(3): Lambda_d xdd + D_d xd = F_c, one mass-damper per axis.
+
+Control point: the TCP. Input: the contact wrench F_c (operator's wrench on the tool at the
+ft_sensor origin, in sensor axes), moved to the TCP and expressed in world axes. Output: the
+TCP's reference twist [v; omega] in world axes [m/s, rad/s], which the kinematic inversion turns
+into joint motion; the reference pose is the forward kinematics of the reference joints, so
+there is no separate pose integral to drift.
+
+Discretisation: exact for a wrench held over the control period (zero-order hold): per axis
+v+ = e^(-dt/tau) v + (1 - e^(-dt/tau)) F / D, tau = Lambda / D, stable for every dt. The
+velocity the arm actually took (after speed caps, limits, IK) is fed back with `accept`, so that
+a capped motion does not wind up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wtp.errors import ConfigError
+
+PAPER_MASS = (0.3, 0.3, 0.3, 0.005, 0.005, 0.005)
+PAPER_DAMPING = (60.0, 60.0, 60.0, 0.2, 0.2, 0.2)
+
+
+@dataclass(frozen=True)
+class AdmittanceParams:
+    """Lambda_d [kg, kg m^2] and D_d [N s/m, N m s/rad] per axis (x, y, z, rx, ry, rz); the paper's by default."""
+
+    mass: np.ndarray = field(default_factory=lambda: np.array(PAPER_MASS))
+    damping: np.ndarray = field(default_factory=lambda: np.array(PAPER_DAMPING))
+
+    def __post_init__(self):
+        for name in ("mass", "damping"):
+            value = np.array(getattr(self, name), dtype=float).reshape(-1)
+            if value.shape != (6,) or not np.all(np.isfinite(value)) or np.any(value <= 0):
+                raise ConfigError("admittance", name, f"expected 6 positive numbers, got {getattr(self, name)!r}")
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+
+class Admittance:
+    """The mass-damper at the TCP; `update` fills and returns `twist` (a reused buffer)."""
+
+    def __init__(self, params: AdmittanceParams, dt: float):
+        self.params = params
+        self.dt = dt
+        decay = np.exp(-dt * params.damping / params.mass)
+        self._decay = decay
+        self._gain = (1.0 - decay) / params.damping
+        self.twist = np.zeros(6)
+        self.wrench_tcp_W = np.zeros(6)
+
+    def reset(self) -> None:
+        self.twist.fill(0.0)
+
+    def update(self, F_c_S: np.ndarray, R_world_sensor: np.ndarray, p_sensor_W: np.ndarray,
+               p_tcp_W: np.ndarray) -> np.ndarray:
+        """The next reference twist of the TCP [m/s, rad/s] (world axes) under the contact wrench F_c_S."""
+        w = self.wrench_tcp_W
+        f = w[:3]
+        np.dot(R_world_sensor, F_c_S[:3], out=f)
+        np.dot(R_world_sensor, F_c_S[3:], out=w[3:])
+        # moment about the TCP: tau_tcp = tau_S + (p_S - p_tcp) x f
+        rx, ry, rz = p_sensor_W[0] - p_tcp_W[0], p_sensor_W[1] - p_tcp_W[1], p_sensor_W[2] - p_tcp_W[2]
+        fx, fy, fz = f[0], f[1], f[2]
+        w[3] += ry * fz - rz * fy
+        w[4] += rz * fx - rx * fz
+        w[5] += rx * fy - ry * fx
+        twist = self.twist
+        twist *= self._decay
+        twist += self._gain * w
+        return twist
+
+    def accept(self, achieved_twist: np.ndarray) -> None:
+        """The twist the arm really took (after caps and limits) becomes the admittance's state."""
+        self.twist[:] = achieved_twist

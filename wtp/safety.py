@@ -1,0 +1,125 @@
+"""What a real cell demands while hand-guiding: speed caps, a workspace box, a maximum contact
+wrench, and a latched stop-and-hold on a sensor fault (NaN, stale or saturated sample).
+
+The caps are checked at the TCP (the control point; ISO 10218-1's reduced speed is 250 mm/s
+there). Joint-limit margins and joint speed limits are enforced by the kinematic inversion.
+Each check reports an event the first time it bites (and again after it has cleared), so the
+recording says what happened without flooding.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from wtp.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Limits of a teach session (program `[safety]` table), SI units."""
+
+    tcp_speed_max_m_s: float = 0.25
+    tcp_angular_speed_max_rad_s: float = 1.5
+    workspace_min_m: np.ndarray = field(default_factory=lambda: np.array([-0.3, -0.8, 0.02]))
+    workspace_max_m: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.8, 1.3]))
+    contact_force_max_N: float = 80.0
+    contact_torque_max_Nm: float = 8.0
+    sensor_stale_s: float = 0.01
+    joint_margin_deg: float = 5.0
+
+    def __post_init__(self):
+        for name in ("workspace_min_m", "workspace_max_m"):
+            value = np.array(getattr(self, name), dtype=float).reshape(-1)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ConfigError("safety", name, f"expected 3 finite numbers, got {getattr(self, name)!r}")
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        if np.any(self.workspace_min_m >= self.workspace_max_m):
+            raise ConfigError("safety", "workspace_min_m", "must be below workspace_max_m on every axis")
+        for name in ("tcp_speed_max_m_s", "tcp_angular_speed_max_rad_s", "contact_force_max_N",
+                     "contact_torque_max_Nm", "sensor_stale_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError("safety", name, f"must be positive, got {getattr(self, name)!r}")
+        if not 0 <= self.joint_margin_deg < 30:
+            raise ConfigError("safety", "joint_margin_deg", f"must be in [0, 30), got {self.joint_margin_deg!r}")
+
+
+class SafetyMonitor:
+    """Applies the caps to the admittance twist and watches the sensor; collects events as (kind, message)."""
+
+    def __init__(self, params: SafetyParams, dt: float):
+        self.params = params
+        self.dt = dt
+        self.fault: str | None = None  # latched: once set, the arm holds until the session ends
+        self.events: list[tuple[str, str]] = []
+        self._active: set[str] = set()
+
+    def _report(self, key: str, active: bool, kind: str, message: Callable[[], str]) -> None:
+        """Record an event when `key` becomes active (the message is only formatted then)."""
+        if active and key not in self._active:
+            self._active.add(key)
+            self.events.append((kind, message()))
+        elif not active:
+            self._active.discard(key)
+
+    def check_sensor(self, t: float, wrench: np.ndarray, sample_time_s: float, saturated: bool) -> bool:
+        """True if the sample can be used; otherwise latch a fault (stop-and-hold) with its reason."""
+        if self.fault is not None:
+            return False
+        reason = None
+        if not np.all(np.isfinite(wrench)):
+            reason = f"sensor fault at t = {t:.3f} s: the F/T sample is NaN"
+        elif t - sample_time_s > self.params.sensor_stale_s:
+            reason = (f"sensor fault at t = {t:.3f} s: no new F/T sample for "
+                      f"{1e3 * (t - sample_time_s):.0f} ms (stale)")
+        elif saturated:
+            reason = f"sensor fault at t = {t:.3f} s: the F/T sensor is saturated"
+        if reason is not None:
+            self.fault = reason
+            self.events.append(("fault", reason + "; stop and hold"))
+            return False
+        return True
+
+    def limit_twist(self, twist: np.ndarray, F_c_S: np.ndarray, p_tcp_W: np.ndarray) -> None:
+        """Cap the TCP twist in place: hold on excessive contact wrench, speed caps, workspace walls."""
+        p = self.params
+        force = math.sqrt(F_c_S[0] ** 2 + F_c_S[1] ** 2 + F_c_S[2] ** 2)
+        torque = math.sqrt(F_c_S[3] ** 2 + F_c_S[4] ** 2 + F_c_S[5] ** 2)
+        excessive = force > p.contact_force_max_N or torque > p.contact_torque_max_Nm
+        self._report("wrench", excessive, "limit", lambda:
+                     f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "
+                     f"({p.contact_force_max_N} N / {p.contact_torque_max_Nm} N m): hold")
+        if excessive:
+            twist.fill(0.0)
+            return
+        speed = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
+        self._report("speed", speed > p.tcp_speed_max_m_s, "limit", lambda:
+                     f"TCP speed capped at {p.tcp_speed_max_m_s} m/s")
+        if speed > p.tcp_speed_max_m_s:
+            twist[:3] *= p.tcp_speed_max_m_s / speed
+        angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+        if angular > p.tcp_angular_speed_max_rad_s:
+            twist[3:] *= p.tcp_angular_speed_max_rad_s / angular
+        at_wall = False
+        for i in range(3):
+            next_p = p_tcp_W[i] + twist[i] * self.dt
+            if (next_p > p.workspace_max_m[i] and twist[i] > 0) or (next_p < p.workspace_min_m[i] and twist[i] < 0):
+                twist[i] = 0.0
+                at_wall = True
+        self._report("workspace", at_wall, "limit", lambda:
+                     f"TCP at the workspace box {np.round(p_tcp_W, 3).tolist()} m: stopped at the wall")
+
+    def report_joint_margin(self, at_margin: np.ndarray, joint_names) -> None:
+        if not at_margin.any() and "joints" not in self._active:
+            return
+        names = [n for n, hit in zip(joint_names, at_margin) if hit]
+        self._report("joints", bool(names), "limit", lambda:
+                     f"{', '.join(names)} at the joint-limit margin ({self.params.joint_margin_deg} deg): stopped")
+
+    def take_events(self) -> list[tuple[str, str]]:
+        events, self.events = self.events, []
+        return events

@@ -1,0 +1,339 @@
+"""A teach session: the operator walks the arm through a program; every tick is recorded.
+
+One control tick (500 Hz), in the order of the data flow:
+  measure (encoders, F/T sample) -> motion estimate (Kalman, or the reference) -> sensor checks
+  -> compensation F_c (eq. 10) and threshold (eq. 11-12) -> admittance (eq. 2) at the TCP ->
+  safety caps -> kinematic inversion -> servo reference; then the operator's hand acts and the
+  simulator advances one tick.
+
+Before the script the arm rests `settle_s` hands off and the sensor is tared with the tool on
+(eq. 8-10; in mode `none` it was zeroed before the tool was mounted). On a sensor fault the arm
+stops and holds, and the session ends after `HOLD_AFTER_FAULT_S`, keeping what was taught. On
+Ctrl-C the session also ends cleanly: the recording is closed and program.json written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from wtp.admittance import Admittance
+from wtp.compensation import CompensationMode, Compensator, CompensatorParams, inertial_vector, parameter_uncertainty
+from wtp.estimation import KalmanMotionEstimator, ReferenceMotion
+from wtp.ik import DifferentialIK, IKParams
+from wtp.keyframes import TaughtProgram, extract_significant_poses, write_program
+from wtp.operator import HandCommand, ScriptedOperator
+from wtp.robot import JOINT_NAMES, Kinematics
+from wtp.safety import SafetyMonitor
+from wtp.scenario import Scenario
+from wtp.sim import Cell, SimParams
+from wtp.tool import Tool, load_tool, with_mass_scaled
+
+HOLD_AFTER_FAULT_S = 0.5
+TARE_WINDOW_S = 0.2
+REST_SPEED_M_S = 0.002
+
+
+@dataclass
+class SessionLog:
+    """Per-tick arrays kept in memory for the summary and the significant-pose extraction."""
+
+    capacity: int
+    n: int = 0
+    time_s: np.ndarray = field(init=False)
+    q: np.ndarray = field(init=False)
+    tcp_position: np.ndarray = field(init=False)
+    tcp_quaternion_xyzw: np.ndarray = field(init=False)
+    contact_error: np.ndarray = field(init=False)
+    tick_us: np.ndarray = field(init=False)
+    hands_on: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        c = self.capacity
+        self.time_s, self.q = np.zeros(c), np.zeros((c, 7))
+        self.tcp_position, self.tcp_quaternion_xyzw = np.zeros((c, 3)), np.zeros((c, 4))
+        self.contact_error, self.tick_us = np.zeros((c, 6)), np.zeros(c)
+        self.hands_on = np.zeros(c, dtype=bool)
+
+    def view(self, name: str) -> np.ndarray:
+        return getattr(self, name)[: self.n]
+
+
+@dataclass
+class TeachResult:
+    """What a session produced and measured."""
+
+    out_dir: Path
+    program_path: Path | None
+    mcap_path: Path | None
+    summary: dict
+    ended_by: str  # "script", "fault", "interrupt", "operator"
+
+
+class TeachSession:
+    """Builds the cell, the controller and the operator for a program; `run` teaches and records.
+
+    Args:
+        scenario: the teach program.
+        compensation, motion, seed: override the program's settings when given.
+        operator_factory: builds the operator from the session (default: the program's script).
+    """
+
+    def __init__(self, scenario: Scenario, compensation: str | None = None, motion: str | None = None,
+                 seed: int | None = None, operator_factory: Callable | None = None):
+        self.scenario = scenario
+        self.mode = CompensationMode(compensation or scenario.teach.compensation)
+        self.motion = motion or scenario.teach.motion
+        self.seed = scenario.seed if seed is None else seed
+        self.tool = load_tool(scenario.tool_file)
+        self.true_tool: Tool = (with_mass_scaled(self.tool, scenario.true_mass_scale)
+                                if scenario.true_mass_scale != 1.0 else self.tool)
+        self.params = SimParams(sensor=scenario.sensor, encoder=scenario.encoder, seed=self.seed)
+        self.dt = self.params.control_dt
+        self.cell = Cell(self.true_tool, self.params)
+        self.kin_ref = Kinematics(self.tool)   # at the reference joints (x = x_ref)
+        self.kin_meas = Kinematics(self.tool)  # at the measured joints (recording)
+        start_q = scenario.teach.start_q if scenario.teach.start_q is not None else self.kin_ref.home
+        self.start_q = np.array(start_q, dtype=float)
+        self.cell.reset(self.start_q)
+        self.estimator = KalmanMotionEstimator(Kinematics(self.tool), self.dt, scenario.encoder)
+        self.estimator.reset(self.start_q)
+        self.reference = ReferenceMotion(self.kin_ref)
+        self.reference.reset(self.start_q)
+        delta_phi = parameter_uncertainty(self.tool) if scenario.teach.adaptive_threshold else np.zeros(10)
+        self.compensator = Compensator(CompensatorParams(
+            mode=self.mode, phi=inertial_vector(self.tool), delta_phi=delta_phi, f_min=scenario.teach.f_min,
+            sensor_bias=self.cell.sensor.bias_at(0.0) if self.mode is CompensationMode.NONE else np.zeros(6)))
+        self.admittance = Admittance(scenario.admittance, self.dt)
+        self.ik = DifferentialIK(self.kin_ref, IKParams(joint_margin_rad=math.radians(scenario.safety.joint_margin_deg)),
+                                 self.dt)
+        self.ik.reset(self.start_q)
+        self.safety = SafetyMonitor(scenario.safety, self.dt)
+        tool = self.tool
+        self.tcp_to_grasp = tool.tcp_sensor_rotation.T @ (tool.grasp_sensor_position_m - tool.tcp_sensor_position_m)
+        self.settle_s = scenario.teach.settle_s
+        self.operator = (operator_factory or self._scripted_operator)(self)
+        self._qd_ref_previous = np.zeros(7)
+        self._qdd_ref = np.zeros(7)
+        self._site_ids = {name: self.cell.model.site(name).id for name in ("tcp", "grasp")}
+        self._grasp_velocity = np.zeros(6)  # [angular; linear], world axes
+
+    @staticmethod
+    def _scripted_operator(session: TeachSession) -> ScriptedOperator:
+        return ScriptedOperator(session.scenario, session.tcp_to_grasp, start_time_s=session.settle_s)
+
+    @property
+    def motion_source(self):
+        return self.estimator if self.motion == "kalman" else self.reference
+
+    def expected_duration_s(self) -> float:
+        return self.settle_s + self.scenario.script_duration_s
+
+    def run(self, out_dir: Path | None = None, on_tick: Callable[[float], None] | None = None,
+            max_duration_s: float | None = None) -> TeachResult:
+        """Teach until the script ends (or a fault, or Ctrl-C); write OUT/program.json and the recording."""
+        duration = max_duration_s or self.expected_duration_s() + 1.0
+        log = SessionLog(int(duration / self.dt) + 2)
+        marks: list[tuple[float, str | None]] = []
+        events: list[dict] = []
+        tare_samples: list[np.ndarray] = []
+        tare_gravity: list[np.ndarray] = []
+        ended_by = "script"
+        fault_time = None
+        tared = self.mode is CompensationMode.NONE
+        cell, sensor = self.cell, self.cell.sensor
+        hold_twist = np.zeros(6)
+        wall_start = time.perf_counter()
+        try:
+            while cell.time < duration:
+                t = cell.time
+                tick_start = time.perf_counter_ns()
+                source = self._estimate_motion()
+                sensor_ok = self.safety.check_sensor(t, cell.ft_reading, sensor.time_s, sensor.saturated)
+                if not sensor_ok and fault_time is None:
+                    fault_time = t
+                settling = t < self.settle_s
+                if settling:
+                    if t >= self.settle_s - TARE_WINDOW_S:
+                        tare_samples.append(cell.ft_reading.copy())
+                        tare_gravity.append(source.g_S.copy())
+                    twist = hold_twist
+                else:
+                    if not tared:
+                        self._tare(tare_samples, tare_gravity, t, events, "initial tare, tool on, at rest")
+                        tared = True
+                    twist = self._control(sensor_ok, source)
+                self.ik.step(twist)
+                self.admittance.accept(self.ik.achieved_twist)
+                self.safety.report_joint_margin(self.ik.at_margin, JOINT_NAMES)
+                cell.set_reference(self.ik.q, self.ik.qd)
+                log.tick_us[log.n] = (time.perf_counter_ns() - tick_start) / 1e3
+                command = self._operate(t)
+                self._record(log, t, command)
+                if command.mark is not None:
+                    marks.append((t, command.mark or None))
+                    events.append({"time_s": t, "kind": "mark", "message": f"pose marked {command.mark!r}"})
+                if command.tare and not settling:
+                    self._retare(t, events)
+                for kind, message in self.safety.take_events():
+                    events.append({"time_s": t, "kind": kind, "message": message})
+                cell.step()
+                if on_tick is not None:
+                    on_tick(cell.time)
+                if command.done:
+                    break
+                if fault_time is not None and t - fault_time >= HOLD_AFTER_FAULT_S:
+                    ended_by = "fault"
+                    break
+        except KeyboardInterrupt:
+            ended_by = "interrupt"
+        wall = time.perf_counter() - wall_start
+        summary = self._summary(log, events, marks, wall, ended_by)
+        program_path = None
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            program_path = out_dir / "program.json"
+            program = self._taught_program(log, marks, summary)
+            summary["poses"] = len(program.poses)
+            write_program(program_path, program)
+            _write_json(out_dir / "teach.json", summary)
+        return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=None, ended_by=ended_by,
+                           summary=summary)
+
+    def _taught_program(self, log: SessionLog, marks, summary: dict) -> TaughtProgram:
+        """The significant poses of what was taught (from the end of the settling time on)."""
+        start = int(np.searchsorted(log.view("time_s"), self.settle_s - 1e-9))
+        start = min(start, max(log.n - 1, 0))
+        fk = lambda q: self.kin_meas.frame_pose(q, "tcp")[1]  # noqa: E731
+        t = log.view("time_s")[start:]
+        marks = [(time_s, label) for time_s, label in marks if t[0] <= time_s <= t[-1]]
+        poses, extraction = extract_significant_poses(
+            t, log.view("q")[start:], log.view("tcp_position")[start:], log.view("tcp_quaternion_xyzw")[start:],
+            marks, fk=fk)
+        sc = self.scenario
+        return TaughtProgram(
+            poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[0]),
+            tool={"name": self.tool.name, "file": str(self.tool.source), "mass_kg": self.tool.mass_kg,
+                  "true_mass_kg": self.true_tool.mass_kg},
+            settings={"program": sc.source, "program_name": sc.name, "compensation": self.mode.value,
+                      "motion": self.motion, "seed": self.seed, "control_dt_s": self.dt,
+                      "admittance": {"mass": sc.admittance.mass.tolist(), "damping": sc.admittance.damping.tolist()},
+                      "ended_by": summary["ended_by"]},
+            extraction=extraction)
+
+    def _estimate_motion(self):
+        if self.motion == "kalman":
+            self.estimator.update(self.cell.q_measured)
+            return self.estimator
+        np.subtract(self.ik.qd, self._qd_ref_previous, out=self._qdd_ref)
+        self._qdd_ref /= self.dt
+        self._qd_ref_previous[:] = self.ik.qd
+        self.reference.update(self.ik.q, self.ik.qd, self._qdd_ref)
+        return self.reference
+
+    def _control(self, sensor_ok: bool, source) -> np.ndarray:
+        """Compensation -> admittance -> safety caps: the TCP twist for the inversion."""
+        kin = self.kin_ref
+        kin.update(self.ik.q)
+        _, p_sensor = kin.pose("ft_sensor")
+        _, p_tcp = kin.pose("tcp")
+        if not sensor_ok:
+            self.admittance.reset()
+            return self.admittance.twist
+        F_c = self.compensator.update(self.cell.ft_reading, source.a_S, source.alpha_S, source.omega_S, source.g_S)
+        twist = self.admittance.update(F_c, source.R_world_sensor, p_sensor, p_tcp)
+        self.safety.limit_twist(twist, F_c, p_tcp)
+        return twist
+
+    def _tare(self, samples, gravity, t, events, why: str) -> None:
+        if self.mode is CompensationMode.NONE:
+            return
+        self.compensator.zero(np.mean(samples, axis=0), np.mean(gravity, axis=0))
+        events.append({"time_s": t, "kind": "tare", "message": why})
+
+    def _retare(self, t: float, events: list[dict]) -> None:
+        """The operator asked for a re-tare: only when the arm is at rest, else say why not."""
+        speed = float(np.linalg.norm(self.ik.achieved_twist[:3]))
+        if speed > REST_SPEED_M_S:
+            events.append({"time_s": t, "kind": "info", "message": f"re-tare refused: arm moving at {speed:.3f} m/s"})
+            return
+        self._tare([self.cell.ft_reading], [self.motion_source.g_S], t, events, "re-tare at rest (drift)")
+
+    def _operate(self, t: float) -> HandCommand:
+        """The operator's hand feels the real tool (simulator truth) and acts on it."""
+        d = self.cell.data
+        tcp, grasp = self._site_ids["tcp"], self._site_ids["grasp"]
+        velocity = self._grasp_velocity
+        mujoco.mj_objectVelocity(self.cell.model, d, mujoco.mjtObj.mjOBJ_SITE, grasp, velocity, 0)
+        command = self.operator.update(t, d.site_xmat[tcp].reshape(3, 3), d.site_xpos[tcp], d.site_xpos[grasp],
+                                       velocity[3:], velocity[:3])
+        self.cell.set_operator_wrench(command.force_W, command.torque_W)
+        return command
+
+    def _record(self, log: SessionLog, t: float, command: HandCommand) -> None:
+        i = log.n
+        if i >= log.capacity:
+            return
+        R, p = self.kin_meas.frame_pose(self.cell.q_measured, "tcp")
+        log.time_s[i] = t
+        log.q[i] = self.cell.q_measured
+        log.tcp_position[i] = p
+        log.tcp_quaternion_xyzw[i] = pin.Quaternion(R).coeffs()
+        log.contact_error[i] = self.compensator.F_c_unthresholded - self.cell.truth.operator_S
+        log.hands_on[i] = command.hands_on
+        log.n += 1
+
+    def hold_drift_mm(self, log: SessionLog) -> float | None:
+        """Largest TCP drift [mm] over the program's hands-off (`release`) steps of 1 s or more.
+
+        Measured from 0.1 s after the hands let go (the arm settles) to the step's end, as the
+        largest distance from where it was then. None when the program has no such step.
+        """
+        t, p = log.view("time_s"), log.view("tcp_position")
+        start, drifts = self.settle_s, []
+        for step in self.scenario.steps:
+            duration = step.duration_s if step.action in ("move", "hold", "release", "push", "tare") else 0.0
+            if step.action == "release" and duration >= 1.0:
+                window = (t >= start + 0.1) & (t <= start + duration)
+                if window.sum() > 1:
+                    path = p[window]
+                    drifts.append(1e3 * float(np.max(np.linalg.norm(path - path[0], axis=1))))
+            start += duration
+        return max(drifts) if drifts else None
+
+    def _summary(self, log: SessionLog, events, marks, wall_s: float, ended_by: str) -> dict:
+        n = log.n
+        moving = log.view("hands_on") & (log.view("time_s") >= self.settle_s)
+        err = log.view("contact_error")[moving] if moving.any() else np.zeros((1, 6))
+        drift = self.hold_drift_mm(log)
+        sim_s = n * self.dt
+        ticks = log.view("tick_us")
+        return {
+            "ended_by": ended_by,
+            "duration_s": sim_s,
+            "marks": len(marks),
+            "events": events,
+            "compensation": self.mode.value,
+            "motion": self.motion,
+            "force_error_rms_N": float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))),
+            "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))),
+            "hold_drift_mm": drift,
+            "realtime_factor": sim_s / wall_s if wall_s > 0 else None,
+            "tick_median_us": float(np.median(ticks)) if n else None,
+            "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
+        }
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Write JSON atomically (a .part file renamed into place)."""
+    part = path.with_name(path.name + ".part")
+    part.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    part.replace(path)
