@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from wtp.tool import Tool
 
 __all__ = ["JerkLimitedMoves", "JointSinusoids", "Recording", "compensation", "estimation", "main",
-           "record_motion", "replay_compensation", "rms_norm"]
+           "record_motion", "replay_compensation", "rms_norm", "timing"]
 
 COMPENSATION_TARGET_MEDIAN_US = 15.0
 """Budget of `Compensator.update` per 2 ms tick (motion estimation is budgeted separately)."""
@@ -398,6 +398,53 @@ def estimation(tool: str = "gripper", seed: int = 0, sweep=SWEEP, delays: Sequen
     return rows
 
 
+TIMING_TARGET_S = 1.0
+"""Budget of `time_toppra` for a 60 s taught program (~50 significant poses)."""
+
+
+def timing(runs: int = 5, poses: int = 50, seed: int = 0, tool: str = "hollow_cylinder") -> dict[str, float]:
+    """Times the parameterisation of a 60 s taught program of `poses` significant poses (home +
+    joint deltas of +-0.2..0.8 rad inside 75 % of the range, every third pose a stop) with
+    `time_toppra`, `time_ruckig` and `time_recorded` (sampled at 2 ms); prints and returns the
+    median wall time [s] of each over `runs` runs, after one warm-up run (which imports toppra)."""
+    from wtp.robot import Kinematics
+    from wtp.timing import check_limits, time_recorded, time_ruckig, time_toppra
+    from wtp.tool import load_tool
+
+    if runs < 1 or poses < 2:
+        raise WtpError(f"--runs must be >= 1 and --poses >= 2, got {runs} and {poses}")
+    kinematics = Kinematics(load_tool(tool))
+    limits = kinematics.limits
+    rng = np.random.default_rng(seed)
+    deltas = rng.uniform(0.2, 0.8, size=(poses - 1, 7)) * rng.choice([-1.0, 1.0], size=(poses - 1, 7))
+    Q = np.vstack([kinematics.home, np.clip(kinematics.home + deltas, 0.75 * limits.position_lower,
+                                            0.75 * limits.position_upper)])
+    kinds = ["stop" if k % 3 == 0 or k == poses - 1 else "via" for k in range(poses)]
+    taught_s = np.linspace(0.0, 60.0, poses) + np.r_[0.0, rng.uniform(-0.3, 0.3, poses - 2), 0.0]
+    timers = {"toppra": lambda: time_toppra(Q, kinds, limits), "ruckig": lambda: time_ruckig(Q, kinds, limits),
+              "recorded": lambda: time_recorded(taught_s, Q, kinds, limits)}
+    print(f"timing: a 60 s taught program, {poses} significant poses ({kinds.count('stop')} stops), "
+          f"tool {tool}, seed {seed}; median of {runs} runs after a warm-up")
+    result: dict[str, float] = {}
+    for name, timer in timers.items():
+        t0 = time.perf_counter()
+        trajectory = timer()
+        first_s = time.perf_counter() - t0
+        elapsed = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            timer()
+            elapsed.append(time.perf_counter() - t0)
+        result[f"{name}_median_s"] = float(np.median(elapsed))
+        problems = check_limits(trajectory, limits)
+        print(f"  {name:9s} median {result[name + '_median_s'] * 1e3:7.1f} ms   (first run {first_s * 1e3:7.1f} ms)   "
+              f"trajectory {trajectory.duration_s:6.2f} s, {trajectory.n_samples} samples, "
+              f"{'limits held' if not problems else f'{len(problems)} limit violations'}")
+    verdict = "within" if result["toppra_median_s"] < TIMING_TARGET_S else "OVER"
+    print(f"  target toppra median < {TIMING_TARGET_S:.0f} s: {verdict}")
+    return result
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the benchmark named on the command line; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m wtp.bench", description=__doc__.splitlines()[0])
@@ -415,6 +462,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--tool", default="gripper", help="tool name in tools/ or path (default gripper)")
     p.add_argument("--delays", type=int, nargs="+", default=[0], help="fixed lags to try, in ticks (default 0)")
     p.set_defaults(run=lambda args: estimation(args.tool, args.seed, delays=args.delays))
+
+    p = benchmarks.add_parser("timing", help="time_toppra / time_ruckig / time_recorded of a 60 s program")
+    p.add_argument("--runs", type=int, default=5, help="number of timed runs (default 5)")
+    p.add_argument("--poses", type=int, default=50, help="significant poses of the program (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random poses (default 0)")
+    p.add_argument("--tool", default="hollow_cylinder", help="tool name in tools/ or path (default hollow_cylinder)")
+    p.set_defaults(run=lambda args: timing(args.runs, args.poses, args.seed, args.tool))
 
     args = parser.parse_args(argv)
     if getattr(args, "ticks", 1) < 1:

@@ -1,0 +1,404 @@
+"""Tests of wtp.timing: TOPP-RA, Ruckig, recorded timing and soft start on the real LWR 4+ limits.
+
+Every property is checked on the SAMPLED trajectory (2 ms), the one a replay streams to the servo.
+Programs are joint poses around `home` (deltas of 0.2-0.8 rad per joint), mixed stops and vias.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from wtp.errors import WtpError
+from wtp.robot import JOINT_NAMES, Kinematics
+from wtp.timing import (
+    GRID_STEP_RAD,
+    JointTrajectory,
+    TorqueModel,
+    check_limits,
+    joint_path,
+    scale_limits,
+    soft_start,
+    time_recorded,
+    time_ruckig,
+    time_toppra,
+)
+
+DT = 0.002
+
+
+@pytest.fixture(scope="module")
+def kin(cylinder):
+    return Kinematics(cylinder)
+
+
+@pytest.fixture(scope="module")
+def limits(kin):
+    return kin.limits
+
+
+def program(kin, seed: int, n: int, via_fraction: float = 0.6):
+    """n poses: home, then home + per-joint deltas of +-(0.2..0.8) rad, inside 75 % of the range."""
+    rng = np.random.default_rng(seed)
+    lim = kin.limits
+    deltas = rng.uniform(0.2, 0.8, size=(n - 1, 7)) * rng.choice([-1.0, 1.0], size=(n - 1, 7))
+    Q = np.vstack([kin.home, np.clip(kin.home + deltas, 0.75 * lim.position_lower, 0.75 * lim.position_upper)])
+    kinds = ["stop"] + ["via" if rng.random() < via_fraction else "stop" for _ in range(n - 2)] + ["stop"]
+    return Q, kinds
+
+
+def walk_program(kin, seed: int, n: int, step: float):
+    """n poses of a random walk from home, each joint moving up to +-step rad per pose, 70 % vias:
+    closely spaced poses as a fine keyframe extraction gives."""
+    rng = np.random.default_rng(seed)
+    lim = kin.limits
+    Q = [kin.home]
+    for _ in range(n - 1):
+        Q.append(np.clip(Q[-1] + rng.uniform(-step, step, 7), 0.7 * lim.position_lower, 0.7 * lim.position_upper))
+    kinds = ["stop"] + ["via" if rng.random() < 0.7 else "stop" for _ in range(n - 2)] + ["stop"]
+    return np.array(Q), kinds
+
+
+PROGRAMS = [(0, 5, 0.6), (1, 12, 0.7), (2, 30, 0.5), (3, 8, 0.0), (4, 10, 1.0)]
+"""(seed, number of poses, share of vias): includes all stops and all vias between the ends."""
+
+
+@pytest.fixture(scope="module", params=PROGRAMS, ids=lambda p: f"seed{p[0]}-{p[1]}poses")
+def timed(request, kin, limits):
+    seed, n, via_fraction = request.param
+    Q, kinds = program(kin, seed, n, via_fraction)
+    return Q, kinds, time_toppra(Q, kinds, limits), time_ruckig(Q, kinds, limits)
+
+
+def stops_of(kinds):
+    return [k for k, kind in enumerate(kinds) if kind == "stop"]
+
+
+def assert_passes_poses(traj, Q, poses):
+    """Each pose in `poses` is a sample of the trajectory, at its pose time (a multiple of dt)."""
+    t = traj.pose_times_s[poses]
+    assert np.all(np.isfinite(t))
+    np.testing.assert_allclose(t / traj.dt, np.rint(t / traj.dt), atol=1e-9)
+    np.testing.assert_allclose(traj.q[traj.pose_indices[poses]], Q[poses], atol=1e-6, rtol=0)
+
+
+# --- TOPP-RA -------------------------------------------------------------------------------
+
+
+def test_toppra_samples_hold_velocity_acceleration_and_position_limits(timed, limits):
+    """Every 2 ms sample of the toppra trajectory is within 100.5 % of each velocity and
+    acceleration limit and inside the position limits."""
+    _, _, traj, _ = timed
+    assert check_limits(traj, limits) == []
+    assert np.all(np.abs(traj.qd) <= 1.005 * limits.velocity)
+    assert np.all(np.abs(traj.qdd) <= 1.005 * limits.acceleration)
+    assert np.all(traj.q >= limits.position_lower) and np.all(traj.q <= limits.position_upper)
+
+
+def test_toppra_passes_every_pose_and_rests_at_stops(timed):
+    """The toppra trajectory passes every pose within 1e-6 rad at its pose time, with zero
+    velocity at stops, and starts and ends at rest at the first and last pose."""
+    Q, kinds, traj, _ = timed
+    assert traj.method == "toppra" and traj.dt == DT
+    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    assert np.all(np.diff(traj.pose_times_s) > 0)
+    assert traj.pose_times_s[0] == 0.0 and traj.pose_times_s[-1] == pytest.approx(traj.duration_s)
+    np.testing.assert_allclose(traj.qd[traj.pose_indices[stops_of(kinds)]], 0.0, atol=1e-9)
+    vias = [k for k, kind in enumerate(kinds) if kind == "via"]
+    if vias:  # vias are passed through, not stopped at
+        assert np.all(np.linalg.norm(traj.qd[traj.pose_indices[vias]], axis=1) > 1e-3)
+
+
+def test_toppra_velocity_is_continuous(timed, limits):
+    """No velocity jumps between samples: |dqd| per sample is bounded by the acceleration limit."""
+    _, _, traj, _ = timed
+    assert np.all(np.abs(np.diff(traj.qd, axis=0)) <= 1.005 * limits.acceleration * traj.dt + 1e-9)
+
+
+def toppra_reference_duration(path, limits, grid_step):
+    """toppra's own time-optimal duration along the same path: ParametrizeConstAccel on a uniform
+    grid (plus the poses), unscaled limits, no re-timing, no sample alignment."""
+    import toppra.algorithm as talgo
+    import toppra.constraint as tcon
+
+    total = 0.0
+    for seg in path.segments:
+        a, b = seg.path_interval
+        grid = np.unique(np.concatenate([np.linspace(a, b, int(math.ceil((b - a) / grid_step)) + 1), seg.s_knots]))
+        constraints = [tcon.JointVelocityConstraint(np.column_stack([-limits.velocity, limits.velocity])),
+                       tcon.JointAccelerationConstraint(np.column_stack([-limits.acceleration, limits.acceleration]))]
+        algorithm = talgo.TOPPRA(constraints, seg, gridpoints=grid, solver_wrapper="seidel",
+                                 parametrizer="ParametrizeConstAccel")
+        total += algorithm.compute_trajectory(0.0, 0.0).duration
+    return total
+
+
+@pytest.mark.parametrize("seed,n,walk_step", [(0, 5, None), (2, 30, None), (13, 25, 0.05), (9, 24, 0.2)])
+def test_toppra_duration_is_not_over_conservative(kin, limits, seed, n, walk_step):
+    """The re-timed, sample-aligned duration is within 5 % of toppra's own result at four times
+    the grid density with the unscaled limits, also for dense vias (random walks of small steps)."""
+    Q, kinds = program(kin, seed, n) if walk_step is None else walk_program(kin, seed, n, walk_step)
+    traj = time_toppra(Q, kinds, limits)
+    assert check_limits(traj, limits) == []
+    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    reference = toppra_reference_duration(joint_path(Q, kinds), limits, GRID_STEP_RAD / 4)
+    assert reference * 0.99 <= traj.duration_s <= reference * 1.05
+
+
+def test_toppra_speed_override_slows_down_uniformly(kin, limits):
+    """speed = 0.5 holds half the velocity and a quarter of the acceleration limits and takes
+    twice as long (up to the sample alignment of each pose)."""
+    Q, kinds = program(kin, 1, 12)
+    full = time_toppra(Q, kinds, limits)
+    half = time_toppra(Q, kinds, limits, speed=0.5)
+    assert check_limits(half, scale_limits(limits, 0.5)) == []
+    assert half.duration_s == pytest.approx(2 * full.duration_s, abs=len(Q) * DT * 2)
+    assert half.limits["speed"] == 0.5
+    np.testing.assert_allclose(half.limits["velocity"], 0.5 * limits.velocity)
+    np.testing.assert_allclose(half.limits["acceleration"], 0.25 * limits.acceleration)
+
+
+def test_toppra_holds_binding_torque_limits(kin, limits):
+    """With torque limits just above gravity, the trajectory's RNEA torques stay within 100.5 %
+    of them at every sample, and it is slower than without them."""
+    Q, kinds = program(kin, 0, 8)
+    plain = time_toppra(Q, kinds, limits)
+    gravity = TorqueModel(kin).torques(plain.q, np.zeros_like(plain.q), np.zeros_like(plain.q))
+    model = TorqueModel(kin, np.max(np.abs(gravity), axis=0) * 1.1 + np.array([3, 3, 2, 2, 1, 0.5, 0.2]))
+    traj = time_toppra(Q, kinds, limits, torque=model)
+    assert check_limits(traj, limits, torque=model) == []
+    assert check_limits(plain, limits, torque=model) != []  # the limits do bind
+    assert traj.duration_s > 1.1 * plain.duration_s
+    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    assert traj.limits["torque"] == pytest.approx(list(model.torque_limits))
+
+
+# --- Ruckig and soft start -----------------------------------------------------------------
+
+
+def test_ruckig_samples_hold_velocity_acceleration_jerk_and_position_limits(timed, limits):
+    """Every sample of the Ruckig trajectory is within 100.5 % of the velocity, acceleration and
+    (finite-difference) jerk limits, inside the position limits."""
+    _, _, _, traj = timed
+    assert check_limits(traj, limits) == []
+    jerk = np.diff(traj.qdd, axis=0) / traj.dt
+    assert np.all(np.abs(jerk) <= 1.005 * limits.jerk)
+    assert np.all(np.abs(traj.qdd) <= 1.005 * limits.acceleration)
+
+
+def test_ruckig_rests_at_every_stop_and_skips_vias(timed):
+    """Ruckig moves stop to stop: each stop is a sample at rest (zero velocity and acceleration),
+    vias have no pose time."""
+    Q, kinds, _, traj = timed
+    stops = stops_of(kinds)
+    assert_passes_poses(traj, Q, stops)
+    idx = traj.pose_indices[stops]
+    np.testing.assert_allclose(traj.qd[idx], 0.0, atol=1e-9)
+    np.testing.assert_allclose(traj.qdd[idx], 0.0, atol=1e-9)
+    vias = [k for k, kind in enumerate(kinds) if kind == "via"]
+    assert np.all(np.isnan(traj.pose_times_s[vias])) and np.all(traj.pose_indices[vias] == -1)
+
+
+def test_soft_start_stays_within_reduced_limits_and_ends_at_rest(kin, limits):
+    """The soft start holds the limits scaled by its speed fraction and ends at the first pose at
+    rest."""
+    q_now = kin.home + np.array([0.6, -0.4, 0.5, -0.7, 0.3, 0.6, -0.5])
+    q_first = kin.home
+    for fraction in (0.25, 0.1):
+        traj = soft_start(q_now, q_first, limits, speed_fraction=fraction)
+        assert traj.method == "soft_start"
+        assert check_limits(traj, scale_limits(limits, fraction)) == []
+        assert np.all(np.abs(traj.qd) <= 1.005 * fraction * limits.velocity)
+        np.testing.assert_allclose(traj.q[0], q_now, atol=1e-12)
+        np.testing.assert_allclose(traj.q[-1], q_first, atol=1e-6)
+        np.testing.assert_allclose(traj.qd[-1], 0.0, atol=1e-12)
+        np.testing.assert_allclose(traj.qdd[-1], 0.0, atol=1e-12)
+        assert traj.pose_times_s.tolist() == [pytest.approx(traj.duration_s)]
+    fast = time_ruckig(np.array([q_now, q_first]), ["stop", "stop"], limits)
+    assert traj.duration_s > 3 * fast.duration_s
+
+
+def test_soft_start_already_there_is_a_hold(kin, limits):
+    """A soft start from the first pose itself is a one-sample hold."""
+    traj = soft_start(kin.home, kin.home, limits)
+    assert traj.n_samples == 1 and traj.duration_s == 0.0
+
+
+# --- recorded timing -----------------------------------------------------------------------
+
+
+def test_recorded_timing_keeps_the_taught_pace(kin, limits):
+    """The recorded timing passes each pose at its taught time (rounded to the sample), rests at
+    stops and holds the limits of a leisurely teaching without any stretch."""
+    Q, kinds = program(kin, 2, 30)
+    rng = np.random.default_rng(7)
+    times = 3.0 + np.cumsum(rng.uniform(1.5, 2.5, size=len(Q)))  # ~60 s, not starting at 0
+    traj = time_recorded(times, Q, kinds, limits)
+    assert traj.method == "recorded" and traj.limits["time_scale"] == 1.0
+    np.testing.assert_allclose(traj.pose_times_s, times - times[0], atol=DT / 2 + 1e-12)
+    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    np.testing.assert_allclose(traj.qd[traj.pose_indices[stops_of(kinds)]], 0.0, atol=1e-9)
+    assert check_limits(traj, limits) == []
+    assert traj.duration_s == pytest.approx(times[-1] - times[0], abs=DT)
+
+
+def test_recorded_timing_is_stretched_when_too_brisk(kin, limits):
+    """A taught pace beyond the limits is slowed down uniformly until the samples hold them."""
+    Q, kinds = program(kin, 1, 12)
+    times = np.linspace(0.0, 1.0, len(Q))  # 12 large moves in one second
+    traj = time_recorded(times, Q, kinds, limits)
+    assert traj.limits["time_scale"] > 1.0
+    assert check_limits(traj, limits) == []
+    np.testing.assert_allclose(traj.pose_times_s / traj.limits["time_scale"], times, atol=5 * DT)
+    unlimited = time_recorded(times, Q, kinds)
+    assert unlimited.limits["time_scale"] == 1.0 and check_limits(unlimited, limits) != []
+
+
+# --- the path ------------------------------------------------------------------------------
+
+
+def test_joint_path_is_the_keyframes_reference_spline(kin):
+    """The path is, per stop-to-stop segment, CubicSpline(not-a-knot) on the cumulative chord
+    length: C2 at vias, through every pose, and a straight line between two stops."""
+    Q, kinds = program(kin, 5, 9)
+    kinds = ["stop", "via", "via", "stop", "stop", "via", "stop", "via", "stop"]
+    path = joint_path(Q, kinds)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Q, axis=0), axis=1))])
+    np.testing.assert_allclose(path.s_poses, s, rtol=1e-12)
+    np.testing.assert_allclose(path(s), Q, atol=1e-12)
+    assert [(seg.first, seg.last) for seg in path.segments] == [(0, 3), (3, 4), (4, 6), (6, 8)]
+    reference = CubicSpline(s[:4], Q[:4], axis=0, bc_type="not-a-knot")
+    u = np.linspace(s[0], s[3], 50)
+    np.testing.assert_allclose(path(u), reference(u), atol=1e-12)
+    for k in (1, 2, 5, 7):  # continuous second derivative at vias
+        np.testing.assert_allclose(path(s[k] - 1e-7, 2), path(s[k] + 1e-7, 2), atol=1e-4)
+    line = path(np.linspace(s[3], s[4], 20))  # stop to stop: the straight line
+    direction = (Q[4] - Q[3]) / np.linalg.norm(Q[4] - Q[3])
+    offsets = line - Q[3]
+    np.testing.assert_allclose(offsets - np.outer(offsets @ direction, direction), 0.0, atol=1e-12)
+
+
+def test_duplicate_poses_share_a_time(kin, limits):
+    """Consecutive identical poses are one pose of the path and share a pose time; the kind of a
+    duplicate of a stop is stop."""
+    Q, _ = program(kin, 0, 4)
+    Q = np.vstack([Q[:2], Q[1:2], Q[2:]])  # pose 2 repeats pose 1
+    kinds = ["stop", "via", "stop", "via", "stop"]
+    traj = time_toppra(Q, kinds, limits)
+    assert traj.pose_times_s[1] == traj.pose_times_s[2]
+    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    np.testing.assert_allclose(traj.qd[traj.pose_indices[1]], 0.0, atol=1e-9)  # a stop now
+
+
+@pytest.mark.parametrize("method", ["toppra", "ruckig", "recorded"])
+def test_single_pose_is_a_hold(kin, limits, method):
+    """One pose (or poses that all coincide) gives a one-sample, zero-duration hold there."""
+    for Q in (kin.home[None, :], np.array([kin.home] * 3)):
+        kinds = ["stop"] * len(Q)
+        if method == "toppra":
+            traj = time_toppra(Q, kinds, limits)
+        elif method == "ruckig":
+            traj = time_ruckig(Q, kinds, limits)
+        else:
+            traj = time_recorded(np.arange(len(Q), dtype=float), Q, kinds, limits)
+        if method == "recorded" and len(Q) == 3:  # taught times: the arm holds still for 2 s
+            assert traj.duration_s == pytest.approx(2.0) and np.all(traj.q == kin.home)
+            continue
+        assert traj.n_samples == 1 and traj.duration_s == 0.0
+        np.testing.assert_array_equal(traj.q[0], kin.home)
+        assert traj.pose_times_s.tolist() == [0.0] * len(Q)
+
+
+# --- results and checks --------------------------------------------------------------------
+
+
+def test_to_dict_is_json_and_round_trips(timed):
+    """to_dict is JSON-able (a skipped via's time is null) and from_dict reads it back."""
+    _, _, toppra_traj, ruckig_traj = timed
+    for traj in (toppra_traj, ruckig_traj):
+        data = json.loads(json.dumps(traj.to_dict(), allow_nan=False))
+        assert data["method"] == traj.method and data["dt_s"] == DT
+        assert data["duration_s"] == pytest.approx(traj.duration_s)
+        assert data["joint_names"] == list(JOINT_NAMES) and len(data["samples"]["q"]) == traj.n_samples
+        back = JointTrajectory.from_dict(data)
+        np.testing.assert_array_equal(back.q, traj.q)
+        np.testing.assert_array_equal(back.qdd, traj.qdd)
+        np.testing.assert_array_equal(back.pose_times_s, traj.pose_times_s)  # NaN == NaN here
+        assert back.limits == data["limits"]
+
+
+def test_check_limits_names_the_violations(kin, limits):
+    """check_limits reports each exceeded quantity with the joint, the value and its limit."""
+    Q, kinds = program(kin, 1, 12)
+    traj = time_ruckig(Q, kinds, limits)
+    problems = check_limits(traj, scale_limits(limits, 0.5))
+    assert problems and all(p.split(":")[0] in JOINT_NAMES for p in problems)
+    assert any("velocity" in p for p in problems) and any("acceleration" in p for p in problems)
+    assert any("jerk" in p for p in problems)
+    narrow = type(limits)(limits.position_lower * 0 - 0.1, limits.position_upper * 0 + 0.1, limits.velocity,
+                          limits.acceleration, limits.jerk, limits.torque)
+    assert any("position" in p and "outside its limits" in p for p in check_limits(traj, narrow))
+
+
+# --- bad input -----------------------------------------------------------------------------
+
+
+def test_pose_outside_the_limits_is_named(kin, limits):
+    """A pose outside a joint's range is a WtpError naming the pose, the joint, value and range."""
+    Q, kinds = program(kin, 0, 5)
+    Q[3, 3] = 2.2
+    for timer in (lambda: time_toppra(Q, kinds, limits), lambda: time_ruckig(Q, kinds, limits),
+                  lambda: time_recorded(np.arange(5.0), Q, kinds, limits)):
+        with pytest.raises(WtpError, match=r"^pose 3: joint4 = 2\.20 rad is outside its limits \[-2\.09, 2\.09\]$"):
+            timer()
+
+
+@pytest.mark.parametrize("Q,kinds,match", [
+    (np.zeros((0, 7)), [], "at least 1 pose"),
+    (np.zeros((3, 6)), ["stop"] * 3, r"shape \(K, 7\).*got shape \(3, 6\)"),
+    (np.zeros(7), ["stop"], r"shape \(K, 7\)"),
+    ([[0.0] * 7, [0.0, 0.0, math.nan, 0, 0, 0, 0]], ["stop", "stop"], "pose 1: joint3 is not finite"),
+    (np.zeros((3, 7)), ["stop", "stop"], r"one entry per pose \(3\), got 2"),
+    (np.zeros((3, 7)), ["stop", "pause", "stop"], "pose 1: kind 'pause' is not one of"),
+    (np.zeros((3, 7)), "stop", "sequence"),
+])
+def test_malformed_program_is_a_clear_error(limits, Q, kinds, match):
+    """Malformed poses or kinds raise a WtpError that says what is wrong."""
+    for timer in (time_toppra, time_ruckig):
+        with pytest.raises(WtpError, match=match):
+            timer(Q, kinds, limits)
+
+
+def test_bad_speed_dt_and_times_are_clear_errors(kin, limits):
+    """speed outside (0, 1], a bad dt, taught times that do not increase: WtpError."""
+    Q, kinds = program(kin, 0, 4)
+    for speed in (0.0, -0.5, 1.5, math.nan):
+        with pytest.raises(WtpError, match=r"speed must be in \(0, 1\]"):
+            time_toppra(Q, kinds, limits, speed=speed)
+        with pytest.raises(WtpError, match=r"speed must be in \(0, 1\]"):
+            time_ruckig(Q, kinds, limits, speed=speed)
+    with pytest.raises(WtpError, match=r"speed_fraction must be in \(0, 1\]"):
+        soft_start(kin.home, Q[1], limits, speed_fraction=2.0)
+    with pytest.raises(WtpError, match="dt must be"):
+        time_toppra(Q, kinds, limits, dt=0.0)
+    with pytest.raises(WtpError, match="pose 2 at 1.000 s is not after pose 1 at 1.000 s"):
+        time_recorded([0.0, 1.0, 1.0, 2.0], Q, kinds, limits)
+    with pytest.raises(WtpError, match=r"one time per pose \(4\)"):
+        time_recorded([0.0, 1.0], Q, kinds, limits)
+    outside = kin.home.copy()
+    outside[1] = -2.5
+    with pytest.raises(WtpError, match=r"current position: joint2 = -2\.50 rad is outside its limits"):
+        soft_start(outside, Q[0], limits)
+
+
+def test_path_overshooting_a_joint_limit_is_an_error(kin, limits):
+    """A via near a limit whose spline swings beyond it is a WtpError naming the two poses."""
+    near = kin.home.copy()
+    near[3] = 2.05
+    far = kin.home.copy()
+    far[0] = 2.0
+    with pytest.raises(WtpError, match=r"between pose 1 and pose 2 leaves joint4's limits"):
+        time_toppra(np.array([kin.home, near, far]), ["stop", "via", "stop"], limits)
+    assert check_limits(time_toppra(np.array([kin.home, near, far]), ["stop"] * 3, limits), limits) == []
