@@ -3,7 +3,8 @@
 Damped least squares, qd = J^T (J J^T + lambda^2 I)^-1 (v - J z) + z, with z = k (q_home - q) the
 null-space pull towards `home` (the elbow of the 7-axis arm drifts otherwise) and lambda raised
 smoothly as the smallest singular value of J falls below `singular_threshold` (Nakamura's rule),
-so that the inversion stays bounded through singularities.
+so that the inversion stays bounded through singularities. Damping lets the posture pull leak
+into the TCP's motion, so the pull fades out as the damping rises.
 
 Limits, in this order:
 1. joint position margins: towards a limit a joint may move no faster than it can brake to a
@@ -44,7 +45,7 @@ class IKParams:
 
     damping_max: float = 0.05
     singular_threshold: float = 0.04
-    nullspace_gain: float = 1.0
+    nullspace_gain: float = 0.5
     joint_margin_rad: float = np.radians(5.0)
     speed_fraction: float = 0.95
 
@@ -115,6 +116,9 @@ class DifferentialIK:
         z *= self.params.nullspace_gain
         self.at_margin.fill(False)
         lam2 = self._damping_squared(J)
+        if lam2 > 0.0:
+            # damping lets the posture pull leak into the TCP's motion: fade it out near singularities
+            z *= (1.0 - lam2 / self.params.damping_max**2) ** 2
         qd = self._solve_all(J, twist, z, lam2)
         over = self._too_fast_for_margins(qd)
         if over:

@@ -69,6 +69,8 @@ class ScriptedOperator:
         start_time_s: when the script starts (after the settling time).
     """
 
+    end_reason = "script"  # how a session ends when this operator says it is done
+
     def __init__(self, scenario: Scenario, tcp_to_grasp_T: np.ndarray, start_time_s: float):
         self.hand = scenario.hand
         self.steps = scenario.steps

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -42,26 +42,29 @@ TARE_WINDOW_S = 0.2
 REST_SPEED_M_S = 0.002
 
 
-@dataclass
 class SessionLog:
-    """Per-tick arrays kept in memory for the summary and the significant-pose extraction."""
+    """Per-tick arrays kept in memory for the summary and the significant-pose extraction (grows as needed)."""
 
-    capacity: int
-    n: int = 0
-    time_s: np.ndarray = field(init=False)
-    q: np.ndarray = field(init=False)
-    tcp_position: np.ndarray = field(init=False)
-    tcp_quaternion_xyzw: np.ndarray = field(init=False)
-    contact_error: np.ndarray = field(init=False)
-    tick_us: np.ndarray = field(init=False)
-    hands_on: np.ndarray = field(init=False)
+    COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
+               "contact_error": (6,), "tick_us": (), "hands_on": ()}
 
-    def __post_init__(self):
-        c = self.capacity
-        self.time_s, self.q = np.zeros(c), np.zeros((c, 7))
-        self.tcp_position, self.tcp_quaternion_xyzw = np.zeros((c, 3)), np.zeros((c, 4))
-        self.contact_error, self.tick_us = np.zeros((c, 6)), np.zeros(c)
-        self.hands_on = np.zeros(c, dtype=bool)
+    def __init__(self, capacity: int):
+        self.n = 0
+        self.capacity = max(int(capacity), 16)
+        for name, shape in self.COLUMNS.items():
+            dtype = bool if name == "hands_on" else float
+            setattr(self, name, np.zeros((self.capacity, *shape), dtype=dtype))
+
+    def next_row(self) -> int:
+        """The index of a free row (doubling the arrays when they are full)."""
+        if self.n == self.capacity:
+            self.capacity *= 2
+            for name in self.COLUMNS:
+                old = getattr(self, name)
+                new = np.zeros((self.capacity, *old.shape[1:]), dtype=old.dtype)
+                new[: self.n] = old
+                setattr(self, name, new)
+        return self.n
 
     def view(self, name: str) -> np.ndarray:
         return getattr(self, name)[: self.n]
@@ -175,9 +178,9 @@ class TeachSession:
                 self.admittance.accept(self.ik.achieved_twist)
                 self.safety.report_joint_margin(self.ik.at_margin, JOINT_NAMES)
                 cell.set_reference(self.ik.q, self.ik.qd)
-                log.tick_us[log.n] = (time.perf_counter_ns() - tick_start) / 1e3
+                tick_us = (time.perf_counter_ns() - tick_start) / 1e3
                 command = self._operate(t)
-                self._record(log, t, command)
+                self._record(log, t, command, tick_us)
                 if command.mark is not None:
                     marks.append((t, command.mark or None))
                     events.append({"time_s": t, "kind": "mark", "message": f"pose marked {command.mark!r}"})
@@ -189,12 +192,17 @@ class TeachSession:
                 if on_tick is not None:
                     on_tick(cell.time)
                 if command.done:
+                    ended_by = self.operator.end_reason
                     break
                 if fault_time is not None and t - fault_time >= HOLD_AFTER_FAULT_S:
                     ended_by = "fault"
                     break
         except KeyboardInterrupt:
             ended_by = "interrupt"
+        finally:
+            close = getattr(self.operator, "close", None)
+            if close is not None:
+                close()
         wall = time.perf_counter() - wall_start
         summary = self._summary(log, events, marks, wall, ended_by)
         program_path = None
@@ -278,10 +286,8 @@ class TeachSession:
         self.cell.set_operator_wrench(command.force_W, command.torque_W)
         return command
 
-    def _record(self, log: SessionLog, t: float, command: HandCommand) -> None:
-        i = log.n
-        if i >= log.capacity:
-            return
+    def _record(self, log: SessionLog, t: float, command: HandCommand, tick_us: float) -> None:
+        i = log.next_row()
         R, p = self.kin_meas.frame_pose(self.cell.q_measured, "tcp")
         log.time_s[i] = t
         log.q[i] = self.cell.q_measured
@@ -289,6 +295,7 @@ class TeachSession:
         log.tcp_quaternion_xyzw[i] = pin.Quaternion(R).coeffs()
         log.contact_error[i] = self.compensator.F_c_unthresholded - self.cell.truth.operator_S
         log.hands_on[i] = command.hands_on
+        log.tick_us[i] = tick_us
         log.n += 1
 
     def hold_drift_mm(self, log: SessionLog) -> float | None:
@@ -297,6 +304,8 @@ class TeachSession:
         Measured from 0.1 s after the hands let go (the arm settles) to the step's end, as the
         largest distance from where it was then. None when the program has no such step.
         """
+        if not isinstance(self.operator, ScriptedOperator):
+            return None
         t, p = log.view("time_s"), log.view("tcp_position")
         start, drifts = self.settle_s, []
         for step in self.scenario.steps:

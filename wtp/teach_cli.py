@@ -12,6 +12,8 @@ from wtp.errors import WtpError
 from wtp.scenario import load_scenario
 from wtp.teach import TeachResult, TeachSession
 
+MAX_INTERACTIVE_S = 3600.0  # an interactive session ends by itself after an hour
+
 
 def run_teach(program: Path, out: Path | None, operator: str, compensation: str | None, motion: str | None,
               seed: int | None, console: Console | None = None) -> TeachResult:
@@ -34,7 +36,7 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
             task = progress.add_task(scenario.name, total=session.expected_duration_s())
             result = session.run(out, on_tick=lambda t: progress.update(task, completed=t))
     else:
-        result = session.run(out)
+        result = session.run(out, max_duration_s=MAX_INTERACTIVE_S)
     print_summary(console, session, result)
     if result.ended_by == "fault":
         raise WtpError(f"the session ended on a sensor fault; what was taught is in {out}")
