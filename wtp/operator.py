@@ -9,6 +9,7 @@ from the previous target. The hand feels the real tool (the simulator's truth), 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -81,6 +82,7 @@ class ScriptedOperator:
         self.from_p = self.to_p = None
         self.from_R = self.to_R = None
         self._pending_marks: list[str] = []
+        self._rotation = np.zeros(3)
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
 
@@ -141,6 +143,7 @@ class ScriptedOperator:
             self.to_p = self.from_p + step.offset_m
         if step.rpy_deg is not None:
             self.to_R = pin.rpy.rpyToMatrix(*np.radians(step.rpy_deg))
+        self._rotation = pin.log3(self.to_R @ self.from_R.T)  # the move's rotation vector (world)
 
     def _target(self, t: float, step: Step) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """TCP target pose and velocity (world) at t."""
@@ -151,9 +154,8 @@ class ScriptedOperator:
         rate /= step.duration_s
         p = self.from_p + shape * (self.to_p - self.from_p)
         v = rate * (self.to_p - self.from_p)
-        rotation = pin.log3(self.to_R @ self.from_R.T)
-        R = pin.exp3(shape * rotation) @ self.from_R
-        return R, p, v, rate * rotation
+        R = pin.exp3(shape * self._rotation) @ self.from_R
+        return R, p, v, rate * self._rotation
 
     def _spring(self, t, step, R_tcp, p_grasp, v_grasp, omega) -> None:
         h = self.hand
@@ -166,5 +168,5 @@ class ScriptedOperator:
 
 
 def _saturate(vector: np.ndarray, limit: float) -> np.ndarray:
-    norm = float(np.linalg.norm(vector))
+    norm = math.sqrt(vector[0] ** 2 + vector[1] ** 2 + vector[2] ** 2)
     return vector if norm <= limit else vector * (limit / norm)

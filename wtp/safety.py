@@ -71,7 +71,7 @@ class SafetyMonitor:
         if self.fault is not None:
             return False
         reason = None
-        if not np.all(np.isfinite(wrench)):
+        if not math.isfinite(wrench[0] + wrench[1] + wrench[2] + wrench[3] + wrench[4] + wrench[5]):
             reason = f"sensor fault at t = {t:.3f} s: the F/T sample is NaN"
         elif t - sample_time_s > self.params.sensor_stale_s:
             reason = (f"sensor fault at t = {t:.3f} s: no new F/T sample for "

@@ -110,7 +110,8 @@ class Cell:
         self._torque_limit = self.limits.torque
         self._neg_torque_limit = -self.limits.torque
         self._M = np.zeros((m.nv, m.nv))
-        self._servo_acc = np.zeros(m.nv)
+        self._servo_acc = np.zeros(7)
+        self._scratch = np.zeros(7)
         self._tool_body = m.body(TOOL_BODY).id
         self._ft_site = m.site(FT_MEASURE_SITE).id
         self._grasp_site = m.site("grasp").id
@@ -120,6 +121,7 @@ class Cell:
         self._adr_acc = sensor_adr[int(mujoco.mjtSensor.mjSENS_ACCELEROMETER)]
         self._adr_gyro = sensor_adr[int(mujoco.mjtSensor.mjSENS_GYRO)]
         self._adr_angacc = sensor_adr[int(mujoco.mjtSensor.mjSENS_FRAMEANGACC)]
+        self._bind_views()
 
         # The tick's Hermite knots: reference (q, qd) at its start and at its end (= q_ref, qd_ref).
         self._reference_knots = np.zeros((4, 7))
@@ -129,6 +131,22 @@ class Cell:
         self._operator_torque_W = np.zeros(3)
         self._torque_W = np.zeros(3)
         self.reset()
+
+    def _bind_views(self) -> None:
+        """Views into MjData, resolved once (each attribute access of MjData builds a new array object)."""
+        d = self.data
+        if not (np.array_equal(self._qadr, np.arange(7)) and np.array_equal(self._vadr, np.arange(7))):
+            raise ValueError("the arm's joints must come first in the model")
+        sd = d.sensordata
+        self._v = {
+            "qpos": d.qpos[:7], "qvel": d.qvel[:7], "ctrl": d.ctrl, "qfrc_bias": d.qfrc_bias,
+            "force": sd[self._adr_force:self._adr_force + 3], "torque": sd[self._adr_torque:self._adr_torque + 3],
+            "acc": sd[self._adr_acc:self._adr_acc + 3], "gyro": sd[self._adr_gyro:self._adr_gyro + 3],
+            "angacc": sd[self._adr_angacc:self._adr_angacc + 3],
+            "R_sensor": d.site_xmat[self._ft_site].reshape(3, 3), "p_sensor": d.site_xpos[self._ft_site],
+            "p_grasp": d.site_xpos[self._grasp_site], "tool_com": d.xipos[self._tool_body],
+            "xfrc_tool": d.xfrc_applied[self._tool_body],
+        }
 
     def _servo_weights(self) -> np.ndarray:
         """Per substep, the weights w such that w @ [q0, v0, q1, v1] = kp q_r.
@@ -213,24 +231,25 @@ class Cell:
 
         Needs M and the bias forces of the current state (after mj_step1).
         """
-        m, d = self.model, self.data
-        acc = self._servo_acc
+        v, acc = self._v, self._servo_acc
         np.dot(self._hermite_weights[substep], self._reference_knots, out=acc)
-        acc -= self._kp * d.qpos[self._qadr]
-        acc -= self._kv * d.qvel[self._vadr]
-        mujoco.mj_fullM(m, d, self._M)
-        ctrl = d.ctrl
+        np.multiply(v["qpos"], self._kp, out=self._scratch)
+        acc -= self._scratch
+        np.multiply(v["qvel"], self._kv, out=self._scratch)
+        acc -= self._scratch
+        mujoco.mj_fullM(self.model, self.data, self._M)
+        ctrl = v["ctrl"]
         np.dot(self._M, acc, out=ctrl)
-        ctrl += d.qfrc_bias
+        ctrl += v["qfrc_bias"]
         np.minimum(ctrl, self._torque_limit, out=ctrl)
         np.maximum(ctrl, self._neg_torque_limit, out=ctrl)
 
     def _apply_operator(self) -> None:
         """xfrc_applied acts at the body's centre of mass: move the grasp force there."""
-        d = self.data
+        v = self._v
         f = self._operator_force_W
-        lever = d.site_xpos[self._grasp_site] - d.xipos[self._tool_body]
-        frc = d.xfrc_applied[self._tool_body]
+        lever = v["p_grasp"] - v["tool_com"]
+        frc = v["xfrc_tool"]
         frc[:3] = f
         frc[3:] = self._operator_torque_W
         frc[3] += lever[1] * f[2] - lever[2] * f[1]
@@ -238,30 +257,32 @@ class Cell:
         frc[5] += lever[0] * f[1] - lever[1] * f[0]
 
     def _measure(self) -> None:
-        d, t = self.data, self.truth
-        s = d.sensordata
-        t.q[:] = d.qpos[self._qadr]
-        t.qd[:] = d.qvel[self._vadr]
-        R = d.site_xmat[self._ft_site].reshape(3, 3)
-        t.R_world_sensor[:] = R
-        t.p_world_sensor[:] = d.site_xpos[self._ft_site]
+        v, t = self._v, self.truth
+        t.q[:] = v["qpos"]
+        t.qd[:] = v["qvel"]
+        R = t.R_world_sensor
+        R[:] = v["R_sensor"]
+        t.p_world_sensor[:] = v["p_sensor"]
         np.dot(GRAVITY_WORLD, R, out=t.g_S)
         # MuJoCo gives what the sensor body exerts on the tool; the tool's load on the sensor is its negative.
-        np.negative(s[self._adr_force:self._adr_force + 3], out=t.wrench_S[:3])
-        np.negative(s[self._adr_torque:self._adr_torque + 3], out=t.wrench_S[3:])
+        np.negative(v["force"], out=t.wrench_S[:3])
+        np.negative(v["torque"], out=t.wrench_S[3:])
         # The accelerometer reads a - g (proper acceleration).
-        np.add(s[self._adr_acc:self._adr_acc + 3], t.g_S, out=t.a_S)
-        t.omega_S[:] = s[self._adr_gyro:self._adr_gyro + 3]
-        np.dot(s[self._adr_angacc:self._adr_angacc + 3], R, out=t.alpha_S)
+        np.add(v["acc"], t.g_S, out=t.a_S)
+        t.omega_S[:] = v["gyro"]
+        np.dot(v["angacc"], R, out=t.alpha_S)
         f = self._operator_force_W
-        lever = d.site_xpos[self._grasp_site] - t.p_world_sensor
-        torque = self._torque_W
-        torque[:] = self._operator_torque_W
-        torque[0] += lever[1] * f[2] - lever[2] * f[1]
-        torque[1] += lever[2] * f[0] - lever[0] * f[2]
-        torque[2] += lever[0] * f[1] - lever[1] * f[0]
-        np.dot(f, R, out=t.operator_S[:3])
-        np.dot(torque, R, out=t.operator_S[3:])
+        if f.any() or self._operator_torque_W.any():
+            lever = v["p_grasp"] - t.p_world_sensor
+            torque = self._torque_W
+            torque[:] = self._operator_torque_W
+            torque[0] += lever[1] * f[2] - lever[2] * f[1]
+            torque[1] += lever[2] * f[0] - lever[0] * f[2]
+            torque[2] += lever[0] * f[1] - lever[1] * f[0]
+            np.dot(f, R, out=t.operator_S[:3])
+            np.dot(torque, R, out=t.operator_S[3:])
+        else:
+            t.operator_S.fill(0.0)
         self.sensor.sample(self.time, t.wrench_S)
         self.encoders.read(t.q)
 

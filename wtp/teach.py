@@ -14,7 +14,6 @@ Ctrl-C the session also ends cleanly: the recording is closed and program.json w
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ import pinocchio as pin
 from wtp.admittance import Admittance
 from wtp.compensation import CompensationMode, Compensator, CompensatorParams, inertial_vector, parameter_uncertainty
 from wtp.estimation import KalmanMotionEstimator, ReferenceMotion
+from wtp.files import write_json_atomic
 from wtp.ik import DifferentialIK, IKParams
 from wtp.keyframes import TaughtProgram, extract_significant_poses, write_program
 from wtp.operator import HandCommand, ScriptedOperator
@@ -212,7 +212,7 @@ class TeachSession:
             program = self._taught_program(log, marks, summary)
             summary["poses"] = len(program.poses)
             write_program(program_path, program)
-            _write_json(out_dir / "teach.json", summary)
+            write_json_atomic(out_dir / "teach.json", summary)
         return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=None, ended_by=ended_by,
                            summary=summary)
 
@@ -339,10 +339,3 @@ class TeachSession:
             "tick_median_us": float(np.median(ticks)) if n else None,
             "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
         }
-
-
-def _write_json(path: Path, data: dict) -> None:
-    """Write JSON atomically (a .part file renamed into place)."""
-    part = path.with_name(path.name + ".part")
-    part.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
-    part.replace(path)

@@ -1,0 +1,26 @@
+"""Output files are written whole or not at all: a NAME.part beside the target, renamed into place."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write text to path atomically (no half-written file under the final name, ever)."""
+    path = Path(path)
+    part = path.with_name(path.name + ".part")
+    try:
+        with open(part, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(part, path)
+    finally:
+        part.unlink(missing_ok=True)
+
+
+def write_json_atomic(path: Path, data: object) -> None:
+    """Serialise first (strict JSON: no NaN), then write atomically."""
+    write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
