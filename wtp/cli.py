@@ -68,10 +68,30 @@ def teach(
         _fail(str(error))
 
 
+class Timing(str, Enum):
+    toppra = "toppra"
+    ruckig = "ruckig"
+    recorded = "recorded"
+
+
 @app.command()
-def replay(directory: Path = typer.Argument(..., help="A teach output folder.")) -> None:
-    """Re-time the taught poses and replay them on the arm (not built yet)."""
-    _not_built("replay", "TOPP-RA/Ruckig replay, issue 5")
+def replay(
+    directory: Path = typer.Argument(..., help="A teach output folder (with program.json)."),
+    timing: Timing = typer.Option(Timing.toppra, "--timing",
+                                  help="toppra: time-optimal along the taught path; ruckig: jerk-limited, "
+                                       "stop to stop; recorded: the taught pace."),
+    speed: float = typer.Option(1.0, "--speed", help="Fraction of the joint limits to use, in (0, 1]."),
+    torque: bool = typer.Option(False, "--torque-limits", help="toppra: also respect the joint torque limits."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
+) -> None:
+    """Re-time the taught poses and replay them on the arm; write DIR/replay.mcap and DIR/trajectory.json."""
+    from wtp.errors import WtpError
+    from wtp.replay_cli import run_replay_cli
+
+    try:
+        run_replay_cli(directory, timing.value, speed, torque, seed)
+    except WtpError as error:
+        _fail(str(error))
 
 
 @app.command()
