@@ -46,7 +46,8 @@ class SessionLog:
     """Per-tick arrays kept in memory for the summary and the significant-pose extraction (grows as needed)."""
 
     COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
-               "contact_error": (6,), "tick_us": (), "hands_on": ()}
+               "contact_error": (6,), "tick_us": (), "hands_on": (), "joint_speed_ratio": (),
+               "limit_distance_rad": ()}
 
     def __init__(self, capacity: int):
         self.n = 0
@@ -296,6 +297,10 @@ class TeachSession:
         log.contact_error[i] = self.compensator.F_c_unthresholded - self.cell.truth.operator_S
         log.hands_on[i] = command.hands_on
         log.tick_us[i] = tick_us
+        truth, limits = self.cell.truth, self.cell.limits
+        log.joint_speed_ratio[i] = float(np.max(np.abs(truth.qd) / limits.velocity))
+        log.limit_distance_rad[i] = float(min(np.min(limits.position_upper - truth.q),
+                                              np.min(truth.q - limits.position_lower)))
         log.n += 1
 
     def hold_drift_mm(self, log: SessionLog) -> float | None:
@@ -325,6 +330,7 @@ class TeachSession:
         drift = self.hold_drift_mm(log)
         sim_s = n * self.dt
         ticks = log.view("tick_us")
+        speed, acceleration = _peak_tcp_motion(log.view("time_s"), log.view("tcp_position"))
         return {
             "ended_by": ended_by,
             "duration_s": sim_s,
@@ -335,7 +341,33 @@ class TeachSession:
             "force_error_rms_N": float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))),
             "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))),
             "hold_drift_mm": drift,
+            "peak_tcp_speed_m_s": speed,
+            "peak_tcp_acceleration_m_s2": acceleration,
+            "max_joint_speed_ratio": float(np.max(log.view("joint_speed_ratio"))) if n else None,
+            "joint_limit_distance_min_deg": float(np.degrees(np.min(log.view("limit_distance_rad")))) if n else None,
+            "limit_events": sum(1 for e in events if e["kind"] == "limit"),
+            "fault_events": sum(1 for e in events if e["kind"] == "fault"),
             "realtime_factor": sim_s / wall_s if wall_s > 0 else None,
             "tick_median_us": float(np.median(ticks)) if n else None,
             "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
         }
+
+
+def _peak_tcp_motion(t: np.ndarray, p: np.ndarray, window_s: float = 0.02) -> tuple[float | None, float | None]:
+    """Peak TCP speed [m/s] and acceleration [m/s^2] of a sampled path, smoothed over `window_s`.
+
+    The path comes from the encoders (quantised): a moving average before each difference keeps
+    the quantisation out of the figures.
+    """
+    if t.shape[0] < 8:
+        return None, None
+    dt = float(np.median(np.diff(t)))
+    width = max(1, int(round(window_s / dt)))
+    kernel = np.ones(width) / width
+
+    def smooth(x: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.convolve(x[:, i], kernel, mode="valid") for i in range(x.shape[1])])
+
+    velocity = smooth(np.diff(smooth(p), axis=0) / dt)
+    acceleration = smooth(np.diff(velocity, axis=0) / dt)
+    return float(np.max(np.linalg.norm(velocity, axis=1))), float(np.max(np.linalg.norm(acceleration, axis=1)))
