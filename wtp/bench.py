@@ -445,6 +445,39 @@ def timing(runs: int = 5, poses: int = 50, seed: int = 0, tool: str = "hollow_cy
     return result
 
 
+def recording(ticks: int = 20_000, seed: int = 0, tf_rate_hz: float = 50.0,
+              loop_work_us: float = 50.0) -> dict[str, dict[str, float]]:
+    """Times `Recorder.record` per tick, all teach channels, tf at `tf_rate_hz`, flushes (encoding,
+    compression, writes) amortised, for the three input forms, with background and foreground
+    writes; between ticks the loop busy-waits `loop_work_us` (the rest of a tick, not counted).
+    Prints and returns the figures [us] (see wtp.recording.measure_record_cost)."""
+    import tempfile
+
+    from wtp.recording import RecordingParams, measure_record_cost
+
+    if ticks < 1:
+        raise ValueError(f"ticks must be >= 1, got {ticks}")
+    print(f"recording (Recorder.record, all teach channels, tf {tf_rate_hz:g} Hz, 1 s chunks, zstd 1), "
+          f"{ticks} ticks, seed {seed}, {loop_work_us:g} us of other work per tick")
+    results = {}
+    for background in (True, False):
+        for form in ("dict", "array", "row"):
+            with tempfile.TemporaryDirectory() as directory:
+                r = measure_record_cost(directory, ticks, seed, RecordingParams(
+                    tf_rate_hz=tf_rate_hz, background_writes=background), form, loop_work_us)
+            name = f"{'background' if background else 'foreground'} writes, {form}"
+            results[name] = r
+            verdict = "within" if r["amortised_us"] <= RECORDING_TARGET_US else "OVER"
+            print(f"  {name:27s} amortised {r['amortised_us']:5.1f} us ({verdict} {RECORDING_TARGET_US:.0f})   "
+                  f"record median {r['median_us']:4.1f} p99 {r['p99_us']:4.1f} us   flush tick "
+                  f"{r['flush_ms']:4.1f} ms   file {r['file_kib_per_s']:.0f} KiB per simulated s")
+    return results
+
+
+RECORDING_TARGET_US = 15.0
+"""Budget of the recorder per 2 ms tick, its flushes amortised."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the benchmark named on the command line; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m wtp.bench", description=__doc__.splitlines()[0])
@@ -469,6 +502,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the random poses (default 0)")
     p.add_argument("--tool", default="hollow_cylinder", help="tool name in tools/ or path (default hollow_cylinder)")
     p.set_defaults(run=lambda args: timing(args.runs, args.poses, args.seed, args.tool))
+
+    p = benchmarks.add_parser("recording", help="Recorder.record per tick, all teach channels, flushes amortised")
+    p.add_argument("--ticks", type=int, default=20_000, help="number of timed ticks (default 20000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random inputs (default 0)")
+    p.add_argument("--tf-rate", type=float, default=50.0, help="/tf rate [Hz] (default 50)")
+    p.add_argument("--loop-work-us", type=float, default=50.0,
+                   help="busy time between ticks, the rest of the loop [us] (default 50)")
+    p.set_defaults(run=lambda args: recording(args.ticks, args.seed, args.tf_rate, args.loop_work_us))
 
     args = parser.parse_args(argv)
     if getattr(args, "ticks", 1) < 1:

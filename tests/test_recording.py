@@ -1,0 +1,408 @@
+"""Tests of wtp.recording: MCAP round trips, channel contract, file safety, number format."""
+
+import json
+import math
+import struct
+
+import numpy as np
+import pytest
+import zstandard
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.writer import Writer
+
+from wtp.errors import WtpError
+from wtp.recording import (
+    SCHEMAS, TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingError, RecordingParams, _NumberFormatter,
+    read_recording, replay_channels, summarize,
+)
+
+DT = 0.002
+PRECISION = 5e-10  # 9 decimal places; plus 2e-16 |x| of floating point
+
+
+def _strict_json(data: bytes):
+    """json.loads that rejects NaN/Infinity tokens (JSON proper)."""
+    def reject(token):
+        raise ValueError(f"non-JSON constant {token}")
+    return json.loads(data, parse_constant=reject)
+
+
+def _ticks(n: int, seed: int = 0) -> dict:
+    """Random per-tick data of realistic (and some unusual) magnitudes."""
+    rng = np.random.default_rng(seed)
+    quaternion = rng.normal(size=(n, 4))
+    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
+    return {
+        "q": rng.uniform(-3, 3, (n, 7)), "qd": rng.normal(scale=0.3, size=(n, 7)) * 10.0 ** rng.integers(-6, 1, (n, 7)),
+        "tau": rng.normal(scale=40, size=(n, 7)), "position": rng.uniform(-1, 1, (n, 3)), "quaternion": quaternion,
+        "wrenches": rng.normal(scale=[30, 30, 30, 2, 2, 2], size=(n, len(WRENCH_NAMES), 6)),
+        "links": rng.uniform(-1, 1, (n, len(TF_FRAMES), 7)),
+        "q_reference": rng.uniform(-3, 3, (n, 7)), "qd_reference": rng.normal(size=(n, 7)),
+        "qdd_reference": rng.normal(scale=5, size=(n, 7)), "tcp_reference": rng.uniform(-1, 1, (n, 7)),
+    }
+
+
+def _record(recorder: Recorder, data: dict, k: int, *, replay: bool = False) -> None:
+    extra = {}
+    if replay:
+        extra = dict(q_reference=data["q_reference"][k], qd_reference=data["qd_reference"][k],
+                     qdd_reference=data["qdd_reference"][k], tcp_reference=data["tcp_reference"][k])
+    recorder.record(k * DT, data["q"][k], data["qd"][k], data["tau"][k], (data["position"][k], data["quaternion"][k]),
+                    {name: data["wrenches"][k, i] for i, name in enumerate(WRENCH_NAMES)},
+                    data["links"][k] if recorder.tf_due else None, **extra)
+
+
+def _write(path, n: int, data: dict | None = None, params: RecordingParams | None = None, **kwargs):
+    data = data if data is not None else _ticks(n)
+    with Recorder(path, params=params, **kwargs) as recorder:
+        for k in range(n):
+            _record(recorder, data, k)
+    return data
+
+
+def _assert_written(actual: np.ndarray, expected: np.ndarray) -> None:
+    expected = np.where(np.isfinite(expected), expected, np.nan)
+    assert actual.shape == expected.shape
+    np.testing.assert_array_equal(np.isnan(actual), np.isnan(expected))
+    finite = ~np.isnan(expected)
+    error = np.abs(actual[finite] - expected[finite])
+    assert np.all(error <= PRECISION + 2e-16 * np.abs(expected[finite])), error.max()
+
+
+@pytest.mark.parametrize("background", [True, False])
+def test_round_trip(tmp_path, background):
+    """Per-tick arrays read back equal the recorded ones to 9 decimal places (|error| <= 5e-10), tf decimated."""
+    n = 1234  # two full chunks and a partial one
+    data = _write(tmp_path / "teach.mcap", n, params=RecordingParams(background_writes=background))
+    rec = read_recording(tmp_path / "teach.mcap")
+    assert rec.n_ticks == n
+    np.testing.assert_allclose(rec.time_s, np.arange(n) * DT, rtol=0, atol=1e-12)
+    _assert_written(rec.q, data["q"])
+    _assert_written(rec.qd, data["qd"])
+    _assert_written(rec.tau, data["tau"])
+    _assert_written(rec.tcp_position, data["position"])
+    _assert_written(rec.tcp_quaternion_xyzw, data["quaternion"])
+    assert set(rec.wrenches) == set(WRENCH_NAMES)
+    for i, name in enumerate(WRENCH_NAMES):
+        _assert_written(rec.wrenches[name], data["wrenches"][:, i])
+    assert rec.tf_frames == TF_FRAMES
+    _assert_written(rec.tf_poses, data["links"][::10])
+    np.testing.assert_allclose(rec.tf_time_s, np.arange(0, n, 10) * DT, rtol=0, atol=1e-12)
+    assert rec.q_reference is None and rec.tcp_reference_position is None
+    assert rec.metadata["kind"] == "teach" and float(rec.metadata["tick_rate_hz"]) == 500.0
+
+
+@pytest.mark.parametrize("tf_rate_hz, tf_every", [(50.0, 10), (25.0, 20), (500.0, 1)])
+def test_channel_names_and_message_counts(tmp_path, tf_rate_hz, tf_every):
+    """Every teach channel is present; per-tick channels have one message per tick, /tf one per tf_every ticks."""
+    n = 777
+    _write(tmp_path / "teach.mcap", n, params=RecordingParams(tf_rate_hz=tf_rate_hz))
+    counts = summarize(tmp_path / "teach.mcap")
+    assert list(counts) == [spec.topic for spec in TEACH_CHANNELS]
+    assert set(counts) == {"/tf", "/tcp", "/joint_states", "/wrench/raw", "/wrench/noncontact", "/wrench/contact",
+                           "/wrench/contact_unthresholded", "/wrench/operator_truth", "/keyframes", "/events"}
+    assert counts["/tf"] == math.ceil(n / tf_every)
+    for topic in ("/tcp", "/joint_states", *(f"/wrench/{name}" for name in WRENCH_NAMES)):
+        assert counts[topic] == n
+    assert counts["/keyframes"] == counts["/events"] == 0
+
+
+def test_schemas_are_jsonschema_with_foxglove_names(tmp_path):
+    """Schemas are JSON Schemas (encoding jsonschema) named as Foxglove expects; messages are JSON."""
+    _write(tmp_path / "teach.mcap", 20)
+    with open(tmp_path / "teach.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    schema_of = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
+    assert schema_of["/tf"].name == "foxglove.FrameTransforms"
+    assert schema_of["/tcp"].name == "foxglove.PoseInFrame"
+    assert schema_of["/joint_states"].name == "wtp.JointState"
+    assert schema_of["/wrench/raw"].name == "wtp.Wrench"
+    assert schema_of["/keyframes"].name == "wtp.Keyframe" and schema_of["/events"].name == "wtp.Event"
+    for schema in summary.schemas.values():
+        assert schema.encoding == "jsonschema"
+        assert json.loads(schema.data) == SCHEMAS[schema.name]
+        assert json.loads(schema.data)["title"] == schema.name
+    assert all(ch.message_encoding == "json" for ch in summary.channels.values())
+    wrench = json.loads(schema_of["/wrench/raw"].data)["description"]
+    assert "wrench the tool exerts on the sensor, at and in ft_sensor" in wrench
+    assert "operator's wrench on the tool at ft_sensor" in wrench
+    pose = json.loads(schema_of["/tcp"].data)["properties"]
+    assert set(pose["pose"]["properties"]["orientation"]["properties"]) == set("xyzw")
+    transform = json.loads(schema_of["/tf"].data)["properties"]["transforms"]["items"]["properties"]
+    assert set(transform) == {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"}
+
+
+def test_chunks_are_zstd_compressed(tmp_path):
+    """Every chunk in the summary is zstd-compressed, one per flush interval (1 s of ticks)."""
+    n = 1234
+    _write(tmp_path / "teach.mcap", n)
+    with open(tmp_path / "teach.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert len(summary.chunk_indexes) == math.ceil(n / 500)
+    for index in summary.chunk_indexes:
+        assert index.compression == "zstd"
+        assert index.compressed_size < index.uncompressed_size / 2
+    assert summary.statistics.chunk_count == len(summary.chunk_indexes)
+
+
+def test_file_is_valid_mcap_with_correct_indexes(tmp_path):
+    """CRCs validate, every message is strict JSON, message indexes point at the right records, log = publish time."""
+    n = 1100
+    path = tmp_path / "teach.mcap"
+    with Recorder(path) as recorder:
+        recorder.event("info", "before the first tick")
+        data = _ticks(n)
+        for k in range(n):
+            _record(recorder, data, k)
+            if k in (3, 499, 500, 1000):
+                recorder.event("mark", f"tick {k}", {"k": k})
+    with open(path, "rb") as f:
+        messages = list(NonSeekingReader(f, validate_crcs=True).iter_messages())
+    assert len(messages) == sum(summarize(path).values())
+    stamps = {}
+    for _, channel, message in messages:
+        body = _strict_json(message.data)
+        assert message.log_time == message.publish_time
+        stamp = body["timestamp"] if "timestamp" in body else body["transforms"][0]["timestamp"]
+        assert stamp["sec"] * 10**9 + stamp["nsec"] == message.log_time
+        stamps.setdefault(channel.topic, []).append(message.log_time)
+    assert stamps["/joint_states"] == sorted(stamps["/joint_states"])
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        raw = f.seek(0) or f.read()
+    for index in summary.chunk_indexes:
+        (records_length,) = struct.unpack_from("<Q", raw, index.chunk_start_offset + 9 + 32 + 4)
+        start = index.chunk_start_offset + 9 + 32 + 4 + 8  # after the compression "zstd" and records length
+        chunk = zstandard.ZstdDecompressor().decompress(raw[start:start + records_length],
+                                                        max_output_size=index.uncompressed_size)
+        for channel_id, offset in index.message_index_offsets.items():
+            opcode, _, indexed_channel, length = struct.unpack_from("<BQHI", raw, offset)
+            assert opcode == 0x07 and indexed_channel == channel_id
+            entries = np.frombuffer(raw, dtype="<u8", count=length // 8, offset=offset + 15).reshape(-1, 2)
+            for log_time, position in entries:
+                opcode, _, message_channel, _, message_time = struct.unpack_from("<BQHIQ", chunk, int(position))
+                assert (opcode, message_channel, message_time) == (0x05, channel_id, log_time)
+            assert index.message_start_time <= entries[:, 0].min() <= entries[:, 0].max() <= index.message_end_time
+
+
+@pytest.mark.parametrize("interrupt", [RuntimeError, KeyboardInterrupt])
+@pytest.mark.parametrize("background", [True, False])
+def test_exception_mid_recording_leaves_a_complete_file(tmp_path, interrupt, background):
+    """An exception (or Ctrl-C) inside the with block closes the file properly with every tick recorded so far."""
+    path = tmp_path / "teach.mcap"
+    data = _ticks(800)
+    with pytest.raises(interrupt):
+        with Recorder(path, params=RecordingParams(background_writes=background)) as recorder:
+            for k in range(737):
+                _record(recorder, data, k)
+            recorder.event("fault", "about to fail")
+            raise interrupt("operator stop")
+    assert path.is_file() and not (tmp_path / "teach.mcap.part").exists()
+    rec = read_recording(path)
+    assert rec.n_ticks == 737
+    assert rec.time_s[-1] == pytest.approx(736 * DT)
+    _assert_written(rec.q, data["q"][:737])
+    assert [e["kind"] for e in rec.events] == ["fault"]
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == sum(summarize(path).values())
+
+
+def test_part_file_while_recording_final_name_after_close(tmp_path):
+    """While recording only NAME.part exists (also after a flush); after close only NAME."""
+    path = tmp_path / "out" / "teach.mcap"
+    data = _ticks(600)
+    recorder = Recorder(path)
+    for k in range(600):  # one automatic flush at 500
+        _record(recorder, data, k)
+    recorder.flush()
+    assert sorted(p.name for p in path.parent.iterdir()) == ["teach.mcap.part"]
+    recorder.close()
+    assert sorted(p.name for p in path.parent.iterdir()) == ["teach.mcap"]
+    recorder.close()  # idempotent
+    assert read_recording(path).n_ticks == 600
+    with pytest.raises(RecordingError, match="after close"):
+        _record(recorder, data, 0)
+
+
+def test_nan_is_written_as_null_and_read_back_as_nan(tmp_path):
+    """Non-finite numbers become JSON null (strict JSON), and read back as NaN."""
+    n = 30
+    data = _ticks(n)
+    data["q"][3, 2] = np.nan
+    data["wrenches"][5, 0, 1] = np.inf
+    data["wrenches"][6, 2, :] = np.nan  # a whole wrench (a sensor fault)
+    data["position"][7, 0] = -np.inf
+    data["links"][10, 8, 6] = np.nan
+    path = tmp_path / "teach.mcap"
+    _write(path, n, data)
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=["/joint_states"]):
+            if message.log_time == round(3 * DT * 1e9):
+                body = _strict_json(message.data)
+                assert body["position"][2] is None
+                assert b"null" in message.data and b"NaN" not in message.data
+    rec = read_recording(path)
+    assert np.isnan(rec.q[3, 2]) and np.isnan(rec.wrenches["raw"][5, 1]) and np.isnan(rec.tcp_position[7, 0])
+    assert np.isnan(rec.wrenches["contact"][6]).all()
+    assert np.isnan(rec.tf_poses[1, 8, 6])
+    assert np.isnan(rec.q).sum() == 1 and np.isnan(rec.wrenches["raw"]).sum() == 1
+
+
+def test_events_and_keyframes_round_trip(tmp_path):
+    """Events (kind, message, data with numpy and NaN) and keyframes (index, kind, label, q, tcp) read back."""
+    path = tmp_path / "teach.mcap"
+    data = _ticks(520)
+    q_key = np.linspace(-1, 1, 7)
+    with Recorder(path) as recorder:
+        recorder.event("tare", "initial tare, tool on, at rest", {"offset": np.array([1.5, -2.0]), "bad": np.nan})
+        for k in range(520):
+            _record(recorder, data, k)
+            if k == 250:
+                recorder.keyframe(0, "stop", q_key, (np.array([0.5, 0.1, 0.4]), np.array([0, 0, 0, 1.0])), "start")
+                recorder.event("limit", "joint 4 near its limit", {"joint": 4, "margin_rad": np.float64(0.05)})
+        recorder.keyframe(1, "mark", q_key + 0.1, np.array([0.6, 0.2, 0.3, 0, 1.0, 0, 0]), "pick", t=1.0)
+        with pytest.raises(RecordingError, match="kind"):
+            recorder.keyframe(2, "bogus", q_key, np.zeros(7))
+        with pytest.raises(RecordingError, match="kind"):
+            recorder.event("", "no kind")
+    rec = read_recording(path)
+    assert [(e["kind"], e["time_s"]) for e in rec.events] == [("tare", 0.0), ("limit", pytest.approx(0.5))]
+    assert rec.events[0]["data"] == {"offset": [1.5, -2.0], "bad": None}
+    assert rec.events[1]["data"] == {"joint": 4, "margin_rad": 0.05}
+    assert rec.events[1]["message"] == "joint 4 near its limit"
+    first, second = rec.keyframes
+    assert (first["index"], first["kind"], first["label"], first["time_s"]) == (0, "stop", "start", pytest.approx(0.5))
+    np.testing.assert_array_equal(first["q"], q_key)
+    np.testing.assert_array_equal(first["tcp_position"], [0.5, 0.1, 0.4])
+    np.testing.assert_array_equal(first["tcp_quaternion_xyzw"], [0, 0, 0, 1])
+    assert (second["index"], second["kind"], second["label"], second["time_s"]) == (1, "mark", "pick", 1.0)
+    np.testing.assert_array_equal(second["tcp_quaternion_xyzw"], [0, 1, 0, 0])
+
+
+def test_replay_channels_round_trip(tmp_path):
+    """The replay set adds /tcp_reference and /joint_reference (effort = qdd_ref, or empty)."""
+    n = 600
+    data = _ticks(n)
+    for acceleration in (True, False):
+        path = tmp_path / f"replay{int(acceleration)}.mcap"
+        with Recorder(path, replay_channels(reference_acceleration=acceleration)) as recorder:
+            for k in range(n):
+                _record(recorder, data, k, replay=True)
+            with pytest.raises(RecordingError, match="tcp_reference"):
+                recorder.record(n * DT, data["q"][0], data["qd"][0], data["tau"][0], data["tcp_reference"][0],
+                                data["wrenches"][0], q_reference=data["q"][0], qd_reference=data["q"][0],
+                                qdd_reference=data["q"][0])
+        counts = summarize(path)
+        assert counts["/tcp_reference"] == counts["/joint_reference"] == n
+        rec = read_recording(path)
+        _assert_written(rec.q_reference, data["q_reference"])
+        _assert_written(rec.qd_reference, data["qd_reference"])
+        _assert_written(rec.tcp_reference_position, data["tcp_reference"][:, :3])
+        _assert_written(rec.tcp_reference_quaternion_xyzw, data["tcp_reference"][:, 3:])
+        if acceleration:
+            _assert_written(rec.qdd_reference, data["qdd_reference"])
+        else:
+            assert rec.qdd_reference is None
+
+
+def test_record_forms_and_modes_write_identical_files(tmp_path):
+    """record (dict / array forms) and record_row, foreground or background writes, give the same bytes."""
+    n = 700
+    data = _ticks(n)
+    paths = []
+    for form, background in [("dict", True), ("array", False), ("row", True), ("dict", False)]:
+        path = tmp_path / f"{form}{int(background)}" / "teach.mcap"
+        with Recorder(path, params=RecordingParams(background_writes=background)) as recorder:
+            recorder.event("info", "start")
+            for k in range(n):
+                links = data["links"][k] if recorder.tf_due else None
+                if form == "dict":
+                    _record(recorder, data, k)
+                elif form == "array":
+                    recorder.record(k * DT, data["q"][k], data["qd"][k], data["tau"][k],
+                                    np.concatenate([data["position"][k], data["quaternion"][k]]),
+                                    data["wrenches"][k], links)
+                else:
+                    row = recorder.new_row()
+                    layout = recorder.row_layout
+                    row[layout["q"]], row[layout["qd"]], row[layout["tau"]] = data["q"][k], data["qd"][k], data["tau"][k]
+                    row[layout["tcp_position"]] = data["position"][k]
+                    row[layout["tcp_quaternion_xyzw"]] = data["quaternion"][k]
+                    for i, name in enumerate(recorder.wrench_names):
+                        row[layout[f"wrench.{name}"]] = data["wrenches"][k, i]
+                    recorder.record_row(k * DT, row, links)
+        paths.append(path)
+    contents = [p.read_bytes() for p in paths]
+    assert all(c == contents[0] for c in contents[1:])
+
+
+def test_bad_inputs_raise_clear_errors(tmp_path):
+    """Wrong shapes, a missing wrench, a negative time: a RecordingError (a WtpError) saying what is expected."""
+    data = _ticks(3)
+    with Recorder(tmp_path / "teach.mcap") as recorder:
+        args = (data["q"][0], data["qd"][0], data["tau"][0], (data["position"][0], data["quaternion"][0]))
+        wrenches = {name: np.zeros(6) for name in WRENCH_NAMES}
+        with pytest.raises(RecordingError, match="expected q"):
+            recorder.record(0.0, np.zeros(6), *args[1:], wrenches)
+        with pytest.raises(RecordingError, match="operator_truth"):
+            recorder.record(0.0, *args, {name: np.zeros(6) for name in WRENCH_NAMES[:-1]})
+        with pytest.raises(RecordingError, match=">= 0"):
+            recorder.record(-0.002, *args, wrenches)
+        with pytest.raises(RecordingError, match=">= 0"):
+            recorder.record(float("nan"), *args, wrenches)
+        recorder.record(0.0, *args, wrenches)
+        assert recorder.ticks_recorded == 1
+    assert read_recording(tmp_path / "teach.mcap").n_ticks == 1
+    with pytest.raises(RecordingError):
+        RecordingParams(tf_rate_hz=0.0)
+
+
+def test_missing_or_corrupt_file_gives_wtp_error_naming_it(tmp_path):
+    """Missing, not MCAP, truncated, or lacking /joint_states: a WtpError whose message names the file."""
+    missing = tmp_path / "nothing.mcap"
+    with pytest.raises(WtpError, match="nothing.mcap"):
+        read_recording(missing)
+    with pytest.raises(WtpError, match="nothing.mcap"):
+        summarize(missing)
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"this is not an mcap file at all" * 10)
+    with pytest.raises(RecordingError, match="garbage.mcap"):
+        read_recording(garbage)
+    good = tmp_path / "teach.mcap"
+    _write(good, 600)
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(good.read_bytes()[:-200])
+    with pytest.raises(RecordingError, match="truncated.mcap"):
+        read_recording(truncated)
+    flipped = bytearray(good.read_bytes())
+    chunk = make_reader(open(good, "rb")).get_summary().chunk_indexes[0]
+    flipped[chunk.chunk_start_offset + 200] ^= 0xFF  # inside the compressed data
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(bytes(flipped))
+    with pytest.raises(RecordingError, match="corrupt.mcap"):
+        read_recording(corrupt)
+    other = tmp_path / "other.mcap"
+    with open(other, "wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema = writer.register_schema("x", "jsonschema", b"{}")
+        channel = writer.register_channel("/tcp", "json", schema)
+        writer.add_message(channel, 0, b"{}", 0)
+        writer.finish()
+    with pytest.raises(RecordingError, match=r"other.mcap: lacks channel /joint_states"):
+        read_recording(other)
+
+
+def test_number_format_is_fixed_point_json():
+    """Numbers are strict JSON with 9 decimals (rounded), no -0, null for non-finite, %.9f beyond 1000."""
+    values = np.array([[0.0, -0.0, 1e-10, -1e-10, -6e-10, 0.9999999996, -0.9999999996, 9.81, -123.456789012,
+                        999.9999999994, 999.9999999996, -1500.25, 123456.75, np.nan, np.inf, -np.inf]])
+    text = _NumberFormatter(1, values.shape[1]).format(values)
+    fields = [bytes(text[0, j].view(np.uint8)).decode() for j in range(values.shape[1])]
+    parsed = [_strict_json(f.encode()) for f in fields]
+    assert [f.strip() for f in fields[:5]] == ["0.000000000"] * 4 + ["-0.000000001"]
+    assert fields[5].strip() == "1.000000000" and fields[6].strip() == "-1.000000000"
+    assert fields[7].strip() == "9.810000000" and fields[8].strip() == "-123.456789012"
+    assert parsed[9] == 999.999999999 and parsed[10] == 1000.0 and parsed[11] == -1500.25 and parsed[12] == 123456.75
+    assert parsed[13:] == [None, None, None]
+    assert len({len(f) for f in fields}) == 1 and len(fields[0]) % 4 == 0
