@@ -13,7 +13,7 @@ from mcap.writer import Writer
 from wtp.errors import WtpError
 from wtp.recording import (
     SCHEMAS, TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingError, RecordingParams, _NumberFormatter,
-    read_recording, replay_channels, summarize,
+    read_recording, recover_recording, replay_channels, summarize,
 )
 
 DT = 0.002
@@ -406,3 +406,39 @@ def test_number_format_is_fixed_point_json():
     assert parsed[9] == 999.999999999 and parsed[10] == 1000.0 and parsed[11] == -1500.25 and parsed[12] == 123456.75
     assert parsed[13:] == [None, None, None]
     assert len({len(f) for f in fields}) == 1 and len(fields[0]) % 4 == 0
+
+
+def test_recover_an_unfinished_recording(tmp_path):
+    """A .part left by a killed process becomes a valid file with every complete chunk; a torn tail is dropped."""
+    data = _ticks(1100)
+    recorder = Recorder(tmp_path / "live" / "teach.mcap", params=RecordingParams(background_writes=False))
+    recorder.event("info", "start")
+    for k in range(1100):  # chunks at 500 and 1000 ticks are in the file, 100 ticks only in memory
+        _record(recorder, data, k)
+    part = recorder.part_path.read_bytes()
+    size = len(part)
+    chunk_starts = []
+    position = 8
+    while position < size:
+        opcode, length = struct.unpack_from("<BQ", part, position)
+        if opcode == 0x06:
+            chunk_starts.append(position)
+        position += 9 + length
+    assert len(chunk_starts) == 2
+    cuts = {"whole": (size, 1000), "torn index": (size - 10, 500), "mid chunk": (chunk_starts[1] + 100, 500),
+            "no index yet": (chunk_starts[1] + 9 + struct.unpack_from("<Q", part, chunk_starts[1] + 1)[0], 500)}
+    for name, (cut, ticks) in cuts.items():
+        path = tmp_path / name.replace(" ", "_") / "teach.mcap.part"
+        path.parent.mkdir()
+        path.write_bytes(part[:cut])
+        final = recover_recording(path)
+        assert final == path.with_name("teach.mcap") and not path.exists()
+        rec = read_recording(final)
+        assert rec.n_ticks == ticks, name
+        _assert_written(rec.q, data["q"][:ticks])
+        assert [e["kind"] for e in rec.events] == ["info"]
+        with open(final, "rb") as f:
+            assert len(list(NonSeekingReader(f, validate_crcs=True).iter_messages())) == sum(summarize(final).values())
+    with pytest.raises(RecordingError, match="unfinished"):
+        recover_recording(tmp_path / "whole" / "teach.mcap")
+    recorder.close()

@@ -38,20 +38,30 @@ Conventions of the file:
   JSON Schemas (schema encoding "jsonschema"); Foxglove's schemas where one exists, so the file
   opens in Foxglove. Log time = publish time = message timestamp = simulation time [ns] (a session
   starts at t = 0).
-- Numbers: every float is written in fixed point with 9 decimal places, right-aligned in a
-  fixed-width field (JSON allows the spaces), so a value read back differs from the recorded one
-  by at most 5e-10 + 2e-16 |x| (SI units: 0.5 nm, 0.5 nrad, 0.5 nN). Values of magnitude >= 1e9
-  are written exactly (Python repr). JSON has no NaN or infinity: non-finite numbers are written
-  as `null` and read back as NaN.
+- Numbers: every float is written in fixed point with 9 decimal places, right-aligned in a field
+  of 16 characters (wider in a chunk that holds |x| >= 1e5; JSON allows the spaces), so a value
+  read back differs from the recorded one by at most 5e-10 + 2e-16 |x| (SI units: 0.5 nm,
+  0.5 nrad, 0.5 nN). |x| < 1000 is formatted vectorised, larger values by Python's "%.9f".
+  JSON has no NaN or infinity: non-finite numbers are written as `null` and read back as NaN.
 - File safety: the recorder writes `NAME.part` beside the final name and renames it atomically on
   `close()`; used as a context manager it also closes (flushes, writes the MCAP summary, renames)
   when the block raises, KeyboardInterrupt included. A crash that kills the process leaves
-  `NAME.part` without summary (`mcap recover` rebuilds one), missing at most the last one or two
-  flush intervals.
+  `NAME.part` without summary, missing at most the last one or two flush intervals;
+  `recover_recording(NAME.part)` keeps its complete chunks and finishes it as NAME.
+
+Use (teach; replay adds q_reference=, qd_reference=, qdd_reference=, tcp_reference= to record)::
+
+    with Recorder(out / "teach.mcap", TEACH_CHANNELS, RecordingParams(tick_rate_hz=500)) as recorder:
+        recorder.event("tare", "initial tare, tool on, at rest")
+        while teaching:
+            links = kinematics_rows() if recorder.tf_due else None  # (9, 7) x y z qx qy qz qw
+            recorder.record(t, q, qd, tau, (tcp_p, tcp_q_xyzw), wrenches, links)
+    recording = read_recording(out / "teach.mcap")
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -70,11 +80,11 @@ from typing import Any
 
 import numpy as np
 import zstandard
-from mcap.data_stream import RecordBuilder
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import InvalidMagic, McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 
 from wtp.errors import WtpError
@@ -85,9 +95,9 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "unknown"
 
 __all__ = [
-    "ChannelSpec", "JOINT_NAMES", "KEYFRAME_KINDS", "Layout", "Recorder", "Recording", "RecordingError",
+    "ChannelSpec", "EVENT_KINDS", "JOINT_NAMES", "KEYFRAME_KINDS", "Layout", "Recorder", "Recording", "RecordingError",
     "RecordingParams", "SCHEMAS", "TEACH_CHANNELS", "TF_FRAMES", "WRENCH_NAMES", "read_recording",
-    "replay_channels", "summarize",
+    "measure_record_cost", "recover_recording", "replay_channels", "summarize",
 ]
 
 JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
@@ -438,8 +448,11 @@ class RecordingParams:
 # Fast fixed-width JSON numbers: a whole (n, k) block at once
 # --------------------------------------------------------------------------------------------
 
+_WORD = np.dtype("<u4")  # 4 ASCII characters in memory order, whatever the machine's byte order
+
+
 def _words(strings) -> np.ndarray:
-    return np.array([int.from_bytes(text.encode("ascii"), "little") for text in strings], dtype=np.uint32)
+    return np.frombuffer("".join(strings).encode("ascii"), dtype=_WORD).copy()
 
 
 # A number |x| < 1000 is four 4-byte words: sign and integer digits right-aligned, "." and 3
@@ -448,8 +461,8 @@ _INTEGER_WORDS = _words([f"{i:4d}" for i in range(1000)] + [f"{'-' + str(i):>4s}
 _DOT3_WORDS = _words([f".{i:03d}" for i in range(1000)])
 _DIGIT4_WORDS = _words([f"{i:04d}" for i in range(10_000)])
 _DIGIT2_WORDS = _words([f"{i:02d}  " for i in range(100)])
-_WORD_SPACES = int.from_bytes(b"    ", "little")
-_WORD_NULL = int.from_bytes(b"null", "little")
+_WORD_SPACES = _words(["    "])[0]
+_WORD_NULL = _words(["null"])[0]
 _FAST_LIMIT = 999.999999999  # below: the vectorised path; at or above: Python's "%.9f"
 _ROUND = 6755399441055744.0  # 1.5 * 2**52: (y + _ROUND) - _ROUND rounds y to an integer, half to even
 NUMBER_WORDS = 4
@@ -465,8 +478,8 @@ class _NumberFormatter:
         self.magnitude, self.whole, self.fraction, self.scratch = (np.empty(shape) for _ in range(4))
         self.index = np.empty(shape, dtype=np.intp)
         self.flag, self.negative = np.empty(shape, dtype=bool), np.empty(shape, dtype=bool)
-        self.word = np.empty(shape, dtype=np.uint32)
-        self.words = np.empty((rows, columns, NUMBER_WORDS), dtype=np.uint32)
+        self.word = np.empty(shape, dtype=_WORD)
+        self.words = np.empty((rows, columns, NUMBER_WORDS), dtype=_WORD)
 
     def format(self, values: np.ndarray) -> np.ndarray:
         """(n, k) floats -> (n, k, W) uint32 words of ASCII text (W = 4 unless a value needs more);
@@ -517,15 +530,19 @@ class _NumberFormatter:
 
     @staticmethod
     def _slow_numbers(values: np.ndarray, words: np.ndarray, slow: np.ndarray) -> np.ndarray:
-        """Overwrites NaN/inf with null and |x| >= 1000 with "%.9f", widening the block if needed."""
+        """Overwrites NaN/inf with null and |x| >= 1000 with "%.9f" (repr from 1e15), widening the
+        block if needed."""
         texts = []
         for i, j in slow:
             x = float(values[i, j])
-            texts.append((i, j, ("%.9f" % x).encode("ascii") if math.isfinite(x) else None))
+            if not math.isfinite(x):
+                texts.append((i, j, None))
+            else:  # repr (exact, short) where "%.9f" would print more digits than a double holds
+                texts.append((i, j, ("%.9f" % x if abs(x) < 1e15 else repr(x)).encode("ascii")))
         longest = max((len(t) for _, _, t in texts if t is not None), default=0)
         width = max(NUMBER_WORDS, -(-longest // 4))
         if width > NUMBER_WORDS:
-            wide = np.full(words.shape[:2] + (width,), _WORD_SPACES, dtype=np.uint32)
+            wide = np.full(words.shape[:2] + (width,), _WORD_SPACES, dtype=_WORD)
             wide[..., width - NUMBER_WORDS:] = words
             words = wide
         text = words.view(np.uint8)
@@ -630,7 +647,7 @@ class _RowLayout:
         for start in self.ts_starts:
             rows[:, start:start + ts_width] = timestamps
         if len(self.word_columns):
-            rows.view(np.uint32)[:, self.word_columns] = words.reshape(n, -1)
+            rows.view(_WORD)[:, self.word_columns] = words.reshape(n, -1)
         return rows
 
 
@@ -717,8 +734,8 @@ class Recorder:
         # (tcp position, quaternion) and the wrench fields are contiguous.
         used = {name for spec in self.channels for name in spec.fields if name is not None}
         canonical = [name for name in FIELD_WIDTHS if not name.startswith("wrench.")]
-        wrench_fields = [name for spec in self.channels for name in spec.fields
-                         if name is not None and name.startswith("wrench.")]
+        wrench_fields = list(dict.fromkeys(name for spec in self.channels for name in spec.fields
+                                           if name is not None and name.startswith("wrench.")))
         order = [name for name in canonical if name in used] + wrench_fields
         self.row_layout: dict[str, slice] = {}
         column = 0
@@ -938,7 +955,9 @@ class Recorder:
         time_ns = self._event_time_ns(t)
         body = {"timestamp": _timestamp_dict(time_ns), "kind": kind, "message": str(message)}
         if data is not None:
-            body["data"] = _jsonable(dict(data))
+            if not isinstance(data, Mapping):
+                raise RecordingError(self.part_path, f"event data must be a mapping, got {type(data).__name__}")
+            body["data"] = _jsonable(data)
         self._queue(Layout.EVENT, time_ns, body)
 
     def keyframe(self, index: int, kind: str, q, tcp, label: str = "", t: float | None = None) -> None:
@@ -1061,13 +1080,15 @@ class Recorder:
         indexes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         if n:
             row_offsets = np.arange(n, dtype=np.int64) * row_size + inserted_before[:n]
+            order = None if np.all(time_ns[1:] >= time_ns[:-1]) else np.argsort(time_ns, kind="stable")
             for (channel_id, _), start in zip(self._dense, record_starts):
-                indexes[channel_id] = (time_ns, row_offsets + start)
+                offsets = row_offsets + start
+                indexes[channel_id] = (time_ns, offsets) if order is None else (time_ns[order], offsets[order])
         for channel_id, entries in sporadic.items():
             entries.sort()
             indexes[channel_id] = (np.array([e[0] for e in entries], dtype=np.int64),
                                    np.array([e[1] for e in entries], dtype=np.int64))
-        times = ([int(time_ns[0]), int(time_ns[-1])] if n else []) + [m.time_ns for m in pending]
+        times = ([int(time_ns.min()), int(time_ns.max())] if n else []) + [m.time_ns for m in pending]
         return _ChunkJob(pieces, size, min(times), max(times), indexes)
 
     def _write_chunk(self, job: _ChunkJob) -> None:
@@ -1136,6 +1157,8 @@ class Recorder:
         self._flush(wait=True)
 
     def _flush(self, wait: bool = False) -> None:
+        if self._failed:
+            raise RecordingError(self.part_path, "an earlier write failed: the recording stopped there")
         self._wait_for_writer()  # the row buffers of the layouts are reused: the last chunk must be out
         job = self._encode_chunk()
         if job is None:
@@ -1160,43 +1183,8 @@ class Recorder:
         self._pending.clear()
 
     def _summary(self, summary_start: int) -> bytes:
-        """DataEnd, the summary section (schemas, channels, statistics, chunk and metadata indexes,
-        summary offsets) and the footer, as the mcap Writer lays them out."""
-        data_end = RecordBuilder()
-        DataEnd(data_section_crc=self._data_crc).write(data_end)  # crc of every byte before DataEnd
-        data_end_bytes = data_end.end()
-        summary_start += len(data_end_bytes)
-        builder = RecordBuilder()
-        offsets = []
-
-        def group(opcode: Opcode, records: Sequence) -> None:
-            start = builder.count
-            for record in records:
-                record.write(builder)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                         group_length=builder.count - start))
-
-        start_time, end_time = self._time_range or (0, 0)
-        statistics = Statistics(message_count=sum(self._message_counts.values()),
-                                schema_count=len(self._schema_records), channel_count=len(self._channel_records),
-                                attachment_count=0, metadata_count=1, chunk_count=len(self._chunk_indexes),
-                                message_start_time=start_time, message_end_time=end_time,
-                                channel_message_counts=dict(self._message_counts))
-        group(Opcode.SCHEMA, self._schema_records)
-        group(Opcode.CHANNEL, self._channel_records)
-        group(Opcode.STATISTICS, [statistics])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-        group(Opcode.METADATA_INDEX, [self._metadata_index])
-        summary_offset_start = summary_start + builder.count
-        for offset in offsets:
-            offset.write(builder)
-        summary = builder.end()
-        footer_prefix = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
-        summary_crc = zlib.crc32(footer_prefix, zlib.crc32(summary))
-        footer = RecordBuilder()
-        Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-               summary_crc=summary_crc).write(footer)
-        return data_end_bytes + summary + footer.end() + _MAGIC
+        return _summary_section(summary_start, self._data_crc, self._schema_records, self._channel_records,
+                                self._chunk_indexes, self._message_counts, self._time_range, [self._metadata_index])
 
     def close(self) -> None:
         """Flushes, writes the MCAP summary, closes and renames PATH.part to PATH (atomically).
@@ -1234,7 +1222,10 @@ class Recorder:
         finally:
             self._file.close()
         if complete:
-            os.replace(self.part_path, self.path)
+            try:
+                os.replace(self.part_path, self.path)
+            except OSError as e:
+                raise RecordingError(self.path, f"cannot rename {self.part_path.name} to it: {e.strerror or e}") from e
         if flush_error is not None:
             raise flush_error
 
@@ -1250,6 +1241,162 @@ class Recorder:
 
 
 _MAGIC = b"\x89MCAP0\r\n"
+
+
+def _summary_section(summary_start: int, data_crc: int, schemas: Sequence[Schema], channels: Sequence[Channel],
+                     chunk_indexes: Sequence[ChunkIndex], message_counts: Mapping[int, int],
+                     time_range: Sequence[int] | None, metadata_indexes: Sequence[MetadataIndex]) -> bytes:
+    """DataEnd, the summary section (schemas, channels, statistics, chunk and metadata indexes,
+    summary offsets), the footer and the closing magic, laid out as the mcap Writer does;
+    `summary_start` is the file offset where DataEnd goes."""
+    data_end = RecordBuilder()
+    DataEnd(data_section_crc=data_crc).write(data_end)  # crc of every byte before DataEnd
+    data_end_bytes = data_end.end()
+    summary_start += len(data_end_bytes)
+    builder = RecordBuilder()
+    offsets = []
+
+    def group(opcode: Opcode, records: Sequence) -> None:
+        start = builder.count
+        for record in records:
+            record.write(builder)
+        offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                     group_length=builder.count - start))
+
+    start_time, end_time = time_range or (0, 0)
+    statistics = Statistics(message_count=sum(message_counts.values()), schema_count=len(schemas),
+                            channel_count=len(channels), attachment_count=0, metadata_count=len(metadata_indexes),
+                            chunk_count=len(chunk_indexes), message_start_time=start_time,
+                            message_end_time=end_time, channel_message_counts=dict(message_counts))
+    group(Opcode.SCHEMA, schemas)
+    group(Opcode.CHANNEL, channels)
+    group(Opcode.STATISTICS, [statistics])
+    group(Opcode.CHUNK_INDEX, chunk_indexes)
+    group(Opcode.METADATA_INDEX, metadata_indexes)
+    summary_offset_start = summary_start + builder.count
+    for offset in offsets:
+        offset.write(builder)
+    summary = builder.end()
+    footer_prefix = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
+    summary_crc = zlib.crc32(footer_prefix, zlib.crc32(summary))
+    footer = RecordBuilder()
+    Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+           summary_crc=summary_crc).write(footer)
+    return data_end_bytes + summary + footer.end() + _MAGIC
+
+
+def _chunk_message_counts(record: Chunk) -> dict[int, int]:
+    """Channel id -> number of messages in a chunk record (decompressed and CRC-checked)."""
+    if record.compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompress(record.data, max_output_size=record.uncompressed_size)
+    elif record.compression == "":
+        data = record.data
+    else:
+        raise ValueError(f"unsupported compression {record.compression!r}")
+    if record.uncompressed_crc and zlib.crc32(data) != record.uncompressed_crc:
+        raise ValueError("chunk CRC mismatch")
+    counts: dict[int, int] = {}
+    position = 0
+    while position < len(data):
+        opcode, length = struct.unpack_from("<BQ", data, position)
+        if opcode == Opcode.MESSAGE:
+            (channel_id,) = struct.unpack_from("<H", data, position + 9)
+            counts[channel_id] = counts.get(channel_id, 0) + 1
+        position += 9 + length
+    return counts
+
+
+def recover_recording(part_path: str | os.PathLike) -> Path:
+    """Turns an unfinished recording NAME.part (its process died before `close()`) into NAME.
+
+    Keeps the header, schemas, channels, metadata and every complete chunk with all its message
+    indexes; drops a torn tail; writes the summary; renames atomically. Returns the final path,
+    or raises a RecordingError when the file is not an unfinished MCAP recording.
+    """
+    part_path = Path(part_path)
+    if not part_path.name.endswith(PART_SUFFIX) or not part_path.is_file():
+        raise RecordingError(part_path, f"not an unfinished recording (expected an existing NAME{PART_SUFFIX})")
+    final = part_path.with_name(part_path.name[: -len(PART_SUFFIX)])
+    data = part_path.read_bytes()
+    if not data.startswith(_MAGIC):
+        raise RecordingError(part_path, "not an MCAP file (bad magic)")
+    schemas: list[Schema] = []
+    channels: list[Channel] = []
+    metadata_indexes: list[MetadataIndex] = []
+    chunk_indexes: list[ChunkIndex] = []
+    counts: dict[int, int] = {}
+    time_range: list[int] | None = None
+    good_end = position = len(_MAGIC)
+    pending: tuple[int, int, Chunk, dict[int, int]] | None = None  # chunk offset, length, record, its counts
+    indexes: dict[int, tuple[int, int]] = {}  # channel id -> (offset, entries) of the pending chunk
+
+    def settle() -> bool:
+        """Books the pending chunk if all its message indexes are there; False if it is torn."""
+        nonlocal pending, good_end, time_range
+        if pending is None:
+            return True
+        offset, length, record, chunk_counts = pending
+        if {c: n for c, (_, n) in indexes.items()} != chunk_counts:
+            return False
+        index_length = position - offset - length
+        chunk_indexes.append(ChunkIndex(
+            message_start_time=record.message_start_time, message_end_time=record.message_end_time,
+            chunk_start_offset=offset, chunk_length=length,
+            message_index_offsets={c: o for c, (o, _) in indexes.items()}, message_index_length=index_length,
+            compression=record.compression, compressed_size=len(record.data),
+            uncompressed_size=record.uncompressed_size))
+        for channel_id, n in chunk_counts.items():
+            counts[channel_id] = counts.get(channel_id, 0) + n
+        span = [record.message_start_time, record.message_end_time]
+        time_range = span if time_range is None else [min(time_range[0], span[0]), max(time_range[1], span[1])]
+        good_end = position
+        pending = None
+        indexes.clear()
+        return True
+
+    while position + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, position)
+        end = position + 9 + length
+        if end > len(data):
+            break  # torn record
+        body = ReadDataStream(io.BytesIO(data[position + 9:end]))
+        try:
+            if opcode == Opcode.MESSAGE_INDEX and pending is not None:
+                channel_id, records_length = struct.unpack_from("<HI", data, position + 9)
+                indexes[channel_id] = (position, records_length // 16)
+                position = end
+                continue
+            if not settle():
+                break
+            if opcode == Opcode.CHUNK:
+                record = Chunk.read(body)
+                pending = (position, end - position, record, _chunk_message_counts(record))
+            elif opcode == Opcode.SCHEMA:
+                schemas.append(Schema.read(body))
+            elif opcode == Opcode.CHANNEL:
+                channels.append(Channel.read(body))
+            elif opcode == Opcode.METADATA:
+                metadata_indexes.append(MetadataIndex(offset=position, length=end - position,
+                                                      name=Metadata.read(body).name))
+            elif opcode != Opcode.HEADER:
+                break  # DataEnd, a footer or something a wtp recorder does not write: stop there
+        except (struct.error, ValueError, zstandard.ZstdError, McapError, UnicodeDecodeError):
+            break
+        position = end
+        if pending is None:
+            good_end = position
+    settle()
+    if not channels:
+        raise RecordingError(part_path, "no channels: nothing to recover")
+    with open(part_path, "r+b") as f:
+        f.truncate(good_end)
+        f.seek(good_end)
+        f.write(_summary_section(good_end, zlib.crc32(data[:good_end]), schemas, channels, chunk_indexes,
+                                 {ch.id: counts.get(ch.id, 0) for ch in channels}, time_range, metadata_indexes))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(part_path, final)
+    return final
 
 
 # --------------------------------------------------------------------------------------------
@@ -1313,12 +1460,15 @@ def _open_summary(path: Path, f):
         reader = SeekingReader(f)
         summary = reader.get_summary()
     except Exception as e:  # the mcap reader raises assorted errors (McapError, struct.error, ...) on garbage
-        hint = ", e.g. interrupted: its summary is missing" if isinstance(e, McapError) and not isinstance(
-            e, InvalidMagic) else ""
-        raise RecordingError(path, f"not a readable MCAP file{hint} ({type(e).__name__}: {e})") from None
+        if path.name.endswith(PART_SUFFIX):
+            hint = " (an unfinished recording, the recorder was not closed: recover_recording() finishes it)"
+        elif isinstance(e, McapError) and not isinstance(e, InvalidMagic):
+            hint = " (incomplete or damaged: no valid footer and summary)"
+        else:
+            hint = ""
+        raise RecordingError(path, f"not a readable MCAP file{hint}: {type(e).__name__}: {e}") from None
     if summary is None or summary.statistics is None:
-        raise RecordingError(path, "MCAP file without summary (an interrupted recording? `mcap recover` "
-                                   "rebuilds one)")
+        raise RecordingError(path, "MCAP file without summary")
     return reader, summary
 
 
