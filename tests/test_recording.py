@@ -442,3 +442,24 @@ def test_recover_an_unfinished_recording(tmp_path):
     with pytest.raises(RecordingError, match="unfinished"):
         recover_recording(tmp_path / "whole" / "teach.mcap")
     recorder.close()
+
+
+def _foxglove_readable(schema: dict, where: str) -> None:
+    """The rules of Foxglove's JSON Schema reader: objects with properties, one type per field."""
+    assert schema.get("type") == "object" and isinstance(schema.get("properties"), dict), where
+    for name, field in schema["properties"].items():
+        kind = field.get("type")
+        assert kind in ("boolean", "string", "number", "integer", "object", "array"), f"{where}.{name}: {kind}"
+        if kind == "object":
+            _foxglove_readable(field, f"{where}.{name}")
+        if kind == "array":
+            item = field["items"]
+            assert item.get("type") in ("boolean", "string", "number", "integer", "object"), f"{where}.{name}[]"
+            if item["type"] == "object":
+                _foxglove_readable(item, f"{where}.{name}[]")
+
+
+def test_schemas_are_readable_by_foxglove():
+    """Every schema follows the rules of Foxglove's JSON Schema reader (single types, objects with properties)."""
+    for name, schema in SCHEMAS.items():
+        _foxglove_readable(schema, name)

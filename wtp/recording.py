@@ -155,13 +155,15 @@ def _pose_schema() -> dict:
                            "orientation": _quaternion_schema("Quaternion denoting orientation in 3D space")}}
 
 
+# Numbers are typed "number" although a non-finite one is written as null: Foxglove's JSON Schema
+# reader accepts only single types (and objects with "properties").
 def _number_array_schema(description: str) -> dict:
-    return {"type": "array", "items": {"type": ["number", "null"]}, "description": description}
+    return {"type": "array", "items": {"type": "number"}, "description": description + " (null: not finite)"}
 
 
 def _xyz_schema(description: str) -> dict:
-    return {"type": "object", "description": description,
-            "properties": {axis: {"type": ["number", "null"]} for axis in "xyz"}}
+    return {"type": "object", "description": description + " (null: not finite)",
+            "properties": {axis: {"type": "number"} for axis in "xyz"}}
 
 
 POSE_IN_FRAME_SCHEMA = {
@@ -260,7 +262,7 @@ EVENT_SCHEMA = {
         "timestamp": _time_schema("Simulation time of the event"),
         "kind": {"type": "string", "description": "e.g. " + ", ".join(EVENT_KINDS)},
         "message": {"type": "string", "description": "One line for humans"},
-        "data": {"type": "object", "description": "Optional details"},
+        "data": {"type": "object", "properties": {}, "description": "Optional details (any keys)"},
     },
     "required": ["timestamp", "kind", "message"],
 }
