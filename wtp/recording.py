@@ -690,14 +690,13 @@ class _Pending:
 
 @dataclass
 class _ChunkJob:
-    """An encoded, uncompressed chunk: byte pieces in file order, their total size, the time range
-    [ns] and, per channel id, the (log times, offsets in the chunk) of its messages."""
+    """An encoded chunk: its uncompressed records, the time range [ns] and, per channel id, the
+    message index record (log times, offsets in the chunk) and the number of messages."""
 
-    pieces: list
-    size: int
+    payload: bytes
     start_time: int
     end_time: int
-    indexes: dict[int, tuple[np.ndarray, np.ndarray]]
+    index_records: dict[int, tuple[bytes, int]]
 
 
 class Recorder:
@@ -787,7 +786,7 @@ class Recorder:
         self._tf_part = ((self._channel_ids[self._tf_spec.topic], _json_template(self._tf_spec, self.params))
                          if self._tf_spec else None)
         self._layouts: dict[tuple, _RowLayout] = {}
-        self._compressor = zstandard.ZstdCompressor(level=self.params.compression_level)
+        self._compressor = zstandard.ZstdCompressor(level=self.params.compression_level, write_checksum=True)
         self._jobs: queue.Queue | None = None
         self._writer: threading.Thread | None = None
         self._writer_error: BaseException | None = None
@@ -1034,8 +1033,8 @@ class Recorder:
         return layout
 
     def _encode_chunk(self) -> _ChunkJob | None:
-        """Encodes the buffered ticks and pending messages into the uncompressed chunk (a list of
-        byte pieces) and its message indexes; changes no recorder state."""
+        """Encodes the buffered ticks and pending messages into the uncompressed chunk and its message
+        indexes; changes no recorder state."""
         n = self._n
         pending = list(self._pending)
         time_ns = np.rint(self._time_s[:n] * 1e9).astype(np.int64)
@@ -1091,26 +1090,29 @@ class Recorder:
             indexes[channel_id] = (np.array([e[0] for e in entries], dtype=np.int64),
                                    np.array([e[1] for e in entries], dtype=np.int64))
         times = ([int(time_ns.min()), int(time_ns.max())] if n else []) + [m.time_ns for m in pending]
-        return _ChunkJob(pieces, size, min(times), max(times), indexes)
+        index_records = {}
+        for channel_id in sorted(indexes):
+            log_times, offsets = indexes[channel_id]
+            entries = np.column_stack([log_times, offsets]).astype("<u8").tobytes()
+            index_records[channel_id] = (struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(entries), channel_id,
+                                                     len(entries)) + entries, len(log_times))
+        return _ChunkJob(b"".join(pieces), min(times), max(times), index_records)
 
     def _write_chunk(self, job: _ChunkJob) -> None:
-        """Compresses a chunk, writes it and its message indexes, and books it for the summary."""
-        payload = b"".join(job.pieces)
-        crc = zlib.crc32(payload)
-        compressed = self._compressor.compress(payload)  # one shot: it releases the GIL, streaming does not
-        chunk_body = (struct.pack("<QQQI", job.start_time, job.end_time, job.size, crc)
+        """Compresses a chunk, writes it and its message indexes, and books it for the summary.
+
+        The chunk's uncompressed_crc is 0 (not computed): the zstd frame carries a checksum of the
+        content instead, checked on decompression, and computed inside the compression call."""
+        compressed = self._compressor.compress(job.payload)  # one shot: it releases the GIL, streaming does not
+        chunk_body = (struct.pack("<QQQI", job.start_time, job.end_time, len(job.payload), 0)
                       + struct.pack("<I", 4) + b"zstd" + struct.pack("<Q", len(compressed)))
         chunk_head = struct.pack("<BQ", Opcode.CHUNK, len(chunk_body) + len(compressed)) + chunk_body
         chunk_length = len(chunk_head) + len(compressed)
-        records, relative_offsets, position = [], {}, chunk_length
-        for channel_id in sorted(job.indexes):
-            log_times, offsets = job.indexes[channel_id]
-            entries = np.column_stack([log_times, offsets]).astype("<u8").tobytes()
-            records.append(struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(entries), channel_id, len(entries))
-                           + entries)
+        relative_offsets, position = {}, chunk_length
+        for channel_id, (record, _) in job.index_records.items():
             relative_offsets[channel_id] = position
-            position += len(records[-1])
-        message_index = b"".join(records)
+            position += len(record)
+        message_index = b"".join(record for record, _ in job.index_records.values())
         try:
             offset = self._write(chunk_head + compressed + message_index)
             self._file.flush()
@@ -1121,9 +1123,9 @@ class Recorder:
             message_start_time=job.start_time, message_end_time=job.end_time, chunk_start_offset=offset,
             chunk_length=chunk_length, message_index_offsets={c: offset + r for c, r in relative_offsets.items()},
             message_index_length=len(message_index), compression="zstd", compressed_size=len(compressed),
-            uncompressed_size=job.size))
-        for channel_id, (log_times, _) in job.indexes.items():
-            self._message_counts[channel_id] += len(log_times)
+            uncompressed_size=len(job.payload)))
+        for channel_id, (_, count) in job.index_records.items():
+            self._message_counts[channel_id] += count
         self._time_range = ([job.start_time, job.end_time] if self._time_range is None else
                             [min(self._time_range[0], job.start_time), max(self._time_range[1], job.end_time)])
 
