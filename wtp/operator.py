@@ -52,6 +52,7 @@ class HandCommand:
     hands_on: bool
     mark: str | None = None  # a label ("" for an unlabelled mark) when the operator marks this tick
     tare: bool = False       # the operator asks for a re-tare now
+    taring: bool = False     # a re-tare is under way: the controller holds the arm still
     done: bool = False
 
 
@@ -110,7 +111,7 @@ class ScriptedOperator:
             if step.at == "tcp":  # the same push applied at the TCP, expressed at the grasp
                 self._torque += np.cross(p_tcp - p_grasp, self._force)
         return HandCommand(self._force, self._torque, hands_on=action in ("move", "hold", "push"),
-                           mark=mark, tare=tare)
+                           mark=mark, tare=tare, taring=action == "tare")
 
     def _advance(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray) -> bool:
         """Move on to the steps whose time has come; returns True when a tare step has just ended."""

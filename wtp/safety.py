@@ -118,7 +118,7 @@ class SafetyMonitor:
             return
         names = [n for n, hit in zip(joint_names, at_margin) if hit]
         self._report("joints", bool(names), "limit", lambda:
-                     f"{', '.join(names)} at the joint-limit margin ({self.params.joint_margin_deg} deg): stopped")
+                     f"{', '.join(names)} held back at its joint-limit margin ({self.params.joint_margin_deg} deg)")
 
     def take_events(self) -> list[tuple[str, str]]:
         events, self.events = self.events, []

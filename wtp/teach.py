@@ -129,6 +129,11 @@ class TeachSession:
         self._qdd_ref = np.zeros(7)
         self._site_ids = {name: self.cell.model.site(name).id for name in ("tcp", "grasp")}
         self._grasp_velocity = np.zeros(6)  # [angular; linear], world axes
+        window = int(round(TARE_WINDOW_S / self.dt))
+        self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
+        self._recent_speed = np.full(window, np.inf)
+        self._recent_index = 0
+        self._taring = False  # a re-tare is under way: the arm holds
 
     @staticmethod
     def _scripted_operator(session: TeachSession) -> ScriptedOperator:
@@ -174,7 +179,7 @@ class TeachSession:
                     if not tared:
                         self._tare(tare_samples, tare_gravity, t, events, "initial tare, tool on, at rest")
                         tared = True
-                    twist = self._control(sensor_ok, source)
+                    twist = self._control(source, hold=not sensor_ok or self._taring)
                 self.ik.step(twist)
                 self.admittance.accept(self.ik.achieved_twist)
                 self.safety.report_joint_margin(self.ik.at_margin, JOINT_NAMES)
@@ -185,6 +190,8 @@ class TeachSession:
                 if command.mark is not None:
                     marks.append((t, command.mark or None))
                     events.append({"time_s": t, "kind": "mark", "message": f"pose marked {command.mark!r}"})
+                self._remember()
+                self._taring = command.taring
                 if command.tare and not settling:
                     self._retare(t, events)
                 for kind, message in self.safety.take_events():
@@ -248,13 +255,13 @@ class TeachSession:
         self.reference.update(self.ik.q, self.ik.qd, self._qdd_ref)
         return self.reference
 
-    def _control(self, sensor_ok: bool, source) -> np.ndarray:
+    def _control(self, source, hold: bool) -> np.ndarray:
         """Compensation -> admittance -> safety caps: the TCP twist for the inversion."""
         kin = self.kin_ref
         kin.update(self.ik.q)
         _, p_sensor = kin.pose("ft_sensor")
         _, p_tcp = kin.pose("tcp")
-        if not sensor_ok:
+        if hold:  # a sensor fault, or a re-tare under way
             self.admittance.reset()
             return self.admittance.twist
         F_c = self.compensator.update(self.cell.ft_reading, source.a_S, source.alpha_S, source.omega_S, source.g_S)
@@ -269,12 +276,20 @@ class TeachSession:
         events.append({"time_s": t, "kind": "tare", "message": why})
 
     def _retare(self, t: float, events: list[dict]) -> None:
-        """The operator asked for a re-tare: only when the arm is at rest, else say why not."""
-        speed = float(np.linalg.norm(self.ik.achieved_twist[:3]))
-        if speed > REST_SPEED_M_S:
-            events.append({"time_s": t, "kind": "info", "message": f"re-tare refused: arm moving at {speed:.3f} m/s"})
+        """The operator asked for a re-tare: on the mean of the last TARE_WINDOW_S, only if the arm rested then."""
+        if self._recent_speed.max() > REST_SPEED_M_S:
+            events.append({"time_s": t, "kind": "info", "message": "re-tare refused: the arm was moving "
+                           f"({self._recent_speed.max():.3f} m/s) in the last {TARE_WINDOW_S} s"})
             return
-        self._tare([self.cell.ft_reading], [self.motion_source.g_S], t, events, "re-tare at rest (drift)")
+        self._tare(self._recent_readings, self._recent_gravity, t, events, "re-tare at rest (drift)")
+
+    def _remember(self) -> None:
+        """Keep the last TARE_WINDOW_S of readings, gravity and speed (ring buffers) for a re-tare."""
+        i = self._recent_index
+        self._recent_readings[i] = self.cell.ft_reading
+        self._recent_gravity[i] = self.motion_source.g_S
+        self._recent_speed[i] = math.sqrt(float(self.ik.achieved_twist[:3] @ self.ik.achieved_twist[:3]))
+        self._recent_index = (i + 1) % self._recent_speed.shape[0]
 
     def _operate(self, t: float) -> HandCommand:
         """The operator's hand feels the real tool (simulator truth) and acts on it."""
@@ -347,6 +362,7 @@ class TeachSession:
             "joint_limit_distance_min_deg": float(np.degrees(np.min(log.view("limit_distance_rad")))) if n else None,
             "limit_events": sum(1 for e in events if e["kind"] == "limit"),
             "fault_events": sum(1 for e in events if e["kind"] == "fault"),
+            "tare_events": sum(1 for e in events if e["kind"] == "tare"),
             "realtime_factor": sim_s / wall_s if wall_s > 0 else None,
             "tick_median_us": float(np.median(ticks)) if n else None,
             "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
