@@ -120,6 +120,32 @@ def demo(
         _fail(str(error))
 
 
+@app.command()
+def calibrate(
+    tool: Path = typer.Argument(..., help="Tool file (tools/NAME.toml or a bare NAME): geometry, mount, TCP, grasp "
+                                          "and the starting guess."),
+    out: Path = typer.Option(..., "--out", help="Identified tool file to write (format 1)."),
+    static: bool = typer.Option(False, "--static", help="Mass, centre of mass and offset from static poses only; "
+                                                        "the inertia is kept from TOOL."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
+    duration: float = typer.Option(10.0, "--duration", help="Length of the dynamic excitation \\[s], whole periods "
+                                                            "of ~0.1 Hz."),
+    method: str = typer.Option("ls", "--method", help="Estimate written: ls (least squares) or tls (total least "
+                                                      "squares); both are printed."),
+    true_mass_scale: float = typer.Option(1.0, "--true-mass-scale",
+                                          help="Simulate a true tool whose mass and inertia are this many times "
+                                               "TOOL's."),
+) -> None:
+    """Identify the tool's mass, centre of mass, inertia and the sensor offset in the simulated cell; write OUT."""
+    from wtp.calibration import run_calibration_cli
+    from wtp.errors import WtpError
+
+    try:
+        run_calibration_cli(tool, out, static, seed, duration, method, true_mass_scale, echo=typer.echo)
+    except WtpError as error:
+        _fail(str(error))
+
+
 def main() -> None:
     app()
 
