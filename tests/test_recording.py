@@ -12,7 +12,8 @@ from mcap.writer import Writer
 
 from wtp.errors import WtpError
 from wtp.recording import (
-    SCHEMAS, TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingError, RecordingParams, _NumberFormatter,
+    SCHEMAS, TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingError, RecordingParams, _fixed_width_numbers,
+    _NumberFormatter,
     read_recording, recover_recording, replay_channels, summarize,
 )
 
@@ -463,3 +464,72 @@ def test_schemas_are_readable_by_foxglove():
     """Every schema follows the rules of Foxglove's JSON Schema reader (single types, objects with properties)."""
     for name, schema in SCHEMAS.items():
         _foxglove_readable(schema, name)
+
+
+def test_vectorised_reading_equals_json_decoding(tmp_path):
+    """The fixed-width fast path of read_recording gives exactly what json.loads gives, null and large values included."""
+    n = 1100
+    data = _ticks(n)
+    data["q"][3, 2] = np.nan
+    data["tau"][600:620, 1] = [1234.5678901234, -98765.4321, 3.2e7, -5e15, 1e300] * 4  # slow-path numbers
+    data["wrenches"][700, 0, :] = np.inf
+    data["qd"][800, :] = -0.0
+    path = tmp_path / "teach.mcap"
+    _write(path, n, data, params=RecordingParams(flush_every_s=0.3))
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        messages = {}
+        for _, channel, message in make_reader(f).iter_messages():
+            messages.setdefault(channel.topic, []).append(message.data)
+    fast_paths_used = 0
+    for topic, payloads in messages.items():
+        decoded = [_strict_json(p) for p in payloads]
+        fast = _fixed_width_numbers(payloads)
+        if topic in ("/keyframes", "/events"):
+            continue
+        if fast is None:
+            continue  # e.g. a chunk whose numbers need an exponent: json.loads is used, still correct
+        fast_paths_used += 1
+        leaves, values = fast
+        for j, leaf in enumerate(leaves):
+            expected = []
+            for m in decoded:
+                for key in leaf:
+                    m = m[key]
+                expected.append(np.nan if m is None else float(m))
+            np.testing.assert_array_equal(values[:, j], np.array(expected), err_msg=f"{topic} {leaf}")
+    assert fast_paths_used >= 7
+    assert summary.statistics.chunk_count == math.ceil(n / 150)
+    rec = read_recording(path)
+    _assert_written(rec.tau, data["tau"])
+    _assert_written(rec.qd, data["qd"])
+
+
+def test_other_json_renderings_are_read_too(tmp_path):
+    """Messages written by another tool (json.dumps, other whitespace) decode through json.loads to the same arrays."""
+    n = 40
+    data = _ticks(n)
+    reference = tmp_path / "teach.mcap"
+    _write(reference, n, data)
+    foreign = tmp_path / "foreign.mcap"
+    with open(reference, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        with open(foreign, "wb") as out:
+            writer = Writer(out)
+            writer.start()
+            ids = {}
+            for channel in summary.channels.values():
+                schema = summary.schemas[channel.schema_id]
+                ids[channel.id] = writer.register_channel(
+                    channel.topic, "json", writer.register_schema(schema.name, schema.encoding, schema.data))
+            for _, channel, message in reader.iter_messages():
+                body = json.loads(message.data)
+                writer.add_message(ids[channel.id], message.log_time, json.dumps(body, indent=1).encode(),
+                                   message.publish_time)
+            writer.finish()
+    a, b = read_recording(reference), read_recording(foreign)
+    for name in ("time_s", "q", "qd", "tau", "tcp_position", "tcp_quaternion_xyzw", "tf_poses"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for name in WRENCH_NAMES:
+        np.testing.assert_array_equal(a.wrenches[name], b.wrenches[name])

@@ -1535,20 +1535,145 @@ def _decode(path: Path, topic: str, payloads: list[bytes]) -> list[dict]:
         raise RecordingError(path, f"{topic}: invalid JSON message ({e})") from None
 
 
-def _floats(rows: list, width: int) -> np.ndarray:
-    """(N, width) float array; None -> NaN."""
-    if not rows:
-        return np.zeros((0, width))
-    return np.array(rows, dtype=float).reshape(len(rows), width)
+_BLANK_NUMBER_CHARACTERS = bytes.maketrans(b"0123456789.-nul", b" " * 15)
+_JSON_NUMBER_TOKEN = re.compile(rb'"(?:[^"\\]|\\.)*"|(-?[0-9][0-9.eE+-]*|null)')
 
 
-def _xyz_rows(objects: list[dict], keys: str) -> list[list]:
-    return [[o[key] for key in keys] for o in objects]
+def _leaf_paths(value: Any, prefix: tuple = ()) -> list[tuple]:
+    """Paths of the numeric (or null) leaves of a decoded JSON value, in document order."""
+    if isinstance(value, dict):
+        return [p for key, item in value.items() for p in _leaf_paths(item, prefix + (key,))]
+    if isinstance(value, list):
+        return [p for i, item in enumerate(value) for p in _leaf_paths(item, prefix + (i,))]
+    if value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+        return [prefix]
+    return []
+
+
+def _parse_number_slots(chars: np.ndarray) -> np.ndarray | None:
+    """(n, k, w) ASCII slots, each a plain decimal JSON number or null padded with spaces ->
+    (n, k) floats, exactly as float() parses them; None if a slot holds anything else (an exponent,
+    more than 15 digits)."""
+    digit = (chars >= 48) & (chars <= 57)
+    dot, minus, space = chars == 46, chars == 45, chars == 32
+    null = (chars == 110).any(axis=-1)
+    plain = digit | dot | minus | space
+    if null.any():
+        nullish = space | (chars == 110) | (chars == 117) | (chars == 108)
+        if not nullish[null].all():
+            return None
+        plain[null] = True
+    if not plain.all() or (dot.sum(axis=-1) > 1).any() or (minus.sum(axis=-1) > 1).any():
+        return None
+    n_digits = digit.sum(axis=-1)
+    if n_digits.max(initial=0) > 15 or (n_digits[~null] == 0).any():
+        return None  # 15 digits: the mantissa is exact in a double, so one division rounds correctly
+    mantissa = np.zeros(chars.shape[:2], dtype=np.int64)
+    decimals = np.zeros(chars.shape[:2], dtype=np.int64)
+    seen_dot = np.zeros(chars.shape[:2], dtype=bool)
+    for p in range(chars.shape[2]):
+        d = digit[..., p]
+        mantissa = np.where(d, mantissa * 10 + chars[..., p].astype(np.int64) - 48, mantissa)
+        decimals += d & seen_dot
+        seen_dot |= dot[..., p]
+    values = mantissa / np.power(10.0, decimals)
+    np.negative(values, out=values, where=minus.any(axis=-1))
+    values[null] = np.nan
+    return values
+
+
+def _fixed_width_numbers(payloads: list[bytes]) -> tuple[list[tuple], np.ndarray] | None:
+    """(leaf paths, (N, K) numbers) of messages that are fixed-width renderings of one JSON template
+    (as the Recorder writes them: same bytes but for space-padded numbers), parsed vectorised;
+    None when they are not (then json.loads decodes them)."""
+    groups: dict[bytes, list[int]] = {}  # messages by template: the bytes with number characters blanked
+    for i, payload in enumerate(payloads):
+        groups.setdefault(payload.translate(_BLANK_NUMBER_CHARACTERS), []).append(i)
+    if not payloads or len(groups) > 64:
+        return None
+    paths, out = None, None
+    for indices in groups.values():
+        first = payloads[indices[0]]
+        length = len(first)
+        try:
+            leaves = _leaf_paths(json.loads(first))
+        except ValueError:
+            return None
+        if paths is None:
+            paths, out = leaves, np.empty((len(payloads), len(leaves)))
+        elif leaves != paths:
+            return None
+        spans = [m.span(1) for m in _JSON_NUMBER_TOKEN.finditer(first) if m.group(1) is not None]
+        if len(spans) != len(paths):
+            return None
+        slots = []
+        for start, stop in spans:  # a slot: the number and the spaces around it
+            while start > 0 and first[start - 1] == 32:
+                start -= 1
+            while stop < length and first[stop] == 32:
+                stop += 1
+            slots.append((start, stop))
+        rows = np.frombuffer(b"".join(payloads[i] for i in indices), dtype=np.uint8).reshape(len(indices), length)
+        literal = np.ones(length, dtype=bool)
+        for start, stop in slots:
+            literal[start:stop] = False
+        if not (rows[:, literal] == rows[0, literal]).all():
+            return None
+        values = np.empty((len(indices), len(slots)))
+        by_width: dict[int, list[int]] = {}
+        for j, (start, stop) in enumerate(slots):
+            by_width.setdefault(stop - start, []).append(j)
+        for width, columns in by_width.items():
+            starts = np.array([slots[j][0] for j in columns], dtype=np.intp)
+            parsed = _parse_number_slots(rows[:, starts[:, None] + np.arange(width)])
+            if parsed is None:
+                return None
+            values[:, columns] = parsed
+        out[indices] = values
+    return paths, out
+
+
+class _Numbers:
+    """The numeric leaves of a channel's messages as columns: path -> (N,) floats (NaN for null)."""
+
+    def __init__(self, path: Path, topic: str, payloads: list[bytes]):
+        self.topic, self.n = topic, len(payloads)
+        self.first = json.loads(payloads[0]) if payloads else None
+        fast = _fixed_width_numbers(payloads)
+        if fast is not None:
+            paths, values = fast
+            self.columns = {leaf: values[:, j] for j, leaf in enumerate(paths)}
+            return
+        decoded = _decode(path, topic, payloads)
+        paths = _leaf_paths(decoded[0]) if decoded else []
+
+        def get(message, leaf):
+            for key in leaf:
+                message = message[key]
+            return message
+
+        self.columns = {leaf: np.array([get(m, leaf) for m in decoded], dtype=float) for leaf in paths}
+
+    def block(self, prefix: tuple, keys: Sequence) -> np.ndarray:
+        """(N, len(keys)) of the leaves prefix + (key,)."""
+        if not keys:
+            return np.zeros((self.n, 0))
+        return np.column_stack([self.columns[prefix + (key,)] for key in keys])
+
+    def count(self, prefix: tuple) -> int:
+        """Number of array items at prefix in the first message."""
+        value = self.first
+        for key in prefix:
+            value = value[key]
+        return len(value)
 
 
 def read_recording(path: str | os.PathLike) -> Recording:
     """Decodes a wtp recording (teach.mcap or replay.mcap) into arrays; a RecordingError (a WtpError)
-    naming the file when it is missing, not MCAP, incomplete, or lacks /joint_states or /tcp."""
+    naming the file when it is missing, not MCAP, incomplete, or lacks /joint_states or /tcp.
+
+    Messages as the Recorder writes them (fixed-width numbers) are parsed vectorised; any other
+    JSON rendering of the same schemas is decoded with json.loads."""
     path = Path(path)
     if not path.is_file():
         raise RecordingError(path, "no such recording" if not path.exists() else "not a file")
@@ -1570,55 +1695,52 @@ def read_recording(path: str | os.PathLike) -> Recording:
             metadata = {}
     counts = summary.statistics.channel_message_counts
     message_counts = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
+    tick_times = messages["/joint_states"][0]
+
+    def numbers(topic: str, per_tick: bool = True) -> _Numbers:
+        times, payloads = messages[topic]
+        if per_tick and times != tick_times:
+            raise RecordingError(path, f"{topic} has {len(times)} messages at other times than the "
+                                       f"{len(tick_times)} of /joint_states")
+        return _Numbers(path, topic, payloads)
+
+    def joint_arrays(topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+        table = numbers(topic)
+        names = tuple(table.first["name"]) if table.first else JOINT_NAMES
+        return (*(table.block((key,), range(table.count((key,)) if table.first else len(names)))
+                  for key in ("position", "velocity", "effort")), names)
+
+    def pose_arrays(topic: str) -> tuple[np.ndarray, np.ndarray]:
+        table = numbers(topic)
+        return table.block(("pose", "position"), "xyz"), table.block(("pose", "orientation"), "xyzw")
 
     try:
-        times, payloads = messages["/joint_states"]
-        time_s = np.array(times, dtype=np.int64) / 1e9
-        joint_states = _decode(path, "/joint_states", payloads)
-        joint_names = tuple(joint_states[0]["name"]) if joint_states else JOINT_NAMES
-        width = len(joint_names)
-        q = _floats([m["position"] for m in joint_states], width)
-        qd = _floats([m["velocity"] for m in joint_states], width)
-        tau = _floats([m["effort"] for m in joint_states], width)
-
-        def pose_arrays(topic: str) -> tuple[np.ndarray, np.ndarray]:
-            times, payloads = messages[topic]
-            if len(times) != len(time_s) or times != messages["/joint_states"][0]:
-                raise RecordingError(path, f"{topic} has {len(times)} messages at other times than the "
-                                           f"{len(time_s)} of /joint_states")
-            poses = [m["pose"] for m in _decode(path, topic, payloads)]
-            return (_floats(_xyz_rows([p["position"] for p in poses], "xyz"), 3),
-                    _floats(_xyz_rows([p["orientation"] for p in poses], "xyzw"), 4))
-
+        time_s = np.array(tick_times, dtype=np.int64) / 1e9
+        q, qd, tau, joint_names = joint_arrays("/joint_states")
         tcp_position, tcp_quaternion = pose_arrays("/tcp")
         wrenches = {}
         for topic in sorted(t for t in messages if t.startswith("/wrench/")):
-            decoded = _decode(path, topic, messages[topic][1])
-            wrenches[topic.removeprefix("/wrench/")] = _floats(
-                [[m["force"][a] for a in "xyz"] + [m["torque"][a] for a in "xyz"] for m in decoded], 6)
+            table = numbers(topic)
+            wrenches[topic.removeprefix("/wrench/")] = np.hstack([table.block(("force",), "xyz"),
+                                                                  table.block(("torque",), "xyz")])
         recording = Recording(path=path, time_s=time_s, q=q, qd=qd, tau=tau, tcp_position=tcp_position,
                               tcp_quaternion_xyzw=tcp_quaternion, wrenches=wrenches, joint_names=joint_names,
                               metadata=metadata, message_counts=message_counts)
         if "/tf" in messages:
-            tf_times, tf_payloads = messages["/tf"]
-            decoded = _decode(path, "/tf", tf_payloads)
-            frames = tuple(tr["child_frame_id"] for tr in decoded[0]["transforms"]) if decoded else ()
-            rows = []
-            for m in decoded:
-                by_child = {tr["child_frame_id"]: tr for tr in m["transforms"]}
-                rows.append([[by_child[c]["translation"][a] for a in "xyz"] + [by_child[c]["rotation"][a]
-                                                                              for a in "xyzw"] for c in frames])
-            recording.tf_time_s = np.array(tf_times, dtype=np.int64) / 1e9
+            table = numbers("/tf", per_tick=False)
+            frames = tuple(tr["child_frame_id"] for tr in table.first["transforms"]) if table.first else ()
+            recording.tf_time_s = np.array(messages["/tf"][0], dtype=np.int64) / 1e9
             recording.tf_frames = frames
-            recording.tf_poses = np.array(rows, dtype=float).reshape(len(rows), len(frames), 7)
+            recording.tf_poses = np.stack(
+                [np.hstack([table.block(("transforms", i, "translation"), "xyz"),
+                            table.block(("transforms", i, "rotation"), "xyzw")]) for i in range(len(frames))],
+                axis=1) if frames else np.zeros((table.n, 0, 7))
         if "/tcp_reference" in messages:
             recording.tcp_reference_position, recording.tcp_reference_quaternion_xyzw = pose_arrays("/tcp_reference")
         if "/joint_reference" in messages:
-            decoded = _decode(path, "/joint_reference", messages["/joint_reference"][1])
-            recording.q_reference = _floats([m["position"] for m in decoded], width)
-            recording.qd_reference = _floats([m["velocity"] for m in decoded], width)
-            effort = [m["effort"] for m in decoded]
-            recording.qdd_reference = _floats(effort, width) if effort and all(effort) else None
+            q_ref, qd_ref, qdd_ref, _ = joint_arrays("/joint_reference")
+            recording.q_reference, recording.qd_reference = q_ref, qd_ref
+            recording.qdd_reference = qdd_ref if qdd_ref.shape[1] else None
         for m, t in zip(_decode(path, "/keyframes", messages.get("/keyframes", ([], []))[1]),
                         messages.get("/keyframes", ([], []))[0]):
             tcp = m["tcp"]
