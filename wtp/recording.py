@@ -704,7 +704,10 @@ class Recorder:
 
     Per tick: `record(t, q, qd, tau, tcp, wrenches, link_poses)` copies the numbers into
     preallocated buffers; every `params.flush_every_ticks` ticks the buffers become one chunk.
-    Events and keyframes go in with `event(...)` and `keyframe(...)`.
+    Events and keyframes go in with `event(...)` and `keyframe(...)`. Use it from one thread (the
+    control loop's). Cost on the project machine (`python -m wtp.bench recording`): record 1.5-5 us
+    (row < array < dict form), with the flush amortised 6-13 us per tick with background writes,
+    13-20 us when compressing in the loop's thread; the flushing tick itself takes 2-3 ms (5-8 ms).
 
     Args:
         path: final file name (e.g. OUT/teach.mcap); written as PATH.part until `close()`.
