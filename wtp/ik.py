@@ -48,6 +48,8 @@ class IKParams:
     nullspace_gain: float = 0.5
     joint_margin_rad: float = np.radians(5.0)
     speed_fraction: float = 0.95
+    tcp_speed_max_m_s: float = math.inf
+    tcp_angular_speed_max_rad_s: float = math.inf
 
     def __post_init__(self):
         if not (self.damping_max > 0 and self.singular_threshold > 0 and self.nullspace_gain >= 0):
@@ -131,10 +133,28 @@ class DifferentialIK:
         ratio = max(abs(v) / limit for v, limit in zip(change.tolist(), self._velocity_step_max))
         if ratio > 1.0:
             qd = self.qd + change / ratio
-        self.q += (self.qd + qd) * (0.5 * self.dt)
-        self.qd[:] = qd
+        # the acceleration limit must not carry a joint past its margin: a last per-joint brake
+        q = self.q.tolist()
+        for i in self._too_fast_for_margins(qd):
+            qd[i] = math.copysign(self._fastest(i, q[i], float(qd[i])), float(qd[i]))
+            self.at_margin[i] = True
         np.dot(J, qd, out=self.achieved_twist)
+        self._cap_tcp_speed(qd)
+        self.q += (self.qd + qd) * (0.5 * self.dt)
+        np.clip(self.q, self.lower, self.upper, out=self.q)
+        self.qd[:] = qd
         return self.qd
+
+    def _cap_tcp_speed(self, qd: np.ndarray) -> None:
+        """The limits above can bend the motion away from the twist asked for; the TCP speed cap must still hold."""
+        v = self.achieved_twist
+        speed = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+        angular = math.sqrt(v[3] ** 2 + v[4] ** 2 + v[5] ** 2)
+        scale = min(1.0, self.params.tcp_speed_max_m_s / speed if speed > 0 else 1.0,
+                    self.params.tcp_angular_speed_max_rad_s / angular if angular > 0 else 1.0)
+        if scale < 1.0:
+            qd *= scale
+            v *= scale
 
     def _fastest(self, i: int, q: float, velocity: float) -> float:
         """The fastest speed of joint i towards the margin it is heading for (can brake to a stop there)."""

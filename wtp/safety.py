@@ -57,32 +57,38 @@ class SafetyMonitor:
         self.fault: str | None = None  # latched: once set, the arm holds until the session ends
         self.events: list[tuple[str, str]] = []
         self._active: set[str] = set()
+        self._fault_kinds: set[str] = set()
 
     def _report(self, key: str, active: bool, kind: str, message: Callable[[], str]) -> None:
         """Record an event when `key` becomes active (the message is only formatted then)."""
         if active and key not in self._active:
             self._active.add(key)
-            self.events.append((kind, message()))
+            self.events.append((kind, key, message()))
         elif not active:
             self._active.discard(key)
 
     def check_sensor(self, t: float, wrench: np.ndarray, sample_time_s: float, saturated: bool) -> bool:
-        """True if the sample can be used; otherwise latch a fault (stop-and-hold) with its reason."""
-        if self.fault is not None:
-            return False
-        reason = None
+        """True if the sample can be used; otherwise latch a fault (stop-and-hold) with its reason.
+
+        Once latched, the arm holds; further kinds of fault are still reported, once each.
+        """
+        kind = None
         if not math.isfinite(wrench[0] + wrench[1] + wrench[2] + wrench[3] + wrench[4] + wrench[5]):
-            reason = f"sensor fault at t = {t:.3f} s: the F/T sample is NaN"
+            kind = "nan"
         elif t - sample_time_s > self.params.sensor_stale_s:
-            reason = (f"sensor fault at t = {t:.3f} s: no new F/T sample for "
-                      f"{1e3 * (t - sample_time_s):.0f} ms (stale)")
+            kind = "stale"
         elif saturated:
-            reason = f"sensor fault at t = {t:.3f} s: the F/T sensor is saturated"
-        if reason is not None:
-            self.fault = reason
-            self.events.append(("fault", reason + "; stop and hold"))
-            return False
-        return True
+            kind = "saturated"
+        if kind is not None and kind not in self._fault_kinds:
+            self._fault_kinds.add(kind)
+            reason = f"sensor fault at t = {t:.3f} s: " + {
+                "nan": "the F/T sample is NaN",
+                "stale": f"no new F/T sample for {1e3 * (t - sample_time_s):.0f} ms (stale)",
+                "saturated": "the F/T sensor is saturated"}[kind]
+            self.events.append(("fault", kind, reason + ("; stop and hold" if self.fault is None else "; holding")))
+            if self.fault is None:
+                self.fault = reason
+        return self.fault is None
 
     def limit_twist(self, twist: np.ndarray, F_c_S: np.ndarray, p_tcp_W: np.ndarray) -> None:
         """Cap the TCP twist in place: hold on excessive contact wrench, speed caps, workspace walls."""
@@ -120,6 +126,10 @@ class SafetyMonitor:
         self._report("joints", bool(names), "limit", lambda:
                      f"{', '.join(names)} held back at its joint-limit margin ({self.params.joint_margin_deg} deg)")
 
-    def take_events(self) -> list[tuple[str, str]]:
+    def take_events(self) -> list[tuple[str, str, str]]:
+        """The events since the last call: (kind "limit" | "fault", code, message).
+
+        Codes: wrench, speed, workspace, joints (limits); nan, stale, saturated (faults).
+        """
         events, self.events = self.events, []
         return events

@@ -47,13 +47,13 @@ class SessionLog:
 
     COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
                "contact_error": (6,), "tick_us": (), "hands_on": (), "joint_speed_ratio": (),
-               "limit_distance_rad": ()}
+               "limit_distance_rad": (), "controlling": (), "min_singular_value": ()}
 
     def __init__(self, capacity: int):
         self.n = 0
         self.capacity = max(int(capacity), 16)
         for name, shape in self.COLUMNS.items():
-            dtype = bool if name == "hands_on" else float
+            dtype = bool if name in ("hands_on", "controlling") else float
             setattr(self, name, np.zeros((self.capacity, *shape), dtype=dtype))
 
     def next_row(self) -> int:
@@ -117,8 +117,10 @@ class TeachSession:
             mode=self.mode, phi=inertial_vector(self.tool), delta_phi=delta_phi, f_min=scenario.teach.f_min,
             sensor_bias=self.cell.sensor.bias_at(0.0) if self.mode is CompensationMode.NONE else np.zeros(6)))
         self.admittance = Admittance(scenario.admittance, self.dt)
-        self.ik = DifferentialIK(self.kin_ref, IKParams(joint_margin_rad=math.radians(scenario.safety.joint_margin_deg)),
-                                 self.dt)
+        safety = scenario.safety
+        self.ik = DifferentialIK(self.kin_ref, IKParams(
+            joint_margin_rad=math.radians(safety.joint_margin_deg), tcp_speed_max_m_s=safety.tcp_speed_max_m_s,
+            tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s), self.dt)
         self.ik.reset(self.start_q)
         self.safety = SafetyMonitor(scenario.safety, self.dt)
         tool = self.tool
@@ -186,7 +188,7 @@ class TeachSession:
                 cell.set_reference(self.ik.q, self.ik.qd)
                 tick_us = (time.perf_counter_ns() - tick_start) / 1e3
                 command = self._operate(t)
-                self._record(log, t, command, tick_us)
+                self._record(log, t, command, tick_us, controlling=not settling and fault_time is None)
                 if command.mark is not None:
                     marks.append((t, command.mark or None))
                     events.append({"time_s": t, "kind": "mark", "message": f"pose marked {command.mark!r}"})
@@ -194,8 +196,8 @@ class TeachSession:
                 self._taring = command.taring
                 if command.tare and not settling:
                     self._retare(t, events)
-                for kind, message in self.safety.take_events():
-                    events.append({"time_s": t, "kind": kind, "message": message})
+                for kind, code, message in self.safety.take_events():
+                    events.append({"time_s": t, "kind": kind, "code": code, "message": message})
                 cell.step()
                 if on_tick is not None:
                     on_tick(cell.time)
@@ -302,7 +304,7 @@ class TeachSession:
         self.cell.set_operator_wrench(command.force_W, command.torque_W)
         return command
 
-    def _record(self, log: SessionLog, t: float, command: HandCommand, tick_us: float) -> None:
+    def _record(self, log: SessionLog, t: float, command: HandCommand, tick_us: float, controlling: bool) -> None:
         i = log.next_row()
         R, p = self.kin_meas.frame_pose(self.cell.q_measured, "tcp")
         log.time_s[i] = t
@@ -311,6 +313,8 @@ class TeachSession:
         log.tcp_quaternion_xyzw[i] = pin.Quaternion(R).coeffs()
         log.contact_error[i] = self.compensator.F_c_unthresholded - self.cell.truth.operator_S
         log.hands_on[i] = command.hands_on
+        log.controlling[i] = controlling
+        log.min_singular_value[i] = self.ik.min_singular_value
         log.tick_us[i] = tick_us
         truth, limits = self.cell.truth, self.cell.limits
         log.joint_speed_ratio[i] = float(np.max(np.abs(truth.qd) / limits.velocity))
@@ -340,7 +344,7 @@ class TeachSession:
 
     def _summary(self, log: SessionLog, events, marks, wall_s: float, ended_by: str) -> dict:
         n = log.n
-        moving = log.view("hands_on") & (log.view("time_s") >= self.settle_s)
+        moving = log.view("hands_on") & log.view("controlling")
         err = log.view("contact_error")[moving] if moving.any() else np.zeros((1, 6))
         drift = self.hold_drift_mm(log)
         sim_s = n * self.dt
@@ -358,11 +362,16 @@ class TeachSession:
             "hold_drift_mm": drift,
             "peak_tcp_speed_m_s": speed,
             "peak_tcp_acceleration_m_s2": acceleration,
+            "min_singular_value": float(np.min(log.view("min_singular_value"))) if n else None,
             "max_joint_speed_ratio": float(np.max(log.view("joint_speed_ratio"))) if n else None,
             "joint_limit_distance_min_deg": float(np.degrees(np.min(log.view("limit_distance_rad")))) if n else None,
             "limit_events": sum(1 for e in events if e["kind"] == "limit"),
+            "joint_margin_stops": sum(1 for e in events if e.get("code") == "joints"),
+            "speed_cap_events": sum(1 for e in events if e.get("code") == "speed"),
             "fault_events": sum(1 for e in events if e["kind"] == "fault"),
             "tare_events": sum(1 for e in events if e["kind"] == "tare"),
+            "ended_by_fault": int(ended_by == "fault"),
+            "motion_after_fault_mm": _motion_after_first_fault_mm(log, events),
             "realtime_factor": sim_s / wall_s if wall_s > 0 else None,
             "tick_median_us": float(np.median(ticks)) if n else None,
             "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
@@ -387,3 +396,13 @@ def _peak_tcp_motion(t: np.ndarray, p: np.ndarray, window_s: float = 0.02) -> tu
     velocity = smooth(np.diff(smooth(p), axis=0) / dt)
     acceleration = smooth(np.diff(velocity, axis=0) / dt)
     return float(np.max(np.linalg.norm(velocity, axis=1))), float(np.max(np.linalg.norm(acceleration, axis=1)))
+
+
+def _motion_after_first_fault_mm(log: SessionLog, events: list[dict]) -> float | None:
+    """How far the TCP moved [mm] from where it was at the first fault (None without a fault)."""
+    faults = [e["time_s"] for e in events if e["kind"] == "fault"]
+    if not faults:
+        return None
+    t, p = log.view("time_s"), log.view("tcp_position")
+    after = p[t >= faults[0]]
+    return 1e3 * float(np.max(np.linalg.norm(after - after[0], axis=1))) if after.shape[0] else 0.0
