@@ -45,8 +45,8 @@ def test_steady_push_moves_the_tcp_at_force_over_damping(tmp_path):
     positions = []
     original = session._record
 
-    def record(log, t, command, tick_us):
-        original(log, t, command, tick_us)
+    def record(log, t, command, tick_us, controlling):
+        original(log, t, command, tick_us, controlling)
         positions.append((t, log.tcp_position[log.n - 1].copy()))
 
     session._record = record
