@@ -13,10 +13,11 @@ sum_l l^2 b_jl = 0, so that the series starts and ends every period at rest (qd 
 arm gets there from `home` by a Ruckig `soft_start`, and back afterwards. Each joint's
 coefficients are scaled to the largest amplitude that keeps it inside its position limits
 (minus `position_margin_rad`), `max_amplitude_rad`, and `limit_fraction` of its velocity and
-acceleration limits, checked on the samples at dt; the TCP stays above the table
-(`min_tcp_height_m`). The coefficients' shape is chosen by a seeded random search followed by
-a (1+1) hill climb that minimises the condition number of the stacked, whitened and
-column-scaled regressor below, evaluated on the commanded motion of one period.
+acceleration limits, checked on the samples at dt; where the TCP would dip within
+`min_tcp_height_m` of the table, the amplitudes of joints 2-4 are shrunk until it does not. The
+coefficients' shape is chosen by a seeded random search followed by a (1+1) hill climb that
+minimises the condition number of the stacked, whitened and column-scaled regressor below,
+evaluated on the commanded motion of one period (~1-2 s of design).
 
 The stacked model (signs as in wtp.compensation and wtp.sensor). Each sensor sample k gives
 six rows of
@@ -62,7 +63,6 @@ reading = -V(0, 0, 0, g) phi + offset + drift (t - t_mid). The inertia is kept f
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -91,6 +91,7 @@ __all__ = [
     "conditioning",
     "consistency_problems",
     "design_excitation",
+    "excitation_reference",
     "identify_dynamic",
     "identify_static",
     "record_run",
@@ -1042,8 +1043,10 @@ def static_poses(kinematics, tool, params: StaticParams | None = None) -> np.nda
 
 
 def _run_static(cell, estimator, poses: np.ndarray, params: StaticParams, kinematics):
-    """Moves through the poses, holds and averages each. Returns (t (K,), readings (K, 6), g (K, 3),
-    noise std (6,), duration [s])."""
+    """Moves through the poses, holds and averages each, then returns home.
+
+    Returns (t (K,) [s], mean readings (K, 6) [N, N m], mean g_S (K, 3) [m/s^2], noise std per axis
+    (6,) within the holds, the run's duration [s], samples averaged per pose)."""
     from wtp.timing import soft_start
 
     dt = cell.params.control_dt
@@ -1091,7 +1094,8 @@ def identify_static(times: np.ndarray, readings: np.ndarray, gravity: np.ndarray
                     samples_per_pose: int, drift: bool = True):
     """LS of m, m c, offset (and drift) from averaged static readings (module docstring).
 
-    Returns (x, covariance, conditioning, t_mid) with x = [m, m cx, m cy, m cz, offset (6), drift (6)?].
+    Returns (x, covariance, conditioning, t_mid [s], whitened residual (K, 6)) with
+    x = [m, m cx, m cy, m cz, offset (6)(, drift (6))].
     """
     t_mid = 0.5 * (times[0] + times[-1])
     weights = np.tile(np.sqrt(samples_per_pose) / noise, len(times))
@@ -1175,6 +1179,7 @@ def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, dur
         wall["identification"] = time.perf_counter() - t0
         estimates, chosen, excitation, samples, drift_modelled = {"static": estimate}, "static", None, \
             len(poses) * per_pose, sp.drift
+        record = None
     else:
         ep = excitation_params or ExcitationParams(duration_s=duration_s)
         t0 = time.perf_counter()
@@ -1205,7 +1210,7 @@ def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, dur
         noise_std=noise, t_mid_s=float(t_mid), true_bias=cell.sensor.bias_at(t_mid),
         true_drift=np.array(params.sensor.drift_per_s), excitation=excitation, poses=poses,
         duration_s=float(duration), samples=int(samples), wall_s=wall, drift_modelled=drift_modelled,
-        record=record if (keep_record and not static) else None)
+        record=record if keep_record else None)
 
 
 def _pad_covariance(covariance: np.ndarray) -> np.ndarray:
@@ -1280,7 +1285,7 @@ def _toml_value(value) -> str:
         return json.dumps(value, ensure_ascii=False)
     if isinstance(value, (list, tuple, np.ndarray)):
         items = [_toml_value(v) for v in value]
-        if value and isinstance(value[0], (list, tuple, np.ndarray)):
+        if len(value) and isinstance(value[0], (list, tuple, np.ndarray)):
             return "[\n" + "".join(f"    {item},\n" for item in items) + "]"
         return "[" + ", ".join(items) + "]"
     raise CalibrationError(f"cannot write {type(value).__name__} to a tool file")
