@@ -59,11 +59,13 @@ def teach(
 ) -> None:
     """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
     from wtp.errors import WtpError
-    from wtp.teach_cli import run_teach
+    from wtp.teach_cli import Interrupted, run_teach
 
     try:
         run_teach(program, out, operator.value, compensation.value if compensation else None,
                   motion.value if motion else None, seed)
+    except Interrupted as interrupted:
+        _fail(str(interrupted), code=130)
     except WtpError as error:
         _fail(str(error))
 

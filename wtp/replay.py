@@ -5,8 +5,9 @@ timing (`toppra` time-optimal along the C2 path through the poses, `ruckig` jerk
 stop, or `recorded`, the taught pace), prepends a soft start (a reduced-speed Ruckig move from
 where the arm rests to the first pose), and plays it on the same simulated cell and joint
 position servo as teaching, without admittance, the tool attached (the true tool, if teaching
-had one that differed from its file). Writes DIR/replay.mcap (/tf, /tcp, /joint_states,
-/tcp_reference, /joint_reference, /events) and DIR/trajectory.json. Everything is checked
+had one that differed from its file). Writes DIR/replay.mcap (/tf, /tcp, /joint_states with the
+simulator's joint velocities (no estimator runs in a replay), /wrench/raw, /tcp_reference,
+/joint_reference) and DIR/trajectory.json. Everything is checked
 before anything is written: a bad program leaves no output behind.
 """
 
@@ -111,7 +112,7 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
             log_t[k], log_q[k], log_ref[k] = cell.time, cell.q_measured, q_ref[j]
             log_p[k], log_quat[k] = p, pin.Quaternion(R).coeffs()
             if recorder is not None:
-                recorder.record_replay_tick(cell, kinematics, R, p, q_ref[j], qd_ref[j], qdd_ref[j])
+                recorder.tick(cell, kinematics, R, p, log_quat[k], q_ref[j], qd_ref[j], qdd_ref[j])
             hold = k + 1 >= q_ref.shape[0]
             cell.set_reference(q_ref[nxt], np.zeros(7) if hold else qd_ref[nxt])
             cell.step()
@@ -133,5 +134,42 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
                         realtime_factor=log_t[-1] / wall if wall > 0 else float("nan"))
 
 
-def _open_recorder(directory: Path, program: TaughtProgram, timing: str):
-    return None
+class ReplayRecorder:
+    """DIR/replay.mcap: the teach channels (the raw wrench only: no compensation runs) plus the references."""
+
+    def __init__(self, path: Path, program: TaughtProgram, timing: str, control_dt: float):
+        from wtp.recording import TF_FRAMES, Recorder, RecordingParams, replay_channels
+
+        channels = tuple(c for c in replay_channels() if not c.topic.startswith("/wrench/") or c.topic == "/wrench/raw")
+        self.recorder = Recorder(path, channels, RecordingParams(tick_rate_hz=1.0 / control_dt),
+                                 metadata={"program": str(program.settings.get("program", "")), "timing": timing})
+        self.frames = TF_FRAMES
+        self.frame_ids: list[int] | None = None
+        self.link_poses = np.zeros((len(TF_FRAMES), 7))
+        self.wrench = np.zeros((1, 6))
+
+    def tick(self, cell: Cell, kinematics: Kinematics, R: np.ndarray, p: np.ndarray, quaternion: np.ndarray,
+             q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> None:
+        """One tick; `kinematics` has just been updated at the measured joints."""
+        rec = self.recorder
+        link_poses = None
+        if rec.tf_due:
+            if self.frame_ids is None:
+                self.frame_ids = [kinematics.model.getFrameId(name) for name in self.frames]
+            link_poses = self.link_poses
+            for row, frame_id in enumerate(self.frame_ids):
+                placement = kinematics.data.oMf[frame_id]
+                link_poses[row, :3] = placement.translation
+                link_poses[row, 3:] = pin.Quaternion(placement.rotation).coeffs()
+        R_ref, p_ref = kinematics.frame_pose(q_ref, "tcp")
+        self.wrench[0] = cell.ft_reading
+        rec.record(cell.time, cell.q_measured, cell.truth.qd, cell.actuator_torques(), (p, quaternion),
+                   self.wrench, link_poses, q_reference=q_ref, qd_reference=qd_ref, qdd_reference=qdd_ref,
+                   tcp_reference=(p_ref, pin.Quaternion(R_ref).coeffs()))
+
+    def close(self) -> None:
+        self.recorder.close()
+
+
+def _open_recorder(directory: Path, program: TaughtProgram, timing: str) -> ReplayRecorder:
+    return ReplayRecorder(directory / "replay.mcap", program, timing, SimParams().control_dt)

@@ -15,7 +15,10 @@ Ctrl-C the session also ends cleanly: the recording is closed and program.json w
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -31,6 +34,7 @@ from wtp.files import write_json_atomic
 from wtp.ik import DifferentialIK, IKParams
 from wtp.keyframes import TaughtProgram, extract_significant_poses, write_program
 from wtp.operator import HandCommand, ScriptedOperator
+from wtp.recording import TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingParams
 from wtp.robot import JOINT_NAMES, Kinematics
 from wtp.safety import SafetyMonitor
 from wtp.scenario import Scenario
@@ -136,6 +140,10 @@ class TeachSession:
         self._recent_speed = np.full(window, np.inf)
         self._recent_index = 0
         self._taring = False  # a re-tare is under way: the arm holds
+        self.recorder: Recorder | None = None
+        self._wrenches = np.zeros((len(WRENCH_NAMES), 6))
+        self._link_poses = np.zeros((len(TF_FRAMES), 7))
+        self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
 
     @staticmethod
     def _scripted_operator(session: TeachSession) -> ScriptedOperator:
@@ -157,12 +165,29 @@ class TeachSession:
         events: list[dict] = []
         tare_samples: list[np.ndarray] = []
         tare_gravity: list[np.ndarray] = []
+        hold_twist = np.zeros(6)
+        mcap_path = None
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            mcap_path = out_dir / "teach.mcap"
+            self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
+                                     metadata=self._metadata())
+        wall_start = time.perf_counter()
+        try:
+            return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
+                               hold_twist, wall_start, on_tick)
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+                self.recorder = None
+
+    def _teach(self, out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
+               hold_twist, wall_start, on_tick) -> TeachResult:
+        """The tick loop, then the outputs (the caller closes the recording, whatever happens)."""
         ended_by = "script"
         fault_time = None
         tared = self.mode is CompensationMode.NONE
         cell, sensor = self.cell, self.cell.sensor
-        hold_twist = np.zeros(6)
-        wall_start = time.perf_counter()
         try:
             while cell.time < duration:
                 t = cell.time
@@ -191,13 +216,17 @@ class TeachSession:
                 self._record(log, t, command, tick_us, controlling=not settling and fault_time is None)
                 if command.mark is not None:
                     marks.append((t, command.mark or None))
-                    events.append({"time_s": t, "kind": "mark", "message": f"pose marked {command.mark!r}"})
+                    self._event(events, t, "mark", f"pose marked {command.mark!r}")
+                    if self.recorder is not None:
+                        R, p = self.kin_meas.pose("tcp")
+                        self.recorder.keyframe(len(marks) - 1, "mark", cell.q_measured,
+                                               (p, pin.Quaternion(R).coeffs()), label=command.mark, t=t)
                 self._remember()
                 self._taring = command.taring
                 if command.tare and not settling:
                     self._retare(t, events)
                 for kind, code, message in self.safety.take_events():
-                    events.append({"time_s": t, "kind": kind, "code": code, "message": message})
+                    self._event(events, t, kind, message, code)
                 cell.step()
                 if on_tick is not None:
                     on_tick(cell.time)
@@ -213,17 +242,24 @@ class TeachSession:
             close = getattr(self.operator, "close", None)
             if close is not None:
                 close()
+        with deferred_interrupts():  # a second Ctrl-C must not cut the outputs short
+            return self._finish(out_dir, mcap_path, log, marks, events, wall_start, ended_by)
+
+    def _finish(self, out_dir, mcap_path, log, marks, events, wall_start, ended_by) -> TeachResult:
+        """Summary, significant poses, program.json and teach.json, keyframes into the recording."""
         wall = time.perf_counter() - wall_start
         summary = self._summary(log, events, marks, wall, ended_by)
         program_path = None
         if out_dir is not None:
-            out_dir.mkdir(parents=True, exist_ok=True)
             program_path = out_dir / "program.json"
             program = self._taught_program(log, marks, summary)
             summary["poses"] = len(program.poses)
+            for pose in program.poses:
+                self.recorder.keyframe(pose.index, pose.kind, pose.q, (pose.tcp_position_m, pose.tcp_quaternion_xyzw),
+                                       label=pose.label or "", t=pose.time_s)
             write_program(program_path, program)
             write_json_atomic(out_dir / "teach.json", summary)
-        return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=None, ended_by=ended_by,
+        return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=mcap_path, ended_by=ended_by,
                            summary=summary)
 
     def _taught_program(self, log: SessionLog, marks, summary: dict) -> TaughtProgram:
@@ -246,6 +282,15 @@ class TeachSession:
                       "admittance": {"mass": sc.admittance.mass.tolist(), "damping": sc.admittance.damping.tolist()},
                       "ended_by": summary["ended_by"]},
             extraction=extraction)
+
+    def _event(self, events: list[dict], t: float, kind: str, message: str, code: str | None = None) -> None:
+        """Keep an event for the summary and write it to /events."""
+        event = {"time_s": t, "kind": kind, "message": message}
+        if code is not None:
+            event["code"] = code
+        events.append(event)
+        if self.recorder is not None:
+            self.recorder.event(kind, message, {"code": code} if code else None, t=t)
 
     def _estimate_motion(self):
         if self.motion == "kalman":
@@ -275,13 +320,13 @@ class TeachSession:
         if self.mode is CompensationMode.NONE:
             return
         self.compensator.zero(np.mean(samples, axis=0), np.mean(gravity, axis=0))
-        events.append({"time_s": t, "kind": "tare", "message": why})
+        self._event(events, t, "tare", why)
 
     def _retare(self, t: float, events: list[dict]) -> None:
         """The operator asked for a re-tare: on the mean of the last TARE_WINDOW_S, only if the arm rested then."""
         if self._recent_speed.max() > REST_SPEED_M_S:
-            events.append({"time_s": t, "kind": "info", "message": "re-tare refused: the arm was moving "
-                           f"({self._recent_speed.max():.3f} m/s) in the last {TARE_WINDOW_S} s"})
+            self._event(events, t, "info", "re-tare refused: the arm was moving "
+                        f"({self._recent_speed.max():.3f} m/s) in the last {TARE_WINDOW_S} s")
             return
         self._tare(self._recent_readings, self._recent_gravity, t, events, "re-tare at rest (drift)")
 
@@ -321,6 +366,32 @@ class TeachSession:
         log.limit_distance_rad[i] = float(min(np.min(limits.position_upper - truth.q),
                                               np.min(truth.q - limits.position_lower)))
         log.n += 1
+        if self.recorder is not None:
+            self._record_tick(t, R, p, log.tcp_quaternion_xyzw[i])
+
+    def _record_tick(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, quaternion_xyzw: np.ndarray) -> None:
+        """One tick to teach.mcap (the kinematics are at the measured joints)."""
+        rec, w = self.recorder, self._wrenches
+        w[0] = self.cell.ft_reading
+        w[1] = self.compensator.F_nc
+        w[2] = self.compensator.F_c
+        w[3] = self.compensator.F_c_unthresholded
+        w[4] = self.cell.truth.operator_S
+        link_poses = None
+        if rec.tf_due:
+            link_poses = self._link_poses
+            data = self.kin_meas.data
+            for row, frame_id in enumerate(self._tf_frame_ids):
+                placement = data.oMf[frame_id]
+                link_poses[row, :3] = placement.translation
+                link_poses[row, 3:] = pin.Quaternion(placement.rotation).coeffs()
+        rec.record(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(),
+                   (p_tcp, quaternion_xyzw), w, link_poses)
+
+    def _metadata(self) -> dict:
+        sc = self.scenario
+        return {"program": sc.source, "name": sc.name, "tool": self.tool.source, "compensation": self.mode.value,
+                "motion": self.motion, "seed": str(self.seed), "control_dt_s": str(self.dt)}
 
     def hold_drift_mm(self, log: SessionLog) -> float | None:
         """Largest TCP drift [mm] over the program's hands-off (`release`) steps of 1 s or more.
@@ -406,3 +477,19 @@ def _motion_after_first_fault_mm(log: SessionLog, events: list[dict]) -> float |
     t, p = log.view("time_s"), log.view("tcp_position")
     after = p[t >= faults[0]]
     return 1e3 * float(np.max(np.linalg.norm(after - after[0], axis=1))) if after.shape[0] else 0.0
+
+
+@contextmanager
+def deferred_interrupts():
+    """Hold back SIGINT inside the block (re-raised as KeyboardInterrupt after it), in the main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt

@@ -40,7 +40,13 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
     print_summary(console, session, result)
     if result.ended_by == "fault":
         raise WtpError(f"the session ended on a sensor fault; what was taught is in {out}")
+    if result.ended_by == "interrupt":
+        raise Interrupted(f"interrupted; what was taught is in {out}")
     return result
+
+
+class Interrupted(WtpError):
+    """The session was interrupted (Ctrl-C); its outputs are complete. The CLI exits with 130."""
 
 
 def print_summary(console: Console, session: TeachSession, result: TeachResult) -> None:

@@ -1,0 +1,122 @@
+"""wtp teach on the command line: outputs, the recording's channels, Ctrl-C, the keyboard operator."""
+
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from wtp.cli import app
+from wtp.keyframes import load_program
+from wtp.recording import read_recording, summarize
+
+runner = CliRunner()
+WTP = [sys.executable, "-m", "wtp.cli"]
+TEACH_TOPICS = ("/tf", "/tcp", "/joint_states", "/wrench/raw", "/wrench/noncontact", "/wrench/contact",
+                "/wrench/contact_unthresholded", "/wrench/operator_truth", "/keyframes", "/events")
+
+
+def test_teach_records_every_channel_every_tick(tmp_path):
+    """hold_still: teach.mcap has every channel, one message per tick on the per-tick ones, /tf at 50 Hz."""
+    result = runner.invoke(app, ["teach", "hold_still", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    counts = summarize(tmp_path / "teach.mcap")
+    assert set(TEACH_TOPICS) <= set(counts)
+    ticks = counts["/joint_states"]
+    assert ticks >= int(5.3 / 0.002)
+    for topic in ("/tcp", "/wrench/raw", "/wrench/contact", "/wrench/operator_truth"):
+        assert counts[topic] == ticks
+    assert abs(counts["/tf"] - ticks / 10) <= 1
+    recording = read_recording(tmp_path / "teach.mcap")
+    assert any(e["kind"] == "tare" for e in recording.events)
+    assert [k["kind"] for k in recording.keyframes if k["kind"] != "mark"][0] == "stop"
+    # log times are simulation time, 2 ms apart
+    np.testing.assert_allclose(np.diff(recording.time_s), 0.002, atol=1e-9)
+    load_program(tmp_path / "program.json")
+
+
+def test_bad_program_file_gives_a_one_line_error(tmp_path):
+    """An unknown key in a program: exit code 2 and one line naming the file and the key."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('format = 1\nname = "x"\ntool = "gripper"\nspeed = 3\n[[steps]]\naction = "hold"\nduration_s = 1\n')
+    result = runner.invoke(app, ["teach", str(bad), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert "bad.toml" in result.output and "speed" in result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_sigint_keeps_a_readable_recording_and_a_valid_program(tmp_path):
+    """Ctrl-C in the middle of `wtp teach`: exit code 130, teach.mcap readable, program.json valid."""
+    process = subprocess.Popen(WTP + ["teach", "pick_and_place", "--out", str(tmp_path)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline and not (tmp_path / "teach.mcap.part").exists():
+        time.sleep(0.05)
+    time.sleep(1.0)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "interrupted" in err
+    recording = read_recording(tmp_path / "teach.mcap")
+    assert recording.time_s.shape[0] > 100
+    program = load_program(tmp_path / "program.json")
+    assert program.settings["ended_by"] == "interrupt"
+    assert program.poses[-1].time_s <= recording.time_s[-1] + 1e-9
+    assert not list(tmp_path.glob("*.part"))
+
+
+def _read_until(master: int, seconds: float) -> bytes:
+    out, end = b"", time.time() + seconds
+    while time.time() < end:
+        if select.select([master], [], [], 0.05)[0]:
+            try:
+                out += os.read(master, 4096)
+            except OSError:
+                break
+    return out
+
+
+def test_keyboard_operator_through_a_pty_moves_the_arm_and_marks_a_pose(tmp_path):
+    """Keys sent through a pseudo-terminal push the tool along +x, mark a pose, and end the session."""
+    master, slave = pty.openpty()
+    process = subprocess.Popen(WTP + ["teach", "hold_still", "--operator", "keyboard", "--out", str(tmp_path)],
+                               stdin=slave, stdout=slave, stderr=slave, close_fds=True)
+    os.close(slave)
+    try:
+        screen = _read_until(master, 4.0)
+        for _ in range(30):
+            os.write(master, b"w")
+            screen += _read_until(master, 0.05)
+        screen += _read_until(master, 0.4)
+        os.write(master, b"m")
+        screen += _read_until(master, 0.6)
+        os.write(master, b"q")
+        screen += _read_until(master, 5.0)
+        assert process.wait(timeout=30) == 0, screen.decode(errors="replace")[-2000:]
+    finally:
+        if process.poll() is None:
+            process.kill()
+        os.close(master)
+    assert b"TCP" in screen and b"contact" in screen  # the status line
+    program = load_program(tmp_path / "program.json")
+    assert program.settings["ended_by"] == "operator"
+    start, end = program.poses[0].tcp_position_m, program.poses[-1].tcp_position_m
+    assert end[0] - start[0] > 0.05  # pushed along +x
+    recording = read_recording(tmp_path / "teach.mcap")
+    assert any(k["kind"] == "mark" for k in recording.keyframes)
+
+
+def test_viewer_operator_without_a_display_says_so(tmp_path, monkeypatch):
+    """--operator viewer with no display: a clear error, exit code 2."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = runner.invoke(app, ["teach", "hold_still", "--operator", "viewer", "--out", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "display" in result.output
