@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wtp.config import param_vector
 from wtp.errors import ConfigError
 
 PAPER_MASS = (0.3, 0.3, 0.3, 0.005, 0.005, 0.005)
@@ -33,10 +34,9 @@ class AdmittanceParams:
 
     def __post_init__(self):
         for name in ("mass", "damping"):
-            value = np.array(getattr(self, name), dtype=float).reshape(-1)
-            if value.shape != (6,) or not np.all(np.isfinite(value)) or np.any(value <= 0):
-                raise ConfigError("admittance", name, f"expected 6 positive numbers, got {getattr(self, name)!r}")
-            value.setflags(write=False)
+            value = param_vector("admittance", name, getattr(self, name), 6)
+            if np.any(value <= 0):
+                raise ConfigError("admittance", name, f"expected 6 positive numbers, got {value.tolist()}")
             object.__setattr__(self, name, value)
 
 

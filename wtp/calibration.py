@@ -73,6 +73,7 @@ from typing import Sequence
 
 import numpy as np
 
+from wtp.config import frozen_array
 from wtp.errors import ConfigError, WtpError
 
 __all__ = [
@@ -933,16 +934,10 @@ def _finish_estimate(method: str, x: np.ndarray, R: np.ndarray, A: np.ndarray, y
     problems = consistency_problems(x[:10])
     x_final = _project_consistent(x, R, fallback_mass) if problems else x
     residual = (y - A @ x_final).reshape(-1, 6) * noise
-    return ParameterEstimate(method=method, phi=_frozen(x_final[:10]), offset=_frozen(x_final[10:16]),
-                             drift=_frozen(x_final[16:22] if drift else np.zeros(6)), raw_phi=_frozen(x[:10]),
-                             problems=tuple(problems), residual_rms=_frozen(np.sqrt(np.mean(residual**2, axis=0))),
+    return ParameterEstimate(method=method, phi=frozen_array(x_final[:10]), offset=frozen_array(x_final[10:16]),
+                             drift=frozen_array(x_final[16:22] if drift else np.zeros(6)), raw_phi=frozen_array(x[:10]),
+                             problems=tuple(problems), residual_rms=frozen_array(np.sqrt(np.mean(residual**2, axis=0))),
                              note=note)
-
-
-def _frozen(values) -> np.ndarray:
-    out = np.array(values, dtype=float)
-    out.setflags(write=False)
-    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -1231,9 +1226,9 @@ def _static_estimate(x: np.ndarray, file_tool, residual: np.ndarray, noise: np.n
     c = np.asarray(x[1:4]) / m
     phi = inertial_vector_from_parameters(m, c, file_tool.inertia_com_sensor_kgm2)
     residual_rms = np.sqrt(np.mean((residual * noise / math.sqrt(per_pose)) ** 2, axis=0))
-    return ParameterEstimate(method="static", phi=_frozen(phi), offset=_frozen(x[4:10]),
-                             drift=_frozen(x[10:16] if drift else np.zeros(6)), raw_phi=_frozen(phi),
-                             problems=(), residual_rms=_frozen(residual_rms))
+    return ParameterEstimate(method="static", phi=frozen_array(phi), offset=frozen_array(x[4:10]),
+                             drift=frozen_array(x[10:16] if drift else np.zeros(6)), raw_phi=frozen_array(phi),
+                             problems=(), residual_rms=frozen_array(residual_rms))
 
 
 # ---------------------------------------------------------------------------------------

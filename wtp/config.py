@@ -137,3 +137,19 @@ def rpy_to_matrix(rpy_rad: np.ndarray) -> np.ndarray:
         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
         [-sp, cp * sr, cp * cr],
     ]) + 0.0  # turns -0.0 into 0.0 for readable printing
+
+
+def frozen_array(values, dtype=float) -> np.ndarray:
+    """A read-only copy of `values` as an array (for frozen dataclasses and constants)."""
+    out = np.array(values, dtype=dtype)
+    out.setflags(write=False)
+    return out
+
+
+def param_vector(owner: str, name: str, values, n: int) -> np.ndarray:
+    """A parameter of n finite numbers as a read-only array, or ConfigError(owner, name, ...)."""
+    out = np.array(values, dtype=float).reshape(-1)
+    if out.shape != (n,) or not np.all(np.isfinite(out)):
+        raise ConfigError(owner, name, f"expected {n} finite numbers, got {values!r}")
+    out.setflags(write=False)
+    return out

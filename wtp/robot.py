@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from wtp.config import frozen_array
 from wtp.paths import LWR_DIR
 from wtp.tool import Tool
 
@@ -25,12 +26,6 @@ SCENE_XML = LWR_DIR / "scene.xml"
 TOOL_BODY = "tool"
 FT_MEASURE_SITE = "ft_measure"  # on the tool body, at the ft_sensor frame: MuJoCo's force sensor site
 FRAME_NAMES = ("flange", "ft_sensor", "tcp", "grasp", "tool_com")
-
-
-def _frozen(array) -> np.ndarray:
-    out = np.array(array, dtype=float)
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True)
@@ -53,12 +48,12 @@ class JointLimits:
             return model.numeric(name).data.copy()
 
         return cls(
-            position_lower=_frozen(model.jnt_range[joint_ids, 0]),
-            position_upper=_frozen(model.jnt_range[joint_ids, 1]),
-            velocity=_frozen(numeric("velocity_limit")),
-            acceleration=_frozen(numeric("acceleration_limit")),
-            jerk=_frozen(numeric("jerk_limit")),
-            torque=_frozen(model.jnt_actfrcrange[joint_ids, 1]),
+            position_lower=frozen_array(model.jnt_range[joint_ids, 0]),
+            position_upper=frozen_array(model.jnt_range[joint_ids, 1]),
+            velocity=frozen_array(numeric("velocity_limit")),
+            acceleration=frozen_array(numeric("acceleration_limit")),
+            jerk=frozen_array(numeric("jerk_limit")),
+            torque=frozen_array(model.jnt_actfrcrange[joint_ids, 1]),
         )
 
 

@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from wtp.config import param_vector
 from wtp.errors import ConfigError
 
 
@@ -33,11 +34,7 @@ class SafetyParams:
 
     def __post_init__(self):
         for name in ("workspace_min_m", "workspace_max_m"):
-            value = np.array(getattr(self, name), dtype=float).reshape(-1)
-            if value.shape != (3,) or not np.all(np.isfinite(value)):
-                raise ConfigError("safety", name, f"expected 3 finite numbers, got {getattr(self, name)!r}")
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, param_vector("safety", name, getattr(self, name), 3))
         if np.any(self.workspace_min_m >= self.workspace_max_m):
             raise ConfigError("safety", "workspace_min_m", "must be below workspace_max_m on every axis")
         for name in ("tcp_speed_max_m_s", "tcp_angular_speed_max_rad_s", "contact_force_max_N",

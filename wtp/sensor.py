@@ -17,19 +17,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wtp.config import param_vector
 from wtp.errors import ConfigError
 
 IIT_NOISE_STD = (0.25, 0.25, 0.25, 0.005, 0.005, 0.005)
 IIT_RANGE = (1500.0, 1500.0, 2000.0, 35.0, 35.0, 25.0)
 FAULT_KINDS = ("nan", "drop")
-
-
-def _vector6(name: str, values) -> np.ndarray:
-    out = np.array(values, dtype=float).reshape(-1)
-    if out.shape != (6,) or not np.all(np.isfinite(out)):
-        raise ConfigError("sensor", name, f"expected 6 finite numbers, got {values!r}")
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True)
@@ -74,7 +67,7 @@ class FTSensorParams:
 
     def __post_init__(self):
         for name in ("noise_std", "offset", "drift_per_s", "quantum", "range"):
-            object.__setattr__(self, name, _vector6(name, getattr(self, name)))
+            object.__setattr__(self, name, param_vector("sensor", name, getattr(self, name), 6))
         if np.any(self.noise_std < 0) or np.any(self.quantum < 0) or np.any(self.range <= 0):
             raise ConfigError("sensor", "noise_std/quantum/range", "noise and quantum must be >= 0, range > 0")
         if not self.sample_rate_hz > 0:

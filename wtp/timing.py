@@ -70,6 +70,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
+from wtp.config import frozen_array
 from wtp.errors import WtpError
 from wtp.robot import JOINT_NAMES, JointLimits
 
@@ -119,12 +120,6 @@ _NDOF = len(JOINT_NAMES)
 # --- the result ------------------------------------------------------------------------------
 
 
-def _frozen(array: Any, dtype: type = float) -> np.ndarray:
-    out = np.array(array, dtype=dtype)
-    out.setflags(write=False)
-    return out
-
-
 @dataclass(frozen=True, eq=False)
 class JointTrajectory:
     """A time-parameterised joint trajectory, sampled on a uniform grid.
@@ -159,13 +154,13 @@ class JointTrajectory:
         _check_dt(self.dt)
         object.__setattr__(self, "dt", float(self.dt))
         for name in ("q", "qd", "qdd"):
-            value = _frozen(getattr(self, name))
+            value = frozen_array(getattr(self, name))
             if value.ndim != 2 or value.shape[1] != _NDOF or value.shape[0] < 1:
                 raise WtpError(f"trajectory {name} must have shape (N >= 1, {_NDOF}), got {value.shape}")
             object.__setattr__(self, name, value)
         if not self.q.shape == self.qd.shape == self.qdd.shape:
             raise WtpError(f"trajectory q, qd, qdd shapes differ: {self.q.shape}, {self.qd.shape}, {self.qdd.shape}")
-        object.__setattr__(self, "pose_times_s", _frozen(np.atleast_1d(self.pose_times_s)))
+        object.__setattr__(self, "pose_times_s", frozen_array(np.atleast_1d(self.pose_times_s)))
 
     @property
     def n_samples(self) -> int:
@@ -306,9 +301,9 @@ def scale_limits(limits: JointLimits, speed: float) -> JointLimits:
     (positions and torques unchanged), so that, without torque limits, a time-optimal trajectory
     is the speed-1 one slowed down by 1/speed."""
     speed = _check_speed(speed)
-    return replace(limits, velocity=_frozen(limits.velocity * speed),
-                   acceleration=_frozen(limits.acceleration * speed ** 2),
-                   jerk=_frozen(limits.jerk * speed ** 3))
+    return replace(limits, velocity=frozen_array(limits.velocity * speed),
+                   acceleration=frozen_array(limits.acceleration * speed ** 2),
+                   jerk=frozen_array(limits.jerk * speed ** 3))
 
 
 # --- the path --------------------------------------------------------------------------------
@@ -330,7 +325,7 @@ class PathSegment:
     def __init__(self, knots: Sequence[int], s_knots: np.ndarray, poses: np.ndarray):
         self.knots = tuple(int(k) for k in knots)
         self.first, self.last = self.knots[0], self.knots[-1]
-        self.s_knots = _frozen(s_knots)
+        self.s_knots = frozen_array(s_knots)
         self.spline = CubicSpline(self.s_knots, poses, axis=0, bc_type="not-a-knot")
         self._derivatives = (self.spline, self.spline.derivative(1), self.spline.derivative(2))
         self.path_interval = np.array([self.s_knots[0], self.s_knots[-1]])
@@ -366,7 +361,7 @@ class JointPath:
     dof = _NDOF
 
     def __init__(self, poses: np.ndarray, kinds: tuple[str, ...]):
-        self.poses = _frozen(poses)
+        self.poses = frozen_array(poses)
         steps = np.linalg.norm(np.diff(self.poses, axis=0), axis=1)
         distinct = steps > DUPLICATE_TOLERANCE_RAD
         # Runs of coincident consecutive poses are one pose of the path, a stop if any of them is.
@@ -377,7 +372,7 @@ class JointPath:
             if "stop" in kinds[a:b]:
                 kinds[a:b] = ["stop"] * (b - a)
         self.kinds = tuple(kinds)
-        self.s_poses = _frozen(np.concatenate([[0.0], np.cumsum(np.where(distinct, steps, 0.0))]))
+        self.s_poses = frozen_array(np.concatenate([[0.0], np.cumsum(np.where(distinct, steps, 0.0))]))
         self.length = float(self.s_poses[-1])
         segments, current = [], [0]
         for a, _ in runs[1:]:
@@ -450,7 +445,7 @@ class TorqueModel:
         self.model = kinematics.model
         self.data = self.model.createData()
         limits = kinematics.limits.torque if torque_limits is None else torque_limits
-        self.torque_limits = _frozen(limits)
+        self.torque_limits = frozen_array(limits)
         if self.torque_limits.shape != (_NDOF,) or not np.all(self.torque_limits > 0):
             raise WtpError(f"torque limits must be {_NDOF} positive numbers [N m], got {self.torque_limits}")
 
