@@ -20,13 +20,12 @@ import os
 import select
 import sys
 import termios
-import time
 import tty
 
 import numpy as np
 
 from wtp.errors import WtpError
-from wtp.operator import HandCommand
+from wtp.operator import HandCommand, WallClockPacer
 
 PUSH_N = 15.0
 TWIST_NM = 0.3
@@ -64,7 +63,7 @@ class KeyboardOperator:
         self._torque_sign = np.zeros(3)
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
-        self._wall_start: float | None = None
+        self._pacer = WallClockPacer()
         self._next_status = 0.0
         self.status.write(__doc__.split("\n\n")[1] + "\n\n")
 
@@ -85,11 +84,7 @@ class KeyboardOperator:
 
     def update(self, t: float, R_tcp, p_tcp, p_grasp, v_grasp, omega) -> HandCommand:
         """Keep wall-clock pace, read the keys, return the hand's wrench at the grasp (world axes)."""
-        if self._wall_start is None:
-            self._wall_start = time.perf_counter() - t
-        ahead = t - (time.perf_counter() - self._wall_start)
-        if ahead > 0:
-            time.sleep(ahead)
+        self._pacer.wait_until(t)
         mark, tare, done = None, False, False
         for key in self._keys().lower():
             if key in FORCE_KEYS:

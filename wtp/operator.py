@@ -10,6 +10,7 @@ from the previous target. The hand feels the real tool (the simulator's truth), 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -54,6 +55,21 @@ class HandCommand:
     tare: bool = False       # the operator asks for a re-tare now
     taring: bool = False     # a re-tare is under way: the controller holds the arm still
     done: bool = False
+
+
+class WallClockPacer:
+    """Keeps an interactive session at wall-clock pace: `wait_until(t)` sleeps while simulation is ahead."""
+
+    def __init__(self):
+        self._wall_start: float | None = None
+
+    def wait_until(self, t: float) -> None:
+        """Sleep until wall time catches up with simulation time t [s] (the first call sets the origin)."""
+        if self._wall_start is None:
+            self._wall_start = time.perf_counter() - t
+        ahead = t - (time.perf_counter() - self._wall_start)
+        if ahead > 0:
+            time.sleep(ahead)
 
 
 def minimum_jerk(s: float) -> tuple[float, float]:

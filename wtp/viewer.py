@@ -11,12 +11,11 @@ Without a display (no DISPLAY or WAYLAND_DISPLAY), it refuses with a clear error
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 
 from wtp.errors import WtpError
-from wtp.operator import HandCommand
+from wtp.operator import HandCommand, WallClockPacer
 
 
 def require_display() -> None:
@@ -43,18 +42,14 @@ class ViewerOperator:
         self._tool_body = self.cell.model.body("tool").id
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
-        self._wall_start: float | None = None
+        self._pacer = WallClockPacer()
 
     def _key(self, keycode: int) -> None:
         if keycode == 32:  # space
             self._marks.append("")
 
     def update(self, t: float, R_tcp, p_tcp, p_grasp, v_grasp, omega) -> HandCommand:
-        if self._wall_start is None:
-            self._wall_start = time.perf_counter() - t
-        ahead = t - (time.perf_counter() - self._wall_start)
-        if ahead > 0:
-            time.sleep(ahead)
+        self._pacer.wait_until(t)
         self._force.fill(0.0)
         self._torque.fill(0.0)
         perturb = self.viewer.perturb
