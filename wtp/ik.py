@@ -78,10 +78,11 @@ class DifferentialIK:
         self.speed_max = limits.velocity * params.speed_fraction
         self.brake = limits.acceleration * 0.5  # deceleration allowed when nearing a margin [rad/s^2]
         self.velocity_step_max = limits.acceleration * dt
-        self._upper, self._lower = self.upper.tolist(), self.lower.tolist()
-        self._brake = self.brake.tolist()
-        self._speed_max = self.speed_max.tolist()
-        self._velocity_step_max = self.velocity_step_max.tolist()
+        self._two_brake = 2.0 * self.brake
+        self._inverse_speed_max = 1.0 / self.speed_max
+        self._inverse_velocity_step_max = 1.0 / self.velocity_step_max
+        self._fastest_up = np.zeros(kinematics.nq)
+        self._fastest_down = np.zeros(kinematics.nq)
         self.home = kinematics.home.copy()
         n = kinematics.nq
         self.q = kinematics.home.copy()
@@ -122,22 +123,23 @@ class DifferentialIK:
             # damping lets the posture pull leak into the TCP's motion: fade it out near singularities
             z *= (1.0 - lam2 / self.params.damping_max**2) ** 2
         qd = self._solve_all(J, twist, z, lam2)
+        self._update_braking_speeds()
         over = self._too_fast_for_margins(qd)
-        if over:
+        if over.any():
             qd = self._respect_margins(J, twist, z, lam2, qd, over)
-        ratio = max(abs(v) / limit for v, limit in zip(qd.tolist(), self._speed_max))
+        ratio = float(np.max(np.abs(qd) * self._inverse_speed_max))
         self.speed_scale = 1.0 if ratio <= 1.0 else 1.0 / ratio
         if ratio > 1.0:
             qd *= self.speed_scale
         change = qd - self.qd
-        ratio = max(abs(v) / limit for v, limit in zip(change.tolist(), self._velocity_step_max))
+        ratio = float(np.max(np.abs(change) * self._inverse_velocity_step_max))
         if ratio > 1.0:
             qd = self.qd + change / ratio
         # the acceleration limit must not carry a joint past its margin: a last per-joint brake
-        q = self.q.tolist()
-        for i in self._too_fast_for_margins(qd):
-            qd[i] = math.copysign(self._fastest(i, q[i], float(qd[i])), float(qd[i]))
-            self.at_margin[i] = True
+        over = self._too_fast_for_margins(qd)
+        if over.any():
+            np.clip(qd, -self._fastest_down, self._fastest_up, out=qd)
+            self.at_margin |= over
         np.dot(J, qd, out=self.achieved_twist)
         self._cap_tcp_speed(qd)
         self.q += (self.qd + qd) * (0.5 * self.dt)
@@ -156,30 +158,27 @@ class DifferentialIK:
             qd *= scale
             v *= scale
 
-    def _fastest(self, i: int, q: float, velocity: float) -> float:
-        """The fastest speed of joint i towards the margin it is heading for (can brake to a stop there)."""
-        room = max(self._upper[i] - q, 0.0) if velocity > 0 else max(q - self._lower[i], 0.0)
-        return min(math.sqrt(2.0 * self._brake[i] * room), room / self.dt)
+    def _update_braking_speeds(self) -> None:
+        """Per joint, the fastest speed towards each margin from which it can still brake to a stop there."""
+        for fastest, room in ((self._fastest_up, self.upper - self.q), (self._fastest_down, self.q - self.lower)):
+            np.maximum(room, 0.0, out=room)
+            np.sqrt(room * self._two_brake, out=fastest)
+            np.minimum(fastest, room / self.dt, out=fastest)
 
-    def _too_fast_for_margins(self, qd: np.ndarray, free: list[bool] | None = None) -> list[int]:
-        """Joints (indices) that would move faster towards their margin than they can brake."""
-        q = self.q.tolist()
-        return [i for i, v in enumerate(qd.tolist())
-                if v != 0.0 and (free is None or free[i]) and abs(v) > self._fastest(i, q[i], v)]
+    def _too_fast_for_margins(self, qd: np.ndarray) -> np.ndarray:
+        """Joints that would move faster towards their margin than they can brake (bool mask)."""
+        return (qd > self._fastest_up) | (qd < -self._fastest_down)
 
-    def _respect_margins(self, J, twist, z, lam2, qd, over: list[int]) -> np.ndarray:
+    def _respect_margins(self, J, twist, z, lam2, qd, over: np.ndarray) -> np.ndarray:
         """Hold every joint that would move faster than it can brake at its margin; solve again for the rest."""
         free = np.ones(qd.shape[0], dtype=bool)
         fixed_qd = np.zeros(qd.shape[0])
-        q = self.q.tolist()
-        while over:
-            for i in over:
-                v = float(qd[i])
-                fixed_qd[i] = math.copysign(self._fastest(i, q[i], v), v)
-                free[i] = False
-                self.at_margin[i] = True
+        while over.any():
+            fixed_qd[over] = np.clip(qd[over], -self._fastest_down[over], self._fastest_up[over])
+            free &= ~over
+            self.at_margin |= over
             qd = self._solve(J, twist, z, free, fixed_qd, lam2)
-            over = self._too_fast_for_margins(qd, free.tolist())
+            over = free & self._too_fast_for_margins(qd)
         return qd
 
     def _damping_squared(self, J: np.ndarray) -> float:
