@@ -97,9 +97,24 @@ def replay(
 
 
 @app.command()
-def report(directory: Path = typer.Argument(..., help="A teach/replay output folder.")) -> None:
-    """Write the tracking and compensation report (not built yet)."""
-    _not_built("report", "issue 6")
+def report(
+    directory: Path = typer.Argument(..., help="A teach output folder (program.json, teach.json, teach.mcap; "
+                                               "replay.mcap and trajectory.json once replayed)."),
+    check: bool = typer.Option(False, "--check", help="Compare the figures with the program's [expect] thresholds: "
+                                                      "exit 1 listing each that falls short."),
+    program: Path = typer.Option(None, "--program", help="--check against this program's [expect] instead of the "
+                                                         "one named in program.json."),
+) -> None:
+    """Write DIR/report.json, DIR/report.html and DIR/plots/*.png: tracking, compensation, replay timing, performance."""
+    from wtp.errors import WtpError
+    from wtp.report import run_report_cli
+
+    try:
+        code = run_report_cli(directory, check=check, program=program)
+    except WtpError as error:
+        _fail(str(error))
+    if code:
+        raise typer.Exit(code)
 
 
 @app.command()
