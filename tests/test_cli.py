@@ -26,3 +26,12 @@ def test_help_is_fast_because_heavy_imports_are_lazy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
     assert time.perf_counter() - start < 5.0  # generous: the machine is shared; the figure is in the README
+
+
+def test_demo_runs_teach_replay_report(tmp_path):
+    """`wtp demo` teaches pick_and_place, replays it, reports, and prints the path of report.html."""
+    result = runner.invoke(app, ["demo", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    for name in ("teach.mcap", "program.json", "replay.mcap", "trajectory.json", "report.json", "report.html"):
+        assert (tmp_path / name).is_file(), name
+    assert "report.html" in result.output

@@ -118,21 +118,35 @@ def report(
 
 
 @app.command()
-def batch() -> None:
-    """Run the scenario suite with fault injection (not built yet)."""
-    _not_built("batch", "issue 7")
+def batch(
+    programs: list[Path] = typer.Argument(None, help="Teach programs (default: every programs/*.toml)."),
+    jobs: int = typer.Option(None, "--jobs", help="Scenarios run in parallel (default: the cores available)."),
+    junit: Path = typer.Option(None, "--junit", help="Also write JUnit XML here (for CI)."),
+    out: Path = typer.Option(Path("runs/batch"), "--out", help="Output folder: one sub-folder per scenario."),
+) -> None:
+    """Run teach -> replay -> report --check for each scenario; exit 1 if any falls short."""
+    from wtp.batch_cli import run_batch_cli
+    from wtp.errors import WtpError
+
+    try:
+        ok = run_batch_cli(programs or None, out, jobs, junit)
+    except WtpError as error:
+        _fail(str(error))
+    if not ok:
+        raise typer.Exit(1)
 
 
 @app.command()
 def demo(
-    seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
+    out: Path = typer.Option(Path("runs/demo"), "--out", help="Output folder."),
+    seed: int = typer.Option(None, "--seed", help="Seed of the sensor and encoder noise (default: the program's)."),
 ) -> None:
-    """Run what exists of the pipeline on the paper's tool and say what does not exist yet."""
+    """The paper's pick-and-place: teach -> replay -> report, then the summary and the path of report.html."""
     from wtp.demo import run_demo
     from wtp.errors import WtpError
 
     try:
-        run_demo(seed=seed)
+        run_demo(out, seed)
     except WtpError as error:
         _fail(str(error))
 

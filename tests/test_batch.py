@@ -1,0 +1,49 @@
+"""wtp batch: a scenario that cannot meet its thresholds fails the batch and shows in the JUnit XML."""
+
+import xml.etree.ElementTree as ET
+
+from typer.testing import CliRunner
+
+from wtp.cli import app
+
+runner = CliRunner()
+
+SHORT_HOLD = """format = 1
+name = "{name}"
+description = "a short hands-off hold"
+tool = "hollow_cylinder"
+seed = 2
+
+[[steps]]
+action = "release"
+duration_s = 1.0
+
+[expect]
+"teach.hold_drift_mm" = {{ max = {bound} }}
+"""
+
+
+def test_an_impossible_scenario_fails_the_batch_and_the_junit_report(tmp_path):
+    """Two scenarios, one asking for a drift below zero: exit code 1, a <failure> for it, a pass for the other."""
+    possible, impossible = tmp_path / "possible.toml", tmp_path / "impossible.toml"
+    possible.write_text(SHORT_HOLD.format(name="possible", bound=1.0))
+    impossible.write_text(SHORT_HOLD.format(name="impossible", bound=-1.0))
+    junit = tmp_path / "batch.xml"
+    result = runner.invoke(app, ["batch", str(possible), str(impossible), "--jobs", "2",
+                                 "--junit", str(junit), "--out", str(tmp_path / "runs")])
+    assert result.exit_code == 1, result.output
+    assert "impossible" in result.output and "teach.hold_drift_mm" in result.output
+    suite = ET.parse(junit).getroot()
+    cases = {case.get("name"): case for case in suite.iter("testcase")}
+    assert cases["impossible"].find("failure") is not None
+    assert "teach.hold_drift_mm" in cases["impossible"].find("failure").text
+    assert cases["possible"].find("failure") is None and cases["possible"].find("error") is None
+    assert suite.get("tests") == "2" and suite.get("failures") == "1"
+    assert (tmp_path / "runs" / "possible" / "report.json").is_file()
+
+
+def test_a_missing_program_is_a_clear_error(tmp_path):
+    """A program path that does not exist: exit code 2 naming it."""
+    result = runner.invoke(app, ["batch", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "runs")])
+    assert result.exit_code == 2
+    assert "nope.toml" in result.output
