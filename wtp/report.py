@@ -78,8 +78,9 @@ DEFINITIONS = {
         "replayed minus that nearest point, plotted against the distance along the taught path."),
     "tracking.position": "Norm of the TCP position error [mm], RMS and max over the compared ticks; "
                          "per-axis: world x, y, z, RMS and max of |error|.",
-    "tracking.orientation": "Angle of R_taught^T R_replayed [deg] (time: the taught sample at the mapped time; "
-                            "path: the taught sample that starts the nearest segment).",
+    "tracking.orientation": "Angle of R_taught^T R_replayed [deg], the taught orientation interpolated (slerp) "
+                            "between the two taught ticks around the mapped time (time) or at the nearest point of "
+                            "the nearest segment (path).",
     "tracking.keyframe_error": (
         "For each significant pose, the closest the replayed TCP came to the taught TCP position within "
         "0.1 s of the trajectory's passage (wtp.tracking.keyframe_reach_m) [mm]. keyframe_error_max_mm and "
@@ -495,11 +496,27 @@ def _angle_deg(qa_xyzw: np.ndarray, qb_xyzw: np.ndarray) -> np.ndarray:
     return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(qa_xyzw * qb_xyzw, axis=-1)), -1.0, 1.0)))
 
 
+def _slerp(qa: np.ndarray, qb: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Row-wise spherical interpolation of unit quaternions (x, y, z, w) at fractions s in [0, 1]."""
+    dot = np.sum(qa * qb, axis=1)
+    qb = np.where(dot[:, None] < 0.0, -qb, qb)
+    dot = np.clip(np.abs(dot), 0.0, 1.0)
+    theta = np.arccos(dot)
+    small = theta < 1e-6
+    sin = np.where(small, 1.0, np.sin(theta))
+    wa = np.where(small, 1.0 - s, np.sin((1.0 - s) * theta) / sin)
+    wb = np.where(small, s, np.sin(s * theta) / sin)
+    q = wa[:, None] * qa + wb[:, None] * qb
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
 def _closest_on_path(points: np.ndarray, path: np.ndarray, quaternions: np.ndarray, replay_quaternions: np.ndarray):
     """Per point: the nearest point of the polyline, its arc length along it, the distance and the orientation error.
 
-    Distance and orientation as wtp.tracking.path_errors (the orientation of the taught sample that
-    starts the nearest segment), in chunks of PATH_CHUNK points to bound the memory.
+    The distance is wtp.tracking.distance_to_path's (in chunks of PATH_CHUNK points, which bounds its
+    temporary arrays); the orientation error is against the taught orientation interpolated (slerp)
+    at the nearest point, not the orientation of the segment's first sample as in
+    wtp.tracking.path_errors, which adds up to the taught rotation of one tick to the error.
     """
     from wtp.tracking import distance_to_path
 
@@ -509,15 +526,17 @@ def _closest_on_path(points: np.ndarray, path: np.ndarray, quaternions: np.ndarr
     for start in range(0, n, PATH_CHUNK):
         chunk = slice(start, start + PATH_CHUNK)
         distance[chunk], segment = distance_to_path(points[chunk], path)
-        angle[chunk] = _angle_deg(replay_quaternions[chunk], quaternions[segment])
         if path.shape[0] == 1:
             closest[chunk] = path[0]
+            angle[chunk] = _angle_deg(replay_quaternions[chunk], quaternions[segment])
             continue
         a, b = path[segment], path[segment + 1]
         ab = b - a
         s = np.clip(np.sum((points[chunk] - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-30), 0.0, 1.0)
         closest[chunk] = a + s[:, None] * ab
         arc[chunk] = cumulative[segment] + s * np.linalg.norm(ab, axis=1)
+        taught = _slerp(quaternions[segment], quaternions[segment + 1], s)
+        angle[chunk] = _angle_deg(replay_quaternions[chunk], taught)
     return closest, arc, distance, angle, cumulative
 
 
@@ -549,8 +568,15 @@ def tracking_section(inputs: Inputs) -> tuple[dict | None, dict]:
         known = np.isfinite(pose_times)
         teach_times = np.array([p.time_s for p in poses])[known]
         mapped = np.interp(rt_in, pose_times[known], teach_times) if known.sum() > 1 else t0 + rt_in
-        error, angle, kept = time_errors(mapped, rp, rq, tt, tp, tq)
+        error, _, kept = time_errors(mapped, rp, rq, tt, tp, tq)
         distance = np.linalg.norm(error, axis=1)
+        # orientation: the taught one interpolated (slerp) at the mapped time (time_errors takes the next sample)
+        when = mapped[kept]
+        k = np.clip(np.searchsorted(tt, when, side="right") - 1, 0, max(tt.shape[0] - 2, 0))
+        k1 = np.minimum(k + 1, tt.shape[0] - 1)
+        span = np.where(k1 > k, tt[k1] - tt[k], 1.0)
+        taught_q = _slerp(tq[k], tq[k1], np.clip((when - tt[k]) / span, 0.0, 1.0))
+        angle = _angle_deg(rq[kept], taught_q)
         series.update(x_taught=tt - t0, taught=tp, x_replay=mapped[kept] - t0, replay=rp[kept],
                       x_label="program time on the teach clock [s]",
                       x_poses=np.array([p.time_s for p in poses]) - t0)

@@ -1,8 +1,11 @@
 """DIR/report.html: one self-contained page (inline CSS, PNGs as data URIs; no URL of any kind).
 
-In the data URIs the "/" of base64 is percent-encoded (%2F, which a data: URL's body may hold:
-the Fetch standard percent-decodes it before the base64 decoding), so the page contains no "//"
-at all and a search for URLs in it finds none.
+In the data URIs four characters of the base64 text are percent-encoded: "/" (%2F), "h" (%68),
+"H" (%48) and the padding "=" (%3D). A data: URL's body may hold percent-escapes: the Fetch
+standard percent-decodes it before the base64 decoding (browsers do; so does Node's fetch, which
+decodes these pages' images byte for byte). So the page holds no "//", no "http" in any case and
+no "src=" but the attributes', and a search of it for URLs finds none, not even by chance in an
+image's bytes.
 """
 
 from __future__ import annotations
@@ -29,8 +32,12 @@ dt { font-weight: bold; margin-top: 0.5em; } dd { margin-left: 1.5em; font-size:
 """
 
 
+_ESCAPES = str.maketrans({"/": "%2F", "h": "%68", "H": "%48", "=": "%3D"})
+
+
 def data_uri(png: bytes) -> str:
-    return "data:image/png;base64," + base64.b64encode(png).decode("ascii").replace("/", "%2F")
+    """A data: URI of the PNG; see the module docstring for the escapes (undo with urllib.parse.unquote)."""
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii").translate(_ESCAPES)
 
 
 def _v(value: Any, fmt: str = "{:.4g}") -> str:
@@ -105,8 +112,14 @@ def render_html(report: dict, plots: dict[str, bytes], expect: dict | None) -> s
         ("torque error RMS [N m]", comp["torque_error_rms_Nm"], comp["thresholded"]["torque_error_rms_Nm"]),
         ("torque error max [N m]", comp["torque_error_max_Nm"], comp["thresholded"]["torque_error_max_Nm"]),
         ("force error RMS per world axis x, y, z [N]", comp["force_error_axis_rms_N"], "-"),
-        ("torque error RMS per world axis x, y, z [N m]", comp["torque_error_axis_rms_Nm"], "-")],
+        ("torque error RMS per world axis x, y, z [N m]", comp["torque_error_axis_rms_Nm"], "-"),
+        (f"hands off ({comp['hands_off']['samples']} ticks): force error RMS [N]",
+         comp["hands_off"]["force_error_rms_N"], comp["hands_off"]["thresholded_force_error_rms_N"]),
+        ("hands off: torque error RMS [N m]", comp["hands_off"]["torque_error_rms_Nm"],
+         comp["hands_off"]["thresholded_torque_error_rms_Nm"])],
         header=("recorded estimate vs truth", "before the deadband", "after the deadband")))
+    parts.append(f"<p>{html.escape(DEFINITIONS['compensation.error'])} "
+                 f"{html.escape(DEFINITIONS['compensation.world_axes'])}</p>")
     parts.append(_img(plots, "compensation_wrenches", "raw, non-contact and contact wrench"))
     parts.append("<h3>Every mode on the same recorded motion (offline)</h3>")
     parts.append(f"<p>{html.escape(DEFINITIONS['compensation.offline'])}</p>")

@@ -1,0 +1,295 @@
+"""wtp report: the figures of a taught and replayed folder, its plots and page, --check against [expect]."""
+
+import base64
+import json
+import math
+import re
+import shutil
+from urllib.parse import unquote
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from wtp.cli import app
+from wtp.errors import WtpError
+from wtp.recording import read_recording
+from wtp.replay import run_replay
+from wtp.report import PLOT_NAMES, build_report, check_report, lookup
+from wtp.scenario import load_scenario
+from wtp.teach import TeachSession
+
+runner = CliRunner()
+
+# A short session: a move, a marked hold, back, hands off for 1 s (4.2 s simulated with the settling).
+FIXTURE = """format = 1
+name = "report_fixture"
+description = "A short move, a marked hold, back, and a hands-off rest"
+tool = "hollow_cylinder"
+seed = 3
+
+[[steps]]
+action = "move"
+offset_m = [0.0, -0.08, -0.05]
+duration_s = 1.2
+
+[[steps]]
+action = "hold"
+duration_s = 0.5
+
+[[steps]]
+action = "mark"
+label = "pick"
+
+[[steps]]
+action = "move"
+offset_m = [0.0, 0.08, 0.05]
+duration_s = 1.2
+
+[[steps]]
+action = "release"
+duration_s = 1.0
+{expect}"""
+
+REQUIRED = [
+    "tracking.position_rms_mm", "tracking.position_max_mm", "tracking.orientation_rms_deg",
+    "tracking.orientation_max_deg", "tracking.keyframe_error_max_mm", "compensation.force_error_rms_N",
+    "compensation.torque_error_rms_Nm", "compensation.force_error_max_N", "compensation.torque_error_max_Nm",
+    "teach.duration_s", "teach.keyframes", "teach.hold_drift_mm", "replay.duration_s", "replay.max_velocity_ratio",
+    "replay.max_acceleration_ratio", "performance.teach_realtime_factor", "performance.tick_median_us",
+    "performance.tick_p99_us", "compensation.full_vs_static_ratio",
+]
+STRINGS = {"tracking.alignment": ("time", "path"), "compensation.mode": ("none", "tare", "static", "full"),
+           "replay.timing": ("toppra", "ruckig", "recorded")}
+
+
+def _program(folder, expect: str = ""):
+    path = folder / "report_fixture.toml"
+    path.write_text(FIXTURE.format(expect=expect))
+    return path
+
+
+@pytest.fixture(scope="module")
+def reported(tmp_path_factory):
+    """The fixture program taught, replayed (toppra) and reported once, through the CLI: (folder, report, output)."""
+    root = tmp_path_factory.mktemp("report")
+    program = _program(root)
+    folder = root / "run"
+    TeachSession(load_scenario(program)).run(folder)
+    run_replay(folder)
+    result = runner.invoke(app, ["report", str(folder)])
+    assert result.exit_code == 0, result.output
+    return folder, json.loads((folder / "report.json").read_text()), result.output
+
+
+def _copy(folder, target, replay: bool = True):
+    target.mkdir()
+    names = ["program.json", "teach.json", "teach.mcap"] + (["replay.mcap", "trajectory.json"] if replay else [])
+    for name in names:
+        shutil.copy2(folder / name, target / name)
+    return target
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _strict(text: str):
+    def refuse(constant):
+        raise ValueError(f"non-finite number {constant} in report.json")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_report_has_every_figure_finite(reported):
+    """Every contract key is there and finite (hold drift too: the program has a hands-off second), no NaN in the file."""
+    folder, report, output = reported
+    _strict((folder / "report.json").read_text())
+    for key in REQUIRED:
+        assert _finite(lookup(report, key)), (key, lookup(report, key))
+    for key, allowed in STRINGS.items():
+        assert lookup(report, key) in allowed, key
+    assert report["tracking"]["alignment"] == "path" and report["replay"]["timing"] == "toppra"
+    teach_json = json.loads((folder / "teach.json").read_text())
+    for key, value in teach_json.items():  # every teach.json figure resolves under teach.*
+        assert lookup(report, f"teach.{key}") == value
+    for mode in ("none", "tare", "static", "full"):
+        for key in ("force_error_rms_N", "force_error_max_N", "torque_error_rms_Nm", "torque_error_max_Nm"):
+            assert _finite(report["compensation"]["offline"][mode][key]), (mode, key)
+    assert report["teach"]["keyframes"] == len(json.loads((folder / "program.json").read_text())["poses"])
+    # the figures are what they claim: small tracking errors, a compensated contact error well below none's
+    assert report["tracking"]["keyframe_error_max_mm"] < 0.5 and report["tracking"]["position_max_mm"] < 5.0
+    offline = report["compensation"]["offline"]
+    assert offline["full"]["force_error_rms_N"] < 1.0 < 5.0 < offline["none"]["force_error_rms_N"]
+    assert "no replay yet" not in output and "TCP position error" in output
+
+
+def test_offline_full_is_the_sessions_own_estimate(reported):
+    """Re-running the Kalman estimate and the compensator on the recording reproduces the recorded contact wrench."""
+    folder, report, _ = reported
+    comp = report["compensation"]
+    assert comp["offline_reproduces_recorded_max"] < 1e-8
+    assert comp["offline"]["full"]["force_error_rms_N"] == pytest.approx(comp["force_error_rms_N"], rel=1e-6)
+    # guided: the operator's true force above 0.5 N, controller on; close to teach.json's hands-on figure
+    assert comp["force_error_rms_N"] == pytest.approx(report["teach"]["force_error_rms_N"], rel=0.1)
+
+
+def test_world_axes_agree_with_the_recorded_tf(reported):
+    """The wrenches rotated with the FK sensor pose equal those rotated with /tf's ft_sensor quaternion at its ticks."""
+    folder, _, _ = reported
+    report = build_report(folder)
+    recording = read_recording(folder / "teach.mcap")
+    frame = recording.tf_frames.index("ft_sensor")
+    ticks = np.searchsorted(recording.time_s, recording.tf_time_s - 1e-9)
+    x, y, z, w = recording.tf_poses[:, frame, 3:].T
+    R = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                  np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                  np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
+    raw = recording.wrenches["raw"][ticks]
+    expected = np.concatenate([np.einsum("nij,nj->ni", R, raw[:, :3]), np.einsum("nij,nj->ni", R, raw[:, 3:])], 1)
+    np.testing.assert_allclose(report.series["compensation"]["raw"][ticks], expected, atol=1e-6)
+
+
+def test_plots_are_nonempty_pngs(reported):
+    folder, report, _ = reported
+    assert sorted(report["plots"]) == sorted(f"plots/{name}.png" for name in PLOT_NAMES)
+    for name in PLOT_NAMES:
+        data = (folder / "plots" / f"{name}.png").read_bytes()
+        assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 10_000, name
+    assert not list(folder.rglob("*.part"))
+
+
+def test_html_is_self_contained(reported):
+    """No URL of any kind: no http, no //, every src is a data: URI holding the plot PNG byte for byte."""
+    folder, _, _ = reported
+    page = (folder / "report.html").read_text()
+    assert "http" not in page.lower() and "//" not in page and page.count("src=") == len(PLOT_NAMES)
+    assert "url(" not in page and "<link" not in page and "<script" not in page and "@import" not in page
+    sources = re.findall(r"""src\s*=\s*["']?([^"'\s>]+)""", page, flags=re.IGNORECASE)
+    assert len(sources) == len(PLOT_NAMES)
+    pngs = {(folder / "plots" / f"{name}.png").read_bytes() for name in PLOT_NAMES}
+    for source in sources:
+        assert source.startswith("data:image/png;base64,")
+        assert base64.b64decode(unquote(source.split(",", 1)[1]), validate=True) in pngs
+    assert "Tracking" in page and "Compensation" in page and "Replay timing" in page and "Performance" in page
+
+
+def test_check_fails_on_a_tight_threshold_and_passes_on_loose_ones(reported, tmp_path):
+    """--check: exit 1 naming the key, value and bound that fall short; exit 0 when all hold."""
+    folder, report, _ = reported
+    rms = report["tracking"]["position_rms_mm"]
+    loose = _program(tmp_path, f'\n[expect]\n"tracking.position_rms_mm" = {{ max = {10 * rms + 1} }}\n'
+                               f'"compensation.full_vs_static_ratio" = {{ min = 0.1 }}\n'
+                               f'"teach.hold_drift_mm" = {{ max = 100.0 }}\n')
+    result = runner.invoke(app, ["report", str(folder), "--check", "--program", str(loose)])
+    assert result.exit_code == 0, result.output
+    assert "all 3 thresholds" in result.output
+    # tight, through program.json's settings.program (the default source of the thresholds)
+    run = _copy(folder, tmp_path / "tight")
+    tight = tmp_path / "tight.toml"
+    tight.write_text(FIXTURE.format(expect=f'\n[expect]\n"tracking.position_rms_mm" = {{ max = {rms / 2} }}\n'
+                                           f'"teach.keyframes" = {{ min = 1 }}\n'))
+    data = json.loads((run / "program.json").read_text())
+    data["settings"]["program"] = str(tight)
+    (run / "program.json").write_text(json.dumps(data))
+    result = runner.invoke(app, ["report", str(run), "--check"])
+    assert result.exit_code == 1, result.output
+    lines = [line for line in result.output.splitlines() if "tracking.position_rms_mm" in line]
+    assert len(lines) == 1 and f"{rms:.6g}" in lines[0] and f"max {rms / 2:g}" in lines[0]
+    assert "teach.keyframes" not in result.output.split("fall short")[-1]
+    assert (run / "report.json").is_file()  # written before the check
+
+
+def test_check_refuses_an_unknown_key(reported, tmp_path):
+    folder, _, _ = reported
+    program = _program(tmp_path, '\n[expect]\n"tracking.wobble_mm" = { max = 1.0 }\n')
+    result = runner.invoke(app, ["report", str(folder), "--check", "--program", str(program)])
+    assert result.exit_code == 2, result.output
+    assert "tracking.wobble_mm" in result.output
+
+
+def test_check_report_api(reported):
+    _, report, _ = reported
+    assert check_report(report, {"teach.keyframes": {"min": 1}}) == []
+    [line] = check_report(report, {"teach.keyframes": {"max": 0}})
+    assert line.startswith("teach.keyframes = ") and "max 0" in line
+    with pytest.raises(WtpError, match="not a number"):
+        check_report(report, {"tracking.alignment": {"max": 1}})
+    with pytest.raises(WtpError, match="compensation.nope"):
+        check_report(report, {"compensation.nope": {"max": 1}})
+
+
+def test_recorded_timing_is_time_aligned(reported, tmp_path):
+    folder, _, _ = reported
+    run = _copy(folder, tmp_path / "recorded", replay=False)
+    run_replay(run, timing="recorded")
+    result = runner.invoke(app, ["report", str(run)])
+    assert result.exit_code == 0, result.output
+    report = _strict((run / "report.json").read_text())
+    assert report["tracking"]["alignment"] == "time" and report["replay"]["timing"] == "recorded"
+    for key in REQUIRED:
+        assert _finite(lookup(report, key)), key
+    # the recorded pace: the replay lasts as long as the teaching did
+    assert report["replay"]["duration_ratio"] == pytest.approx(1.0, abs=0.05)
+    assert report["tracking"]["position_max_mm"] < 10.0
+
+
+def test_no_replay_yet(reported, tmp_path):
+    """Without replay.mcap: tracking and replay are null, the report says so, exit 0; their plots are not left over."""
+    folder, _, _ = reported
+    run = _copy(folder, tmp_path / "taught", replay=False)
+    (run / "plots").mkdir()
+    (run / "plots" / "tracking_position.png").write_bytes(b"stale")
+    result = runner.invoke(app, ["report", str(run)])
+    assert result.exit_code == 0, result.output
+    assert "no replay yet" in result.output
+    report = _strict((run / "report.json").read_text())
+    assert report["tracking"] is None and report["replay"] is None
+    assert any("no replay yet" in note for note in report["notes"])
+    assert _finite(report["compensation"]["force_error_rms_N"]) and _finite(report["teach"]["duration_s"])
+    assert not (run / "plots" / "tracking_position.png").exists()
+    assert "No replay yet" in (run / "report.html").read_text()
+    # a tracking threshold cannot hold without a replay
+    program = _program(tmp_path, '\n[expect]\n"tracking.position_rms_mm" = { max = 2.0 }\n')
+    result = runner.invoke(app, ["report", str(run), "--check", "--program", str(program)])
+    assert result.exit_code == 1 and "tracking.position_rms_mm = null (no replay yet)" in result.output
+
+
+@pytest.mark.parametrize("missing", ["teach.mcap", "program.json"])
+def test_a_missing_input_is_named(reported, tmp_path, missing):
+    folder, _, _ = reported
+    run = _copy(folder, tmp_path / "run", replay=False)
+    (run / missing).unlink()
+    result = runner.invoke(app, ["report", str(run)])
+    assert result.exit_code == 2
+    assert missing in result.output
+    assert not (run / "report.json").exists() and not (run / "report.html").exists()
+
+
+def test_a_replay_of_another_program_is_refused(reported, tmp_path):
+    """trajectory.json that does not pass program.json's poses (a replay of an earlier teach): exit 2, nothing written."""
+    folder, _, _ = reported
+    run = _copy(folder, tmp_path / "run")
+    data = json.loads((run / "trajectory.json").read_text())
+    data["pose_times_s"] = data["pose_times_s"][:-1]
+    (run / "trajectory.json").write_text(json.dumps(data))
+    result = runner.invoke(app, ["report", str(run)])
+    assert result.exit_code == 2 and "trajectory.json" in result.output
+    assert not (run / "report.json").exists()
+
+
+def test_path_alignment_of_the_taught_path_itself_is_exact(reported):
+    """Points halfway along the taught polyline, with the halfway orientation: zero position and orientation error."""
+    from wtp.report import _closest_on_path, _slerp
+
+    folder, _, _ = reported
+    teach = read_recording(folder / "teach.mcap")
+    path, quaternions = teach.tcp_position[150:1500], teach.tcp_quaternion_xyzw[150:1500]
+    halfway = 0.5 * (path[:-1] + path[1:])
+    turned = _slerp(quaternions[:-1], quaternions[1:], np.full(halfway.shape[0], 0.5))
+    closest, arc, distance, angle, cumulative = _closest_on_path(halfway, path, quaternions, turned)
+    assert np.max(distance) < 1e-9 and np.max(np.abs(closest - halfway)) < 1e-9
+    # [deg]: at the floor of arccos near 1 (the recorded quaternions are unit to 5e-10); the orientation of the
+    # segment's first tick, instead of the interpolated one, would show half the taught rotation of a tick
+    tick_rotation = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(quaternions[:-1] * quaternions[1:], 1)), 0, 1)))
+    assert np.max(angle) < 5e-4 < 0.1 * np.max(tick_rotation)
+    assert np.all((arc >= 0) & (arc <= cumulative[-1] + 1e-12))
