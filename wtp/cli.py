@@ -23,10 +23,6 @@ def _fail(message: str, code: int = 2) -> NoReturn:
     raise typer.Exit(code)
 
 
-def _not_built(command: str, issue: str) -> NoReturn:
-    _fail(f"`wtp {command}` is not built yet ({issue}); nothing was run.", code=3)
-
-
 class Compensation(str, Enum):
     none = "none"
     tare = "tare"
