@@ -101,7 +101,7 @@ def _strict(text: str):
 
 
 def test_report_has_every_figure_finite(reported):
-    """Every contract key is there and finite (hold drift too: the program has a hands-off second), no NaN in the file."""
+    """Every contract key is there and finite (hold drift too: the program has a hands-off second); no NaN."""
     folder, report, output = reported
     _strict((folder / "report.json").read_text())
     for key in REQUIRED:
@@ -266,7 +266,7 @@ def test_a_missing_input_is_named(reported, tmp_path, missing):
 
 
 def test_a_replay_of_another_program_is_refused(reported, tmp_path):
-    """trajectory.json that does not pass program.json's poses (a replay of an earlier teach): exit 2, nothing written."""
+    """A trajectory.json that misses program.json's poses (a replay of an earlier teach): exit 2, nothing written."""
     folder, _, _ = reported
     run = _copy(folder, tmp_path / "run")
     data = json.loads((run / "trajectory.json").read_text())

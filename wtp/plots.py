@@ -118,19 +118,18 @@ def tracking_position(figures: dict, s: dict) -> bytes:
     tr = figures["tracking"]
     timing = figures["replay"]["timing"] if figures.get("replay") else "?"
     fig, axes = plt.subplots(4, 2, figsize=(13, 10.5), sharex=True)
-    fig.subplots_adjust(left=0.07, right=0.99, top=0.94, bottom=0.06, wspace=0.17, hspace=0.12)
+    fig.subplots_adjust(left=0.075, right=0.99, top=0.94, bottom=0.06, wspace=0.2, hspace=0.12)
     fig.suptitle(f"Tracking (paper Fig. 6): taught (red) and reproduced (blue) TCP - {timing} timing, "
                  f"{tr['alignment']}-aligned", fontsize=13)
-    order = np.argsort(s["x_replay"], kind="stable")
-    xr = s["x_replay"][order]
+    xr = s["x_replay"]
     for i, axis in enumerate(AXES):
         ax = axes[i, 0]
-        ax.plot(s["x_taught"], s["taught"][:, i], color=TAUGHT, lw=3.0, alpha=0.55, label="taught")
-        ax.plot(xr, s["replay"][order, i], color=REPRODUCED, lw=1.1, label="reproduced")
+        ax.plot(s["x_taught"], s["taught"][:, i], color=TAUGHT, lw=3.0, alpha=0.55, label=s["taught_label"])
+        ax.plot(xr, s["replay"][:, i], color=REPRODUCED, lw=1.1, label="reproduced")
         ax.set_ylabel(f"TCP {axis} [m]")
         ax.grid(alpha=0.3)
         ax = axes[i, 1]
-        ax.plot(xr, s["error_mm"][order, i], color=AXIS_COLOURS[i], lw=1.0,
+        ax.plot(xr, s["error_mm"][:, i], color=AXIS_COLOURS[i], lw=1.0,
                 label=f"reproduced - taught ({axis}), RMS {tr['position_axis_rms_mm'][i]:.3f} mm")
         ax.axhline(0.0, color="0.5", lw=0.6)
         ax.set_ylabel(f"{axis} error [mm]")
@@ -138,20 +137,20 @@ def tracking_position(figures: dict, s: dict) -> bytes:
         ax.legend(loc="upper right", fontsize=8)
     axes[0, 0].legend(loc="upper right", fontsize=8)
     ax = axes[3, 0]
-    ax.plot(xr, s["distance_mm"][order], color="k", lw=1.0, label="|position error|")
+    ax.plot(xr, s["distance_mm"], color="k", lw=1.0, label="|position error|")
     ax.axhline(tr["position_rms_mm"] or 0.0, color="tab:red", ls="--", lw=1.0,
                label=f"RMS {tr['position_rms_mm']:.3f} mm, max {tr['position_max_mm']:.3f} mm")
     ax.set_ylabel("position error [mm]")
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     ax = axes[3, 1]
-    ax.plot(xr, s["angle_deg"][order], color="tab:purple", lw=1.0, label="orientation error")
+    ax.plot(xr, s["angle_deg"], color="tab:purple", lw=1.0, label="orientation error")
     ax.axhline(tr["orientation_rms_deg"] or 0.0, color="tab:red", ls="--", lw=1.0,
                label=f"RMS {tr['orientation_rms_deg']:.3f} deg, max {tr['orientation_max_deg']:.3f} deg")
     ax.set_ylabel("orientation error [deg]")
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
-    stops = s["x_poses"][s["kinds"] == "stop"]
+    stops = s["x_poses"][(s["kinds"] == "stop") & np.isfinite(s["x_poses"])]
     for ax in axes.flat:
         for x in stops:
             ax.axvline(x, color="0.6", lw=0.6, ls=":")
@@ -165,7 +164,7 @@ def tracking_keyframes(figures: dict, s: dict) -> bytes:
     reach = np.nan_to_num(s["reach_mm"], nan=0.0)
     kinds = s["kinds"]
     fig, ax = plt.subplots(figsize=(12, 4.2))
-    fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.13)
+    fig.subplots_adjust(left=0.075, right=0.99, top=0.9, bottom=0.13)
     index = np.arange(reach.shape[0])
     stop = kinds == "stop"
     ax.bar(index[~stop], reach[~stop], color="0.65", label=f"via (passed), max {_f(tr['via_error_max_mm'])} mm")

@@ -75,7 +75,8 @@ DEFINITIONS = {
         "time_errors). path: any other timing. Each replayed tick of the program (soft start and final "
         "settling excluded) is compared with the nearest point of the taught TCP polyline (the taught ticks "
         "from the first to the last significant pose; wtp.tracking.distance_to_path); per-axis errors are "
-        "replayed minus that nearest point, plotted against the distance along the taught path."),
+        "replayed minus that nearest point, plotted on the replay clock with that nearest point as the taught "
+        "curve."),
     "tracking.position": "Norm of the TCP position error [mm], RMS and max over the compared ticks; "
                          "per-axis: world x, y, z, RMS and max of |error|.",
     "tracking.orientation": "Angle of R_taught^T R_replayed [deg], the taught orientation interpolated (slerp) "
@@ -579,14 +580,15 @@ def tracking_section(inputs: Inputs) -> tuple[dict | None, dict]:
         angle = _angle_deg(rq[kept], taught_q)
         series.update(x_taught=tt - t0, taught=tp, x_replay=mapped[kept] - t0, replay=rp[kept],
                       x_label="program time on the teach clock [s]",
-                      x_poses=np.array([p.time_s for p in poses]) - t0)
+                      x_poses=np.array([p.time_s for p in poses]) - t0, taught_label="taught")
     else:
         alignment = "path"
-        closest, arc, distance, angle, cumulative = _closest_on_path(rp, tp, tq, rq)
+        closest, _, distance, angle, _ = _closest_on_path(rp, tp, tq, rq)
         error = rp - closest
-        pose_index = np.clip(np.searchsorted(tt, [p.time_s - eps for p in poses]), 0, tt.shape[0] - 1)
-        series.update(x_taught=cumulative, taught=tp, x_replay=arc, replay=rp,
-                      x_label="distance along the taught TCP path [m]", x_poses=cumulative[pose_index])
+        # plotted on the replay clock, against the taught path's point nearest each reproduced sample
+        series.update(x_taught=rt_in, taught=closest, x_replay=rt_in, replay=rp,
+                      x_label="program time on the replay clock [s]", x_poses=pose_times,
+                      taught_label="taught (its point nearest the reproduced TCP)")
     series.update(alignment=alignment, error_mm=1e3 * error, distance_mm=1e3 * distance, angle_deg=angle)
     positions = np.array([p.tcp_position_m for p in poses])
     reach_mm = 1e3 * keyframe_reach_m(rt, replay.tcp_position, pose_times, positions)
