@@ -7,18 +7,23 @@ import os
 from pathlib import Path
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write text to path atomically (no half-written file under the final name, ever)."""
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write bytes to path atomically (no half-written file under the final name, ever)."""
     path = Path(path)
     part = path.with_name(path.name + ".part")
     try:
-        with open(part, "w") as f:
-            f.write(text)
+        with open(part, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(part, path)
     finally:
         part.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write UTF-8 text to path atomically."""
+    write_bytes_atomic(path, text.encode())
 
 
 def write_json_atomic(path: Path, data: object) -> None:

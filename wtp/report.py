@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from wtp.errors import WtpError
-from wtp.files import write_json_atomic, write_text_atomic
+from wtp.files import write_bytes_atomic, write_json_atomic, write_text_atomic
 
 __all__ = [
     "DEFINITIONS", "GUIDED_FORCE_N", "OFFLINE_MODES", "PLOT_NAMES", "REPORT_FORMAT", "REPORT_VERSION",
@@ -728,26 +727,13 @@ def write_report(directory: Path) -> dict:
     plot_dir = directory / "plots"
     plot_dir.mkdir(exist_ok=True)
     for name, png in plots.items():
-        _write_bytes_atomic(plot_dir / f"{name}.png", png)
+        write_bytes_atomic(plot_dir / f"{name}.png", png)
     for name in PLOT_NAMES:  # a plot of an earlier report that this one has not drawn (e.g. no replay now)
         if name not in plots:
             (plot_dir / f"{name}.png").unlink(missing_ok=True)
     write_text_atomic(directory / "report.html", html)
     write_json_atomic(directory / "report.json", figures)
     return figures
-
-
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    """As wtp.files.write_text_atomic, for bytes."""
-    part = path.with_name(path.name + ".part")
-    try:
-        with open(part, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(part, path)
-    finally:
-        part.unlink(missing_ok=True)
 
 
 _MISSING = object()

@@ -416,7 +416,7 @@ class TeachSession:
     def _summary(self, log: SessionLog, events, marks, wall_s: float, ended_by: str) -> dict:
         n = log.n
         moving = log.view("hands_on") & log.view("controlling")
-        err = log.view("contact_error")[moving] if moving.any() else np.zeros((1, 6))
+        err = log.view("contact_error")[moving]
         drift = self.hold_drift_mm(log)
         sim_s = n * self.dt
         ticks = log.view("tick_us")
@@ -428,8 +428,9 @@ class TeachSession:
             "events": events,
             "compensation": self.mode.value,
             "motion": self.motion,
-            "force_error_rms_N": float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))),
-            "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))),
+            # None when the operator never acted (a hands-off program): not a perfect score
+            "force_error_rms_N": float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))) if err.size else None,
+            "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))) if err.size else None,
             "hold_drift_mm": drift,
             "peak_tcp_speed_m_s": speed,
             "peak_tcp_acceleration_m_s2": acceleration,

@@ -22,17 +22,18 @@ def _quaternion_angle_deg(qa_xyzw: np.ndarray, qb_xyzw: np.ndarray) -> np.ndarra
 def distance_to_path(points: np.ndarray, path: np.ndarray, window: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Distance [m] of each point (N,3) to the polyline `path` (M,3), and the index of the nearest segment.
 
-    The nearest vertex is found for every point (chunked, O(N M / chunk)), then the segments
-    around it (`window` on each side) are searched exactly.
+    The nearest vertex is found for every point (in chunks that keep the temporary arrays near
+    16 MB), then the segments around it (`window` on each side) are searched exactly.
     """
     points, path = np.asarray(points, float), np.asarray(path, float)
     if path.shape[0] == 1:
         return np.linalg.norm(points - path[0], axis=1), np.zeros(points.shape[0], dtype=int)
     nearest = np.empty(points.shape[0], dtype=int)
-    for start in range(0, points.shape[0], 512):
-        chunk = points[start:start + 512]
+    chunk_size = max(1, int(16e6 / (24 * path.shape[0])))
+    for start in range(0, points.shape[0], chunk_size):
+        chunk = points[start:start + chunk_size]
         d2 = ((chunk[:, None, :] - path[None, :, :]) ** 2).sum(axis=2)
-        nearest[start:start + 512] = np.argmin(d2, axis=1)
+        nearest[start:start + chunk_size] = np.argmin(d2, axis=1)
     a, b = path[:-1], path[1:]
     ab = b - a
     length2 = np.maximum((ab * ab).sum(axis=1), 1e-30)
