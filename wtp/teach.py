@@ -50,8 +50,8 @@ class SessionLog:
     """Per-tick arrays kept in memory for the summary and the significant-pose extraction (grows as needed)."""
 
     COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
-               "contact_error": (6,), "tick_us": (), "hands_on": (), "joint_speed_ratio": (),
-               "limit_distance_rad": (), "controlling": (), "min_singular_value": ()}
+               "contact_error": (6,), "tick_us": (), "hands_on": (), "q_true": (7,), "qd_true": (7,),
+               "controlling": (), "min_singular_value": ()}
 
     def __init__(self, capacity: int):
         self.n = 0
@@ -361,10 +361,8 @@ class TeachSession:
         log.controlling[i] = controlling
         log.min_singular_value[i] = self.ik.min_singular_value
         log.tick_us[i] = tick_us
-        truth, limits = self.cell.truth, self.cell.limits
-        log.joint_speed_ratio[i] = float(np.max(np.abs(truth.qd) / limits.velocity))
-        log.limit_distance_rad[i] = float(min(np.min(limits.position_upper - truth.q),
-                                              np.min(truth.q - limits.position_lower)))
+        log.q_true[i] = self.cell.truth.q
+        log.qd_true[i] = self.cell.truth.qd
         log.n += 1
         if self.recorder is not None:
             self._record_tick(t, R, p, log.tcp_quaternion_xyzw[i])
@@ -421,6 +419,8 @@ class TeachSession:
         sim_s = n * self.dt
         ticks = log.view("tick_us")
         speed, acceleration = _peak_tcp_motion(log.view("time_s"), log.view("tcp_position"))
+        limits, q_true = self.cell.limits, log.view("q_true")
+        limit_distance = np.minimum(limits.position_upper - q_true, q_true - limits.position_lower)
         return {
             "ended_by": ended_by,
             "duration_s": sim_s,
@@ -435,8 +435,8 @@ class TeachSession:
             "peak_tcp_speed_m_s": speed,
             "peak_tcp_acceleration_m_s2": acceleration,
             "min_singular_value": float(np.min(log.view("min_singular_value"))) if n else None,
-            "max_joint_speed_ratio": float(np.max(log.view("joint_speed_ratio"))) if n else None,
-            "joint_limit_distance_min_deg": float(np.degrees(np.min(log.view("limit_distance_rad")))) if n else None,
+            "max_joint_speed_ratio": float(np.max(np.abs(log.view("qd_true")) / limits.velocity)) if n else None,
+            "joint_limit_distance_min_deg": float(np.degrees(np.min(limit_distance))) if n else None,
             "limit_events": sum(1 for e in events if e["kind"] == "limit"),
             "joint_margin_stops": sum(1 for e in events if e.get("code") == "joints"),
             "speed_cap_events": sum(1 for e in events if e.get("code") == "speed"),
