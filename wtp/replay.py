@@ -30,6 +30,7 @@ from wtp.tool import Tool, load_tool, with_mass_scaled
 TIMINGS = ("toppra", "ruckig", "recorded")
 SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
 SOFT_START_SPEED = 0.25  # fraction of the joint limits for the move to the first pose
+PROGRESS_EVERY_TICKS = 25  # progress callbacks every 50 ms of simulation
 
 
 @dataclass
@@ -116,7 +117,7 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
             hold = k + 1 >= q_ref.shape[0]
             cell.set_reference(q_ref[nxt], np.zeros(7) if hold else qd_ref[nxt])
             cell.step()
-            if on_tick is not None:
+            if on_tick is not None and k % PROGRESS_EVERY_TICKS == 0:
                 on_tick(cell.time)
     finally:
         if recorder is not None:

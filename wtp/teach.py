@@ -44,6 +44,7 @@ from wtp.tool import Tool, load_tool, with_mass_scaled
 HOLD_AFTER_FAULT_S = 0.5
 TARE_WINDOW_S = 0.2
 REST_SPEED_M_S = 0.002
+PROGRESS_EVERY_TICKS = 25  # progress callbacks (a terminal display) every 50 ms of simulation
 
 
 class SessionLog:
@@ -228,7 +229,7 @@ class TeachSession:
                 for kind, code, message in self.safety.take_events():
                     self._event(events, t, kind, message, code)
                 cell.step()
-                if on_tick is not None:
+                if on_tick is not None and log.n % PROGRESS_EVERY_TICKS == 0:
                     on_tick(cell.time)
                 if command.done:
                     ended_by = self.operator.end_reason
