@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Sequence
 
@@ -478,6 +479,37 @@ RECORDING_TARGET_US = 15.0
 """Budget of the recorder per 2 ms tick, its flushes amortised."""
 
 
+TEACH_TARGETS = {"realtime_factor": 10.0, "tick_median_us": 100.0, "tick_p99_us": 200.0}
+
+
+def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
+    """A whole teach session, recording included, `runs` times: real-time factor and control-tick cost.
+
+    Prints the median over the runs of each session's figures (its RTF = simulated / wall time
+    of the tick loop, and its tick median and p99 over every tick), against the issue's targets.
+    """
+    import tempfile
+
+    from wtp.scenario import load_scenario
+    from wtp.teach import TeachSession
+
+    scenario = load_scenario(program)
+    figures: dict[str, list[float]] = {name: [] for name in TEACH_TARGETS}
+    for run in range(runs):
+        with tempfile.TemporaryDirectory() as out:
+            summary = TeachSession(scenario).run(Path(out)).summary
+        for name in figures:
+            figures[name].append(summary[name])
+        print(f"run {run + 1}/{runs}: {summary['realtime_factor']:.1f}x real time, tick median "
+              f"{summary['tick_median_us']:.0f} us, p99 {summary['tick_p99_us']:.0f} us")
+    result = {name: float(np.median(values)) for name, values in figures.items()}
+    print(f"teach {program} ({scenario.script_duration_s:.1f} s script), median of {runs} runs:")
+    print(f"  real-time factor {result['realtime_factor']:.1f}x (target >= {TEACH_TARGETS['realtime_factor']:.0f}x)")
+    print(f"  control tick median {result['tick_median_us']:.0f} us (target <= {TEACH_TARGETS['tick_median_us']:.0f}), "
+          f"p99 {result['tick_p99_us']:.0f} us (target <= {TEACH_TARGETS['tick_p99_us']:.0f})")
+    return result
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the benchmark named on the command line; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m wtp.bench", description=__doc__.splitlines()[0])
@@ -510,6 +542,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--loop-work-us", type=float, default=50.0,
                    help="busy time between ticks, the rest of the loop [us] (default 50)")
     p.set_defaults(run=lambda args: recording(args.ticks, args.seed, args.tf_rate, args.loop_work_us))
+
+    p = benchmarks.add_parser("teach", help="whole teach sessions, recording included: real-time factor, tick cost")
+    p.add_argument("--runs", type=int, default=5, help="number of sessions (default 5)")
+    p.add_argument("--program", default="pick_and_place", help="teach program (default pick_and_place)")
+    p.set_defaults(run=lambda args: teach(args.runs, args.program))
 
     args = parser.parse_args(argv)
     if getattr(args, "ticks", 1) < 1:
