@@ -14,6 +14,7 @@ Ctrl-C the session also ends cleanly: the recording is closed and program.json w
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import threading
@@ -173,11 +174,14 @@ class TeachSession:
             mcap_path = out_dir / "teach.mcap"
             self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
                                      metadata=self._metadata())
+        gc.collect()
+        gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
         wall_start = time.perf_counter()
         try:
             return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
                                hold_twist, wall_start, on_tick)
         finally:
+            gc.unfreeze()
             if self.recorder is not None:
                 self.recorder.close()
                 self.recorder = None
