@@ -51,6 +51,7 @@ class Admittance:
         self._gain = (1.0 - decay) / params.damping
         self.twist = np.zeros(6)
         self.wrench_tcp_W = np.zeros(6)
+        self._step = np.zeros(6)
 
     def reset(self) -> None:
         self.twist.fill(0.0)
@@ -70,7 +71,8 @@ class Admittance:
         w[5] += rx * fy - ry * fx
         twist = self.twist
         twist *= self._decay
-        twist += self._gain * w
+        np.multiply(self._gain, w, out=self._step)
+        twist += self._step
         return twist
 
     def accept(self, achieved_twist: np.ndarray) -> None:

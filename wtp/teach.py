@@ -135,7 +135,11 @@ class TeachSession:
         self.operator = (operator_factory or self._scripted_operator)(self)
         self._qd_ref_previous = np.zeros(7)
         self._qdd_ref = np.zeros(7)
-        self._site_ids = {name: self.cell.model.site(name).id for name in ("tcp", "grasp")}
+        data, model = self.cell.data, self.cell.model
+        tcp_site, self._grasp_site = model.site("tcp").id, model.site("grasp").id
+        # views into MjData (the simulator's truth: the hand feels the real tool)
+        self._hand_views = (data.site_xmat[tcp_site].reshape(3, 3), data.site_xpos[tcp_site],
+                            data.site_xpos[self._grasp_site])
         self._grasp_velocity = np.zeros(6)  # [angular; linear], world axes
         window = int(round(TARE_WINDOW_S / self.dt))
         self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
@@ -345,12 +349,11 @@ class TeachSession:
 
     def _operate(self, t: float) -> HandCommand:
         """The operator's hand feels the real tool (simulator truth) and acts on it."""
-        d = self.cell.data
-        tcp, grasp = self._site_ids["tcp"], self._site_ids["grasp"]
         velocity = self._grasp_velocity
-        mujoco.mj_objectVelocity(self.cell.model, d, mujoco.mjtObj.mjOBJ_SITE, grasp, velocity, 0)
-        command = self.operator.update(t, d.site_xmat[tcp].reshape(3, 3), d.site_xpos[tcp], d.site_xpos[grasp],
-                                       velocity[3:], velocity[:3])
+        mujoco.mj_objectVelocity(self.cell.model, self.cell.data, mujoco.mjtObj.mjOBJ_SITE, self._grasp_site,
+                                 velocity, 0)
+        R_tcp, p_tcp, p_grasp = self._hand_views
+        command = self.operator.update(t, R_tcp, p_tcp, p_grasp, velocity[3:], velocity[:3])
         self.cell.set_operator_wrench(command.force_W, command.torque_W)
         return command
 
