@@ -94,6 +94,7 @@ class DifferentialIK:
         self.J = np.zeros((6, n))
         self._Jw = np.zeros((6, n))
         self._A = np.zeros((6, 6))
+        self._JJt = np.zeros((6, 6))
         self._z = np.zeros(n)
         self._rhs = np.zeros(6)
         self._qd_new = np.zeros(n)
@@ -182,8 +183,9 @@ class DifferentialIK:
         return qd
 
     def _damping_squared(self, J: np.ndarray) -> float:
-        np.dot(J, J.T, out=self._A)
-        eigenvalues = lapack.dsyev(self._A, compute_v=0)[0]
+        """lambda^2 from the smallest singular value of J; keeps J J^T for the solve."""
+        np.dot(J, J.T, out=self._JJt)
+        eigenvalues = lapack.dsyev(self._JJt, compute_v=0)[0]
         sigma_min = math.sqrt(max(eigenvalues[0], 0.0))
         self.min_singular_value = sigma_min
         eps = self.params.singular_threshold
@@ -197,15 +199,21 @@ class DifferentialIK:
         np.dot(J, z, out=rhs)
         np.subtract(twist, rhs, out=rhs)
         A = self._A
-        np.dot(J, J.T, out=A)
-        A.flat[::7] += lam2 + 1e-12
-        _, y, info = lapack.dposv(A, rhs)
-        if info != 0:
-            raise FloatingPointError(f"IK: the damped normal matrix is not positive definite (info={info})")
+        A[:] = self._JJt  # J J^T, from _damping_squared
+        y = self._damped_solve(A, rhs, lam2)
         qd = self._qd_new
         np.dot(J.T, y, out=qd)
         qd += z
         return qd
+
+    @staticmethod
+    def _damped_solve(A: np.ndarray, rhs: np.ndarray, lam2: float) -> np.ndarray:
+        """y = (A + lam2 I)^-1 rhs for the symmetric positive semi-definite 6x6 A (modified in place)."""
+        A.flat[::7] += lam2 + 1e-12
+        _, y, info = lapack.dposv(A, rhs)
+        if info != 0:
+            raise FloatingPointError(f"IK: the damped normal matrix is not positive definite (info={info})")
+        return y
 
     def _solve(self, J, twist, z, free, fixed_qd, lam2) -> np.ndarray:
         """qd = Jf^T (Jf Jf^T + lam2 I)^-1 (v - J_fixed qd_fixed - Jf z_f) + z_f on the free joints."""
@@ -215,8 +223,5 @@ class DifferentialIK:
         np.subtract(twist, J @ np.where(free, z, fixed_qd), out=rhs)
         A = self._A
         np.dot(Jw, Jw.T, out=A)
-        A.flat[::7] += lam2 + 1e-12
-        _, y, info = lapack.dposv(A, rhs)
-        if info != 0:
-            raise FloatingPointError(f"IK: the damped normal matrix is not positive definite (info={info})")
+        y = self._damped_solve(A, rhs, lam2)
         return Jw.T @ y + np.where(free, z, fixed_qd)
