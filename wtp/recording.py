@@ -880,10 +880,7 @@ class Recorder:
                     self._tcp_reference_quaternion[k] = pose[1]
                 else:
                     self._tcp_reference_pose[k] = pose
-            if self._tf_phase == 0 and self._tf_spec is not None and link_poses is not None:
-                self._tf_poses[self._n_tf] = link_poses
-                self._tf_rows[self._n_tf] = k
-                self._n_tf += 1
+            self._keep_tf(k, link_poses)
         except KeyError as e:
             raise RecordingError(self.part_path, f"record(): wrench {e} missing; needed: "
                                                  f"{', '.join(self.wrench_names)}") from None
@@ -898,6 +895,13 @@ class Recorder:
         if self._n == self._capacity:
             self._flush()
 
+    def _keep_tf(self, k: int, link_poses) -> None:
+        """Buffer the /tf rows of tick k when a /tf message is due and the poses were given."""
+        if self._tf_phase == 0 and self._tf_spec is not None and link_poses is not None:
+            self._tf_poses[self._n_tf] = link_poses
+            self._tf_rows[self._n_tf] = k
+            self._n_tf += 1
+
     def record_row(self, t: float, row: np.ndarray, link_poses=None) -> None:
         """Records one tick from a flat row (row_width,) laid out as `row_layout` (name -> slice);
         the fastest form: one copy. Same meaning of t and link_poses as `record`."""
@@ -908,10 +912,7 @@ class Recorder:
             raise RecordingError(self.path, "record_row() after close()")
         try:
             self._rows[k] = row
-            if self._tf_phase == 0 and self._tf_spec is not None and link_poses is not None:
-                self._tf_poses[self._n_tf] = link_poses
-                self._tf_rows[self._n_tf] = k
-                self._n_tf += 1
+            self._keep_tf(k, link_poses)
         except (ValueError, TypeError) as e:
             raise RecordingError(self.part_path, f"record_row(): {e} (row ({self.row_width},), link_poses "
                                                  f"({len(self.params.tf_frames)}, 7))") from e
