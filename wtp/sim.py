@@ -140,6 +140,7 @@ class Cell:
         sd = d.sensordata
         self._v = {
             "qpos": d.qpos[:7], "qvel": d.qvel[:7], "ctrl": d.ctrl, "qfrc_bias": d.qfrc_bias,
+            "qfrc_actuator": d.qfrc_actuator[:7],
             "force": sd[self._adr_force:self._adr_force + 3], "torque": sd[self._adr_torque:self._adr_torque + 3],
             "acc": sd[self._adr_acc:self._adr_acc + 3], "gyro": sd[self._adr_gyro:self._adr_gyro + 3],
             "angacc": sd[self._adr_angacc:self._adr_angacc + 3],
@@ -297,8 +298,8 @@ class Cell:
         return self.sensor.wrench
 
     def actuator_torques(self) -> np.ndarray:
-        """Joint torques the servo applies [N m]."""
-        return self.data.qfrc_actuator[self._vadr].copy()
+        """Joint torques the servo applies [N m]: a view into the simulator, refreshed by each step."""
+        return self._v["qfrc_actuator"]
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (empty when clean)."""

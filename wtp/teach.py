@@ -364,7 +364,7 @@ class TeachSession:
         log.q[i] = self.cell.q_measured
         log.tcp_position[i] = p
         log.tcp_quaternion_xyzw[i] = pin.Quaternion(R).coeffs()
-        log.contact_error[i] = self.compensator.F_c_unthresholded - self.cell.truth.operator_S
+        np.subtract(self.compensator.F_c_unthresholded, self.cell.truth.operator_S, out=log.contact_error[i])
         log.hands_on[i] = command.hands_on
         log.controlling[i] = controlling
         log.min_singular_value[i] = self.ik.min_singular_value
