@@ -181,24 +181,32 @@ class TeachSession:
         gc.collect()
         gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
         wall_start = time.perf_counter()
-        try:
-            return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
-                               hold_twist, wall_start, on_tick)
-        finally:
-            gc.unfreeze()
-            if self.recorder is not None:
-                self.recorder.close()
-                self.recorder = None
+        with deferred_interrupts() as interrupts:  # Ctrl-C ends the loop between ticks, never inside one
+            try:
+                return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
+                                   hold_twist, wall_start, on_tick, interrupts)
+            finally:
+                gc.unfreeze()
+                if self.recorder is not None:
+                    self.recorder.close()
+                    self.recorder = None
 
     def _teach(self, out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
-               hold_twist, wall_start, on_tick) -> TeachResult:
-        """The tick loop, then the outputs (the caller closes the recording, whatever happens)."""
+               hold_twist, wall_start, on_tick, interrupts: list) -> TeachResult:
+        """The tick loop, then the outputs (the caller closes the recording, whatever happens).
+
+        `interrupts` fills when SIGINT arrives; the loop checks it at each tick's start, so the
+        log, the recording and the marks always end on the same whole tick.
+        """
         ended_by = "script"
         fault_time = None
         tared = self.mode is CompensationMode.NONE
         cell, sensor = self.cell, self.cell.sensor
         try:
             while cell.time < duration:
+                if interrupts:
+                    ended_by = "interrupt"
+                    break
                 t = cell.time
                 tick_start = time.perf_counter_ns()
                 source = self._estimate_motion()
@@ -245,14 +253,13 @@ class TeachSession:
                 if fault_time is not None and t - fault_time >= HOLD_AFTER_FAULT_S:
                     ended_by = "fault"
                     break
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # only where SIGINT could not be deferred (a session outside the main thread)
             ended_by = "interrupt"
         finally:
             close = getattr(self.operator, "close", None)
             if close is not None:
                 close()
-        with deferred_interrupts():  # a second Ctrl-C must not cut the outputs short
-            return self._finish(out_dir, mcap_path, log, marks, events, wall_start, ended_by)
+        return self._finish(out_dir, mcap_path, log, marks, events, wall_start, ended_by)
 
     def _finish(self, out_dir, mcap_path, log, marks, events, wall_start, ended_by) -> TeachResult:
         """Summary, significant poses, program.json and teach.json, keyframes into the recording."""
@@ -490,15 +497,17 @@ def _motion_after_first_fault_mm(log: SessionLog, events: list[dict]) -> float |
 
 @contextmanager
 def deferred_interrupts():
-    """Hold back SIGINT inside the block (re-raised as KeyboardInterrupt after it), in the main thread only."""
+    """SIGINT inside the block only appends to the yielded list (in the main thread; elsewhere the list stays empty).
+
+    The block decides what an interrupt means; nothing is raised after it, so a second Ctrl-C
+    while the outputs are written cannot cut them short.
+    """
+    received: list[int] = []
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield received
         return
-    received = []
     previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
     try:
-        yield
+        yield received
     finally:
         signal.signal(signal.SIGINT, previous)
-    if received:
-        raise KeyboardInterrupt
