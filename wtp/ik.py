@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import lapack
+from numba import njit
 
 from wtp.errors import ConfigError
 from wtp.robot import Kinematics
@@ -79,10 +79,6 @@ class DifferentialIK:
         self.brake = limits.acceleration * 0.5  # deceleration allowed when nearing a margin [rad/s^2]
         self.velocity_step_max = limits.acceleration * dt
         self._two_brake = 2.0 * self.brake
-        self._inverse_speed_max = 1.0 / self.speed_max
-        self._inverse_velocity_step_max = 1.0 / self.velocity_step_max
-        self._fastest_up = np.zeros(kinematics.nq)
-        self._fastest_down = np.zeros(kinematics.nq)
         self.home = kinematics.home.copy()
         n = kinematics.nq
         self.q = kinematics.home.copy()
@@ -92,12 +88,6 @@ class DifferentialIK:
         self.speed_scale = 1.0
         self.min_singular_value = 1.0
         self.J = np.zeros((6, n))
-        self._Jw = np.zeros((6, n))
-        self._A = np.zeros((6, 6))
-        self._JJt = np.zeros((6, 6))
-        self._z = np.zeros(n)
-        self._rhs = np.zeros(6)
-        self._qd_new = np.zeros(n)
 
     def reset(self, q: np.ndarray) -> None:
         self.q[:] = q
@@ -114,114 +104,145 @@ class DifferentialIK:
 
     def step(self, twist: np.ndarray) -> np.ndarray:
         """One tick: solve for qd under the limits, integrate q, return qd."""
-        J = self.jacobian()
-        z = self._z
-        np.subtract(self.home, self.q, out=z)
-        z *= self.params.nullspace_gain
-        self.at_margin.fill(False)
-        lam2 = self._damping_squared(J)
-        if lam2 > 0.0:
-            # damping lets the posture pull leak into the TCP's motion: fade it out near singularities
-            z *= (1.0 - lam2 / self.params.damping_max**2) ** 2
-        qd = self._solve_all(J, twist, z, lam2)
-        self._update_braking_speeds()
-        over = self._too_fast_for_margins(qd)
-        if over.any():
-            qd = self._respect_margins(J, twist, z, lam2, qd, over)
-        ratio = float(np.max(np.abs(qd) * self._inverse_speed_max))
-        self.speed_scale = 1.0 if ratio <= 1.0 else 1.0 / ratio
-        if ratio > 1.0:
-            qd *= self.speed_scale
-        change = qd - self.qd
-        ratio = float(np.max(np.abs(change) * self._inverse_velocity_step_max))
-        if ratio > 1.0:
-            qd = self.qd + change / ratio
-        # the acceleration limit must not carry a joint past its margin: a last per-joint brake
-        over = self._too_fast_for_margins(qd)
-        if over.any():
-            np.clip(qd, -self._fastest_down, self._fastest_up, out=qd)
-            self.at_margin |= over
-        np.dot(J, qd, out=self.achieved_twist)
-        self._cap_tcp_speed(qd)
-        self.q += (self.qd + qd) * (0.5 * self.dt)
-        np.clip(self.q, self.lower, self.upper, out=self.q)
-        self.qd[:] = qd
+        p = self.params
+        self.min_singular_value, self.speed_scale, solved = _inversion_step(
+            self.jacobian(), twist, self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
+            self._two_brake, self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max,
+            p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s,
+            self.achieved_twist, self.at_margin)
+        if not solved:
+            raise FloatingPointError("IK: the damped normal matrix is not positive definite")
         return self.qd
 
-    def _cap_tcp_speed(self, qd: np.ndarray) -> None:
-        """The limits above can bend the motion away from the twist asked for; the TCP speed cap must still hold."""
-        v = self.achieved_twist
-        speed = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
-        angular = math.sqrt(v[3] ** 2 + v[4] ** 2 + v[5] ** 2)
-        scale = min(1.0, self.params.tcp_speed_max_m_s / speed if speed > 0 else 1.0,
-                    self.params.tcp_angular_speed_max_rad_s / angular if angular > 0 else 1.0)
-        if scale < 1.0:
-            qd *= scale
-            v *= scale
 
-    def _update_braking_speeds(self) -> None:
-        """Per joint, the fastest speed towards each margin from which it can still brake to a stop there."""
-        for fastest, room in ((self._fastest_up, self.upper - self.q), (self._fastest_down, self.q - self.lower)):
-            np.maximum(room, 0.0, out=room)
-            np.sqrt(room * self._two_brake, out=fastest)
-            np.minimum(fastest, room / self.dt, out=fastest)
+@njit(cache=True)
+def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
+                    nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max,
+                    achieved_twist, at_margin):
+    """The module docstring's step, in place on q, qd, achieved_twist, at_margin.
 
-    def _too_fast_for_margins(self, qd: np.ndarray) -> np.ndarray:
-        """Joints that would move faster towards their margin than they can brake (bool mask)."""
-        return (qd > self._fastest_up) | (qd < -self._fastest_down)
+    Returns (smallest singular value of J, common speed scale, solved); solved is False when
+    the damped normal matrix was not positive definite.
+    """
+    n = q.shape[0]
+    eigenvalues = np.linalg.eigvalsh(J @ J.T)
+    sigma_min = math.sqrt(max(eigenvalues[0], 0.0))
+    lam2 = 0.0
+    if sigma_min < singular_threshold:
+        lam2 = (1.0 - (sigma_min / singular_threshold) ** 2) * damping_max ** 2
+    z = nullspace_gain * (home - q)
+    if lam2 > 0.0:
+        # damping lets the posture pull leak into the TCP's motion: fade it out near singularities
+        z *= (1.0 - lam2 / damping_max ** 2) ** 2
 
-    def _respect_margins(self, J, twist, z, lam2, qd, over: np.ndarray) -> np.ndarray:
-        """Hold every joint that would move faster than it can brake at its margin; solve again for the rest."""
-        free = np.ones(qd.shape[0], dtype=bool)
-        fixed_qd = np.zeros(qd.shape[0])
-        while over.any():
-            fixed_qd[over] = np.clip(qd[over], -self._fastest_down[over], self._fastest_up[over])
-            free &= ~over
-            self.at_margin |= over
-            qd = self._solve(J, twist, z, free, fixed_qd, lam2)
-            over = free & self._too_fast_for_margins(qd)
-        return qd
+    # 1. margins: towards a margin no faster than the joint can brake to a stop there
+    fastest_up = np.empty(n)
+    fastest_down = np.empty(n)
+    for i in range(n):
+        room_up = max(upper[i] - q[i], 0.0)
+        room_down = max(q[i] - lower[i], 0.0)
+        fastest_up[i] = min(math.sqrt(room_up * two_brake[i]), room_up / dt)
+        fastest_down[i] = min(math.sqrt(room_down * two_brake[i]), room_down / dt)
+    free = np.ones(n, dtype=np.bool_)
+    fixed_qd = np.zeros(n)
+    at_margin[:] = False
+    new_qd = np.empty(n)
+    if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
+        return sigma_min, 1.0, False
+    while True:
+        over = False
+        for i in range(n):
+            if free[i] and (new_qd[i] > fastest_up[i] or new_qd[i] < -fastest_down[i]):
+                fixed_qd[i] = min(max(new_qd[i], -fastest_down[i]), fastest_up[i])
+                free[i] = False
+                at_margin[i] = True
+                over = True
+        if not over:
+            break
+        if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
+            return sigma_min, 1.0, False
 
-    def _damping_squared(self, J: np.ndarray) -> float:
-        """lambda^2 from the smallest singular value of J; keeps J J^T for the solve."""
-        np.dot(J, J.T, out=self._JJt)
-        eigenvalues = lapack.dsyev(self._JJt, compute_v=0)[0]
-        sigma_min = math.sqrt(max(eigenvalues[0], 0.0))
-        self.min_singular_value = sigma_min
-        eps = self.params.singular_threshold
-        if sigma_min >= eps:
-            return 0.0
-        return (1.0 - (sigma_min / eps) ** 2) * self.params.damping_max ** 2
+    # 2. speed limits: all joints scaled by one factor
+    ratio = 0.0
+    for i in range(n):
+        ratio = max(ratio, abs(new_qd[i]) / speed_max[i])
+    speed_scale = 1.0
+    if ratio > 1.0:
+        speed_scale = 1.0 / ratio
+        new_qd *= speed_scale
 
-    def _solve_all(self, J, twist, z, lam2) -> np.ndarray:
-        """qd = J^T (J J^T + lam2 I)^-1 (v - J z) + z, every joint free."""
-        rhs = self._rhs
-        np.dot(J, z, out=rhs)
-        np.subtract(twist, rhs, out=rhs)
-        A = self._A
-        A[:] = self._JJt  # J J^T, from _damping_squared
-        y = self._damped_solve(A, rhs, lam2)
-        qd = self._qd_new
-        np.dot(J.T, y, out=qd)
-        qd += z
-        return qd
+    # 3. acceleration limits: the change over the tick scaled down uniformly
+    ratio = 0.0
+    for i in range(n):
+        ratio = max(ratio, abs(new_qd[i] - qd[i]) / velocity_step_max[i])
+    if ratio > 1.0:
+        for i in range(n):
+            new_qd[i] = qd[i] + (new_qd[i] - qd[i]) / ratio
+    # the acceleration limit must not carry a joint past its margin: a last per-joint brake
+    for i in range(n):
+        if new_qd[i] > fastest_up[i] or new_qd[i] < -fastest_down[i]:
+            new_qd[i] = min(max(new_qd[i], -fastest_down[i]), fastest_up[i])
+            at_margin[i] = True
 
-    @staticmethod
-    def _damped_solve(A: np.ndarray, rhs: np.ndarray, lam2: float) -> np.ndarray:
-        """y = (A + lam2 I)^-1 rhs for the symmetric positive semi-definite 6x6 A (modified in place)."""
-        A.flat[::7] += lam2 + 1e-12
-        _, y, info = lapack.dposv(A, rhs)
-        if info != 0:
-            raise FloatingPointError(f"IK: the damped normal matrix is not positive definite (info={info})")
-        return y
+    # the limits can bend the motion away from the twist asked for: the TCP speed caps must still hold
+    achieved_twist[:] = J @ new_qd
+    speed = math.sqrt(achieved_twist[0] ** 2 + achieved_twist[1] ** 2 + achieved_twist[2] ** 2)
+    angular = math.sqrt(achieved_twist[3] ** 2 + achieved_twist[4] ** 2 + achieved_twist[5] ** 2)
+    scale = 1.0
+    if speed > 0.0:
+        scale = min(scale, tcp_speed_max / speed)
+    if angular > 0.0:
+        scale = min(scale, tcp_angular_speed_max / angular)
+    if scale < 1.0:
+        new_qd *= scale
+        achieved_twist *= scale
 
-    def _solve(self, J, twist, z, free, fixed_qd, lam2) -> np.ndarray:
-        """qd = Jf^T (Jf Jf^T + lam2 I)^-1 (v - J_fixed qd_fixed - Jf z_f) + z_f on the free joints."""
-        Jw = self._Jw
-        np.multiply(J, free, out=Jw)
-        rhs = self._rhs
-        np.subtract(twist, J @ np.where(free, z, fixed_qd), out=rhs)
-        A = self._A
-        np.dot(Jw, Jw.T, out=A)
-        y = self._damped_solve(A, rhs, lam2)
-        return Jw.T @ y + np.where(free, z, fixed_qd)
+    for i in range(n):
+        q[i] = min(max(q[i] + (qd[i] + new_qd[i]) * (0.5 * dt), lower[i]), upper[i])
+        qd[i] = new_qd[i]
+    return sigma_min, speed_scale, True
+
+
+@njit(cache=True)
+def _damped_solve(J, twist, z, free, fixed_qd, lam2, qd):
+    """qd = Jf^T (Jf Jf^T + lam2 I)^-1 (v - J_fixed qd_fixed - Jf z_f) + z_f over the free joints.
+
+    Fixed joints keep fixed_qd. A Cholesky solve of the 6x6 system; False if it is not
+    positive definite.
+    """
+    m, n = J.shape
+    base = np.empty(n)  # z on the free joints, the held speed on the others
+    for j in range(n):
+        base[j] = z[j] if free[j] else fixed_qd[j]
+    Jf = J.copy()
+    for j in range(n):
+        if not free[j]:
+            Jf[:, j] = 0.0
+    A = Jf @ Jf.T
+    rhs = twist - J @ base
+    L = np.zeros((m, m))
+    for i in range(m):
+        A[i, i] += lam2 + 1e-12
+        for k in range(i + 1):
+            total = A[i, k]
+            for j in range(k):
+                total -= L[i, j] * L[k, j]
+            if i == k:
+                if total <= 0.0:
+                    return False
+                L[i, i] = math.sqrt(total)
+            else:
+                L[i, k] = total / L[k, k]
+    y = np.empty(m)
+    for i in range(m):  # L y = rhs
+        total = rhs[i]
+        for j in range(i):
+            total -= L[i, j] * y[j]
+        y[i] = total / L[i, i]
+    for i in range(m - 1, -1, -1):  # L^T x = y
+        total = y[i]
+        for j in range(i + 1, m):
+            total -= L[j, i] * y[j]
+        y[i] = total / L[i, i]
+    qd[:] = Jf.T @ y + base
+    return True

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from wtp.errors import ConfigError
 
@@ -162,28 +163,72 @@ class ScriptedOperator:
             self.to_R = pin.rpy.rpyToMatrix(*np.radians(step.rpy_deg))
         self._rotation = pin.log3(self.to_R @ self.from_R.T)  # the move's rotation vector (world)
 
-    def _target(self, t: float, step: Step) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """TCP target pose and velocity (world) at t."""
-        if step.action != "move":
-            return self.to_R, self.to_p, np.zeros(3), np.zeros(3)
-        s = (t - self.step_start_s) / step.duration_s
-        shape, rate = minimum_jerk(s)
-        rate /= step.duration_s
-        p = self.from_p + shape * (self.to_p - self.from_p)
-        v = rate * (self.to_p - self.from_p)
-        R = pin.exp3(shape * self._rotation) @ self.from_R
-        return R, p, v, rate * self._rotation
-
     def _spring(self, t, step, R_tcp, p_grasp, v_grasp, omega) -> None:
+        """The hand's wrench towards the target of this instant: on the minimum-jerk move, or at the held pose."""
         h = self.hand
-        R_target, p_target, v_target, w_target = self._target(t, step)
-        grasp_target = p_target + R_target @ self.grasp_T
-        force = h.stiffness_N_m * (grasp_target - p_grasp) + h.damping_N_s_m * (v_target - v_grasp)
-        torque = h.stiffness_Nm_rad * pin.log3(R_target @ R_tcp.T) + h.damping_Nm_s_rad * (w_target - omega)
-        self._force[:] = _saturate(force, h.force_max_N)
-        self._torque[:] = _saturate(torque, h.torque_max_Nm)
+        if step.action == "move":
+            shape, rate = minimum_jerk((t - self.step_start_s) / step.duration_s)
+            rate /= step.duration_s
+            from_p, from_R, rotation = self.from_p, self.from_R, self._rotation
+        else:  # hold: exactly at the last target
+            shape, rate, from_p, from_R, rotation = 0.0, 0.0, self.to_p, self.to_R, _NO_ROTATION
+        _spring_wrench(shape, rate, from_p, self.to_p, from_R, rotation, self.grasp_T, R_tcp, p_grasp, v_grasp,
+                       omega, h.stiffness_N_m, h.damping_N_s_m, h.force_max_N, h.stiffness_Nm_rad,
+                       h.damping_Nm_s_rad, h.torque_max_Nm, self._force, self._torque)
 
 
-def _saturate(vector: np.ndarray, limit: float) -> np.ndarray:
+_NO_ROTATION = np.zeros(3)
+_NO_ROTATION.setflags(write=False)
+
+
+@njit(cache=True)
+def _spring_wrench(shape, rate, from_p, to_p, from_R, rotation, grasp_T, R_tcp, p_grasp, v_grasp, omega,
+                   stiffness, damping, force_max, stiffness_rot, damping_rot, torque_max, force, torque):
+    """The module docstring's spring-damper, towards the target (from_p, from_R) moved `shape` of the
+    way to to_p and along the rotation vector `rotation` (world), at `rate` of the way per second."""
+    R_target = _exp3(shape * rotation) @ from_R
+    p_target = from_p + shape * (to_p - from_p)
+    v_target = rate * (to_p - from_p)
+    grasp_target = p_target + R_target @ grasp_T
+    force[:] = _saturate(stiffness * (grasp_target - p_grasp) + damping * (v_target - v_grasp), force_max)
+    torque[:] = _saturate(stiffness_rot * _log3(R_target @ R_tcp.T) + damping_rot * (rate * rotation - omega),
+                          torque_max)
+
+
+@njit(cache=True)
+def _saturate(vector, limit):
     norm = math.sqrt(vector[0] ** 2 + vector[1] ** 2 + vector[2] ** 2)
     return vector if norm <= limit else vector * (limit / norm)
+
+
+@njit(cache=True)
+def _exp3(w):
+    """Rotation matrix of the rotation vector w [rad] (Rodrigues)."""
+    theta = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-8:
+        return np.eye(3) + K + 0.5 * (K @ K)
+    return np.eye(3) + (math.sin(theta) / theta) * K + ((1.0 - math.cos(theta)) / theta ** 2) * (K @ K)
+
+
+@njit(cache=True)
+def _log3(R):
+    """Rotation vector [rad] of the rotation matrix R, angle in [0, pi]."""
+    cos_theta = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
+    theta = math.acos(cos_theta)
+    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if theta < 1e-6:
+        return 0.5 * vee
+    if math.pi - theta > 1e-4:
+        return (0.5 * theta / math.sin(theta)) * vee
+    # near pi the skew part vanishes: the axis from the diagonal, its signs from the symmetric part
+    axis = np.empty(3)
+    for i in range(3):
+        axis[i] = math.sqrt(max((R[i, i] - cos_theta) / (1.0 - cos_theta), 0.0))
+    k = int(np.argmax(axis))
+    for i in range(3):
+        if i != k:
+            axis[i] = math.copysign(axis[i], R[i, k] + R[k, i])
+    if vee[k] < 0.0:
+        axis = -axis
+    return theta * axis

@@ -13,9 +13,11 @@ Everything is deterministic under the generator the simulator passes in.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from wtp.config import param_vector
 from wtp.errors import ConfigError
@@ -117,7 +119,6 @@ class FTSensor:
         # axes without quantisation get a step of 2^-900: rounding to it changes nothing, exactly
         self._quantised = bool(params.quantum.any())
         self._quantum = np.where(params.quantum > 0, params.quantum, 2.0**-900)
-        self._inverse_quantum = 1.0 / self._quantum
         self.reset()
 
     def reset(self) -> None:
@@ -135,7 +136,7 @@ class FTSensor:
         self.fresh = False
         if t + 1e-12 < self.next_sample_s:
             return
-        self.next_sample_s += self.period_s * max(1.0, np.floor((t - self.next_sample_s) / self.period_s) + 1)
+        self.next_sample_s += self.period_s * max(1.0, math.floor((t - self.next_sample_s) / self.period_s) + 1)
         for fault in p.faults:
             if fault.active(t):
                 if fault.kind == "drop":
@@ -143,20 +144,9 @@ class FTSensor:
                 self.wrench.fill(np.nan)
                 self._mark_sample(t, saturated=False)
                 return
-        w = self.wrench
-        np.multiply(p.drift_per_s, t, out=w)
-        w += p.offset
-        w += true_wrench
         noise = self.rng.standard_normal(6, out=self._noise)
-        noise *= p.noise_std
-        w += noise
-        if self._quantised:
-            np.multiply(w, self._inverse_quantum, out=w)
-            np.rint(w, out=w)
-            w *= self._quantum
-        saturated = bool((np.abs(w, out=self._noise) >= p.range).any())
-        if saturated:
-            np.clip(w, -p.range, p.range, out=w)
+        saturated = _reading(self.wrench, t, p.drift_per_s, p.offset, true_wrench, noise, p.noise_std,
+                             self._quantised, self._quantum, p.range)
         self._mark_sample(t, saturated)
 
     def _mark_sample(self, t: float, saturated: bool) -> None:
@@ -181,10 +171,30 @@ class Encoders:
 
     def read(self, q_true: np.ndarray) -> np.ndarray:
         p = self.params
-        self.q[:] = q_true
         if p.noise_std_rad > 0:
-            self.q += p.noise_std_rad * self.rng.standard_normal(self.q.shape[0], out=self._noise)
-        if p.resolution_rad > 0:
-            np.round(self.q / p.resolution_rad, out=self.q)
-            self.q *= p.resolution_rad
+            self.rng.standard_normal(self.q.shape[0], out=self._noise)
+        _encoder_reading(self.q, q_true, self._noise, p.noise_std_rad, p.resolution_rad)
         return self.q
+
+
+@njit(cache=True)
+def _reading(wrench, t, drift_per_s, offset, true_wrench, noise, noise_std, quantised, quantum, wrench_range):
+    """wrench = true + offset + drift t + noise, quantised, clipped at the range; True if it was clipped."""
+    saturated = False
+    for i in range(6):
+        w = drift_per_s[i] * t + offset[i] + true_wrench[i] + noise[i] * noise_std[i]
+        if quantised:
+            w = np.rint(w / quantum[i]) * quantum[i]
+        if abs(w) >= wrench_range[i]:
+            saturated = True
+            w = min(max(w, -wrench_range[i]), wrench_range[i])
+        wrench[i] = w
+    return saturated
+
+
+@njit(cache=True)
+def _encoder_reading(q, q_true, noise, noise_std, resolution):
+    """q = q_true + noise (when noise_std > 0), rounded to the resolution (when > 0) [rad]."""
+    for i in range(q.shape[0]):
+        value = q_true[i] + noise_std * noise[i] if noise_std > 0 else q_true[i]
+        q[i] = np.rint(value / resolution) * resolution if resolution > 0 else value

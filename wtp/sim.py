@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from wtp.robot import (FT_MEASURE_SITE, JOINT_NAMES, TOOL_BODY, JointLimits, compile_cell,
                        home_configuration)
@@ -108,10 +109,7 @@ class Cell:
         omega = 2 * np.pi * self.params.servo_hz
         self._kp, self._kv = omega * omega, 2 * omega
         self._torque_limit = self.limits.torque
-        self._neg_torque_limit = -self.limits.torque
         self._M = np.zeros((m.nv, m.nv))
-        self._servo_acc = np.zeros(7)
-        self._scratch = np.zeros(7)
         self._tool_body = m.body(TOOL_BODY).id
         self._ft_site = m.site(FT_MEASURE_SITE).id
         self._grasp_site = m.site("grasp").id
@@ -129,7 +127,6 @@ class Cell:
         self._hermite_weights = self._servo_weights()
         self._operator_force_W = np.zeros(3)
         self._operator_torque_W = np.zeros(3)
-        self._torque_W = np.zeros(3)
         self.reset()
 
     def _bind_views(self) -> None:
@@ -232,18 +229,10 @@ class Cell:
 
         Needs M and the bias forces of the current state (after mj_step1).
         """
-        v, acc = self._v, self._servo_acc
-        np.dot(self._hermite_weights[substep], self._reference_knots, out=acc)
-        np.multiply(v["qpos"], self._kp, out=self._scratch)
-        acc -= self._scratch
-        np.multiply(v["qvel"], self._kv, out=self._scratch)
-        acc -= self._scratch
+        v = self._v
         mujoco.mj_fullM(self.model, self.data, self._M)
-        ctrl = v["ctrl"]
-        np.dot(self._M, acc, out=ctrl)
-        ctrl += v["qfrc_bias"]
-        np.minimum(ctrl, self._torque_limit, out=ctrl)
-        np.maximum(ctrl, self._neg_torque_limit, out=ctrl)
+        _servo_torque(self._hermite_weights[substep], self._reference_knots, v["qpos"], v["qvel"], self._kp,
+                      self._kv, self._M, v["qfrc_bias"], self._torque_limit, v["ctrl"])
 
     def _apply_operator(self) -> None:
         """xfrc_applied acts at the body's centre of mass: move the grasp force there."""
@@ -259,31 +248,10 @@ class Cell:
 
     def _measure(self) -> None:
         v, t = self._v, self.truth
-        t.q[:] = v["qpos"]
-        t.qd[:] = v["qvel"]
-        R = t.R_world_sensor
-        R[:] = v["R_sensor"]
-        t.p_world_sensor[:] = v["p_sensor"]
-        np.dot(GRAVITY_WORLD, R, out=t.g_S)
-        # MuJoCo gives what the sensor body exerts on the tool; the tool's load on the sensor is its negative.
-        np.negative(v["force"], out=t.wrench_S[:3])
-        np.negative(v["torque"], out=t.wrench_S[3:])
-        # The accelerometer reads a - g (proper acceleration).
-        np.add(v["acc"], t.g_S, out=t.a_S)
-        t.omega_S[:] = v["gyro"]
-        np.dot(v["angacc"], R, out=t.alpha_S)
-        f = self._operator_force_W
-        if f.any() or self._operator_torque_W.any():
-            lever = v["p_grasp"] - t.p_world_sensor
-            torque = self._torque_W
-            torque[:] = self._operator_torque_W
-            torque[0] += lever[1] * f[2] - lever[2] * f[1]
-            torque[1] += lever[2] * f[0] - lever[0] * f[2]
-            torque[2] += lever[0] * f[1] - lever[1] * f[0]
-            np.dot(f, R, out=t.operator_S[:3])
-            np.dot(torque, R, out=t.operator_S[3:])
-        else:
-            t.operator_S.fill(0.0)
+        _fill_truth(v["qpos"], v["qvel"], v["R_sensor"], v["p_sensor"], v["p_grasp"], v["force"], v["torque"],
+                    v["acc"], v["gyro"], v["angacc"], GRAVITY_WORLD, self._operator_force_W,
+                    self._operator_torque_W, t.q, t.qd, t.R_world_sensor, t.p_world_sensor, t.g_S, t.wrench_S,
+                    t.a_S, t.omega_S, t.alpha_S, t.operator_S)
         self.sensor.sample(self.time, t.wrench_S)
         self.encoders.read(t.q)
 
@@ -304,3 +272,38 @@ class Cell:
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (empty when clean)."""
         return {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(self.data.warning) if w.number}
+
+
+@njit(cache=True)
+def _servo_torque(weights, knots, q, qd, kp, kv, M, bias, torque_limit, ctrl):
+    """ctrl = M (w . knots - kp q - kv qd) + bias, clipped at the torque limits [N m]."""
+    acc = weights @ knots - kp * q - kv * qd
+    torque = M @ acc + bias
+    for i in range(ctrl.shape[0]):
+        ctrl[i] = min(max(torque[i], -torque_limit[i]), torque_limit[i])
+
+
+@njit(cache=True)
+def _fill_truth(qpos, qvel, R_sensor, p_sensor, p_grasp, force, torque, acc, gyro, angacc, gravity_W,
+                operator_force_W, operator_torque_W, q, qd, R, p, g_S, wrench_S, a_S, omega_S, alpha_S,
+                operator_S):
+    """The truth at the tick's end from MuJoCo's state and sensors (sensor-frame vectors in its axes)."""
+    q[:] = qpos
+    qd[:] = qvel
+    R[:] = R_sensor
+    p[:] = p_sensor
+    g_S[:] = gravity_W @ R
+    # MuJoCo gives what the sensor body exerts on the tool; the tool's load on the sensor is its negative.
+    wrench_S[:3] = -force
+    wrench_S[3:] = -torque
+    # The accelerometer reads a - g (proper acceleration).
+    a_S[:] = acc + g_S
+    omega_S[:] = gyro
+    alpha_S[:] = angacc @ R
+    # the operator's wrench moved from the grasp point to the sensor origin
+    lever = p_grasp - p
+    f = operator_force_W
+    moment = operator_torque_W + np.array([lever[1] * f[2] - lever[2] * f[1], lever[2] * f[0] - lever[0] * f[2],
+                                           lever[0] * f[1] - lever[1] * f[0]])
+    operator_S[:3] = f @ R
+    operator_S[3:] = moment @ R
