@@ -52,24 +52,45 @@ def test_bad_program_file_gives_a_one_line_error(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+# pick_and_place's first move, then a hold far longer than the test waits: Ctrl-C always lands mid-session
+LONG_SESSION = """format = 1
+name = "long_session"
+tool = "hollow_cylinder"
+[[steps]]
+action = "move"
+position_m = [0.45, -0.22, 0.20]
+rpy_deg = [180.0, 15.0, 160.0]
+duration_s = 3.5
+[[steps]]
+action = "mark"
+label = "pick"
+[[steps]]
+action = "hold"
+duration_s = 600.0
+"""
+
+
 def test_sigint_keeps_a_readable_recording_and_a_valid_program(tmp_path):
     """Ctrl-C in the middle of `wtp teach`: exit code 130, teach.mcap readable, program.json valid."""
-    process = subprocess.Popen(WTP + ["teach", "pick_and_place", "--out", str(tmp_path)],
+    program_file = tmp_path / "long_session.toml"
+    program_file.write_text(LONG_SESSION)
+    out = tmp_path / "out"
+    process = subprocess.Popen(WTP + ["teach", str(program_file), "--out", str(out)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
-    while time.time() < deadline and not (tmp_path / "teach.mcap.part").exists():
+    while time.time() < deadline and not (out / "teach.mcap.part").exists():
         time.sleep(0.05)
     time.sleep(1.0)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     assert "interrupted" in err
-    recording = read_recording(tmp_path / "teach.mcap")
+    recording = read_recording(out / "teach.mcap")
     assert recording.time_s.shape[0] > 100
-    program = load_program(tmp_path / "program.json")
+    program = load_program(out / "program.json")
     assert program.settings["ended_by"] == "interrupt"
     assert program.poses[-1].time_s <= recording.time_s[-1] + 1e-9
-    assert not list(tmp_path.glob("*.part"))
+    assert not list(out.glob("*.part"))
 
 
 def _read_until(master: int, seconds: float) -> bytes:

@@ -33,9 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from wtp.errors import ConfigError
+from wtp.jit import gram, kernel, matvec, rmatvec, smallest_eigenvalue
 from wtp.robot import Kinematics
 
 
@@ -115,7 +115,7 @@ class DifferentialIK:
         return self.qd
 
 
-@njit(cache=True)
+@kernel
 def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
                     nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max,
                     achieved_twist, at_margin):
@@ -125,15 +125,16 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
     the damped normal matrix was not positive definite.
     """
     n = q.shape[0]
-    eigenvalues = np.linalg.eigvalsh(J @ J.T)
-    sigma_min = math.sqrt(max(eigenvalues[0], 0.0))
+    m = J.shape[0]
+    sigma_min = math.sqrt(max(smallest_eigenvalue(gram(J, np.empty((m, m))), np.empty((m, m))), 0.0))
     lam2 = 0.0
     if sigma_min < singular_threshold:
         lam2 = (1.0 - (sigma_min / singular_threshold) ** 2) * damping_max ** 2
-    z = nullspace_gain * (home - q)
-    if lam2 > 0.0:
-        # damping lets the posture pull leak into the TCP's motion: fade it out near singularities
-        z *= (1.0 - lam2 / damping_max ** 2) ** 2
+    # damping lets the posture pull leak into the TCP's motion: fade it out near singularities
+    pull = nullspace_gain * (1.0 - lam2 / damping_max ** 2) ** 2
+    z = np.empty(n)
+    for i in range(n):
+        z[i] = pull * (home[i] - q[i])
 
     # 1. margins: towards a margin no faster than the joint can brake to a stop there
     fastest_up = np.empty(n)
@@ -143,9 +144,11 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
         room_down = max(q[i] - lower[i], 0.0)
         fastest_up[i] = min(math.sqrt(room_up * two_brake[i]), room_up / dt)
         fastest_down[i] = min(math.sqrt(room_down * two_brake[i]), room_down / dt)
-    free = np.ones(n, dtype=np.bool_)
+    free = np.empty(n, dtype=np.bool_)
     fixed_qd = np.zeros(n)
-    at_margin[:] = False
+    for i in range(n):
+        free[i] = True
+        at_margin[i] = False
     new_qd = np.empty(n)
     if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
         return sigma_min, 1.0, False
@@ -169,7 +172,8 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
     speed_scale = 1.0
     if ratio > 1.0:
         speed_scale = 1.0 / ratio
-        new_qd *= speed_scale
+        for i in range(n):
+            new_qd[i] *= speed_scale
 
     # 3. acceleration limits: the change over the tick scaled down uniformly
     ratio = 0.0
@@ -185,7 +189,7 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
             at_margin[i] = True
 
     # the limits can bend the motion away from the twist asked for: the TCP speed caps must still hold
-    achieved_twist[:] = J @ new_qd
+    matvec(J, new_qd, achieved_twist)
     speed = math.sqrt(achieved_twist[0] ** 2 + achieved_twist[1] ** 2 + achieved_twist[2] ** 2)
     angular = math.sqrt(achieved_twist[3] ** 2 + achieved_twist[4] ** 2 + achieved_twist[5] ** 2)
     scale = 1.0
@@ -194,8 +198,10 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
     if angular > 0.0:
         scale = min(scale, tcp_angular_speed_max / angular)
     if scale < 1.0:
-        new_qd *= scale
-        achieved_twist *= scale
+        for i in range(n):
+            new_qd[i] *= scale
+        for i in range(achieved_twist.shape[0]):
+            achieved_twist[i] *= scale
 
     for i in range(n):
         q[i] = min(max(q[i] + (qd[i] + new_qd[i]) * (0.5 * dt), lower[i]), upper[i])
@@ -203,7 +209,7 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
     return sigma_min, speed_scale, True
 
 
-@njit(cache=True)
+@kernel
 def _damped_solve(J, twist, z, free, fixed_qd, lam2, qd):
     """qd = Jf^T (Jf Jf^T + lam2 I)^-1 (v - J_fixed qd_fixed - Jf z_f) + z_f over the free joints.
 
@@ -214,12 +220,14 @@ def _damped_solve(J, twist, z, free, fixed_qd, lam2, qd):
     base = np.empty(n)  # z on the free joints, the held speed on the others
     for j in range(n):
         base[j] = z[j] if free[j] else fixed_qd[j]
-    Jf = J.copy()
-    for j in range(n):
-        if not free[j]:
-            Jf[:, j] = 0.0
-    A = Jf @ Jf.T
-    rhs = twist - J @ base
+    Jf = np.empty((m, n))  # J without the fixed joints' columns
+    for i in range(m):
+        for j in range(n):
+            Jf[i, j] = J[i, j] if free[j] else 0.0
+    A = gram(Jf, np.empty((m, m)))
+    rhs = matvec(J, base, np.empty(m))
+    for i in range(m):
+        rhs[i] = twist[i] - rhs[i]
     L = np.zeros((m, m))
     for i in range(m):
         A[i, i] += lam2 + 1e-12
@@ -244,5 +252,7 @@ def _damped_solve(J, twist, z, free, fixed_qd, lam2, qd):
         for j in range(i + 1, m):
             total -= L[j, i] * y[j]
         y[i] = total / L[i, i]
-    qd[:] = Jf.T @ y + base
+    rmatvec(Jf, y, qd)
+    for j in range(n):
+        qd[j] += base[j]
     return True

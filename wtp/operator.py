@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from wtp.errors import ConfigError
+from wtp.jit import kernel, matmul, matvec
 
 if TYPE_CHECKING:
     from wtp.scenario import Scenario, Step
@@ -181,54 +181,72 @@ _NO_ROTATION = np.zeros(3)
 _NO_ROTATION.setflags(write=False)
 
 
-@njit(cache=True)
+@kernel
 def _spring_wrench(shape, rate, from_p, to_p, from_R, rotation, grasp_T, R_tcp, p_grasp, v_grasp, omega,
                    stiffness, damping, force_max, stiffness_rot, damping_rot, torque_max, force, torque):
     """The module docstring's spring-damper, towards the target (from_p, from_R) moved `shape` of the
     way to to_p and along the rotation vector `rotation` (world), at `rate` of the way per second."""
-    R_target = _exp3(shape * rotation) @ from_R
-    p_target = from_p + shape * (to_p - from_p)
-    v_target = rate * (to_p - from_p)
-    grasp_target = p_target + R_target @ grasp_T
-    force[:] = _saturate(stiffness * (grasp_target - p_grasp) + damping * (v_target - v_grasp), force_max)
-    torque[:] = _saturate(stiffness_rot * _log3(R_target @ R_tcp.T) + damping_rot * (rate * rotation - omega),
-                          torque_max)
+    turn = np.empty(3)
+    for i in range(3):
+        turn[i] = shape * rotation[i]
+    R_target = matmul(_exp3(turn), from_R, np.empty((3, 3)))
+    grasp_offset = matvec(R_target, grasp_T, np.empty(3))
+    error = _log3(matmul(R_target, R_tcp.T, np.empty((3, 3))))
+    for i in range(3):
+        p_target = from_p[i] + shape * (to_p[i] - from_p[i])
+        v_target = rate * (to_p[i] - from_p[i])
+        force[i] = stiffness * (p_target + grasp_offset[i] - p_grasp[i]) + damping * (v_target - v_grasp[i])
+        torque[i] = stiffness_rot * error[i] + damping_rot * (rate * rotation[i] - omega[i])
+    _saturate(force, force_max)
+    _saturate(torque, torque_max)
 
 
-@njit(cache=True)
+@kernel
 def _saturate(vector, limit):
+    """Scale the 3-vector down in place to norm `limit` if it is longer."""
     norm = math.sqrt(vector[0] ** 2 + vector[1] ** 2 + vector[2] ** 2)
-    return vector if norm <= limit else vector * (limit / norm)
+    if norm > limit:
+        for i in range(3):
+            vector[i] *= limit / norm
 
 
-@njit(cache=True)
+@kernel
 def _exp3(w):
     """Rotation matrix of the rotation vector w [rad] (Rodrigues)."""
     theta = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     if theta < 1e-8:
-        return np.eye(3) + K + 0.5 * (K @ K)
-    return np.eye(3) + (math.sin(theta) / theta) * K + ((1.0 - math.cos(theta)) / theta ** 2) * (K @ K)
+        a, b = 1.0, 0.5
+    else:
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta ** 2
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2], K[1, 2] = -w[2], w[1], -w[0]
+    K[1, 0], K[2, 0], K[2, 1] = w[2], -w[1], w[0]
+    R = matmul(K, K, np.empty((3, 3)))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = b * R[i, j] + a * K[i, j] + (1.0 if i == j else 0.0)
+    return R
 
 
-@njit(cache=True)
+@kernel
 def _log3(R):
     """Rotation vector [rad] of the rotation matrix R, angle in [0, pi]."""
     cos_theta = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
     theta = math.acos(cos_theta)
-    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if theta < 1e-6:
-        return 0.5 * vee
+    w = np.empty(3)
+    w[0], w[1], w[2] = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
     if math.pi - theta > 1e-4:
-        return (0.5 * theta / math.sin(theta)) * vee
+        scale = 0.5 if theta < 1e-6 else 0.5 * theta / math.sin(theta)
+        for i in range(3):
+            w[i] *= scale
+        return w
     # near pi the skew part vanishes: the axis from the diagonal, its signs from the symmetric part
-    axis = np.empty(3)
+    k = 0
     for i in range(3):
-        axis[i] = math.sqrt(max((R[i, i] - cos_theta) / (1.0 - cos_theta), 0.0))
-    k = int(np.argmax(axis))
+        if R[i, i] > R[k, k]:
+            k = i
+    sign = 1.0 if w[k] >= 0.0 else -1.0
     for i in range(3):
-        if i != k:
-            axis[i] = math.copysign(axis[i], R[i, k] + R[k, i])
-    if vee[k] < 0.0:
-        axis = -axis
-    return theta * axis
+        magnitude = theta * math.sqrt(max((R[i, i] - cos_theta) / (1.0 - cos_theta), 0.0))
+        w[i] = sign * (magnitude if i == k else math.copysign(magnitude, R[i, k] + R[k, i]))
+    return w

@@ -17,10 +17,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from wtp.config import param_vector
 from wtp.errors import ConfigError
+from wtp.jit import kernel
 
 IIT_NOISE_STD = (0.25, 0.25, 0.25, 0.005, 0.005, 0.005)
 IIT_RANGE = (1500.0, 1500.0, 2000.0, 35.0, 35.0, 25.0)
@@ -177,7 +177,7 @@ class Encoders:
         return self.q
 
 
-@njit(cache=True)
+@kernel
 def _reading(wrench, t, drift_per_s, offset, true_wrench, noise, noise_std, quantised, quantum, wrench_range):
     """wrench = true + offset + drift t + noise, quantised, clipped at the range; True if it was clipped."""
     saturated = False
@@ -192,7 +192,7 @@ def _reading(wrench, t, drift_per_s, offset, true_wrench, noise, noise_std, quan
     return saturated
 
 
-@njit(cache=True)
+@kernel
 def _encoder_reading(q, q_true, noise, noise_std, resolution):
     """q = q_true + noise (when noise_std > 0), rounded to the resolution (when > 0) [rad]."""
     for i in range(q.shape[0]):

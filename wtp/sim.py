@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-from numba import njit
 
+from wtp.jit import kernel, matvec, rmatvec
 from wtp.robot import (FT_MEASURE_SITE, JOINT_NAMES, TOOL_BODY, JointLimits, compile_cell,
                        home_configuration)
 from wtp.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams
@@ -274,36 +274,45 @@ class Cell:
         return {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(self.data.warning) if w.number}
 
 
-@njit(cache=True)
+@kernel
 def _servo_torque(weights, knots, q, qd, kp, kv, M, bias, torque_limit, ctrl):
     """ctrl = M (w . knots - kp q - kv qd) + bias, clipped at the torque limits [N m]."""
-    acc = weights @ knots - kp * q - kv * qd
-    torque = M @ acc + bias
-    for i in range(ctrl.shape[0]):
-        ctrl[i] = min(max(torque[i], -torque_limit[i]), torque_limit[i])
+    n = q.shape[0]
+    acc = rmatvec(knots, weights, np.empty(n))
+    for i in range(n):
+        acc[i] -= kp * q[i] + kv * qd[i]
+    torque = matvec(M, acc, np.empty(n))
+    for i in range(n):
+        ctrl[i] = min(max(torque[i] + bias[i], -torque_limit[i]), torque_limit[i])
 
 
-@njit(cache=True)
+@kernel
 def _fill_truth(qpos, qvel, R_sensor, p_sensor, p_grasp, force, torque, acc, gyro, angacc, gravity_W,
                 operator_force_W, operator_torque_W, q, qd, R, p, g_S, wrench_S, a_S, omega_S, alpha_S,
                 operator_S):
     """The truth at the tick's end from MuJoCo's state and sensors (sensor-frame vectors in its axes)."""
-    q[:] = qpos
-    qd[:] = qvel
-    R[:] = R_sensor
-    p[:] = p_sensor
-    g_S[:] = gravity_W @ R
-    # MuJoCo gives what the sensor body exerts on the tool; the tool's load on the sensor is its negative.
-    wrench_S[:3] = -force
-    wrench_S[3:] = -torque
-    # The accelerometer reads a - g (proper acceleration).
-    a_S[:] = acc + g_S
-    omega_S[:] = gyro
-    alpha_S[:] = angacc @ R
+    for i in range(q.shape[0]):
+        q[i] = qpos[i]
+        qd[i] = qvel[i]
+    for i in range(3):
+        p[i] = p_sensor[i]
+        for j in range(3):
+            R[i, j] = R_sensor[i, j]
+    rmatvec(R, gravity_W, g_S)  # R^T g
+    for i in range(3):
+        # MuJoCo gives what the sensor body exerts on the tool; the tool's load on the sensor is its negative.
+        wrench_S[i] = -force[i]
+        wrench_S[3 + i] = -torque[i]
+        a_S[i] = acc[i] + g_S[i]  # the accelerometer reads a - g (proper acceleration)
+        omega_S[i] = gyro[i]
+    rmatvec(R, angacc, alpha_S)
     # the operator's wrench moved from the grasp point to the sensor origin
-    lever = p_grasp - p
     f = operator_force_W
-    moment = operator_torque_W + np.array([lever[1] * f[2] - lever[2] * f[1], lever[2] * f[0] - lever[0] * f[2],
-                                           lever[0] * f[1] - lever[1] * f[0]])
-    operator_S[:3] = f @ R
-    operator_S[3:] = moment @ R
+    l0, l1, l2 = p_grasp[0] - p[0], p_grasp[1] - p[1], p_grasp[2] - p[2]
+    moment = np.empty(3)
+    moment[0] = operator_torque_W[0] + l1 * f[2] - l2 * f[1]
+    moment[1] = operator_torque_W[1] + l2 * f[0] - l0 * f[2]
+    moment[2] = operator_torque_W[2] + l0 * f[1] - l1 * f[0]
+    for i in range(3):  # R^T f, R^T moment
+        operator_S[i] = R[0, i] * f[0] + R[1, i] * f[1] + R[2, i] * f[2]
+        operator_S[3 + i] = R[0, i] * moment[0] + R[1, i] * moment[1] + R[2, i] * moment[2]

@@ -1,0 +1,108 @@
+"""What the control loop's compiled kernels share: the decorator and small dense linear algebra.
+
+The loop's arithmetic runs in a few numba-compiled functions (one per stage: the inversion, the
+servo, the truth, the sensor, the hand) instead of ~190 small numpy calls per tick. numba's `@`
+and `np.linalg` go through BLAS/LAPACK and take seconds to compile per signature; the loops here
+compile in milliseconds and are as fast for 3x3 to 7x7. Compiled code is cached beside the
+modules, so only the first run after an install compiles (about ten seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+def kernel(function):
+    """Compile `function` with numba (nopython, cached on disk)."""
+    return njit(cache=True)(function)
+
+
+@kernel
+def matvec(A, x, out):
+    """out = A x for A (m, n), x (n,); returns out."""
+    m, n = A.shape
+    for i in range(m):
+        total = 0.0
+        for j in range(n):
+            total += A[i, j] * x[j]
+        out[i] = total
+    return out
+
+
+@kernel
+def rmatvec(A, x, out):
+    """out = A^T x for A (m, n), x (m,); returns out."""
+    m, n = A.shape
+    for j in range(n):
+        total = 0.0
+        for i in range(m):
+            total += A[i, j] * x[i]
+        out[j] = total
+    return out
+
+
+@kernel
+def matmul(A, B, out):
+    """out = A B for A (m, k), B (k, n); returns out."""
+    m, k = A.shape
+    n = B.shape[1]
+    for i in range(m):
+        for j in range(n):
+            total = 0.0
+            for p in range(k):
+                total += A[i, p] * B[p, j]
+            out[i, j] = total
+    return out
+
+
+@kernel
+def gram(A, out):
+    """out = A A^T for A (m, n); returns out."""
+    m, n = A.shape
+    for i in range(m):
+        for j in range(i + 1):
+            total = 0.0
+            for p in range(n):
+                total += A[i, p] * A[j, p]
+            out[i, j] = total
+            out[j, i] = total
+    return out
+
+
+@kernel
+def smallest_eigenvalue(S, work):
+    """The smallest eigenvalue of the symmetric matrix S (cyclic Jacobi; `work` is overwritten, same shape)."""
+    n = S.shape[0]
+    work[:, :] = S
+    a = work
+    for _ in range(50):
+        off, diagonal = 0.0, 0.0
+        for p in range(n):
+            diagonal += a[p, p] * a[p, p]
+            for q in range(p + 1, n):
+                off += a[p, q] * a[p, q]
+        if off <= 1e-32 * diagonal:
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = a[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+                t = math.copysign(1.0, theta) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):  # columns p, q
+                    akp, akq = a[k, p], a[k, q]
+                    a[k, p] = c * akp - s * akq
+                    a[k, q] = s * akp + c * akq
+                for k in range(n):  # rows p, q
+                    apk, aqk = a[p, k], a[q, k]
+                    a[p, k] = c * apk - s * aqk
+                    a[q, k] = s * apk + c * aqk
+    smallest = a[0, 0]
+    for p in range(1, n):
+        smallest = min(smallest, a[p, p])
+    return smallest
