@@ -20,6 +20,7 @@ import numpy as np
 
 from wtp.config import param_vector
 from wtp.errors import ConfigError
+from wtp.jit import kernel
 
 PAPER_MASS = (0.3, 0.3, 0.3, 0.005, 0.005, 0.005)
 PAPER_DAMPING = (60.0, 60.0, 60.0, 0.2, 0.2, 0.2)
@@ -51,7 +52,6 @@ class Admittance:
         self._gain = (1.0 - decay) / params.damping
         self.twist = np.zeros(6)
         self.wrench_tcp_W = np.zeros(6)
-        self._step = np.zeros(6)
 
     def reset(self) -> None:
         self.twist.fill(0.0)
@@ -59,22 +59,27 @@ class Admittance:
     def update(self, F_c_S: np.ndarray, R_world_sensor: np.ndarray, p_sensor_W: np.ndarray,
                p_tcp_W: np.ndarray) -> np.ndarray:
         """The next reference twist of the TCP [m/s, rad/s] (world axes) under the contact wrench F_c_S."""
-        w = self.wrench_tcp_W
-        f = w[:3]
-        np.dot(R_world_sensor, F_c_S[:3], out=f)
-        np.dot(R_world_sensor, F_c_S[3:], out=w[3:])
-        # moment about the TCP: tau_tcp = tau_S + (p_S - p_tcp) x f
-        rx, ry, rz = p_sensor_W[0] - p_tcp_W[0], p_sensor_W[1] - p_tcp_W[1], p_sensor_W[2] - p_tcp_W[2]
-        fx, fy, fz = f[0], f[1], f[2]
-        w[3] += ry * fz - rz * fy
-        w[4] += rz * fx - rx * fz
-        w[5] += rx * fy - ry * fx
-        twist = self.twist
-        twist *= self._decay
-        np.multiply(self._gain, w, out=self._step)
-        twist += self._step
-        return twist
+        _admittance_step(F_c_S, R_world_sensor, p_sensor_W, p_tcp_W, self._decay, self._gain, self.wrench_tcp_W,
+                         self.twist)
+        return self.twist
 
     def accept(self, achieved_twist: np.ndarray) -> None:
         """The twist the arm really took (after caps and limits) becomes the admittance's state."""
         self.twist[:] = achieved_twist
+
+
+@kernel
+def _admittance_step(F_c_S, R_world_sensor, p_sensor_W, p_tcp_W, decay, gain, wrench_tcp_W, twist):
+    """The wrench at the TCP in world axes, then one exact ZOH step of the mass-damper (in place)."""
+    R = R_world_sensor
+    for i in range(3):
+        wrench_tcp_W[i] = R[i, 0] * F_c_S[0] + R[i, 1] * F_c_S[1] + R[i, 2] * F_c_S[2]
+        wrench_tcp_W[3 + i] = R[i, 0] * F_c_S[3] + R[i, 1] * F_c_S[4] + R[i, 2] * F_c_S[5]
+    # moment about the TCP: tau_tcp = tau_S + (p_S - p_tcp) x f
+    rx, ry, rz = p_sensor_W[0] - p_tcp_W[0], p_sensor_W[1] - p_tcp_W[1], p_sensor_W[2] - p_tcp_W[2]
+    fx, fy, fz = wrench_tcp_W[0], wrench_tcp_W[1], wrench_tcp_W[2]
+    wrench_tcp_W[3] += ry * fz - rz * fy
+    wrench_tcp_W[4] += rz * fx - rx * fz
+    wrench_tcp_W[5] += rx * fy - ry * fx
+    for i in range(6):
+        twist[i] = decay[i] * twist[i] + gain[i] * wrench_tcp_W[i]

@@ -106,3 +106,31 @@ def smallest_eigenvalue(S, work):
     for p in range(1, n):
         smallest = min(smallest, a[p, p])
     return smallest
+
+
+@kernel
+def quaternion_xyzw(R, out):
+    """out = the unit quaternion (x, y, z, w) of the rotation matrix R, as Eigen (and Pinocchio) compute it."""
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    if trace > 0.0:
+        t = math.sqrt(trace + 1.0)
+        out[3] = 0.5 * t
+        t = 0.5 / t
+        out[0] = (R[2, 1] - R[1, 2]) * t
+        out[1] = (R[0, 2] - R[2, 0]) * t
+        out[2] = (R[1, 0] - R[0, 1]) * t
+        return out
+    i = 0
+    if R[1, 1] > R[0, 0]:
+        i = 1
+    if R[2, 2] > R[i, i]:
+        i = 2
+    j = (i + 1) % 3
+    k = (j + 1) % 3
+    t = math.sqrt(R[i, i] - R[j, j] - R[k, k] + 1.0)
+    out[i] = 0.5 * t
+    t = 0.5 / t
+    out[3] = (R[k, j] - R[j, k]) * t
+    out[j] = (R[j, i] + R[i, j]) * t
+    out[k] = (R[k, i] + R[i, k]) * t
+    return out

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
 from wtp.files import write_json_atomic
 from wtp.errors import WtpError
+from wtp.jit import quaternion_xyzw
 from wtp.keyframes import TaughtProgram, load_program
 from wtp.robot import Kinematics
 from wtp.sim import Cell, SimParams
@@ -111,7 +111,8 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
             nxt = min(k + 1, q_ref.shape[0] - 1)
             R, p = kinematics.frame_pose(cell.q_measured, "tcp")
             log_t[k], log_q[k], log_ref[k] = cell.time, cell.q_measured, q_ref[j]
-            log_p[k], log_quat[k] = p, pin.Quaternion(R).coeffs()
+            log_p[k] = p
+            quaternion_xyzw(R, log_quat[k])
             if recorder is not None:
                 recorder.tick(cell, kinematics, R, p, log_quat[k], q_ref[j], qd_ref[j], qdd_ref[j])
             hold = k + 1 >= q_ref.shape[0]
@@ -157,16 +158,12 @@ class ReplayRecorder:
         if rec.tf_due:
             if self.frame_ids is None:
                 self.frame_ids = [kinematics.model.getFrameId(name) for name in self.frames]
-            link_poses = self.link_poses
-            for row, frame_id in enumerate(self.frame_ids):
-                placement = kinematics.data.oMf[frame_id]
-                link_poses[row, :3] = placement.translation
-                link_poses[row, 3:] = pin.Quaternion(placement.rotation).coeffs()
+            link_poses = kinematics.fill_poses(self.frame_ids, self.link_poses)
         R_ref, p_ref = kinematics.frame_pose(q_ref, "tcp")
         self.wrench[0] = cell.ft_reading
         rec.record(cell.time, cell.q_measured, cell.truth.qd, cell.actuator_torques(), (p, quaternion),
                    self.wrench, link_poses, q_reference=q_ref, qd_reference=qd_ref, qdd_reference=qdd_ref,
-                   tcp_reference=(p_ref, pin.Quaternion(R_ref).coeffs()))
+                   tcp_reference=(p_ref, quaternion_xyzw(R_ref, np.empty(4))))
 
     def close(self) -> None:
         self.recorder.close()

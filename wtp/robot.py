@@ -12,12 +12,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Sequence
 
 import mujoco
 import numpy as np
 import pinocchio as pin
 
 from wtp.config import frozen_array
+from wtp.jit import quaternion_xyzw
 from wtp.paths import LWR_DIR
 from wtp.tool import Tool
 
@@ -193,6 +195,14 @@ class Kinematics:
         """(R_world_frame (3,3), p_world_frame (3,) [m]) of a frame after `update`, as copies."""
         oMf = self.data.oMf[self.frame_ids[frame]]
         return oMf.rotation.copy(), oMf.translation.copy()
+
+    def fill_poses(self, frame_ids: Sequence[int], out: np.ndarray) -> np.ndarray:
+        """out[row] = (x, y, z, qx, qy, qz, qw) of each frame after `update` [m]; returns out (rows, 7)."""
+        for row, frame_id in enumerate(frame_ids):
+            placement = self.data.oMf[frame_id]
+            out[row, :3] = placement.translation
+            quaternion_xyzw(placement.rotation, out[row, 3:])
+        return out
 
     def frame_pose(self, q: np.ndarray, frame: str) -> tuple[np.ndarray, np.ndarray]:
         """`update(q)` then `pose(frame)`."""

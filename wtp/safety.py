@@ -17,6 +17,7 @@ import numpy as np
 
 from wtp.config import param_vector
 from wtp.errors import ConfigError
+from wtp.jit import kernel
 
 
 @dataclass(frozen=True)
@@ -90,34 +91,20 @@ class SafetyMonitor:
     def limit_twist(self, twist: np.ndarray, F_c_S: np.ndarray, p_tcp_W: np.ndarray) -> None:
         """Cap the TCP twist in place: hold on excessive contact wrench, speed caps, workspace walls."""
         p = self.params
-        force = math.sqrt(F_c_S[0] ** 2 + F_c_S[1] ** 2 + F_c_S[2] ** 2)
-        torque = math.sqrt(F_c_S[3] ** 2 + F_c_S[4] ** 2 + F_c_S[5] ** 2)
-        excessive = force > p.contact_force_max_N or torque > p.contact_torque_max_Nm
+        force, torque, excessive, capped, at_wall = _cap_twist(
+            twist, F_c_S, p_tcp_W, self.dt, p.contact_force_max_N, p.contact_torque_max_Nm, p.tcp_speed_max_m_s,
+            p.tcp_angular_speed_max_rad_s, p.workspace_min_m, p.workspace_max_m)
         self._report("wrench", excessive, "limit", lambda:
                      f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "
                      f"({p.contact_force_max_N} N / {p.contact_torque_max_Nm} N m): hold")
         if excessive:
-            twist.fill(0.0)
             return
-        speed = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
-        self._report("speed", speed > p.tcp_speed_max_m_s, "limit", lambda:
-                     f"TCP speed capped at {p.tcp_speed_max_m_s} m/s")
-        if speed > p.tcp_speed_max_m_s:
-            twist[:3] *= p.tcp_speed_max_m_s / speed
-        angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
-        if angular > p.tcp_angular_speed_max_rad_s:
-            twist[3:] *= p.tcp_angular_speed_max_rad_s / angular
-        at_wall = False
-        for i in range(3):
-            next_p = p_tcp_W[i] + twist[i] * self.dt
-            if (next_p > p.workspace_max_m[i] and twist[i] > 0) or (next_p < p.workspace_min_m[i] and twist[i] < 0):
-                twist[i] = 0.0
-                at_wall = True
+        self._report("speed", capped, "limit", lambda: f"TCP speed capped at {p.tcp_speed_max_m_s} m/s")
         self._report("workspace", at_wall, "limit", lambda:
                      f"TCP at the workspace box {np.round(p_tcp_W, 3).tolist()} m: stopped at the wall")
 
     def report_joint_margin(self, at_margin: np.ndarray, joint_names) -> None:
-        if not at_margin.any() and "joints" not in self._active:
+        if not np.count_nonzero(at_margin) and "joints" not in self._active:
             return
         names = [n for n, hit in zip(joint_names, at_margin) if hit]
         self._report("joints", bool(names), "limit", lambda:
@@ -130,3 +117,35 @@ class SafetyMonitor:
         """
         events, self.events = self.events, []
         return events
+
+
+@kernel
+def _cap_twist(twist, F_c_S, p_tcp_W, dt, force_max, torque_max, speed_max, angular_speed_max, workspace_min,
+               workspace_max):
+    """`SafetyMonitor.limit_twist`'s arithmetic, in place on twist.
+
+    Returns (contact force [N], torque [N m], too large (twist zeroed), linear speed capped,
+    stopped at a workspace wall).
+    """
+    force = math.sqrt(F_c_S[0] ** 2 + F_c_S[1] ** 2 + F_c_S[2] ** 2)
+    torque = math.sqrt(F_c_S[3] ** 2 + F_c_S[4] ** 2 + F_c_S[5] ** 2)
+    if force > force_max or torque > torque_max:
+        for i in range(6):
+            twist[i] = 0.0
+        return force, torque, True, False, False
+    speed = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
+    capped = speed > speed_max
+    if capped:
+        for i in range(3):
+            twist[i] *= speed_max / speed
+    angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+    if angular > angular_speed_max:
+        for i in range(3, 6):
+            twist[i] *= angular_speed_max / angular
+    at_wall = False
+    for i in range(3):
+        next_p = p_tcp_W[i] + twist[i] * dt
+        if (next_p > workspace_max[i] and twist[i] > 0) or (next_p < workspace_min[i] and twist[i] < 0):
+            twist[i] = 0.0
+            at_wall = True
+    return force, torque, False, capped, at_wall

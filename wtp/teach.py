@@ -33,6 +33,7 @@ from wtp.compensation import CompensationMode, Compensator, CompensatorParams, i
 from wtp.estimation import KalmanMotionEstimator, ReferenceMotion
 from wtp.files import write_json_atomic
 from wtp.ik import DifferentialIK, IKParams
+from wtp.jit import quaternion_xyzw
 from wtp.keyframes import TaughtProgram, extract_significant_poses, write_program
 from wtp.operator import HandCommand, ScriptedOperator
 from wtp.recording import TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingParams
@@ -351,7 +352,8 @@ class TeachSession:
         i = self._recent_index
         self._recent_readings[i] = self.cell.ft_reading
         self._recent_gravity[i] = self.motion_source.g_S
-        self._recent_speed[i] = math.sqrt(float(self.ik.achieved_twist[:3] @ self.ik.achieved_twist[:3]))
+        v = self.ik.achieved_twist
+        self._recent_speed[i] = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         self._recent_index = (i + 1) % self._recent_speed.shape[0]
 
     def _operate(self, t: float) -> HandCommand:
@@ -370,7 +372,7 @@ class TeachSession:
         log.time_s[i] = t
         log.q[i] = self.cell.q_measured
         log.tcp_position[i] = p
-        log.tcp_quaternion_xyzw[i] = pin.Quaternion(R).coeffs()
+        quaternion_xyzw(R, log.tcp_quaternion_xyzw[i])
         np.subtract(self.compensator.F_c_unthresholded, self.cell.truth.operator_S, out=log.contact_error[i])
         log.hands_on[i] = command.hands_on
         log.controlling[i] = controlling
@@ -390,14 +392,7 @@ class TeachSession:
         w[2] = self.compensator.F_c
         w[3] = self.compensator.F_c_unthresholded
         w[4] = self.cell.truth.operator_S
-        link_poses = None
-        if rec.tf_due:
-            link_poses = self._link_poses
-            data = self.kin_meas.data
-            for row, frame_id in enumerate(self._tf_frame_ids):
-                placement = data.oMf[frame_id]
-                link_poses[row, :3] = placement.translation
-                link_poses[row, 3:] = pin.Quaternion(placement.rotation).coeffs()
+        link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses) if rec.tf_due else None
         rec.record(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(),
                    (p_tcp, quaternion_xyzw), w, link_poses)
 
