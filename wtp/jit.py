@@ -4,14 +4,35 @@ The loop's arithmetic runs in a few numba-compiled functions (one per stage: the
 servo, the truth, the sensor, the hand) instead of ~190 small numpy calls per tick. numba's `@`
 and `np.linalg` go through BLAS/LAPACK and take seconds to compile per signature; the loops here
 compile in milliseconds and are as fast for 3x3 to 7x7. Compiled code is cached beside the
-modules, so only the first run after an install compiles (about ten seconds).
+modules, so only the first run after an install compiles (about ten seconds, announced on
+stderr once).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 
 from numba import njit
+from numba.core import event
+
+
+class _CompileNotice(event.Listener):
+    """Says once per process, on stderr, that numba is compiling (a cache miss), since it stalls the first run."""
+
+    told = False
+
+    def on_start(self, ev):
+        if not self.told:
+            self.told = True
+            print("wtp: compiling the control loop for this machine (once after an install, about 10 s)",
+                  file=sys.stderr, flush=True)
+
+    def on_end(self, ev):
+        pass
+
+
+event.register("numba:compile", _CompileNotice())
 
 
 def kernel(function):
