@@ -141,3 +141,67 @@ def test_viewer_operator_without_a_display_says_so(tmp_path, monkeypatch):
     result = runner.invoke(app, ["teach", "hold_still", "--operator", "viewer", "--out", str(tmp_path)])
     assert result.exit_code == 2
     assert "display" in result.output
+
+
+class _DraggingViewer:
+    """Stands in for MuJoCo's passive viewer: after `start` syncs the mouse drags the tool's origin
+    towards a point 5 cm ahead of it along +x (Ctrl + right-drag), space is pressed once, and after
+    `end` syncs the window is closed."""
+
+    def __init__(self, model, data, key_callback, start=200, end=900):
+        import mujoco
+
+        self.model, self.data, self.key_callback = model, data, key_callback
+        self.perturb = mujoco.MjvPerturb()
+        self.tool = model.body("tool").id
+        self.syncs, self.start, self.end = 0, start, end
+
+    def sync(self):
+        import mujoco
+
+        self.syncs += 1
+        if self.syncs == self.start:  # double-click on the tool at its origin, Ctrl + right button down
+            self.perturb.select = self.tool
+            self.perturb.localpos[:] = 0.0
+            scene, camera = mujoco.MjvScene(self.model, maxgeom=1000), mujoco.MjvCamera()
+            mujoco.mjv_defaultFreeCamera(self.model, camera)
+            mujoco.mjv_updateScene(self.model, self.data, mujoco.MjvOption(), None, camera,
+                                   mujoco.mjtCatBit.mjCAT_ALL, scene)
+            mujoco.mjv_initPerturb(self.model, self.data, scene, self.perturb)
+            self.perturb.active = mujoco.mjtPertBit.mjPERT_TRANSLATE
+        if self.syncs >= self.start:  # the mouse keeps 5 cm ahead of the selected point along +x
+            self.perturb.refselpos[:] = self.data.xpos[self.tool] + np.array([0.05, 0.0, 0.0])
+            self.perturb.refpos[:] = self.perturb.refselpos
+        if self.syncs == self.start + 300:
+            self.key_callback(32)
+
+    def is_running(self):
+        return self.syncs < self.end
+
+    def close(self):
+        pass
+
+
+def test_viewer_drag_is_the_operators_hand(tmp_path, monkeypatch):
+    """--operator viewer's drag, with a stand-in for the window: the perturbation's pull acts at the tool,
+    the simulator's operator truth at the sensor carries it, the arm follows along +x, space marks a pose."""
+    import mujoco.viewer
+
+    from wtp.scenario import load_scenario
+    from wtp.teach import TeachSession
+    from wtp.viewer import viewer_operator_factory
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(mujoco.viewer, "launch_passive",
+                        lambda model, data, key_callback: _DraggingViewer(model, data, key_callback))
+    session = TeachSession(load_scenario("hold_still"), operator_factory=viewer_operator_factory())
+    result = session.run(tmp_path)
+    assert result.ended_by == "operator"
+    recording = read_recording(tmp_path / "teach.mcap")
+    force = np.linalg.norm(recording.wrenches["operator_truth"][:, :3], axis=1)
+    start_s = 200 * session.dt  # the drag starts at the 200th sync, one per tick
+    assert np.all(force[recording.time_s < start_s - 1e-9] == 0.0)
+    assert np.median(force[recording.time_s > start_s + 0.1]) > 2.0
+    moved = recording.tcp_position[-1] - recording.tcp_position[0]
+    assert moved[0] > 0.05 and moved[0] > 2 * max(abs(moved[1]), abs(moved[2]))  # mostly along the drag
+    assert any(k["kind"] == "mark" for k in recording.keyframes)
