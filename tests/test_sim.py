@@ -2,11 +2,9 @@
 
 import numpy as np
 import pinocchio as pin
-import pytest
 from conftest import ideal_cell
 
 from wtp.sim import Cell, SimParams
-from wtp.tool import load_tool
 
 
 def test_static_tool_reads_its_weight(any_tool):

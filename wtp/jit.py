@@ -5,34 +5,51 @@ servo, the truth, the sensor, the hand) instead of ~190 small numpy calls per ti
 and `np.linalg` go through BLAS/LAPACK and take seconds to compile per signature; the loops here
 compile in milliseconds and are as fast for 3x3 to 7x7. Compiled code is cached beside the
 modules, so only the first run after an install compiles (about ten seconds, announced on
-stderr once).
+stderr once; `compile_seconds` tells how long, so that loop timings can leave it out).
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import time
 
 from numba import njit
 from numba.core import event
 
 
-class _CompileNotice(event.Listener):
-    """Says once per process, on stderr, that numba is compiling (a cache miss), since it stalls the first run."""
+class _CompileClock(event.Listener):
+    """Adds up the wall time numba spends compiling (cache misses only), and says once on stderr that it
+    does, since it stalls the first run. Kernels compiled inside another's compilation count once."""
 
-    told = False
+    def __init__(self):
+        self.seconds = 0.0
+        self.told = False
+        self._depth = 0
+        self._start = 0.0
 
     def on_start(self, ev):
-        if not self.told:
-            self.told = True
-            print("wtp: compiling the control loop for this machine (once after an install, about 10 s)",
-                  file=sys.stderr, flush=True)
+        if self._depth == 0:
+            self._start = time.perf_counter()
+            if not self.told:
+                self.told = True
+                print("wtp: compiling the control loop for this machine (once after an install, about 10 s)",
+                      file=sys.stderr, flush=True)
+        self._depth += 1
 
     def on_end(self, ev):
-        pass
+        self._depth -= 1
+        if self._depth == 0:
+            self.seconds += time.perf_counter() - self._start
 
 
-event.register("numba:compile", _CompileNotice())
+_compile_clock = _CompileClock()
+event.register("numba:compile", _compile_clock)
+
+
+def compile_seconds() -> float:
+    """Wall time this process has spent compiling kernels so far [s] (0 when everything came from the cache)."""
+    return _compile_clock.seconds
 
 
 def kernel(function):

@@ -33,7 +33,7 @@ from wtp.compensation import CompensationMode, Compensator, CompensatorParams, i
 from wtp.estimation import KalmanMotionEstimator, ReferenceMotion
 from wtp.files import write_json_atomic
 from wtp.ik import DifferentialIK, IKParams
-from wtp.jit import quaternion_xyzw
+from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.keyframes import TaughtProgram, extract_significant_poses, write_program
 from wtp.operator import HandCommand, ScriptedOperator
 from wtp.recording import TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingParams
@@ -182,6 +182,7 @@ class TeachSession:
         gc.collect()
         gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
         wall_start = time.perf_counter()
+        self._compile_seconds_at_start = compile_seconds()
         with deferred_interrupts() as interrupts:  # Ctrl-C ends the loop between ticks, never inside one
             try:
                 return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
@@ -264,8 +265,10 @@ class TeachSession:
 
     def _finish(self, out_dir, mcap_path, log, marks, events, wall_start, ended_by) -> TeachResult:
         """Summary, significant poses, program.json and teach.json, keyframes into the recording."""
-        wall = time.perf_counter() - wall_start
+        compiling = compile_seconds() - self._compile_seconds_at_start  # a first run after an install
+        wall = time.perf_counter() - wall_start - compiling
         summary = self._summary(log, events, marks, wall, ended_by)
+        summary["compile_s"] = compiling
         program_path = None
         if out_dir is not None:
             program_path = out_dir / "program.json"
@@ -454,7 +457,7 @@ class TeachSession:
             "tare_events": sum(1 for e in events if e["kind"] == "tare"),
             "ended_by_fault": int(ended_by == "fault"),
             "motion_after_fault_mm": _motion_after_first_fault_mm(log, events),
-            "realtime_factor": sim_s / wall_s if wall_s > 0 else None,
+            "realtime_factor": sim_s / wall_s if wall_s > 0 else None,  # loop wall time, a first run's compile_s left out
             "tick_median_us": float(np.median(ticks)) if n else None,
             "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
         }
