@@ -21,7 +21,7 @@ import numpy as np
 
 from wtp.files import write_json_atomic
 from wtp.errors import WtpError
-from wtp.jit import quaternion_xyzw
+from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.keyframes import TaughtProgram, load_program
 from wtp.robot import Kinematics
 from wtp.sim import Cell, SimParams
@@ -104,7 +104,7 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
     log_q, log_ref = np.zeros((n, 7)), np.zeros((n, 7))
     log_p, log_quat, log_t = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros(n)
     recorder = _open_recorder(directory, program, timing) if record else None
-    wall_start = time.perf_counter()
+    wall_start, compiled_before = time.perf_counter(), compile_seconds()
     try:
         for k in range(n):
             j = min(k, q_ref.shape[0] - 1)
@@ -123,7 +123,7 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
     finally:
         if recorder is not None:
             recorder.close()
-    wall = time.perf_counter() - wall_start
+    wall = time.perf_counter() - wall_start - (compile_seconds() - compiled_before)  # a first run's compile left out
     summary = trajectory.to_dict()
     summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": SOFT_START_SPEED,
                              "from_q": cell.home.tolist()}
