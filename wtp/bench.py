@@ -483,11 +483,13 @@ TEACH_TARGETS = {"realtime_factor": 10.0, "tick_median_us": 100.0, "tick_p99_us"
 
 
 def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
-    """A whole teach session, recording included, `runs` times: real-time factor and control-tick cost.
+    """A whole teach session, recording included, `runs` times, on one core: real-time factor and control-tick cost.
 
+    The process (the recorder's writer thread too) is pinned to one CPU, as the targets ask.
     Prints the median over the runs of each session's figures (its RTF = simulated / wall time
     of the tick loop, and its tick median and p99 over every tick), against the issue's targets.
     """
+    import os
     import tempfile
 
     from wtp.scenario import load_scenario
@@ -495,15 +497,20 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
 
     scenario = load_scenario(program)
     figures: dict[str, list[float]] = {name: [] for name in TEACH_TARGETS}
-    for run in range(runs):
-        with tempfile.TemporaryDirectory() as out:
-            summary = TeachSession(scenario).run(Path(out)).summary
-        for name in figures:
-            figures[name].append(summary[name])
-        print(f"run {run + 1}/{runs}: {summary['realtime_factor']:.1f}x real time, tick median "
-              f"{summary['tick_median_us']:.0f} us, p99 {summary['tick_p99_us']:.0f} us")
+    cpus = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(cpus)})
+    try:
+        for run in range(runs):
+            with tempfile.TemporaryDirectory() as out:
+                summary = TeachSession(scenario).run(Path(out)).summary
+            for name in figures:
+                figures[name].append(summary[name])
+            print(f"run {run + 1}/{runs}: {summary['realtime_factor']:.1f}x real time, tick median "
+                  f"{summary['tick_median_us']:.0f} us, p99 {summary['tick_p99_us']:.0f} us")
+    finally:
+        os.sched_setaffinity(0, cpus)
     result = {name: float(np.median(values)) for name, values in figures.items()}
-    print(f"teach {program} ({scenario.script_duration_s:.1f} s script), median of {runs} runs:")
+    """Whole teach sessions (recording included), `runs` times, on one core: real-time factor, control-tick cost.
     print(f"  real-time factor {result['realtime_factor']:.1f}x (target >= {TEACH_TARGETS['realtime_factor']:.0f}x)")
     print(f"  control tick median {result['tick_median_us']:.0f} us (target <= {TEACH_TARGETS['tick_median_us']:.0f}), "
           f"p99 {result['tick_p99_us']:.0f} us (target <= {TEACH_TARGETS['tick_p99_us']:.0f})")
