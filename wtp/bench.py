@@ -483,7 +483,7 @@ TEACH_TARGETS = {"realtime_factor": 10.0, "tick_median_us": 100.0, "tick_p99_us"
 
 
 def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
-    """A whole teach session, recording included, `runs` times, on one core: real-time factor and control-tick cost.
+    """Whole teach sessions (recording included), `runs` times, on one core: real-time factor, tick cost.
 
     The process (the recorder's writer thread too) is pinned to one CPU, as the targets ask.
     Prints the median over the runs of each session's figures (its RTF = simulated / wall time
@@ -510,7 +510,8 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
     finally:
         os.sched_setaffinity(0, cpus)
     result = {name: float(np.median(values)) for name, values in figures.items()}
-    """Whole teach sessions (recording included), `runs` times, on one core: real-time factor, control-tick cost.
+    print(f"teach {program} ({scenario.script_duration_s:.1f} s script), median of {runs} runs "
+          f"on CPU {min(cpus)} alone:")
     print(f"  real-time factor {result['realtime_factor']:.1f}x (target >= {TEACH_TARGETS['realtime_factor']:.0f}x)")
     print(f"  control tick median {result['tick_median_us']:.0f} us (target <= {TEACH_TARGETS['tick_median_us']:.0f}), "
           f"p99 {result['tick_p99_us']:.0f} us (target <= {TEACH_TARGETS['tick_p99_us']:.0f})")
