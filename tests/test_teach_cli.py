@@ -75,10 +75,11 @@ def test_sigint_keeps_a_readable_recording_and_a_valid_program(tmp_path):
     out = tmp_path / "out"
     process = subprocess.Popen(WTP + ["teach", str(program_file), "--out", str(out)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline and not (out / "teach.mcap.part").exists():
+    # Ctrl-C once the session is under way: a chunk (1 s simulated) is on disk. The deadline leaves
+    # room for a first run after an install, which compiles the loop's kernels (~10 s) first.
+    part, deadline = out / "teach.mcap.part", time.time() + 180
+    while time.time() < deadline and not (part.exists() and part.stat().st_size > 100_000):
         time.sleep(0.05)
-    time.sleep(1.0)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err

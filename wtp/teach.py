@@ -174,17 +174,17 @@ class TeachSession:
         tare_gravity: list[np.ndarray] = []
         hold_twist = np.zeros(6)
         mcap_path = None
-        if out_dir is not None:
-            out_dir.mkdir(parents=True, exist_ok=True)
-            mcap_path = out_dir / "teach.mcap"
-            self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
-                                     metadata=self._metadata())
-        gc.collect()
-        gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
-        wall_start = time.perf_counter()
-        self._compile_seconds_at_start = compile_seconds()
-        with deferred_interrupts() as interrupts:  # Ctrl-C ends the loop between ticks, never inside one
+        with deferred_interrupts() as interrupts:  # Ctrl-C ends the session at a tick's end, never inside one
+            if out_dir is not None:
+                out_dir.mkdir(parents=True, exist_ok=True)
+                mcap_path = out_dir / "teach.mcap"
+                self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
+                                         metadata=self._metadata())
             try:
+                gc.collect()
+                gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
+                wall_start = time.perf_counter()
+                self._compile_seconds_at_start = compile_seconds()
                 return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
                                    hold_twist, wall_start, on_tick, interrupts)
             finally:
@@ -197,8 +197,8 @@ class TeachSession:
                hold_twist, wall_start, on_tick, interrupts: list) -> TeachResult:
         """The tick loop, then the outputs (the caller closes the recording, whatever happens).
 
-        `interrupts` fills when SIGINT arrives; the loop checks it at each tick's start, so the
-        log, the recording and the marks always end on the same whole tick.
+        `interrupts` fills when SIGINT arrives; the loop checks it at each tick's end, so the
+        log, the recording and the marks always end on the same whole tick (one at least).
         """
         ended_by = "script"
         fault_time = None
@@ -206,9 +206,6 @@ class TeachSession:
         cell, sensor = self.cell, self.cell.sensor
         try:
             while cell.time < duration:
-                if interrupts:
-                    ended_by = "interrupt"
-                    break
                 t = cell.time
                 tick_start = time.perf_counter_ns()
                 source = self._estimate_motion()
@@ -254,6 +251,9 @@ class TeachSession:
                     break
                 if fault_time is not None and t - fault_time >= HOLD_AFTER_FAULT_S:
                     ended_by = "fault"
+                    break
+                if interrupts:
+                    ended_by = "interrupt"
                     break
         except KeyboardInterrupt:  # only where SIGINT could not be deferred (a session outside the main thread)
             ended_by = "interrupt"
