@@ -111,25 +111,55 @@ def test_inversion_far_from_limits_is_the_least_squares_solution_with_the_postur
     np.testing.assert_allclose(ik.q, q + DT * qd, atol=1e-12)
 
 
+def braking_speeds(ik):
+    """Per joint, the fastest speed towards each margin from which it can still stop there (from ik.q)."""
+    room_up, room_down = np.maximum(ik.upper - ik.q, 0.0), np.maximum(ik.q - ik.lower, 0.0)
+    return (np.minimum(np.sqrt(room_up * 2 * ik.brake), room_up / DT),
+            np.minimum(np.sqrt(room_down * 2 * ik.brake), room_down / DT))
+
+
 def test_random_twists_never_break_a_joint_limit(kinematics):
-    """2000 ticks of random, often excessive twists: speed, acceleration and position margins all hold."""
+    """2000 ticks of random, often excessive twists, each held for 0.2 s so that the arm travels into its
+    limits: every joint within its speed limit and within its acceleration limit unless a cap brakes it,
+    never faster towards a margin than it can brake, never past a margin (before the final clamp)."""
     params = IKParams(tcp_speed_max_m_s=0.25, tcp_angular_speed_max_rad_s=1.5)
     ik = DifferentialIK(kinematics, params, DT)
     rng = np.random.default_rng(3)
-    previous = ik.qd.copy()
+    held = braked = 0
     for k in range(2000):
-        twist = rng.normal(scale=[0.5, 0.5, 0.5, 2.0, 2.0, 2.0]) if k % 200 < 150 else np.zeros(6)
+        if k % 100 == 0:
+            twist = rng.normal(scale=[0.5, 0.5, 0.5, 2.0, 2.0, 2.0]) if k % 400 < 300 else np.zeros(6)
+        q_before, qd_before = ik.q.copy(), ik.qd.copy()
+        fastest_up, fastest_down = braking_speeds(ik)
         qd = ik.step(twist)
         assert np.all(np.abs(qd) <= ik.speed_max * (1 + 1e-12))
-        assert np.all(np.abs(qd - previous) <= ik.velocity_step_max * (1 + 1e-9))
-        assert np.all(ik.q >= ik.lower) and np.all(ik.q <= ik.upper)
+        within_step = np.abs(qd - qd_before) <= ik.velocity_step_max * (1 + 1e-9)
+        assert np.all(within_step | (np.abs(qd) < np.abs(qd_before)))  # faster only when the caps brake
+        braked += not within_step.all()
+        assert np.all(qd <= fastest_up + 1e-12) and np.all(qd >= -fastest_down - 1e-12)
+        unclamped = q_before + 0.5 * DT * (qd_before + qd)
+        assert np.all(unclamped >= ik.lower - 1e-12) and np.all(unclamped <= ik.upper + 1e-12)
         assert np.linalg.norm(ik.achieved_twist[:3]) <= 0.25 + 1e-12
         assert np.linalg.norm(ik.achieved_twist[3:]) <= 1.5 + 1e-12
-        previous = qd.copy()
+        held += bool(ik.at_margin.any())
+    assert held > 50  # the margins were exercised, not just the speed limits
+    assert braked < 100  # the acceleration limit held in all but a few capped ticks
+
+
+def test_a_fast_twist_far_from_the_limits_is_scaled_not_held_at_a_margin(kinematics):
+    """At home every joint is far from its limits: a twist too fast for the joints is scaled as a whole, and no
+    joint reads as held at its margin (the margin check sees the scaled speeds)."""
+    ik = DifferentialIK(kinematics, IKParams(), DT)
+    twist = np.array([1.5, -1.0, 1.0, 3.0, 2.0, -3.0])
+    ik.qd[:] = np.linalg.pinv(kinematics.jacobian(ik.q, "tcp")) @ twist * 0.05  # moving: the acceleration limit aside
+    ik.step(twist)
+    assert ik.speed_scale < 0.5
+    assert not ik.at_margin.any()
 
 
 def test_a_joint_driven_into_its_margin_stops_there_and_the_others_stay_free(kinematics):
-    """Joint 2 pushed towards its upper margin: it brakes to a stop at the margin, the rest still moves."""
+    """Joint 2 pushed towards its upper margin: it brakes to a stop at the margin, while the other joints keep
+    working at the twist."""
     ik = DifferentialIK(kinematics, IKParams(), DT)
     q = kinematics.home.copy()
     q[1] = ik.upper[1] - 0.05
@@ -138,24 +168,34 @@ def test_a_joint_driven_into_its_margin_stops_there_and_the_others_stay_free(kin
     twist = J @ np.eye(7)[1] * 0.5  # the TCP motion of joint 2 alone, at 0.5 rad/s
     flagged = False
     for _ in range(500):
-        kinematics.update(ik.q)
+        fastest_up, _ = braking_speeds(ik)
         ik.step(twist)
+        assert ik.qd[1] <= fastest_up[1] + 1e-12
         flagged |= bool(ik.at_margin[1])
-        assert ik.q[1] <= ik.upper[1]
     assert flagged
     assert ik.upper[1] - ik.q[1] < 1e-3 and abs(ik.qd[1]) < 1e-3
+    others = np.delete(ik.qd, 1)
+    assert np.abs(others).max() > 0.01  # still moving to approach the twist without joint 2
+    assert np.linalg.norm(ik.achieved_twist) > 0.01
 
 
-def test_near_a_singularity_the_inversion_stays_bounded(kinematics):
-    """Elbow stretched (joint 4 at 0): damping keeps every joint within its speed limit."""
-    ik = DifferentialIK(kinematics, IKParams(), DT)
+def test_near_a_singularity_damping_bounds_the_joint_speeds(kinematics):
+    """Elbow stretched (joint 4 near 0), a twist along the direction J cannot follow: damped least squares
+    keeps |qd| <= |v| / (2 lambda_max) with no speed scaling; undamped it would need far more than the limits."""
     q = kinematics.home.copy()
     q[3] = 1e-4
-    ik.reset(q)
+    U, sigma, _ = np.linalg.svd(kinematics.jacobian(q, "tcp"))
+    twist = 0.02 * U[:, -1]
+    damped, undamped = (DifferentialIK(kinematics, IKParams(damping_max=d), DT) for d in (0.05, 1e-9))
+    for ik in (damped, undamped):
+        ik.reset(q)
+        ik.step(twist)
+    assert sigma[-1] < 1e-3 and damped.min_singular_value < IKParams().singular_threshold
+    assert damped.speed_scale == 1.0 and np.linalg.norm(damped.qd) <= 0.02 / (2 * 0.05) + 1e-9
+    assert undamped.speed_scale < 0.1  # the contrast: without damping the joints would run away
     for _ in range(100):
-        qd = ik.step(np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0]))
-        assert np.all(np.isfinite(qd)) and np.all(np.abs(qd) <= ik.speed_max * (1 + 1e-12))
-    assert ik.min_singular_value < IKParams().singular_threshold
+        qd = damped.step(twist)
+        assert np.all(np.isfinite(qd)) and np.linalg.norm(qd) <= 0.02 / (2 * 0.05) + 1e-9
 
 
 # --- helpers ---------------------------------------------------------------------------
@@ -176,13 +216,14 @@ def test_dense_products_and_the_smallest_eigenvalue(rng):
     assert abs(smallest_eigenvalue(S, np.empty((6, 6)))) < 1e-12
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 0.3, 2.0, math.pi - 1e-3, math.pi - 1e-6])
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 0.3, 2.0, 3.0, math.pi - 1.01e-3, math.pi - 1e-3,
+                                   math.pi - 2e-4, math.pi - 1.01e-4, math.pi - 1e-6, math.pi])
 def test_rotations_agree_with_pinocchio(rng, angle):
     for _ in range(100):
         R = random_rotation(rng, angle)
         w = pin.log3(R)
         np.testing.assert_allclose(_exp3(w), pin.exp3(w), atol=1e-14)
-        np.testing.assert_allclose(_log3(R), w, atol=1e-7 if angle > 3 else 1e-12)
+        np.testing.assert_allclose(_log3(R), w, atol=1e-10)
         np.testing.assert_allclose(quaternion_xyzw(R, np.empty(4)), pin.Quaternion(R).coeffs(), atol=1e-15)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from wtp.config import param_vector
 from wtp.errors import ConfigError
-from wtp.jit import kernel
+from wtp.jit import checked, kernel
 
 PAPER_MASS = (0.3, 0.3, 0.3, 0.005, 0.005, 0.005)
 PAPER_DAMPING = (60.0, 60.0, 60.0, 0.2, 0.2, 0.2)
@@ -59,8 +59,9 @@ class Admittance:
     def update(self, F_c_S: np.ndarray, R_world_sensor: np.ndarray, p_sensor_W: np.ndarray,
                p_tcp_W: np.ndarray) -> np.ndarray:
         """The next reference twist of the TCP [m/s, rad/s] (world axes) under the contact wrench F_c_S."""
-        _admittance_step(F_c_S, R_world_sensor, p_sensor_W, p_tcp_W, self._decay, self._gain, self.wrench_tcp_W,
-                         self.twist)
+        _admittance_step(checked(F_c_S, (6,), "F_c_S"), checked(R_world_sensor, (3, 3), "R_world_sensor"),
+                         checked(p_sensor_W, (3,), "p_sensor_W"), checked(p_tcp_W, (3,), "p_tcp_W"), self._decay,
+                         self._gain, self.wrench_tcp_W, self.twist)
         return self.twist
 
     def accept(self, achieved_twist: np.ndarray) -> None:

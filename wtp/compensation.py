@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from wtp.errors import WtpError
-from wtp.jit import kernel, matmul
+from wtp.jit import checked, kernel, matmul
 
 if TYPE_CHECKING:
     from wtp.tool import Tool
@@ -473,14 +473,24 @@ class Compensator:
         """
         if not self._ready:
             raise CompensationError(f"Compensator ({self.mode.value}): call zero() at rest before update()")
-        _compensate(self._model, _array(reading), self._offset, self._f_min, _array(a), _array(alpha),
-                    _array(omega), _array(g), self._V_flat, self.V, self._phi_dphi, self._V_phi_dphi,
-                    self.F_nc, self.F_th, self.F_c_unthresholded, self.F_c)
+        moving = self._model == _MODEL_FULL  # the motion is used; gravity is used unless the mode has no model
+        _compensate(self._model, checked(reading, (6,), "reading", CompensationError), self._offset, self._f_min,
+                    _motion_input(a, "a", moving), _motion_input(alpha, "alpha", moving),
+                    _motion_input(omega, "omega", moving), _motion_input(g, "g", self._model != _MODEL_NONE),
+                    self._V_flat, self.V, self._phi_dphi, self._V_phi_dphi, self.F_nc, self.F_th,
+                    self.F_c_unthresholded, self.F_c)
         return self.F_c
 
 
-def _array(v: Vector) -> np.ndarray:
-    return v if isinstance(v, np.ndarray) else np.asarray(v, dtype=float)
+_NO_MOTION = np.zeros(3)
+_NO_MOTION.setflags(write=False)
+
+
+def _motion_input(value: Vector | None, name: str, used: bool) -> np.ndarray:
+    """A (3,) input of `update` for the kernel; one the mode ignores may be None."""
+    if value is None and not used:
+        return _NO_MOTION
+    return checked(value, (3,), name, CompensationError)
 
 
 @kernel

@@ -7,17 +7,22 @@ so that the inversion stays bounded through singularities. Damping lets the post
 into the TCP's motion, so the pull fades out as the damping rises.
 
 Limits, in this order:
-1. joint position margins: towards a limit a joint may move no faster than it can brake to a
-   stop at `margin` inside it (sqrt(2 a_max d)); a joint that would is held at that speed (its
-   Jacobian column removed) and the rest is solved again, so the arm stops at the margin in
-   that direction but stays free in the others;
-2. joint speed limits: if any joint would exceed `speed_fraction` of its limit, ALL joints are
+1. joint speed limits: if any joint would exceed `speed_fraction` of its limit, ALL joints are
    scaled by the same factor (scaling joints one by one bends the path and winds the reference
    up; a prototype here oscillated violently that way);
+2. joint position margins: towards a limit a joint may move no faster than it can brake to a
+   stop at `margin` inside it (sqrt(2 a_max d)); a joint whose scaled speed would is held at
+   that speed (its Jacobian column removed) and the rest is solved again, and scaled again, so
+   the arm stops at the margin in that direction but stays free in the others (checked after
+   the scaling: a fast twist far from every limit must not read as a joint at its margin);
 3. joint acceleration limits: the change of qd over a tick is scaled down uniformly so that no
    joint accelerates beyond its limit (the arm's motion stays smooth when a margin or a limit
    takes joints out of the solution, and the tool's inertial wrench stays within what the
-   motion estimate can follow).
+   motion estimate can follow);
+4. last, the two limits that take precedence over the acceleration limit: the margin brake
+   again (the acceleration limit must not carry a joint past its margin) and the TCP speed
+   caps (the limits above can bend the motion away from the twist asked for). Both only slow
+   joints down, possibly faster than the acceleration limit.
 q_ref is integrated with the trapezoidal rule, q += (qd_prev + qd) dt / 2, which makes the
 servo's Hermite interpolation a constant acceleration over each tick. (With q += qd dt the
 interpolated reference overshoots mid-tick and decelerates at the tick's end, so the arm's
@@ -35,7 +40,7 @@ import numpy as np
 import pinocchio as pin
 
 from wtp.errors import ConfigError
-from wtp.jit import gram, kernel, matvec, rmatvec, smallest_eigenvalue
+from wtp.jit import checked, gram, kernel, matvec, rmatvec, smallest_eigenvalue
 from wtp.robot import Kinematics
 
 
@@ -106,7 +111,7 @@ class DifferentialIK:
         """One tick: solve for qd under the limits, integrate q, return qd."""
         p = self.params
         self.min_singular_value, self.speed_scale, solved = _inversion_step(
-            self.jacobian(), twist, self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
+            self.jacobian(), checked(twist, (6,), "twist"), self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
             self._two_brake, self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max,
             p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s,
             self.achieved_twist, self.at_margin)
@@ -136,7 +141,7 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
     for i in range(n):
         z[i] = pull * (home[i] - q[i])
 
-    # 1. margins: towards a margin no faster than the joint can brake to a stop there
+    # towards a margin no faster than the joint can brake to a stop there
     fastest_up = np.empty(n)
     fastest_down = np.empty(n)
     for i in range(n):
@@ -152,7 +157,17 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
     new_qd = np.empty(n)
     if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
         return sigma_min, 1.0, False
+    speed_scale = 1.0
     while True:
+        # 1. speed limits: all joints scaled by one factor (held joints only slow down)
+        ratio = 0.0
+        for i in range(n):
+            ratio = max(ratio, abs(new_qd[i]) / speed_max[i])
+        if ratio > 1.0:
+            speed_scale /= ratio
+            for i in range(n):
+                new_qd[i] /= ratio
+        # 2. margins: hold the joints that would move faster than they can brake; solve for the rest
         over = False
         for i in range(n):
             if free[i] and (new_qd[i] > fastest_up[i] or new_qd[i] < -fastest_down[i]):
@@ -164,16 +179,6 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
             break
         if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
             return sigma_min, 1.0, False
-
-    # 2. speed limits: all joints scaled by one factor
-    ratio = 0.0
-    for i in range(n):
-        ratio = max(ratio, abs(new_qd[i]) / speed_max[i])
-    speed_scale = 1.0
-    if ratio > 1.0:
-        speed_scale = 1.0 / ratio
-        for i in range(n):
-            new_qd[i] *= speed_scale
 
     # 3. acceleration limits: the change over the tick scaled down uniformly
     ratio = 0.0

@@ -14,6 +14,7 @@ import math
 import sys
 import time
 
+import numpy as np
 from numba import njit
 from numba.core import event
 
@@ -55,6 +56,31 @@ def compile_seconds() -> float:
 def kernel(function):
     """Compile `function` with numba (nopython, cached on disk)."""
     return njit(cache=True)(function)
+
+
+def checked(value, shape: tuple[int, ...], name: str, error: type[Exception] = ValueError,
+            in_place: bool = False) -> np.ndarray:
+    """`value` as a float64 array of `shape` for a kernel, which checks no bounds; `error` naming it otherwise.
+
+    Arrays of that shape and dtype pass as they are; anything else array-like is converted,
+    unless `in_place` (the kernel writes into it: it must be such an array already, writeable).
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shape:
+        if in_place and not value.flags.writeable:
+            raise error(f"{name} must be writeable")
+        return value
+    if value is None:
+        raise error(f"{name} is needed, got None")
+    if in_place:
+        raise error(f"{name} must be a float64 array of shape {shape}, got {type(value).__name__} "
+                    f"{getattr(value, 'shape', '')} {getattr(value, 'dtype', '')}".rstrip())
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be numbers of shape {shape}, got {value!r}") from None
+    if array.shape != shape:
+        raise error(f"{name} must have shape {shape}, got {array.shape}")
+    return array
 
 
 @kernel

@@ -230,13 +230,17 @@ def _exp3(w):
 
 @kernel
 def _log3(R):
-    """Rotation vector [rad] of the rotation matrix R, angle in [0, pi]."""
-    cos_theta = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
-    theta = math.acos(cos_theta)
+    """Rotation vector [rad] of the rotation matrix R, angle in [0, pi].
+
+    The angle from atan2(sin, cos), both read off R (accurate at every angle, unlike acos near pi).
+    """
     w = np.empty(3)
     w[0], w[1], w[2] = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
-    if math.pi - theta > 1e-4:
-        scale = 0.5 if theta < 1e-6 else 0.5 * theta / math.sin(theta)
+    sin_theta = 0.5 * math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    cos_theta = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    theta = math.atan2(sin_theta, cos_theta)
+    if math.pi - theta > 1e-3:
+        scale = 0.5 if theta < 1e-6 else 0.5 * theta / sin_theta
         for i in range(3):
             w[i] *= scale
         return w

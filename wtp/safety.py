@@ -17,7 +17,7 @@ import numpy as np
 
 from wtp.config import param_vector
 from wtp.errors import ConfigError
-from wtp.jit import kernel
+from wtp.jit import checked, kernel
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,8 @@ class SafetyMonitor:
         """Cap the TCP twist in place: hold on excessive contact wrench, speed caps, workspace walls."""
         p = self.params
         force, torque, excessive, capped, at_wall = _cap_twist(
-            twist, F_c_S, p_tcp_W, self.dt, p.contact_force_max_N, p.contact_torque_max_Nm, p.tcp_speed_max_m_s,
+            checked(twist, (6,), "twist", in_place=True), checked(F_c_S, (6,), "F_c_S"),
+            checked(p_tcp_W, (3,), "p_tcp_W"), self.dt, p.contact_force_max_N, p.contact_torque_max_Nm, p.tcp_speed_max_m_s,
             p.tcp_angular_speed_max_rad_s, p.workspace_min_m, p.workspace_max_m)
         self._report("wrench", excessive, "limit", lambda:
                      f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "

@@ -20,7 +20,7 @@ import numpy as np
 
 from wtp.config import param_vector
 from wtp.errors import ConfigError
-from wtp.jit import kernel
+from wtp.jit import checked, kernel
 
 IIT_NOISE_STD = (0.25, 0.25, 0.25, 0.005, 0.005, 0.005)
 IIT_RANGE = (1500.0, 1500.0, 2000.0, 35.0, 35.0, 25.0)
@@ -156,6 +156,8 @@ class FTSensor:
         """Take a sample of the true wrench at time t [s] if one is due."""
         p = self.params
         self.fresh = False
+        if not math.isfinite(t):
+            raise ValueError(f"FTSensor.sample: the time must be finite, got {t!r}")
         if t + 1e-12 < self.next_sample_s:
             return
         self.next_sample_s += self.period_s * max(1.0, math.floor((t - self.next_sample_s) / self.period_s) + 1)
@@ -166,8 +168,8 @@ class FTSensor:
                 self.wrench.fill(np.nan)
                 self._mark_sample(t, saturated=False)
                 return
-        saturated = _reading(self.wrench, t, p.drift_per_s, p.offset, true_wrench, self._normals.draw(), p.noise_std,
-                             self._quantised, self._quantum, p.range)
+        saturated = _reading(self.wrench, t, p.drift_per_s, p.offset, checked(true_wrench, (6,), "true_wrench"),
+                             self._normals.draw(), p.noise_std, self._quantised, self._quantum, p.range)
         self._mark_sample(t, saturated)
 
     def _mark_sample(self, t: float, saturated: bool) -> None:
@@ -194,7 +196,7 @@ class Encoders:
     def read(self, q_true: np.ndarray) -> np.ndarray:
         p = self.params
         noise = self._normals.draw() if p.noise_std_rad > 0 else self._no_noise
-        _encoder_reading(self.q, q_true, noise, p.noise_std_rad, p.resolution_rad)
+        _encoder_reading(self.q, checked(q_true, self.q.shape, "q_true"), noise, p.noise_std_rad, p.resolution_rad)
         return self.q
 
 
