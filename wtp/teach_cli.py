@@ -29,15 +29,18 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
         from wtp.viewer import viewer_operator_factory
         factory = viewer_operator_factory()
     session = TeachSession(scenario, compensation=compensation, motion=motion, seed=seed, operator_factory=factory)
-    if operator == "scripted":
-        with Progress(TextColumn("[bold]teach[/bold] {task.description}"), BarColumn(),
-                      TextColumn("{task.completed:.1f}/{task.total:.1f} s simulated"), TimeRemainingColumn(),
-                      console=console, transient=True, disable=not console.is_terminal) as progress:
-            task = progress.add_task(scenario.name, total=session.expected_duration_s())
-            result = session.run(out, on_tick=lambda t: progress.update(task, completed=t))
-    else:
-        result = session.run(out, max_duration_s=MAX_INTERACTIVE_S)
-    print_summary(console, session, result)
+    try:
+        if operator == "scripted":
+            with Progress(TextColumn("[bold]teach[/bold] {task.description}"), BarColumn(),
+                          TextColumn("{task.completed:.1f}/{task.total:.1f} s simulated"), TimeRemainingColumn(),
+                          console=console, transient=True, disable=not console.is_terminal) as progress:
+                task = progress.add_task(scenario.name, total=session.expected_duration_s())
+                result = session.run(out, on_tick=lambda t: progress.update(task, completed=t))
+        else:
+            result = session.run(out, max_duration_s=MAX_INTERACTIVE_S)
+        print_summary(console, session, result)
+    except KeyboardInterrupt:  # a second Ctrl-C after the session ended: its outputs are complete
+        raise Interrupted(f"interrupted; what was taught is in {out}") from None
     if result.ended_by == "fault":
         raise WtpError(f"the session ended on a sensor fault; what was taught is in {out}")
     if result.ended_by == "interrupt":
