@@ -114,6 +114,16 @@ def render_plots(figures: dict, series: dict) -> dict[str, bytes]:
 # Tracking (Fig. 6)
 # --------------------------------------------------------------------------------------------
 
+def _error_magnitude(ax, x, error, colour: str, what: str, label: str, rms: float | None, peak: float | None,
+                     unit: str) -> None:
+    """One panel: the size of the position or orientation error over x, its RMS as a dashed line."""
+    ax.plot(x, error, color=colour, lw=1.0, label=label)
+    ax.axhline(rms or 0.0, color="tab:red", ls="--", lw=1.0, label=f"RMS {rms:.3f} {unit}, max {peak:.3f} {unit}")
+    ax.set_ylabel(f"{what} error [{unit}]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+
+
 def tracking_position(figures: dict, s: dict) -> bytes:
     tr = figures["tracking"]
     timing = figures["replay"]["timing"] if figures.get("replay") else "?"
@@ -136,20 +146,10 @@ def tracking_position(figures: dict, s: dict) -> bytes:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     axes[0, 0].legend(loc="upper right", fontsize=8)
-    ax = axes[3, 0]
-    ax.plot(xr, s["distance_mm"], color="k", lw=1.0, label="|position error|")
-    ax.axhline(tr["position_rms_mm"] or 0.0, color="tab:red", ls="--", lw=1.0,
-               label=f"RMS {tr['position_rms_mm']:.3f} mm, max {tr['position_max_mm']:.3f} mm")
-    ax.set_ylabel("position error [mm]")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
-    ax = axes[3, 1]
-    ax.plot(xr, s["angle_deg"], color="tab:purple", lw=1.0, label="orientation error")
-    ax.axhline(tr["orientation_rms_deg"] or 0.0, color="tab:red", ls="--", lw=1.0,
-               label=f"RMS {tr['orientation_rms_deg']:.3f} deg, max {tr['orientation_max_deg']:.3f} deg")
-    ax.set_ylabel("orientation error [deg]")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
+    _error_magnitude(axes[3, 0], xr, s["distance_mm"], "k", "position", "|position error|", tr["position_rms_mm"],
+                     tr["position_max_mm"], "mm")
+    _error_magnitude(axes[3, 1], xr, s["angle_deg"], "tab:purple", "orientation", "orientation error",
+                     tr["orientation_rms_deg"], tr["orientation_max_deg"], "deg")
     stops = s["x_poses"][(s["kinds"] == "stop") & np.isfinite(s["x_poses"])]
     for ax in axes.flat:
         for x in stops:

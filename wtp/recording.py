@@ -888,6 +888,10 @@ class Recorder:
             raise RecordingError(self.part_path, f"record(): {e} (expected q, qd, tau (7,); tcp (pos (3,), quat "
                                                  f"xyzw (4,)); wrenches {len(self.wrench_names)} x (6,); link_poses "
                                                  f"({len(self.params.tf_frames)}, 7))") from e
+        self._end_tick(t, k)
+
+    def _end_tick(self, t: float, k: int) -> None:
+        """Tick k at time t [s] is buffered: advance the /tf phase and the counters, flush a full chunk."""
         self._tf_phase = (self._tf_phase + 1) % self._tf_every
         self._last_time_s = t
         self._ticks += 1
@@ -917,12 +921,7 @@ class Recorder:
             raise RecordingError(self.part_path, f"record_row(): {e} (row ({self.row_width},), link_poses "
                                                  f"({len(self.params.tf_frames)}, 7))") from e
         self._time_s[k] = t
-        self._tf_phase = (self._tf_phase + 1) % self._tf_every
-        self._last_time_s = t
-        self._ticks += 1
-        self._n = k + 1
-        if self._n == self._capacity:
-            self._flush()
+        self._end_tick(t, k)
 
     def new_row(self) -> np.ndarray:
         """A zeroed (row_width,) array for `record_row`."""
