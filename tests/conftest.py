@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from wtp.sensor import EncoderParams, FTSensorParams
-from wtp.sim import Cell, SimParams
-from wtp.tool import load_tool
+from wtp.cell.sensor import EncoderParams, FTSensorParams
+from wtp.cell.sim import Cell, SimParams
+from wtp.model.tool import load_tool
 
 
 @pytest.fixture(scope="session")

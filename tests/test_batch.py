@@ -4,7 +4,7 @@ import xml.etree.ElementTree as ET
 
 from typer.testing import CliRunner
 
-from wtp.cli import app
+from wtp.cli.app import app
 
 runner = CliRunner()
 

@@ -1,4 +1,4 @@
-"""Identification of the tool and the sensor offset (wtp.calibration, `wtp calibrate`), against the simulator's truth.
+"""Identification of the tool and the sensor offset (wtp.calibration.identify, `wtp calibrate`), against the simulator's truth.
 
 The simulated TRUE tool differs from the tool file (mass and inertia x 1.08, centre of mass
 moved by a few mm), so that an estimate which merely returned the file would fail. Default
@@ -16,16 +16,16 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from wtp.bench import JointSinusoids, record_motion, replay_compensation, rms_norm
-from wtp.calibration import (CalibrationError, ExcitationParams, _project_consistent, calibrate, consistency_problems,
+from wtp.cell.motions import JointSinusoids, record_motion, replay_compensation, rms_norm
+from wtp.calibration.identify import (CalibrationError, ExcitationParams, _project_consistent, calibrate, consistency_problems,
                              design_excitation, excitation_reference, write_tool_file)
-from wtp.cli import app
-from wtp.compensation import inertial_vector, inertial_vector_from_parameters
+from wtp.cli.app import app
+from wtp.control.compensation import inertial_vector, inertial_vector_from_parameters
 from wtp.errors import ConfigError
-from wtp.robot import Kinematics
-from wtp.sensor import FTSensorParams
-from wtp.sim import Cell, SimParams
-from wtp.tool import load_tool, with_mass_scaled
+from wtp.model.robot import Kinematics
+from wtp.cell.sensor import FTSensorParams
+from wtp.cell.sim import Cell, SimParams
+from wtp.model.tool import load_tool, with_mass_scaled
 
 TOOLS = ("hollow_cylinder", "gripper")
 COM_SHIFT_M = np.array([0.003, -0.002, 0.004])

@@ -6,7 +6,7 @@ import time
 
 from typer.testing import CliRunner
 
-from wtp.cli import app
+from wtp.cli.app import app
 
 runner = CliRunner()
 
@@ -21,7 +21,7 @@ def test_help_lists_every_command():
 
 def test_help_is_fast_because_heavy_imports_are_lazy():
     """`wtp --help` in a fresh interpreter imports neither mujoco, pinocchio nor toppra."""
-    code = "import sys; from wtp.cli import app; print(sorted(m for m in ('mujoco', 'pinocchio', 'toppra') if m in sys.modules))"
+    code = "import sys; from wtp.cli.app import app; print(sorted(m for m in ('mujoco', 'pinocchio', 'toppra') if m in sys.modules))"
     start = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -1,4 +1,4 @@
-"""Tests of wtp.compensation against an independent Newton-Euler oracle (paper eq. 3-12).
+"""Tests of wtp.control.compensation against an independent Newton-Euler oracle (paper eq. 3-12).
 
 Oracle: a rigid body given as point masses, or as (m, c, I about the COM); its wrench
 is computed about the COM (f = m (a_c - g), tau_O = I_c alpha + omega x I_c omega + c x f),
@@ -9,7 +9,7 @@ the tool's load on the sensor, reading = bias + F_op - (sensor's wrench on the t
 import numpy as np
 import pytest
 
-from wtp.compensation import (
+from wtp.control.compensation import (
     CompensationError,
     CompensationMode,
     Compensator,
@@ -27,7 +27,7 @@ from wtp.compensation import (
 )
 
 try:
-    from wtp.tool import ParameterUncertainty, Tool
+    from wtp.model.tool import ParameterUncertainty, Tool
 except ImportError:  # wtp/tool.py is written by another engineer; skip until it lands
     Tool = ParameterUncertainty = None
 
@@ -206,7 +206,7 @@ def test_tool_at_rest_reads_its_weight():
 @pytest.mark.parametrize("name", ["hollow_cylinder", "gripper"])
 def test_shipped_tools_at_rest_read_their_weight(name):
     """For the shipped tool files, -V(0, 0, 0, g) phi equals [m g; c x m g] in random orientations, 1e-12."""
-    from wtp.tool import load_tool
+    from wtp.model.tool import load_tool
 
     tool = load_tool(name)
     rng = np.random.default_rng(20)

@@ -1,7 +1,7 @@
 """Tool compensation in the simulated cell, against the simulator's truth (paper eq. 3-12).
 
-Oracle: wtp.sim's truth (the noiseless reading, the sensor frame's true motion, the operator's
-wrench at the sensor). Motions: wtp.bench.JointSinusoids (all seven joints, 3.1-7.1 rad/s,
+Oracle: wtp.cell.sim's truth (the noiseless reading, the sensor frame's true motion, the operator's
+wrench at the sensor). Motions: wtp.cell.motions.JointSinusoids (all seven joints, 3.1-7.1 rad/s,
 peaks of 2 rad/s and 10 rad/s^2 within the joints' limits, faded in over 0.5 s), commanded
 each tick with cell.set_reference(q(t + dt), qd(t + dt)).
 
@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from conftest import ideal_params
 
-from wtp.bench import JointSinusoids, record_motion, replay_compensation, rms_norm
-from wtp.compensation import CompensationMode, Compensator
-from wtp.estimation import KalmanMotionEstimator
-from wtp.robot import Kinematics
-from wtp.sensor import FTSensorParams
-from wtp.sim import Cell, SimParams
+from wtp.cell.motions import JointSinusoids, record_motion, replay_compensation, rms_norm
+from wtp.control.compensation import CompensationMode, Compensator
+from wtp.control.estimation import KalmanMotionEstimator
+from wtp.model.robot import Kinematics
+from wtp.cell.sensor import FTSensorParams
+from wtp.cell.sim import Cell, SimParams
 
 NOISE = np.array(FTSensorParams().noise_std)
 FORCE_FLOOR = float(np.linalg.norm(NOISE[:3]))  # 0.433 N

@@ -6,13 +6,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from wtp.admittance import Admittance, AdmittanceParams
-from wtp.ik import DifferentialIK, IKParams
+from wtp.control.admittance import Admittance, AdmittanceParams
+from wtp.control.ik import DifferentialIK, IKParams
 from wtp.jit import gram, matmul, matvec, quaternion_xyzw, rmatvec, smallest_eigenvalue
-from wtp.operator import _exp3, _log3
-from wtp.robot import Kinematics
-from wtp.safety import SafetyMonitor, SafetyParams
-from wtp.sensor import NormalStream
+from wtp.operators.hand import _exp3, _log3
+from wtp.model.robot import Kinematics
+from wtp.control.safety import SafetyMonitor, SafetyParams
+from wtp.cell.sensor import NormalStream
 
 DT = 0.002
 

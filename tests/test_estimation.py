@@ -1,4 +1,4 @@
-"""Motion estimation of the sensor frame (wtp.estimation): the Kalman filter's properties, both sources against the truth."""
+"""Motion estimation of the sensor frame (wtp.control.estimation): the Kalman filter's properties, both sources against the truth."""
 
 import tracemalloc
 
@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from wtp.bench import JointSinusoids, estimation, record_motion, rms_norm
-from wtp.estimation import (
+from wtp.bench.__main__ import estimation
+from wtp.cell.motions import JointSinusoids, record_motion, rms_norm
+from wtp.control.estimation import (
     DEFAULT_ORDER,
     DEFAULT_PROCESS_PSD,
     EstimationError,
@@ -17,9 +18,9 @@ from wtp.estimation import (
     encoder_measurement_variance,
     steady_state_filter,
 )
-from wtp.robot import Kinematics
-from wtp.sensor import EncoderParams
-from wtp.sim import Cell, SimParams
+from wtp.model.robot import Kinematics
+from wtp.cell.sensor import EncoderParams
+from wtp.cell.sim import Cell, SimParams
 
 DT = 0.002
 RESOLUTION = EncoderParams().resolution_rad
@@ -257,7 +258,7 @@ def test_bad_settings_are_refused(kinematics):
 
 
 def test_default_tuning_is_near_the_best_of_the_sweep():
-    """On the sweep against the truth (wtp.bench estimation, reduced), the default filter is within 10 % of the best on each motion.
+    """On the sweep against the truth (python -m wtp.bench estimation, reduced), the default filter is within 10 % of the best on each motion.
 
     Prints the sweep: RMS contact-wrench error of full compensation per filter and motion.
     """

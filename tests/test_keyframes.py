@@ -12,9 +12,9 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from wtp import keyframes
+from wtp.teach import keyframes
 from wtp.errors import ConfigError
-from wtp.keyframes import (
+from wtp.teach.keyframes import (
     FORMAT,
     VERSION,
     ExtractionParams,
@@ -27,8 +27,8 @@ from wtp.keyframes import (
     program_to_dict,
     write_program,
 )
-from wtp.robot import JOINT_NAMES, Kinematics
-from wtp.tool import load_tool
+from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.model.tool import load_tool
 
 DT = 0.002
 TOL = 1e-3
@@ -142,7 +142,7 @@ def interpolation_deviation(poses, t, p, fk, spline):
 
 
 def test_joint_names_match_the_robot():
-    """The program's joint names are wtp.robot.JOINT_NAMES."""
+    """The program's joint names are wtp.model.robot.JOINT_NAMES."""
     assert keyframes._JOINT_NAMES == JOINT_NAMES
 
 

@@ -1,4 +1,4 @@
-"""Tests of wtp.recording: MCAP round trips, channel contract, file safety, number format."""
+"""Tests of wtp.recording.recorder: MCAP round trips, channel contract, file safety, number format."""
 
 import json
 import math
@@ -11,7 +11,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
 
 from wtp.errors import WtpError
-from wtp.recording import (
+from wtp.recording.recorder import (
     SCHEMAS, TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingError, RecordingParams, _fixed_width_numbers,
     _NumberFormatter,
     read_recording, recover_recording, replay_channels, summarize,

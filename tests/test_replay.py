@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from wtp.cli import app
-from wtp.keyframes import load_program
-from wtp.replay import plan, run_replay
-from wtp.robot import Kinematics
-from wtp.scenario import load_scenario
-from wtp.teach import TeachSession
-from wtp.timing import check_limits
-from wtp.tracking import keyframe_reach_m, path_errors
+from wtp.cli.app import app
+from wtp.teach.keyframes import load_program
+from wtp.replay.session import plan, run_replay
+from wtp.model.robot import Kinematics
+from wtp.teach.scenario import load_scenario
+from wtp.teach.session import TeachSession
+from wtp.replay.timing import check_limits
+from wtp.report.tracking import keyframe_reach_m, path_errors
 
 runner = CliRunner()
 

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from wtp.cli import app
+from wtp.cli.app import app
 from wtp.errors import WtpError
-from wtp.recording import read_recording
-from wtp.replay import run_replay
-from wtp.report import PLOT_NAMES, build_report, check_report, lookup
-from wtp.scenario import load_scenario
-from wtp.teach import TeachSession
+from wtp.recording.recorder import read_recording
+from wtp.replay.session import run_replay
+from wtp.report.build import PLOT_NAMES, build_report, check_report, lookup
+from wtp.teach.scenario import load_scenario
+from wtp.teach.session import TeachSession
 
 runner = CliRunner()
 
@@ -279,7 +279,7 @@ def test_a_replay_of_another_program_is_refused(reported, tmp_path):
 
 def test_path_alignment_of_the_taught_path_itself_is_exact(reported):
     """Points halfway along the taught polyline, with the halfway orientation: zero position and orientation error."""
-    from wtp.report import _closest_on_path, _slerp
+    from wtp.report.build import _closest_on_path, _slerp
 
     folder, _, _ = reported
     teach = read_recording(folder / "teach.mcap")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from wtp.errors import ConfigError
-from wtp.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams, SensorFault
+from wtp.cell.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams, SensorFault
 
 ZERO = np.zeros(6)
 

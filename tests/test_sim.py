@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 from conftest import ideal_cell
 
-from wtp.sim import Cell, SimParams
+from wtp.cell.sim import Cell, SimParams
 
 
 def test_static_tool_reads_its_weight(any_tool):

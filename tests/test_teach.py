@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from wtp.keyframes import load_program
-from wtp.scenario import load_scenario, scenario_from_dict
-from wtp.teach import TeachSession
+from wtp.teach.keyframes import load_program
+from wtp.teach.scenario import load_scenario, scenario_from_dict
+from wtp.teach.session import TeachSession
 
 PUSH_PROGRAM = {
     "format": 1, "name": "push_x", "tool": "hollow_cylinder", "seed": 3,

@@ -11,9 +11,9 @@ import time
 import numpy as np
 from typer.testing import CliRunner
 
-from wtp.cli import app
-from wtp.keyframes import load_program
-from wtp.recording import read_recording, summarize
+from wtp.cli.app import app
+from wtp.teach.keyframes import load_program
+from wtp.recording.recorder import read_recording, summarize
 
 runner = CliRunner()
 WTP = [sys.executable, "-m", "wtp.cli"]
@@ -186,9 +186,9 @@ def test_viewer_drag_is_the_operators_hand(tmp_path, monkeypatch):
     the simulator's operator truth at the sensor carries it, the arm follows along +x, space marks a pose."""
     import mujoco.viewer
 
-    from wtp.scenario import load_scenario
-    from wtp.teach import TeachSession
-    from wtp.viewer import viewer_operator_factory
+    from wtp.teach.scenario import load_scenario
+    from wtp.teach.session import TeachSession
+    from wtp.operators.viewer import viewer_operator_factory
 
     monkeypatch.setenv("DISPLAY", ":0")
     monkeypatch.setattr(mujoco.viewer, "launch_passive",

@@ -1,4 +1,4 @@
-"""Tests of wtp.timing: TOPP-RA, Ruckig, recorded timing and soft start on the real LWR 4+ limits.
+"""Tests of wtp.replay.timing: TOPP-RA, Ruckig, recorded timing and soft start on the real LWR 4+ limits.
 
 Every property is checked on the SAMPLED trajectory (2 ms), the one a replay streams to the servo.
 Programs are joint poses around `home` (deltas of 0.2-0.8 rad per joint), mixed stops and vias.
@@ -12,8 +12,8 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from wtp.errors import WtpError
-from wtp.robot import JOINT_NAMES, Kinematics
-from wtp.timing import (
+from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.replay.timing import (
     GRID_STEP_RAD,
     JointTrajectory,
     TorqueModel,

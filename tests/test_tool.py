@@ -1,4 +1,4 @@
-"""Tests of wtp.tool: loading, validation and frame transforms of tool descriptions."""
+"""Tests of wtp.model.tool: loading, validation and frame transforms of tool descriptions."""
 
 import dataclasses
 
@@ -7,7 +7,7 @@ import pytest
 
 from wtp.errors import ConfigError
 from wtp.paths import TOOLS_DIR
-from wtp.tool import Tool, load_tool, tool_from_dict, with_mass_scaled
+from wtp.model.tool import Tool, load_tool, tool_from_dict, with_mass_scaled
 
 BASE = """\
 format = 1

@@ -1,0 +1,1 @@
+"""Running many scenarios: teach -> replay -> report --check in parallel processes."""

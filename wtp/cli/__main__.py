@@ -1,0 +1,5 @@
+"""`python -m wtp.cli` runs the `wtp` command."""
+
+from wtp.cli.app import app
+
+app()

@@ -1,0 +1,181 @@
+"""The `wtp` command line. Heavy packages are imported inside the commands so that `--help` stays fast."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import NoReturn
+
+import typer
+
+app = typer.Typer(
+    name="wtp",
+    help="Walk-through programming of a simulated KUKA LWR 4+ with a compensated tool: "
+    "teach by hand-guiding, re-time, replay, report.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    typer.secho(f"wtp: {message}", err=True, fg=typer.colors.RED)
+    raise typer.Exit(code)
+
+
+class Compensation(str, Enum):
+    none = "none"
+    tare = "tare"
+    static = "static"
+    full = "full"
+
+
+class Motion(str, Enum):
+    kalman = "kalman"
+    reference = "reference"
+
+
+class Operator(str, Enum):
+    scripted = "scripted"
+    keyboard = "keyboard"
+    viewer = "viewer"
+
+
+@app.command()
+def teach(
+    program: Path = typer.Argument(..., help="Teach program: programs/NAME.toml, or a bare NAME."),
+    out: Path = typer.Option(None, "--out", help="Output folder (default: runs/NAME)."),
+    operator: Operator = typer.Option(Operator.scripted, "--operator",
+                                      help="Who guides the arm: the program's script, you at the keyboard, "
+                                           "or the mouse in the MuJoCo viewer (needs a display)."),
+    compensation: Compensation = typer.Option(None, "--compensation",
+                                              help="Tool compensation (default: the program's)."),
+    motion: Motion = typer.Option(None, "--motion", help="Motion source for the compensation (default: the program's)."),
+    seed: int = typer.Option(None, "--seed", help="Seed of the sensor and encoder noise (default: the program's)."),
+) -> None:
+    """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
+    from wtp.errors import WtpError
+    from wtp.cli.teach import Interrupted, run_teach
+
+    try:
+        run_teach(program, out, operator.value, compensation.value if compensation else None,
+                  motion.value if motion else None, seed)
+    except Interrupted as interrupted:
+        _fail(str(interrupted), code=130)
+    except WtpError as error:
+        _fail(str(error))
+
+
+class Timing(str, Enum):
+    toppra = "toppra"
+    ruckig = "ruckig"
+    recorded = "recorded"
+
+
+@app.command()
+def replay(
+    directory: Path = typer.Argument(..., help="A teach output folder (with program.json)."),
+    timing: Timing = typer.Option(Timing.toppra, "--timing",
+                                  help="toppra: time-optimal along the taught path; ruckig: jerk-limited, "
+                                       "stop to stop; recorded: the taught pace."),
+    speed: float = typer.Option(1.0, "--speed", help="Fraction of the joint limits to use, in (0, 1]."),
+    torque: bool = typer.Option(False, "--torque-limits", help="toppra: also respect the joint torque limits."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
+) -> None:
+    """Re-time the taught poses and replay them on the arm; write DIR/replay.mcap and DIR/trajectory.json."""
+    from wtp.errors import WtpError
+    from wtp.cli.replay import run_replay_cli
+
+    try:
+        run_replay_cli(directory, timing.value, speed, torque, seed)
+    except WtpError as error:
+        _fail(str(error))
+
+
+@app.command()
+def report(
+    directory: Path = typer.Argument(..., help="A teach output folder (program.json, teach.json, teach.mcap; "
+                                               "replay.mcap and trajectory.json once replayed)."),
+    check: bool = typer.Option(False, "--check", help="Compare the figures with the program's [expect] thresholds: "
+                                                      "exit 1 listing each that falls short."),
+    program: Path = typer.Option(None, "--program", help="--check against this program's [expect] instead of the "
+                                                         "one named in program.json."),
+) -> None:
+    """Write DIR/report.json, DIR/report.html and DIR/plots/*.png: tracking, compensation, replay timing, performance."""
+    from wtp.errors import WtpError
+    from wtp.report.build import run_report_cli
+
+    try:
+        code = run_report_cli(directory, check=check, program=program)
+    except WtpError as error:
+        _fail(str(error))
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command()
+def batch(
+    programs: list[Path] = typer.Argument(None, help="Teach programs (default: every programs/*.toml)."),
+    jobs: int = typer.Option(None, "--jobs", help="Scenarios run in parallel (default: the cores available)."),
+    junit: Path = typer.Option(None, "--junit", help="Also write JUnit XML here (for CI)."),
+    out: Path = typer.Option(Path("runs/batch"), "--out", help="Output folder: one sub-folder per scenario."),
+) -> None:
+    """Run teach -> replay -> report --check for each scenario; exit 1 if any falls short."""
+    from wtp.cli.batch import run_batch_cli
+    from wtp.errors import WtpError
+
+    try:
+        ok = run_batch_cli(programs or None, out, jobs, junit)
+    except WtpError as error:
+        _fail(str(error))
+    if not ok:
+        raise typer.Exit(1)
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("runs/demo"), "--out", help="Output folder."),
+    seed: int = typer.Option(None, "--seed", help="Seed of the sensor and encoder noise (default: the program's)."),
+) -> None:
+    """The paper's pick-and-place: teach -> replay -> report, then the summary and the path of report.html."""
+    from wtp.cli.demo import run_demo
+    from wtp.errors import WtpError
+
+    try:
+        run_demo(out, seed)
+    except WtpError as error:
+        _fail(str(error))
+
+
+@app.command()
+def calibrate(
+    tool: Path = typer.Argument(..., help="Tool file (tools/NAME.toml or a bare NAME): geometry, mount, TCP, grasp "
+                                          "and the starting guess."),
+    out: Path = typer.Option(..., "--out", help="Identified tool file to write (format 1)."),
+    static: bool = typer.Option(False, "--static", help="Mass, centre of mass and offset from static poses only; "
+                                                        "the inertia is kept from TOOL."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
+    duration: float = typer.Option(10.0, "--duration", help="Length of the dynamic excitation \\[s], whole periods "
+                                                            "of ~0.1 Hz."),
+    method: str = typer.Option("ls", "--method", help="Estimate written: ls (least squares) or tls (total least "
+                                                      "squares); both are printed."),
+    true_mass_scale: float = typer.Option(1.0, "--true-mass-scale",
+                                          help="Simulate a true tool whose mass and inertia are this many times "
+                                               "TOOL's."),
+) -> None:
+    """Identify the tool's mass, centre of mass, inertia and the sensor offset in the simulated cell; write OUT."""
+    from wtp.calibration.identify import run_calibration_cli
+    from wtp.errors import WtpError
+
+    try:
+        run_calibration_cli(tool, out, static, seed, duration, method, true_mass_scale, echo=typer.echo)
+    except WtpError as error:
+        _fail(str(error))
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,25 @@
+"""`wtp replay` on the terminal: progress while replaying, a short summary after."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn
+
+from wtp.replay.session import ReplayResult, run_replay
+
+
+def run_replay_cli(directory: Path, timing: str, speed: float, torque: bool, seed: int,
+                   console: Console | None = None) -> ReplayResult:
+    console = console or Console()
+    with Progress(TextColumn("[bold]replay[/bold] {task.description}"), BarColumn(),
+                  TextColumn("{task.completed:.1f} s simulated"), console=console, transient=True,
+                  disable=not console.is_terminal) as progress:
+        task = progress.add_task(f"{directory} ({timing})", total=None)
+        result = run_replay(directory, timing=timing, speed=speed, torque=torque, seed=seed,
+                            on_tick=lambda t: progress.update(task, completed=t))
+    console.print(f"replayed {directory} with {timing} timing: program {result.duration_s:.2f} s "
+                  f"(+ soft start {result.soft_start_s:.2f} s), {result.realtime_factor:.1f}x real time")
+    console.print(f"recording: {directory / 'replay.mcap'}   trajectory: {directory / 'trajectory.json'}")
+    return result

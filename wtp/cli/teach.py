@@ -1,0 +1,80 @@
+"""`wtp teach` on the terminal: a progress bar while the session runs, a one-screen summary after."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from wtp.errors import WtpError
+from wtp.teach.scenario import load_scenario
+from wtp.teach.session import TeachResult, TeachSession
+
+MAX_INTERACTIVE_S = 3600.0  # an interactive session ends by itself after an hour
+
+
+def run_teach(program: Path, out: Path | None, operator: str, compensation: str | None, motion: str | None,
+              seed: int | None, console: Console | None = None) -> TeachResult:
+    """Load the program, teach, write the outputs, print the summary."""
+    console = console or Console()
+    scenario = load_scenario(program)
+    out = out or Path("runs") / scenario.name
+    factory = None
+    if operator == "keyboard":
+        from wtp.operators.keyboard import keyboard_operator_factory
+        factory = keyboard_operator_factory(console)
+    elif operator == "viewer":
+        from wtp.operators.viewer import viewer_operator_factory
+        factory = viewer_operator_factory()
+    session = TeachSession(scenario, compensation=compensation, motion=motion, seed=seed, operator_factory=factory)
+    try:
+        if operator == "scripted":
+            with Progress(TextColumn("[bold]teach[/bold] {task.description}"), BarColumn(),
+                          TextColumn("{task.completed:.1f}/{task.total:.1f} s simulated"), TimeRemainingColumn(),
+                          console=console, transient=True, disable=not console.is_terminal) as progress:
+                task = progress.add_task(scenario.name, total=session.expected_duration_s())
+                result = session.run(out, on_tick=lambda t: progress.update(task, completed=t))
+        else:
+            result = session.run(out, max_duration_s=MAX_INTERACTIVE_S)
+        print_summary(console, session, result)
+    except KeyboardInterrupt:  # a second Ctrl-C after the session ended: its outputs are complete
+        raise Interrupted(f"interrupted; what was taught is in {out}") from None
+    if result.ended_by == "fault":
+        raise WtpError(f"the session ended on a sensor fault; what was taught is in {out}")
+    if result.ended_by == "interrupt":
+        raise Interrupted(f"interrupted; what was taught is in {out}")
+    return result
+
+
+class Interrupted(WtpError):
+    """The session was interrupted (Ctrl-C); its outputs are complete. The CLI exits with 130."""
+
+
+def print_summary(console: Console, session: TeachSession, result: TeachResult) -> None:
+    s = result.summary
+    table = Table(title=f"wtp teach {session.scenario.name}: {s['ended_by']}", show_header=False)
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+
+    def row(name: str, value, unit: str = "", fmt: str = "{:.3f}") -> None:
+        table.add_row(name, "-" if value is None else fmt.format(value) + (f" {unit}" if unit else ""))
+
+    row("compensation / motion", f"{s['compensation']} / {s['motion']}", fmt="{}")
+    row("taught", s["duration_s"], "s", "{:.2f}")
+    row("significant poses", s.get("poses"), fmt="{}")
+    row("marked poses", s["marks"], fmt="{}")
+    row("contact force error RMS (vs truth)", s["force_error_rms_N"], "N")
+    row("contact torque error RMS (vs truth)", s["torque_error_rms_Nm"], "N m", "{:.4f}")
+    row("hands-off drift", s["hold_drift_mm"], "mm")
+    row("real-time factor", s["realtime_factor"], "x", "{:.1f}")
+    row("control tick median / p99", f"{s['tick_median_us']:.0f} / {s['tick_p99_us']:.0f}", "us", "{}")
+    console.print(table)
+    for event in s["events"]:
+        if event["kind"] in ("fault", "limit"):
+            console.print(f"  [yellow]{event['time_s']:7.3f} s {event['kind']}:[/yellow] {event['message']}")
+    if result.program_path:
+        console.print(f"program: {result.program_path}")
+    if result.mcap_path:
+        console.print(f"recording: {result.mcap_path}")

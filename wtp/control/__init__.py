@@ -1,0 +1,1 @@
+"""One control tick: motion estimation, compensation, admittance, safety caps, inversion."""

@@ -1,0 +1,297 @@
+"""Motion estimation of the F/T sensor frame: a, alpha, omega and g in sensor axes, each tick.
+
+The tool compensation (paper eq. 3-10) needs the motion of the `ft_sensor` frame:
+
+- `a_S` (3,) [m/s^2]: classical linear acceleration of the sensor origin, gravity NOT included;
+- `alpha_S` (3,) [rad/s^2]: angular acceleration;
+- `omega_S` (3,) [rad/s]: angular velocity;
+- `g_S` (3,) [m/s^2]: gravity ((0, 0, -9.81) in world);
+
+all in ft_sensor axes, as in wtp.cell.sim.Truth and wtp.control.compensation. Two sources fill the same
+buffers (the `MotionSource` protocol):
+
+- `KalmanMotionEstimator`: from the measured joint positions only, as the paper suggests (it
+  cites Kubus et al. 2008: a Kalman filter on the measured pose). A steady-state (fixed-gain)
+  Kalman filter per joint estimates q and its derivatives, then Pinocchio's forward kinematics
+  maps (q, qd, qdd) to the sensor frame. The default model is a white-snap chain of four
+  integrators (state q, qd, qdd, qddd): its acceleration estimate has no lag below ~5 Hz,
+  where the white-jerk (constant-acceleration) model's estimate lags ~2 ms, which triples the torque
+  error of full compensation on brisk motions. Design, tuning sweep and lag: wtp/estimation.md.
+- `ReferenceMotion`: the same kinematics from the commanded (q_ref, qd_ref, qdd_ref), the
+  paper's x = x_ref assumption.
+
+Joint quantities are in [rad], [rad/s], [rad/s^2], joints ordered joint1..joint7. `update`
+fills preallocated buffers: nothing is allocated per tick beyond the small result objects
+that Pinocchio's bindings return, whose aliased arrays are copied into ours at once.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import solve_discrete_are
+
+from wtp.errors import WtpError
+from wtp.model.robot import Kinematics
+from wtp.cell.sensor import EncoderParams
+
+__all__ = [
+    "DEFAULT_ORDER",
+    "DEFAULT_PROCESS_PSD",
+    "MIN_MEASUREMENT_VARIANCE",
+    "EstimationError",
+    "KalmanMotionEstimator",
+    "MotionSource",
+    "ReferenceMotion",
+    "SensorFrameKinematics",
+    "encoder_measurement_variance",
+    "steady_state_filter",
+]
+
+SENSOR_FRAME = "ft_sensor"
+
+DEFAULT_ORDER = 4
+"""States per joint of the default filter: q, qd, qdd, qddd (a white-snap model)."""
+
+DEFAULT_PROCESS_PSD = 3e4
+"""PSD of the default model's white joint snap [rad^2/s^7], for the default order 4.
+
+Chosen with `python -m wtp.bench estimation` (wtp/estimation.md): with the 1e-6 rad encoders
+it is within 6 % of the best order-4 PSD on brisk and gentle sinusoids and on jerk-limited
+moves (contact-wrench error of full compensation), the force error within 4 % of the sensor's
+noise floor."""
+
+MIN_MEASUREMENT_VARIANCE = 1e-18
+"""Floor of the measurement variance [rad^2] (1e-9 rad): keeps the Riccati equation
+well-posed for ideal encoders."""
+
+
+class EstimationError(WtpError):
+    """Bad estimator settings or inputs of the wrong shape."""
+
+
+@runtime_checkable
+class MotionSource(Protocol):
+    """Provides the sensor frame's motion in sensor axes, refreshed by the source's `update`.
+
+    Attributes (buffers: the same arrays every tick):
+        a_S: (3,) linear acceleration of the sensor origin, gravity excluded [m/s^2].
+        alpha_S: (3,) angular acceleration [rad/s^2].
+        omega_S: (3,) angular velocity [rad/s].
+        g_S: (3,) gravity [m/s^2].
+    """
+
+    a_S: np.ndarray
+    alpha_S: np.ndarray
+    omega_S: np.ndarray
+    g_S: np.ndarray
+
+
+class SensorFrameKinematics:
+    """Joint motion (q, qd, qdd) -> the sensor frame's a, alpha, omega, g, R in sensor axes.
+
+    Has its own Pinocchio `Data`, so it never disturbs `kinematics.data` (which others use).
+
+    Args:
+        kinematics: the cell's Pinocchio model (the tool changes no frame of the arm).
+        frame: the frame whose motion is computed (default `ft_sensor`).
+    """
+
+    def __init__(self, kinematics: Kinematics, frame: str = SENSOR_FRAME):
+        self.model = kinematics.model
+        self.data = self.model.createData()
+        if not self.model.existFrame(frame):
+            raise EstimationError(f"no frame {frame!r} in the model; frames: "
+                                  f"{', '.join(f.name for f in self.model.frames)}")
+        self.frame_id = self.model.getFrameId(frame)
+        self.nq = self.model.nq
+        self.gravity_world = np.array(self.model.gravity.linear)
+        self.gravity_world.setflags(write=False)
+        self.a_S = np.zeros(3)
+        self.alpha_S = np.zeros(3)
+        self.omega_S = np.zeros(3)
+        self.g_S = np.zeros(3)
+        self.R_world_sensor = np.eye(3)
+
+    def compute(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
+        """Fills a_S, alpha_S, omega_S, g_S and R_world_sensor for the joint motion (q, qd, qdd)."""
+        m, d, fid = self.model, self.data, self.frame_id
+        pin.forwardKinematics(m, d, q, qd, qdd)
+        # Pinocchio's results alias its internal memory: copy them out at once.
+        self.R_world_sensor[:] = pin.updateFramePlacement(m, d, fid).rotation
+        np.dot(self.gravity_world, self.R_world_sensor, out=self.g_S)  # R^T g
+        self.omega_S[:] = pin.getFrameVelocity(m, d, fid, pin.LOCAL).angular
+        acceleration = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL)
+        self.a_S[:] = acceleration.linear
+        self.alpha_S[:] = acceleration.angular
+
+
+class ReferenceMotion(SensorFrameKinematics):
+    """The sensor frame's motion from the commanded joint motion (the paper's x = x_ref).
+
+    Pair a sensor reading with the reference commanded for the instant of that reading (with
+    wtp.cell.sim: the one passed to `set_reference` before the `step` that ended there).
+    `update(q_ref, qd_ref, qdd_ref)` fills `q, qd, qdd` (copies) and the `MotionSource` buffers.
+    """
+
+    def __init__(self, kinematics: Kinematics, frame: str = SENSOR_FRAME):
+        super().__init__(kinematics, frame)
+        self.q = np.zeros(self.nq)
+        self.qd = np.zeros(self.nq)
+        self.qdd = np.zeros(self.nq)
+        self.reset(kinematics.home)
+
+    def reset(self, q: np.ndarray) -> None:
+        """At rest at q [rad]."""
+        self.qd.fill(0.0)
+        self.qdd.fill(0.0)
+        self.q[:] = q
+        self.compute(self.q, self.qd, self.qdd)
+
+    def update(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> None:
+        """The commanded joint positions [rad], velocities [rad/s] and accelerations [rad/s^2]."""
+        self.q[:] = q_ref
+        self.qd[:] = qd_ref
+        self.qdd[:] = qdd_ref
+        self.compute(self.q, self.qd, self.qdd)
+
+
+def encoder_measurement_variance(encoder: EncoderParams) -> float:
+    """Variance [rad^2] of one encoder reading: quantisation step^2 / 12 + noise^2 (floored)."""
+    variance = encoder.resolution_rad ** 2 / 12.0 + encoder.noise_std_rad ** 2
+    return max(variance, MIN_MEASUREMENT_VARIANCE)
+
+
+def steady_state_filter(dt: float, process_psd: float, measurement_variance: float,
+                        order: int = DEFAULT_ORDER, delay_ticks: int = 0
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The steady-state Kalman filter of one joint on a chain of `order` integrators.
+
+    State x = [q, qd, ..., q^(order-1)]: order 3 is the white-jerk (constant-acceleration)
+    model, order 4 the white-snap (constant-jerk) one. Per tick of dt [s]:
+    x_{k+1} = F x_k + w_k, w_k the integral over the tick of white noise of PSD `process_psd`
+    ([rad^2/s^5] for order 3, [rad^2/s^7] for order 4) driving the highest derivative;
+    z_k = q_k + v_k, var(v_k) = `measurement_variance` [rad^2].
+
+    With `delay_ticks` = d > 0 the state is augmented by the d previous states
+    [x_k, x_{k-1}, ..., x_{k-d}]: a fixed-lag smoother, whose last block estimates x_{k-d}
+    from the readings up to k.
+
+    Returns:
+        transition: (n, n + 1) matrix T with x_k = T @ [x_{k-1}; z_k] (prediction and
+            correction fused: T = [(I - K H) F, K]).
+        gain: (n,) the steady-state Kalman gain K.
+        covariance: (n, n) the steady-state a-posteriori covariance.
+    """
+    if not (dt > 0 and process_psd > 0 and measurement_variance > 0):
+        raise EstimationError(f"dt, process_psd and measurement_variance must be positive, got "
+                              f"{dt=}, {process_psd=}, {measurement_variance=}")
+    if order not in (3, 4, 5):
+        raise EstimationError(f"order must be 3, 4 or 5 (states per joint), got {order!r}")
+    if not (isinstance(delay_ticks, int) and 0 <= delay_ticks <= 50):
+        raise EstimationError(f"delay_ticks must be an integer in [0, 50], got {delay_ticks!r}")
+    r = order
+    F1 = np.array([[dt ** (j - i) / math.factorial(j - i) if j >= i else 0.0 for j in range(r)]
+                   for i in range(r)])
+    Q1 = process_psd * np.array([[dt ** (2 * r - 1 - i - j)
+                                  / (math.factorial(r - 1 - i) * math.factorial(r - 1 - j) * (2 * r - 1 - i - j))
+                                  for j in range(r)] for i in range(r)])
+    n = r * (delay_ticks + 1)
+    F = np.zeros((n, n))
+    F[:r, :r] = F1
+    F[r:, :-r] = np.eye(n - r)
+    Q = np.zeros((n, n))
+    Q[:r, :r] = Q1
+    # A negligible regularisation of the delayed blocks keeps the Riccati solver's pencil regular.
+    Q[r:, r:] = 1e-30 * np.eye(n - r)
+    H = np.zeros((1, n))
+    H[0, 0] = 1.0
+    # The filter's Riccati equation (the control one's dual) gives the predicted covariance P.
+    P = solve_discrete_are(F.T, H.T, Q, np.array([[measurement_variance]]))
+    K = P[:, 0] / (P[0, 0] + measurement_variance)
+    posterior = P - np.outer(K, P[0])
+    transition = np.hstack([(np.eye(n) - np.outer(K, H[0])) @ F, K[:, None]])
+    return transition, K, posterior
+
+
+class KalmanMotionEstimator(SensorFrameKinematics):
+    """The sensor frame's motion from the measured joint positions: steady-state KF + kinematics.
+
+    `update(q_measured)` once per control tick advances the joint filters (one matrix product
+    on the (n, 7) state of all joints) and fills `q, qd, qdd` (the joint estimates, [rad],
+    [rad/s], [rad/s^2]) and the `MotionSource` buffers. With `delay_ticks` = d > 0 every output
+    describes the instant d ticks ago (fixed-lag smoothing): pair it with that instant's reading.
+
+    Args:
+        kinematics: the cell's Pinocchio model.
+        control_dt: the period [s] at which `update` is called.
+        encoder: the encoders' model: the measurement variance is step^2 / 12 + noise^2.
+        process_psd: PSD of the model's white noise on the highest derivative (see
+            `steady_state_filter`; default `DEFAULT_PROCESS_PSD`, tuned for order 4).
+        order: states per joint (4: q, qd, qdd, qddd; 3: the constant-acceleration model).
+        delay_ticks: the smoother's fixed lag in ticks (0: a filter, no delay).
+        measurement_variance: overrides the encoder-derived variance [rad^2].
+        frame: the frame whose motion is estimated.
+    """
+
+    def __init__(self, kinematics: Kinematics, control_dt: float, encoder: EncoderParams | None = None,
+                 process_psd: float = DEFAULT_PROCESS_PSD, order: int = DEFAULT_ORDER, delay_ticks: int = 0,
+                 measurement_variance: float | None = None, frame: str = SENSOR_FRAME):
+        super().__init__(kinematics, frame)
+        self.control_dt = float(control_dt)
+        self.process_psd = float(process_psd)
+        self.order = order
+        self.delay_ticks = delay_ticks
+        self.measurement_variance = (encoder_measurement_variance(encoder or EncoderParams())
+                                     if measurement_variance is None else float(measurement_variance))
+        self.transition, self.gain, self.covariance = steady_state_filter(
+            self.control_dt, self.process_psd, self.measurement_variance, order, delay_ticks)
+        self.transition.setflags(write=False)
+        n = self.transition.shape[0]
+        # Rows 0..n-1: the filter state (column j: joint j); row n: the latest reading.
+        self._stacked = np.zeros((n + 1, self.nq))
+        self._state = self._stacked[:n]
+        self._reading = self._stacked[n]
+        self._next_state = np.zeros((n, self.nq))
+        out = order * delay_ticks
+        self.q = self._stacked[out]
+        self.qd = self._stacked[out + 1]
+        self.qdd = self._stacked[out + 2]
+        self.reset(kinematics.home)
+
+    @property
+    def delay_s(self) -> float:
+        """The deliberate delay of every output [s]: delay_ticks * control_dt."""
+        return self.delay_ticks * self.control_dt
+
+    def acceleration_response(self, frequency_hz: float) -> complex:
+        """Steady-state frequency response of the joint acceleration estimate to the true one.
+
+        For q = sin(2 pi f t) read every tick: qdd_estimate / qdd_true as a complex gain; its
+        phase / (-2 pi f) is the lag [s] (including `delay_s`). Quantisation ignored.
+        """
+        n = self.transition.shape[0]
+        w = 2.0 * math.pi * frequency_hz
+        z = complex(math.cos(w * self.control_dt), math.sin(w * self.control_dt))
+        A, B = self.transition[:, :n], self.transition[:, n]
+        x = np.linalg.solve(z * np.eye(n) - A, z * B)
+        return complex(x[self.order * self.delay_ticks + 2] / (-w * w))
+
+    def reset(self, q: np.ndarray) -> None:
+        """The arm at rest at q [rad]: every state block becomes (q, 0, ...)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise EstimationError(f"reset: q must have shape ({self.nq},), got {q.shape}")
+        self._stacked.fill(0.0)
+        self._state[::self.order] = q
+        self.compute(self.q, self.qd, self.qdd)
+
+    def update(self, q_measured: np.ndarray) -> None:
+        """One tick: the encoders' joint positions [rad] -> joint state -> sensor-frame motion."""
+        self._reading[:] = q_measured
+        np.dot(self.transition, self._stacked, out=self._next_state)
+        np.copyto(self._state, self._next_state)
+        self.compute(self.q, self.qd, self.qdd)

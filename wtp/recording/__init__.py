@@ -1,0 +1,1 @@
+"""MCAP recordings: channels, the per-tick writer, recovery and the reader."""

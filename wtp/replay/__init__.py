@@ -1,0 +1,1 @@
+"""Re-timing the significant poses (TOPP-RA, Ruckig, recorded) and replaying them."""

@@ -1,0 +1,173 @@
+"""`wtp replay`: the taught program, re-timed, replayed on the position-controlled arm and recorded.
+
+Reads DIR/program.json (the significant poses), builds the joint trajectory with the chosen
+timing (`toppra` time-optimal along the C2 path through the poses, `ruckig` jerk-limited stop to
+stop, or `recorded`, the taught pace), prepends a soft start (a reduced-speed Ruckig move from
+where the arm rests to the first pose), and plays it on the same simulated cell and joint
+position servo as teaching, without admittance, the tool attached (the true tool, if teaching
+had one that differed from its file). Writes DIR/replay.mcap (/tf, /tcp, /joint_states with the
+simulator's joint velocities (no estimator runs in a replay), /wrench/raw, /tcp_reference,
+/joint_reference) and DIR/trajectory.json. Everything is checked
+before anything is written: a bad program leaves no output behind.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wtp.files import write_json_atomic
+from wtp.errors import WtpError
+from wtp.jit import compile_seconds, quaternion_xyzw
+from wtp.teach.keyframes import TaughtProgram, load_program
+from wtp.model.robot import Kinematics
+from wtp.cell.sim import Cell, SimParams
+from wtp.model.tool import Tool, load_tool, with_mass_scaled
+
+TIMINGS = ("toppra", "ruckig", "recorded")
+SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
+SOFT_START_SPEED = 0.25  # fraction of the joint limits for the move to the first pose
+PROGRESS_EVERY_TICKS = 25  # progress callbacks every 50 ms of simulation
+
+
+@dataclass
+class ReplayResult:
+    """What the replay produced: the trajectory and the replayed motion (for reports and tests)."""
+
+    out_dir: Path
+    timing: str
+    duration_s: float           # of the program's trajectory, without soft start and settling
+    soft_start_s: float
+    time_s: np.ndarray          # (N,) replay clock [s]
+    q: np.ndarray               # (N, 7) measured joints
+    q_reference: np.ndarray     # (N, 7)
+    tcp_position: np.ndarray    # (N, 3) replayed TCP [m], world
+    tcp_quaternion_xyzw: np.ndarray
+    program_start_s: float      # when the program's trajectory begins on the replay clock
+    pose_times_s: np.ndarray    # (K,) when the trajectory passes each pose, replay clock (NaN: skipped)
+    realtime_factor: float
+
+
+def tools_of(program: TaughtProgram, source: Path) -> tuple[Tool, Tool]:
+    """The tool file used while teaching, and the true tool (its mass as taught, if it differed)."""
+    try:
+        tool = load_tool(program.tool["file"])
+    except WtpError as error:
+        raise WtpError(f"{source}: tool.file: {error}") from None
+    true_mass = program.tool.get("true_mass_kg", tool.mass_kg)
+    true_tool = tool if true_mass == tool.mass_kg else with_mass_scaled(tool, true_mass / tool.mass_kg)
+    return tool, true_tool
+
+
+def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: float, torque: bool = False):
+    """The program's joint trajectory under the chosen timing (raises WtpError on a bad program)."""
+    import wtp.replay.timing as timing_module
+
+    if timing not in TIMINGS:
+        raise WtpError(f"unknown timing {timing!r}; choose one of {', '.join(TIMINGS)}")
+    if not 0 < speed <= 1:
+        raise WtpError(f"--speed must be in (0, 1], got {speed}")
+    Q = np.array([pose.q for pose in program.poses])
+    kinds = [pose.kind for pose in program.poses]
+    limits = kinematics.limits
+    if timing == "toppra":
+        model = timing_module.TorqueModel(kinematics) if torque else None
+        return timing_module.time_toppra(Q, kinds, limits, speed=speed, torque=model)
+    if timing == "ruckig":
+        return timing_module.time_ruckig(Q, kinds, limits, speed=speed)
+    times = np.array([pose.time_s for pose in program.poses])
+    return timing_module.time_recorded(times - times[0], Q, kinds, limits, speed=speed)
+
+
+def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torque: bool = False,
+               seed: int = 0, record: bool = True, on_tick=None) -> ReplayResult:
+    """Plan, replay and record; see the module docstring."""
+    import wtp.replay.timing as timing_module
+
+    directory = Path(directory)
+    source = directory / "program.json"
+    program = load_program(source)
+    tool, true_tool = tools_of(program, source)
+    kinematics = Kinematics(tool)
+    trajectory = plan(program, kinematics, timing, speed, torque)
+    cell = Cell(true_tool, SimParams(seed=seed))
+    start = timing_module.soft_start(cell.home, trajectory.q[0], kinematics.limits, speed_fraction=SOFT_START_SPEED)
+    q_ref = np.concatenate([start.q, trajectory.q[1:]])
+    qd_ref = np.concatenate([start.qd, trajectory.qd[1:]])
+    qdd_ref = np.concatenate([start.qdd, trajectory.qdd[1:]])
+    program_start_s = start.duration_s
+    n_settle = int(round(SETTLE_S / cell.params.control_dt))
+    n = q_ref.shape[0] + n_settle
+    log_q, log_ref = np.zeros((n, 7)), np.zeros((n, 7))
+    log_p, log_quat, log_t = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros(n)
+    recorder = _open_recorder(directory, program, timing) if record else None
+    wall_start, compiled_before = time.perf_counter(), compile_seconds()
+    try:
+        for k in range(n):
+            j = min(k, q_ref.shape[0] - 1)
+            nxt = min(k + 1, q_ref.shape[0] - 1)
+            R, p = kinematics.frame_pose(cell.q_measured, "tcp")
+            log_t[k], log_q[k], log_ref[k] = cell.time, cell.q_measured, q_ref[j]
+            log_p[k] = p
+            quaternion_xyzw(R, log_quat[k])
+            if recorder is not None:
+                recorder.tick(cell, kinematics, R, p, log_quat[k], q_ref[j], qd_ref[j], qdd_ref[j])
+            hold = k + 1 >= q_ref.shape[0]
+            cell.set_reference(q_ref[nxt], np.zeros(7) if hold else qd_ref[nxt])
+            cell.step()
+            if on_tick is not None and k % PROGRESS_EVERY_TICKS == 0:
+                on_tick(cell.time)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    wall = time.perf_counter() - wall_start - (compile_seconds() - compiled_before)  # a first run's compile left out
+    summary = trajectory.to_dict()
+    summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": SOFT_START_SPEED,
+                             "from_q": cell.home.tolist()}
+    summary["speed"] = speed
+    write_json_atomic(directory / "trajectory.json", summary)
+    return ReplayResult(out_dir=directory, timing=timing, duration_s=trajectory.duration_s,
+                        soft_start_s=start.duration_s, time_s=log_t, q=log_q, q_reference=log_ref,
+                        tcp_position=log_p, tcp_quaternion_xyzw=log_quat, program_start_s=program_start_s,
+                        pose_times_s=trajectory.pose_times_s + program_start_s,
+                        realtime_factor=log_t[-1] / wall if wall > 0 else float("nan"))
+
+
+class ReplayRecorder:
+    """DIR/replay.mcap: the teach channels (the raw wrench only: no compensation runs) plus the references."""
+
+    def __init__(self, path: Path, program: TaughtProgram, timing: str, control_dt: float):
+        from wtp.recording.recorder import TF_FRAMES, Recorder, RecordingParams, replay_channels
+
+        channels = tuple(c for c in replay_channels() if not c.topic.startswith("/wrench/") or c.topic == "/wrench/raw")
+        self.recorder = Recorder(path, channels, RecordingParams(tick_rate_hz=1.0 / control_dt),
+                                 metadata={"program": str(program.settings.get("program", "")), "timing": timing})
+        self.frames = TF_FRAMES
+        self.frame_ids: list[int] | None = None
+        self.link_poses = np.zeros((len(TF_FRAMES), 7))
+        self.wrench = np.zeros((1, 6))
+
+    def tick(self, cell: Cell, kinematics: Kinematics, R: np.ndarray, p: np.ndarray, quaternion: np.ndarray,
+             q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> None:
+        """One tick; `kinematics` has just been updated at the measured joints."""
+        rec = self.recorder
+        link_poses = None
+        if rec.tf_due:
+            if self.frame_ids is None:
+                self.frame_ids = [kinematics.model.getFrameId(name) for name in self.frames]
+            link_poses = kinematics.fill_poses(self.frame_ids, self.link_poses)
+        R_ref, p_ref = kinematics.frame_pose(q_ref, "tcp")
+        self.wrench[0] = cell.ft_reading
+        rec.record(cell.time, cell.q_measured, cell.truth.qd, cell.actuator_torques(), (p, quaternion),
+                   self.wrench, link_poses, q_reference=q_ref, qd_reference=qd_ref, qdd_reference=qdd_ref,
+                   tcp_reference=(p_ref, quaternion_xyzw(R_ref, np.empty(4))))
+
+    def close(self) -> None:
+        self.recorder.close()
+
+
+def _open_recorder(directory: Path, program: TaughtProgram, timing: str) -> ReplayRecorder:
+    return ReplayRecorder(directory / "replay.mcap", program, timing, SimParams().control_dt)

@@ -1,0 +1,1 @@
+"""The report: offline recomputation, tracking, checks, plots and the HTML page."""

@@ -1,0 +1,151 @@
+"""What report.json's figures mean and how `[expect]` thresholds are checked against them.
+
+`DEFINITIONS` says how each figure is measured (report.html shows it); `lookup` reads a
+dotted key, `check_report` lists the thresholds a report falls short of.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from wtp.errors import WtpError
+
+REPORT_FORMAT = "wtp.report"
+REPORT_VERSION = 1
+GUIDED_FORCE_N = 0.5
+"""A sample is "guided" when the operator's true force exceeds this [N] (and the controller runs)."""
+OFFLINE_MODES = ("none", "tare", "static", "full")
+PLOT_NAMES = ("tracking_position", "tracking_keyframes", "compensation_wrenches", "compensation_modes",
+              "compensation_errors", "replay_timing")
+"""Every plot `wtp report` may write as DIR/plots/NAME.png (the tracking and replay ones need a replay)."""
+PATH_CHUNK = 64  # replayed samples per distance_to_path call: bounds its (chunk, taught samples, 3) temporary
+
+TRACKING_KEYS = ("alignment", "samples", "position_rms_mm", "position_max_mm", "position_axis_rms_mm",
+                 "position_axis_max_mm", "orientation_rms_deg", "orientation_max_deg", "keyframe_error_max_mm",
+                 "keyframe_error_rms_mm", "via_error_max_mm", "keyframes")
+REPLAY_KEYS = ("timing", "speed", "duration_s", "taught_duration_s", "duration_ratio", "soft_start_s",
+               "max_velocity_ratio", "max_acceleration_ratio", "joints", "measured_max_velocity_ratio")
+NULL_SECTIONS = {"tracking": TRACKING_KEYS, "replay": REPLAY_KEYS}
+"""Sections that are null before a replay, with the keys they hold once there is one."""
+
+DEFINITIONS = {
+    "tracking.alignment": (
+        "time: `recorded` timing. The replay's program clock (replay time minus the soft start) is mapped "
+        "onto the teach clock piecewise linearly between the significant poses (trajectory.json pose_times_s "
+        "-> program.json time_s; at speed 1 without stretch this is t_teach = first pose time + t), and the "
+        "replayed TCP at each tick is compared with the taught TCP at the mapped time (wtp.report.tracking."
+        "time_errors). path: any other timing. Each replayed tick of the program (soft start and final "
+        "settling excluded) is compared with the nearest point of the taught TCP polyline (the taught ticks "
+        "from the first to the last significant pose; wtp.report.tracking.distance_to_path); per-axis errors are "
+        "replayed minus that nearest point, plotted on the replay clock with that nearest point as the taught "
+        "curve."),
+    "tracking.position": "Norm of the TCP position error [mm], RMS and max over the compared ticks; "
+                         "per-axis: world x, y, z, RMS and max of |error|.",
+    "tracking.orientation": "Angle of R_taught^T R_replayed [deg], the taught orientation interpolated (slerp) "
+                            "between the two taught ticks around the mapped time (time) or at the nearest point of "
+                            "the nearest segment (path).",
+    "tracking.keyframe_error": (
+        "For each significant pose, the closest the replayed TCP came to the taught TCP position within "
+        "0.1 s of the trajectory's passage (wtp.report.tracking.keyframe_reach_m) [mm]. keyframe_error_max_mm and "
+        "_rms_mm: over the stop poses, where the replay halts (the pick and place poses); via_error_max_mm: "
+        "over the via poses, which are passed at speed (servo lag)."),
+    "compensation.guided": (
+        f"The samples while the operator acts on a running controller: from the initial tare (the controller "
+        f"starts on that tick; without a tare: the first significant pose) until the first sensor fault, where "
+        f"the operator's true force |f| exceeds {GUIDED_FORCE_N} N and every compared wrench is finite. "
+        f"teach.json's force_error_rms_N uses the session's own hands-on flag, which the recording does not "
+        f"hold: the two agree closely but not exactly."),
+    "compensation.error": (
+        "Estimated contact wrench before the eq. 12 deadband (/wrench/contact_unthresholded, as teach.json) "
+        "minus the operator's true wrench (/wrench/operator_truth), both at the ft_sensor origin. Force: norm "
+        "[N]; torque: norm [N m]; RMS and max over the guided samples. Norms do not depend on the axes; the "
+        "per-axis figures are in world axes. `thresholded` is the same for /wrench/contact, after the deadband "
+        "(what the admittance was given)."),
+    "compensation.world_axes": (
+        "Wrenches are rotated into world axes with the ft_sensor orientation recomputed at every tick by "
+        "forward kinematics (wtp.model.robot.Kinematics of the tool file) at the recorded joint positions "
+        "(/joint_states position), the kinematics that wrote /tf, so no interpolation of the 50 Hz /tf is "
+        "needed. Torques stay about the sensor origin."),
+    "compensation.offline": (
+        "The same recorded motion, every mode: KalmanMotionEstimator (the teach's estimator and encoder model) "
+        "re-run on the recorded joint positions from the first tick, then Compensator (the tool file's phi and "
+        "delta-phi, the program's f_min) on /wrench/raw. Tare (tare, static, full): at the tick of the teach's "
+        "initial tare event, on the mean raw reading and the mean estimated gravity of the 0.2 s before it "
+        "(as the session does), again at every later tare event (mean of the 0.2 s up to it). Without a tare "
+        "event, at the first significant pose. none: the sensor zeroed before the tool was mounted, i.e. raw "
+        "minus the sensor's offset at t = 0 as the program's [sensor] model gives it (what the session's mode "
+        "none subtracts; the recording itself cannot know it); null if the program file cannot be read. "
+        "Errors as compensation.error, on the same guided samples; `hands_off` on the compensation.hands_off "
+        "samples. Open loop: every mode sees the motion the session's own mode produced, so these are the "
+        "errors it would have fed the admittance tick by tick, not the motion it would have caused; the "
+        "paper's Fig. 3 (the tool sagging, the operator fighting an oscillating arm) is a closed-loop effect: "
+        "teach with --compensation none to record it."),
+    "compensation.hands_off": (
+        "The same errors over the other samples of the running controller (operator's true force <= "
+        f"{GUIDED_FORCE_N} N: hands off or barely touching), where any estimate is a phantom push that moves the "
+        "arm; thresholded_*: after the deadband, what the admittance was given."),
+    "compensation.offline_reproduces_recorded_max": (
+        "Largest difference [N, N m] between the offline estimate of the session's own mode and the recorded "
+        "/wrench/contact_unthresholded, over the ticks where the session's compensator ran (controller active, "
+        "before a fault, the recorded estimate changed since the previous tick: it is not updated while the arm "
+        "holds for a re-tare). About 1e-9 (the recording's rounding) when the session used the Kalman motion: the "
+        "offline figures are then those of the session's own code. With motion `reference` the session used the "
+        "commanded motion, the offline re-run the Kalman estimate."),
+    "compensation.full_vs_static_ratio": "Offline static force error RMS / offline full force error RMS.",
+    "replay.ratios": (
+        "Peak |qd| and |qdd| of the planned program trajectory (trajectory.json samples, soft start "
+        "excluded) per joint, divided by the limit it was planned with (trajectory.json limits: the robot's "
+        "limit times the --speed override). max_*: over the joints. measured_max_velocity_ratio: the "
+        "simulator's joint velocities during the whole replay (/joint_states of replay.mcap) over the same "
+        "limits."),
+    "replay.duration": "duration_s: the program trajectory [s] (without soft start and settling); taught_duration_s: "
+                       "first to last significant pose on the teach clock [s].",
+    "performance": "From teach.json: simulated / wall-clock time of the session, and the control tick's "
+                   "computation time (median, 99th percentile) [us].",
+}
+
+
+_MISSING = object()
+
+
+def lookup(report: dict, key: str) -> Any:
+    """The value of a dotted key ("tracking.position_rms_mm"); raises KeyError for a key the report does not have.
+
+    A key inside a section that is null before a replay (tracking, replay) is known and gives None.
+    """
+    parts = key.split(".")
+    value: Any = report
+    for i, part in enumerate(parts):
+        if value is None and i == 1 and parts[0] in NULL_SECTIONS and part in NULL_SECTIONS[parts[0]]:
+            return None
+        if not isinstance(value, dict) or part not in value:
+            raise KeyError(key)
+        value = value[part]
+    return value
+
+
+def check_report(report: dict, expect: dict) -> list[str]:
+    """One line per [expect] threshold that the report falls short of ("key = value, bound"); [] when all hold.
+
+    A threshold naming a key the report does not have, or one whose value is not a number, is a WtpError.
+    A null value (e.g. tracking before a replay) falls short.
+    """
+    failures = []
+    for key, bound in expect.items():
+        try:
+            value = lookup(report, key)
+        except KeyError:
+            raise WtpError(f"[expect] names {key!r}, which the report does not have") from None
+        if value is not None and (isinstance(value, (dict, list, str)) or isinstance(value, bool)):
+            raise WtpError(f"[expect] {key!r}: the report's value is not a number ({value!r})")
+        for side in ("max", "min"):
+            if side not in bound:
+                continue
+            limit = float(bound[side])
+            if value is None:
+                section = key.split(".")[0]
+                why = " (no replay yet)" if section in NULL_SECTIONS and report.get(section) is None else ""
+                failures.append(f"{key} = null{why}, {side} {limit:g}")
+            elif (side == "max" and not value <= limit) or (side == "min" and not value >= limit):
+                failures.append(f"{key} = {value:.6g}, {side} {limit:g}")
+    return failures

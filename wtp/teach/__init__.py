@@ -1,0 +1,1 @@
+"""A teach session: the program file, the session loop, the significant poses (program.json)."""

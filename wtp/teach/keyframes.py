@@ -1,0 +1,673 @@
+"""Significant poses: the taught path reduced to stops and vias, and the program file that holds them.
+
+After a teach session the recorder holds, every control tick, the time, the measured joint
+positions q and the TCP pose, plus the operator's explicit "mark this pose" events.
+`extract_significant_poses` reduces that path to a few SIGNIFICANT POSES; `write_program` /
+`load_program` keep them in `OUT/program.json` (format "wtp.program", version 1).
+
+The rule (all figures are `ExtractionParams` fields; defaults in brackets):
+
+1. STOPS, where the replay halts:
+   - the first and the last sample of the session;
+   - every pause: a run of samples where the TCP speed is below `pause_speed_m_s` [5 mm/s]
+     AND every joint's speed is below `pause_joint_speed_rad_s` [0.02 rad/s] (so that turning
+     the tool about a fixed TCP is not a pause), lasting at least `pause_min_s` [0.3 s]. The
+     speeds are central differences over `speed_window_s` [40 ms], which smooths the encoder
+     quantisation noise of the measured path (1e-6 rad gives ~1 um, i.e. ~0.03 mm/s). The stop
+     is the sample nearest the pause's middle in time; a pause that touches the start or the
+     end of the session is that start or end stop;
+   - every mark event, at the sample nearest its time, with its label. A mark inside a pause
+     (widened by `mark_merge_s` [0.1 s] on each side) labels that pause's stop; a mark within
+     `mark_merge_s` of another stop merges with it. Several labels on one stop are joined with
+     "+" in time order.
+2. VIAS, the poses the replay passes through: between consecutive stops, a Ramer-Douglas-Peucker
+   simplification in joint space. An interval between kept samples i and j is accepted when,
+   for every taught sample k in it, with s_k the projection of q_k onto the joint-space chord
+   q_i -> q_j (clipped to [0, 1]) and q_lin = q_i + s_k (q_j - q_i):
+   - |fk(q_lin) - p_k| <= `linear_tolerance_m` [1 mm], p_k the taught TCP position (Cartesian);
+   - max over joints |q_lin - q_k| <= `joint_tolerance_rad` [0.01 rad], which bounds what the
+     TCP position alone cannot see: the tool's orientation and the elbow's null-space motion;
+   otherwise the sample of largest deviation becomes a via and both halves are checked again.
+   Since every taught sample is compared with a point of the interpolation and the projections
+   cover [0, 1], this bounds the distance between the two paths in both directions.
+3. SPLINE CHECK (`spline_check` [True]). The replay moves along a C2 curve through the poses,
+   not along straight lines, so `path_tolerance_m` [1 mm] is then checked against THE
+   REFERENCE CURVE: per stop-to-stop segment, `scipy.interpolate.CubicSpline(u, q_poses,
+   bc_type="not-a-knot")` with u the cumulative joint-space chord length between consecutive
+   poses of the segment (a straight line for two poses; also TOPP-RA's `SplineInterpolator`
+   default boundary condition). Taught sample k between poses a and b is compared with the
+   curve at u_a + s_k (u_b - u_a). Where the deviation is too large, the worst sample becomes
+   a via, and steps 2 and 3 repeat until both hold. A replay that uses this curve (not a
+   uniform or time parameter) keeps the promised `path_tolerance_m`. With the defaults both
+   the joint-space polyline and the reference curve stay within 1 mm of the taught path; the
+   spline is usually the closer (its error grows with the 4th power of the pose spacing, the
+   polyline's with the 2nd), so raising `linear_tolerance_m` gives fewer vias that still meet
+   `path_tolerance_m` on the reference curve.
+
+The result figures (`extraction` dict): the parameters, the numbers of stops, vias, pauses and
+marks, the largest deviations achieved (linear and spline, [mm]; joint, [rad]) and, per stop,
+why it is one.
+
+Conventions: q in [rad] in `JOINT_NAMES` order; positions in [m] in world; quaternions x-y-z-w
+(Foxglove, Pinocchio order), unlike MuJoCo's w-x-y-z.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wtp.errors import ConfigError
+
+__all__ = [
+    "FORMAT",
+    "KINDS",
+    "VERSION",
+    "ExtractionParams",
+    "SignificantPose",
+    "TaughtProgram",
+    "extract_significant_poses",
+    "load_program",
+    "pose_kinds_array",
+    "program_from_dict",
+    "program_to_dict",
+    "write_program",
+]
+
+FORMAT = "wtp.program"
+VERSION = 1
+KINDS = ("stop", "via")
+RULE = "stops (start, end, pauses, marks) + joint-space RDP checked in Cartesian space, linear and spline"
+
+# Joint names of the LWR 4+ (wtp.model.robot.JOINT_NAMES), repeated so that reading a program does not
+# import MuJoCo and Pinocchio; tests check that the two agree.
+_JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
+_N_JOINTS = len(_JOINT_NAMES)
+_TOP_KEYS = ("format", "version", "joint_names", "teach_duration_s", "tool", "settings", "extraction", "poses")
+_POSE_KEYS = ("index", "kind", "time_s", "q", "tcp_position_m", "tcp_quaternion_xyzw", "label")
+_OPTIONAL_POSE_KEYS = ("label",)
+_QUATERNION_NORM_TOLERANCE = 1e-6
+
+
+def _frozen(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
+    array = np.array(value, dtype=float)
+    if array.shape != shape:
+        raise ValueError(f"{name}: shape {array.shape}, expected {shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: not finite: {array.tolist()}")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class SignificantPose:
+    """One pose of the taught program.
+
+    Attributes:
+        index: position in the program, 0 based.
+        kind: "stop" (the operator held still there, marked it, or the session began or ended
+            there: the replay halts) or "via" (passed through).
+        time_s: when it was taught [s], on the session's clock.
+        q: (7,) joint positions [rad], joint1..joint7.
+        tcp_position_m: (3,) TCP position in world [m].
+        tcp_quaternion_xyzw: (4,) TCP orientation in world, unit quaternion x-y-z-w.
+        label: the label of a mark event ("pick", "place"), else None.
+    """
+
+    index: int
+    kind: str
+    time_s: float
+    q: np.ndarray
+    tcp_position_m: np.ndarray
+    tcp_quaternion_xyzw: np.ndarray
+    label: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind {self.kind!r}: expected one of {KINDS}")
+        if not math.isfinite(self.time_s):
+            raise ValueError(f"time_s: not finite: {self.time_s}")
+        if self.label is not None and not isinstance(self.label, str):
+            raise ValueError(f"label: expected a string or None, got {self.label!r}")
+        object.__setattr__(self, "index", int(self.index))
+        object.__setattr__(self, "time_s", float(self.time_s))
+        object.__setattr__(self, "q", _frozen(self.q, (_N_JOINTS,), "q"))
+        object.__setattr__(self, "tcp_position_m", _frozen(self.tcp_position_m, (3,), "tcp_position_m"))
+        object.__setattr__(self, "tcp_quaternion_xyzw", _frozen(self.tcp_quaternion_xyzw, (4,), "tcp_quaternion_xyzw"))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SignificantPose):
+            return NotImplemented
+        return (self.index, self.kind, self.time_s, self.label) == (other.index, other.kind, other.time_s, other.label) \
+            and all(np.array_equal(getattr(self, f), getattr(other, f))
+                    for f in ("q", "tcp_position_m", "tcp_quaternion_xyzw"))
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class TaughtProgram:
+    """What a teach session produced: the significant poses and how they were obtained.
+
+    Attributes:
+        poses: the significant poses in time order; the first and the last are stops.
+        joint_names: names of the 7 joints, the order of every q.
+        teach_duration_s: length of the teach session [s].
+        tool: the tool as used while teaching: {"name", "file", "mass_kg", ...}.
+        settings: how the session ran (compensation mode, motion source, seed, program file,
+            admittance parameters, ...): free-form JSON.
+        extraction: the rule's parameters and result figures (see `extract_significant_poses`).
+    """
+
+    poses: tuple[SignificantPose, ...]
+    joint_names: tuple[str, ...]
+    teach_duration_s: float
+    tool: dict
+    settings: dict
+    extraction: dict
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "poses", tuple(self.poses))
+        object.__setattr__(self, "joint_names", tuple(self.joint_names))
+        object.__setattr__(self, "teach_duration_s", float(self.teach_duration_s))
+
+
+def pose_kinds_array(program: TaughtProgram) -> np.ndarray:
+    """The kinds of the program's poses, (n,) read-only array of "stop" / "via" strings."""
+    kinds = np.array([pose.kind for pose in program.poses], dtype="<U4")
+    kinds.setflags(write=False)
+    return kinds
+
+
+# --------------------------------------------------------------------------------------------
+# Extraction
+
+
+@dataclass(frozen=True)
+class ExtractionParams:
+    """Parameters of the significant-pose rule (module docstring).
+
+    Attributes:
+        pause_speed_m_s: TCP speed below which the arm counts as still [m/s].
+        pause_joint_speed_rad_s: every joint's speed must also be below this [rad/s].
+        pause_min_s: shortest stillness that is a pause (a stop) [s].
+        speed_window_s: the speeds are differences over this centred window [s].
+        mark_merge_s: a mark this close to a pause or another stop merges with it [s].
+        path_tolerance_m: largest distance between the taught TCP path and the reference
+            spline through the poses [m] (and the linear tolerance without `spline_check`).
+        linear_tolerance_m: largest distance between the taught TCP path and the joint-space
+            linear interpolation between the poses [m].
+        joint_tolerance_rad: largest joint-space distance (per joint) between the taught path
+            and the linear interpolation [rad].
+        spline_check: also hold `path_tolerance_m` for the reference spline.
+    """
+
+    pause_speed_m_s: float = 0.005
+    pause_joint_speed_rad_s: float = 0.02
+    pause_min_s: float = 0.3
+    speed_window_s: float = 0.04
+    mark_merge_s: float = 0.1
+    path_tolerance_m: float = 0.001
+    linear_tolerance_m: float = 0.001
+    joint_tolerance_rad: float = 0.01
+    spline_check: bool = True
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "spline_check":
+                if not isinstance(value, bool):
+                    raise ConfigError("extraction", f.name, f"must be true or false, got {value!r}")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError("extraction", f.name, f"must be a finite number, got {value!r}")
+            if value < 0 or (value == 0 and f.name not in ("pause_min_s", "mark_merge_s")):
+                raise ConfigError("extraction", f.name, f"must be positive, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+
+
+def extract_significant_poses(
+    time_s: np.ndarray,
+    q: np.ndarray,
+    tcp_position: np.ndarray,
+    tcp_quaternion_xyzw: np.ndarray,
+    marks: Sequence[tuple[float, str | None]],
+    *,
+    fk: Callable[[np.ndarray], np.ndarray],
+    params: ExtractionParams = ExtractionParams(),
+) -> tuple[list[SignificantPose], dict]:
+    """Reduces a taught path to its significant poses by the rule of the module docstring.
+
+    Args:
+        time_s: (N,) strictly increasing sample times [s].
+        q: (N, 7) measured joint positions [rad].
+        tcp_position: (N, 3) TCP positions in world [m] (fk of q as the recorder saw it).
+        tcp_quaternion_xyzw: (N, 4) TCP orientations in world, x-y-z-w.
+        marks: the operator's "mark this pose" events, (time [s], label or None).
+        fk: q (7,) -> TCP position (3,) in world [m], for the tool used while teaching.
+        params: the rule's parameters.
+
+    Returns:
+        The poses in time order (stops and vias, `index` 0..n-1), and the `extraction` dict:
+        {"rule", "params", "n_samples", "n_poses", "n_stops", "n_vias", "n_pauses", "n_marks",
+        "max_deviation_mm" (the larger of the two below), "max_deviation_linear_mm",
+        "max_deviation_spline_mm" (None without the spline check), "max_joint_deviation_rad",
+        "reference_spline", "stops": [{"pose", "time_s", "sources", "still_s"}]}.
+
+    Raises:
+        ValueError: the arrays do not fit together, times do not increase, a mark lies outside
+            the session, or tcp_position does not match fk(q) (a wrong tool or model).
+    """
+    t = np.asarray(time_s, dtype=float)
+    q = np.asarray(q, dtype=float)
+    p = np.asarray(tcp_position, dtype=float)
+    quat = np.asarray(tcp_quaternion_xyzw, dtype=float)
+    n = t.shape[0] if t.ndim == 1 else -1
+    if n < 1:
+        raise ValueError(f"time_s: expected a non-empty 1-D array, got shape {t.shape}")
+    for name, array, width in (("q", q, _N_JOINTS), ("tcp_position", p, 3), ("tcp_quaternion_xyzw", quat, 4)):
+        if array.shape != (n, width):
+            raise ValueError(f"{name}: shape {array.shape}, expected {(n, width)}")
+    for name, array in (("time_s", t), ("q", q), ("tcp_position", p), ("tcp_quaternion_xyzw", quat)):
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"{name}: contains non-finite values")
+    if n > 1 and not np.all(np.diff(t) > 0):
+        raise ValueError("time_s: must increase strictly")
+
+    _check_fk_residual(q, p, fk, min(params.path_tolerance_m, params.linear_tolerance_m))
+    stop_sources, pauses, still_s = _find_stops(t, q, p, marks, params)
+    stop_indices = sorted(stop_sources)
+    search = _ViaSearch(q, p, fk, params)
+    kept, linear_max, spline_max, joint_max = search.run(stop_indices)
+
+    stops = set(stop_indices)
+    poses = []
+    stop_figures = []
+    for pose_index, k in enumerate(kept):
+        kind = "stop" if k in stops else "via"
+        label = None
+        if kind == "stop":
+            sources, labels = stop_sources[k]
+            label = "+".join(labels) if labels else None
+            stop_figures.append({"pose": pose_index, "time_s": float(t[k]), "sources": sources,
+                                 "still_s": round(float(still_s.get(k, 0.0)), 6)})
+        poses.append(SignificantPose(index=pose_index, kind=kind, time_s=float(t[k]), q=q[k],
+                                     tcp_position_m=p[k], tcp_quaternion_xyzw=quat[k], label=label))
+    n_stops = len(stop_indices)
+    extraction = {
+        "rule": RULE,
+        "params": dataclasses.asdict(params),
+        "n_samples": int(n),
+        "n_poses": len(poses),
+        "n_stops": n_stops,
+        "n_vias": len(poses) - n_stops,
+        "n_pauses": len(pauses),
+        "n_marks": len(marks),
+        "max_deviation_mm": _mm(max(linear_max, spline_max if spline_max is not None else 0.0)),
+        "max_deviation_linear_mm": _mm(linear_max),
+        "max_deviation_spline_mm": None if spline_max is None else _mm(spline_max),
+        "max_joint_deviation_rad": float(joint_max),
+        "reference_spline": "per stop-to-stop segment: scipy CubicSpline(u, q, bc_type='not-a-knot'), "
+                            "u = cumulative joint-space chord length between the segment's poses",
+        "stops": stop_figures,
+    }
+    return poses, extraction
+
+
+def _mm(value_m: float) -> float:
+    return round(float(value_m) * 1e3, 6)
+
+
+def _check_fk_residual(q: np.ndarray, p: np.ndarray, fk: Callable, tolerance_m: float) -> None:
+    """fk(q) must reproduce the taught TCP positions, or no tolerance can be met (checked on a subsample)."""
+    step = max(1, len(q) // 200)
+    worst = max(float(np.linalg.norm(np.asarray(fk(q[k]), dtype=float) - p[k])) for k in range(0, len(q), step))
+    if worst > 0.25 * tolerance_m:
+        raise ValueError(f"tcp_position differs from fk(q) by up to {worst * 1e3:.3f} mm "
+                         f"(more than a quarter of the tolerance): fk is not the taught tool's kinematics")
+
+
+def _find_stops(t: np.ndarray, q: np.ndarray, p: np.ndarray, marks: Sequence[tuple[float, str | None]],
+                params: ExtractionParams) -> tuple[dict[int, tuple[list[str], list[str]]], list[tuple[int, int]], dict]:
+    """Stops by sample index -> (sources, labels); the pauses (first, last sample); stillness per stop [s]."""
+    n = len(t)
+    stops: dict[int, tuple[list[str], list[str]]] = {0: (["start"], []), n - 1: (["end"], [])}
+    if n == 1:
+        stops = {0: (["start", "end"], [])}
+    still_s: dict[int, float] = {}
+    pauses: list[tuple[int, int]] = []
+    pause_stop: list[int] = []
+    if n > 2:
+        dt = float(np.median(np.diff(t)))
+        h = max(1, int(round(params.speed_window_s / (2 * dt))))
+        hi = np.minimum(np.arange(n) + h, n - 1)
+        lo = np.maximum(np.arange(n) - h, 0)
+        span = t[hi] - t[lo]
+        tcp_speed = np.linalg.norm(p[hi] - p[lo], axis=1) / span
+        joint_speed = np.max(np.abs(q[hi] - q[lo]), axis=1) / span
+        still = (tcp_speed < params.pause_speed_m_s) & (joint_speed < params.pause_joint_speed_rad_s)
+        edges = np.diff(np.concatenate([[0], still.astype(np.int8), [0]]))
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1):
+            if t[b] - t[a] < params.pause_min_s:
+                continue
+            if a == 0:
+                k = 0
+            elif b == n - 1:
+                k = n - 1
+            else:
+                k = int(np.argmin(np.abs(t[a:b + 1] - 0.5 * (t[a] + t[b])))) + a
+            stops.setdefault(k, ([], []))[0].append("pause")
+            pauses.append((int(a), int(b)))
+            pause_stop.append(k)
+            still_s[k] = still_s.get(k, 0.0) + float(t[b] - t[a])
+    tick = float(t[1] - t[0]) if n > 1 else 0.0
+    for time, label in sorted(marks, key=lambda m: m[0]):
+        time = float(time)
+        if not (math.isfinite(time) and t[0] - tick <= time <= t[-1] + tick):
+            raise ValueError(f"mark at {time} s lies outside the session [{t[0]}, {t[-1]}] s")
+        if label is not None and not isinstance(label, str):
+            raise ValueError(f"mark at {time} s: label must be a string or None, got {label!r}")
+        k = _nearest(t, time)
+        target = next((s for (a, b), s in zip(pauses, pause_stop)
+                       if t[a] - params.mark_merge_s <= time <= t[b] + params.mark_merge_s), None)
+        if target is None:
+            near = min(stops, key=lambda s: abs(t[s] - time))
+            target = near if abs(t[near] - time) <= params.mark_merge_s else k
+        sources, labels = stops.setdefault(target, ([], []))
+        if "mark" not in sources:
+            sources.append("mark")
+        if label and label not in labels:
+            labels.append(label)
+    return stops, pauses, still_s
+
+
+def _nearest(t: np.ndarray, time: float) -> int:
+    k = int(np.searchsorted(t, time))
+    if k >= len(t):
+        return len(t) - 1
+    if k > 0 and time - t[k - 1] <= t[k] - time:
+        return k - 1
+    return k
+
+
+class _ViaSearch:
+    """Steps 2 and 3 of the rule on the segments between stops."""
+
+    def __init__(self, q: np.ndarray, p: np.ndarray, fk: Callable, params: ExtractionParams):
+        self.q = q
+        self.p = p
+        self.fk = fk
+        self.tol = params.linear_tolerance_m if params.spline_check else min(
+            params.linear_tolerance_m, params.path_tolerance_m)
+        self.spline_tol = params.path_tolerance_m
+        self.joint_tol = params.joint_tolerance_rad
+        self.spline_check = params.spline_check
+        # Coarse first look at every `stride`-th sample: splits far from tolerance cost little fk.
+        self.stride = 8
+        # Intervals (i, j) that met the linear tolerances -> (Cartesian, joint) deviation [m, rad].
+        self.accepted: dict[tuple[int, int], tuple[float, float]] = {}
+
+    def run(self, stop_indices: list[int]) -> tuple[list[int], float, float | None, float]:
+        kept_all: list[int] = [stop_indices[0]]
+        spline_max = 0.0
+        for a, b in zip(stop_indices[:-1], stop_indices[1:]):
+            kept = self._simplify(a, b)
+            for _ in range(100 if self.spline_check else 0):
+                worst, bad = self._spline_deviation(kept)
+                if not bad:
+                    spline_max = max(spline_max, worst)
+                    break
+                # The worst samples become vias; step 2 again on the split intervals.
+                kept = sorted(set(kept) | set(bad))
+                refined = [kept[0]]
+                for i, j in zip(kept[:-1], kept[1:]):
+                    refined.extend(self._simplify(i, j)[1:])
+                kept = refined
+            else:
+                if self.spline_check:  # not reached in practice: every split brings the curve closer
+                    spline_max = max(spline_max, self._spline_deviation(kept)[0])
+            kept_all.extend(kept[1:])
+        final = list(zip(kept_all[:-1], kept_all[1:]))
+        linear_max = max((self.accepted[i][0] for i in final if i in self.accepted), default=0.0)
+        joint_max = max((self.accepted[i][1] for i in final if i in self.accepted), default=0.0)
+        return kept_all, linear_max, (spline_max if self.spline_check else None), joint_max
+
+    def _chord(self, i: int, j: int, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(s_k, q_lin_k): projection of q_k onto the chord q_i -> q_j, and the point there."""
+        d = self.q[j] - self.q[i]
+        dd = float(d @ d)
+        if dd <= 1e-24:
+            s = np.zeros(len(ks))
+        else:
+            s = np.clip((self.q[ks] - self.q[i]) @ d / dd, 0.0, 1.0)
+        return s, self.q[i] + s[:, None] * d
+
+    def _cartesian(self, q_path: np.ndarray, ks: np.ndarray) -> np.ndarray:
+        fk = self.fk
+        positions = np.array([fk(x) for x in q_path], dtype=float).reshape(len(ks), 3)
+        return np.linalg.norm(positions - self.p[ks], axis=1)
+
+    def _simplify(self, a: int, b: int) -> list[int]:
+        """Kept samples a..b (both included) so that every interval meets the linear tolerances."""
+        kept = [a, b]
+        todo = [(a, b)]
+        while todo:
+            i, j = todo.pop()
+            if j - i < 2:
+                continue
+            ks = np.arange(i + 1, j)
+            _, q_lin = self._chord(i, j, ks)
+            joint_dev = np.max(np.abs(q_lin - self.q[ks]), axis=1)
+            worst_joint = int(np.argmax(joint_dev))
+            split = None
+            if joint_dev[worst_joint] > self.joint_tol:
+                split = int(ks[worst_joint])
+            else:
+                coarse = np.arange(0, len(ks), self.stride) if len(ks) > 4 * self.stride else None
+                if coarse is not None:
+                    dev = self._cartesian(q_lin[coarse], ks[coarse])
+                    w = int(np.argmax(dev))
+                    if dev[w] > self.tol:
+                        split = int(ks[coarse[w]])
+                if split is None:
+                    dev = self._cartesian(q_lin, ks)
+                    w = int(np.argmax(dev))
+                    if dev[w] > self.tol:
+                        split = int(ks[w])
+                    else:
+                        self.accepted[(i, j)] = (float(dev[w]), float(joint_dev[worst_joint]))
+            if split is not None:
+                kept.append(split)
+                todo.append((i, split))
+                todo.append((split, j))
+        return sorted(kept)
+
+    def _spline_deviation(self, kept: list[int]) -> tuple[float, list[int]]:
+        """Largest deviation from the reference spline of a segment, and the worst sample of each bad interval."""
+        if len(kept) < 3:
+            return 0.0, []  # two poses: the spline is the straight line, already checked
+        from scipy.interpolate import CubicSpline
+
+        q_kept = self.q[kept]
+        u = np.concatenate([[0.0], np.cumsum(np.maximum(np.linalg.norm(np.diff(q_kept, axis=0), axis=1), 1e-9))])
+        spline = CubicSpline(u, q_kept, axis=0, bc_type="not-a-knot")
+        worst = 0.0
+        bad = []
+        for m, (i, j) in enumerate(zip(kept[:-1], kept[1:])):
+            if j - i < 2:
+                continue
+            ks = np.arange(i + 1, j)
+            s, _ = self._chord(i, j, ks)
+            dev = self._cartesian(spline(u[m] + s * (u[m + 1] - u[m])), ks)
+            w = int(np.argmax(dev))
+            worst = max(worst, float(dev[w]))
+            if dev[w] > self.spline_tol:
+                bad.append(int(ks[w]))
+        return worst, bad
+
+
+# --------------------------------------------------------------------------------------------
+# The program file
+
+
+def program_to_dict(program: TaughtProgram) -> dict:
+    """The program as plain JSON types (the layout of program.json)."""
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "joint_names": list(program.joint_names),
+        "teach_duration_s": float(program.teach_duration_s),
+        "tool": program.tool,
+        "settings": program.settings,
+        "extraction": program.extraction,
+        "poses": [
+            {
+                "index": pose.index,
+                "kind": pose.kind,
+                "time_s": pose.time_s,
+                "q": pose.q.tolist(),
+                "tcp_position_m": pose.tcp_position_m.tolist(),
+                "tcp_quaternion_xyzw": pose.tcp_quaternion_xyzw.tolist(),
+                "label": pose.label,
+            }
+            for pose in program.poses
+        ],
+    }
+
+
+def write_program(path: str | Path, program: TaughtProgram) -> None:
+    """Writes program.json atomically: all or nothing, an existing file stays intact on failure.
+
+    The text is serialised first (a non-JSON or non-finite value in tool/settings/extraction
+    raises TypeError/ValueError before anything is written), then written to
+    `path.with_suffix(".json.part")` and moved onto `path` with `os.replace`.
+    """
+    path = Path(path)
+    text = json.dumps(program_to_dict(program), indent=2, allow_nan=False) + "\n"
+    part = path.with_suffix(".json.part")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with open(part, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(part, path)
+    except BaseException:
+        part.unlink(missing_ok=True)
+        raise
+
+
+def load_program(path: str | Path) -> TaughtProgram:
+    """Reads and validates program.json; any problem is a ConfigError naming the file and the key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(path, "", "no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(path, "", f"cannot read: {e}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ConfigError(path, "", f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
+    return program_from_dict(data, str(path))
+
+
+def program_from_dict(data: object, source: str) -> TaughtProgram:
+    """Validates the layout of program.json (format, version, keys, shapes, numbers, kinds) into a TaughtProgram."""
+    if not isinstance(data, dict):
+        raise ConfigError(source, "", f"expected a JSON object, got {type(data).__name__}")
+    _check_keys(data, _TOP_KEYS, (), source, "")
+    if data["format"] != FORMAT:
+        raise ConfigError(source, "format", f"expected {FORMAT!r}, got {data['format']!r}")
+    version = data["version"]
+    if isinstance(version, bool) or version != VERSION:
+        raise ConfigError(source, "version", f"this wtp reads version {VERSION}, got {version!r}")
+    names = data["joint_names"]
+    if not isinstance(names, list) or tuple(names) != _JOINT_NAMES:
+        raise ConfigError(source, "joint_names", f"expected {list(_JOINT_NAMES)}, got {names!r}")
+    duration = _number(data["teach_duration_s"], source, "teach_duration_s")
+    if duration < 0:
+        raise ConfigError(source, "teach_duration_s", f"must be >= 0, got {duration}")
+    for key in ("tool", "settings", "extraction"):
+        if not isinstance(data[key], dict):
+            raise ConfigError(source, key, f"expected a JSON object, got {type(data[key]).__name__}")
+    if not isinstance(data["tool"].get("name"), str):
+        raise ConfigError(source, "tool.name", "missing or not a string")
+    raw_poses = data["poses"]
+    if not isinstance(raw_poses, list):
+        raise ConfigError(source, "poses", f"expected a list, got {type(raw_poses).__name__}")
+    if not raw_poses:
+        raise ConfigError(source, "poses", "no poses: a program needs at least one")
+    poses = []
+    for n, raw in enumerate(raw_poses):
+        key = f"poses[{n}]"
+        if not isinstance(raw, dict):
+            raise ConfigError(source, key, f"expected a JSON object, got {type(raw).__name__}")
+        _check_keys(raw, _POSE_KEYS, _OPTIONAL_POSE_KEYS, source, key)
+        index = raw["index"]
+        if isinstance(index, bool) or index != n:
+            raise ConfigError(source, f"{key}.index", f"expected {n}, got {index!r}")
+        kind = raw["kind"]
+        if kind not in KINDS:
+            raise ConfigError(source, f"{key}.kind", f"expected one of {list(KINDS)}, got {kind!r}")
+        time = _number(raw["time_s"], source, f"{key}.time_s")
+        if poses and time <= poses[-1].time_s:
+            raise ConfigError(source, f"{key}.time_s", f"{time} is not after poses[{n - 1}]'s {poses[-1].time_s}")
+        q = _vector(raw["q"], _N_JOINTS, source, f"{key}.q")
+        position = _vector(raw["tcp_position_m"], 3, source, f"{key}.tcp_position_m")
+        quaternion = _vector(raw["tcp_quaternion_xyzw"], 4, source, f"{key}.tcp_quaternion_xyzw")
+        if abs(float(np.linalg.norm(quaternion)) - 1.0) > _QUATERNION_NORM_TOLERANCE:
+            raise ConfigError(source, f"{key}.tcp_quaternion_xyzw",
+                              f"not a unit quaternion (norm {np.linalg.norm(quaternion):.9g})")
+        label = raw.get("label")
+        if label is not None and (not isinstance(label, str) or not label):
+            raise ConfigError(source, f"{key}.label", f"expected a non-empty string or null, got {label!r}")
+        poses.append(SignificantPose(index=n, kind=kind, time_s=time, q=q, tcp_position_m=position,
+                                     tcp_quaternion_xyzw=quaternion, label=label))
+    for n in (0, len(poses) - 1):
+        if poses[n].kind != "stop":
+            raise ConfigError(source, f"poses[{n}].kind", "the first and the last pose must be stops")
+    return TaughtProgram(poses=tuple(poses), joint_names=tuple(names), teach_duration_s=duration,
+                         tool=data["tool"], settings=data["settings"], extraction=data["extraction"])
+
+
+def _check_keys(table: dict, allowed: tuple[str, ...], optional: tuple[str, ...], source: str, where: str) -> None:
+    prefix = f"{where}." if where else ""
+    for key in table:
+        if key not in allowed:
+            raise ConfigError(source, f"{prefix}{key}", f"unknown key; expected one of {list(allowed)}")
+    for key in allowed:
+        if key not in table and key not in optional:
+            raise ConfigError(source, f"{prefix}{key}", "missing key")
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _number(value: object, source: str, key: str) -> float:
+    if not _is_number(value):
+        raise ConfigError(source, key, f"expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(source, key, f"not a finite number: {value!r}")
+    return float(value)
+
+
+def _vector(value: object, length: int, source: str, key: str) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != length:
+        got = f"{len(value)} elements" if isinstance(value, list) else repr(value)
+        raise ConfigError(source, key, f"expected a list of {length} numbers, got {got}")
+    for m, x in enumerate(value):
+        if not _is_number(x):
+            raise ConfigError(source, f"{key}[{m}]", f"expected a number, got {x!r}")
+        if not math.isfinite(x):
+            raise ConfigError(source, f"{key}[{m}]", f"not a finite number: {x!r}")
+    return np.array(value, dtype=float)

@@ -1,0 +1,274 @@
+"""Teach programs (`programs/*.toml`, format 1): what the operator does, with which tool and settings.
+
+```toml
+format = 1
+name = "pick_and_place"
+description = "..."
+tool = "hollow_cylinder"          # the tool FILE the controller uses (bare name: tools/NAME.toml)
+seed = 0
+
+[true_tool]                       # optional: the tool physically mounted, if it differs from the file
+mass_scale = 1.10
+
+[teach]                           # all optional
+compensation = "full"             # none | tare | static | full
+motion = "kalman"                 # kalman | reference
+f_min = [0.75, 0.75, 0.75, 0.015, 0.015, 0.015]   # threshold floor F_min [N, N m]
+adaptive_threshold = true         # |V dphi| + F_min (eq. 11); false: F_min only
+start_q = [7 numbers]             # default: the robot's home keyframe [rad]
+settle_s = 0.3                    # hands off at rest before the tare and the script
+
+[admittance]  mass = [6], damping = [6]          # default: the paper's Lambda_d, D_d
+[safety]      see wtp.control.safety.SafetyParams (tcp_speed_max_m_s, workspace_min_m, ...)
+[sensor]      noise_std, offset, drift_per_s, quantum, range [6 each], sample_rate_hz,
+              faults = [{kind = "nan"|"drop", start_s, duration_s}]   (times from the session start)
+[encoder]     resolution_rad, noise_std_rad
+[hand]        the operator's hand as a spring-damper with saturation (wtp.operators.hand.HandParams)
+
+[[steps]]     the script, in order; each is one of
+  {action = "move", position_m = [x,y,z] | offset_m = [dx,dy,dz], rpy_deg = [r,p,y] (TCP, world), duration_s}
+  {action = "hold", duration_s}        hand holds the tool still at the last target
+  {action = "release", duration_s}     hands off
+  {action = "push", force_N = [3], torque_Nm = [3], duration_s, at = "grasp"|"tcp"}   a steady push
+  {action = "mark", label = "pick"}    mark this pose as significant
+  {action = "tare", duration_s = 0.5}  hands off; at its end, with the arm at rest, re-tare the sensor
+
+[expect]      thresholds for `wtp report --check`: "report.key" = {max = x} or {min = x}
+```
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from wtp.control.admittance import AdmittanceParams
+from wtp.config import (check_keys, is_number, read_array, read_string, read_table, read_toml, require,
+                        resolve_named_file)
+from wtp.errors import ConfigError
+from wtp.operators.hand import HandParams
+from wtp.paths import PROGRAMS_DIR
+from wtp.control.safety import SafetyParams
+from wtp.cell.sensor import EncoderParams, FTSensorParams, SensorFault
+
+FORMAT_VERSION = 1
+COMPENSATION_MODES = ("none", "tare", "static", "full")
+MOTION_SOURCES = ("kalman", "reference")
+ACTIONS = {
+    "move": ("duration_s",),
+    "hold": ("duration_s",),
+    "release": ("duration_s",),
+    "push": ("duration_s",),
+    "mark": (),
+    "tare": (),
+}
+_STEP_KEYS = ("action", "duration_s", "position_m", "offset_m", "rpy_deg", "force_N", "torque_Nm", "label", "at")
+PUSH_POINTS = ("grasp", "tcp")
+_TOP_KEYS = ("format", "name", "description", "tool", "seed", "true_tool", "teach", "admittance", "safety",
+             "sensor", "encoder", "hand", "steps", "expect")
+_TEACH_KEYS = ("compensation", "motion", "f_min", "adaptive_threshold", "start_q", "settle_s")
+_SENSOR_VECTORS = ("noise_std", "offset", "drift_per_s", "quantum", "range")
+
+
+@dataclass(frozen=True)
+class Step:
+    """One action of the scripted operator (see the module docstring)."""
+
+    action: str
+    duration_s: float = 0.0
+    position_m: np.ndarray | None = None
+    offset_m: np.ndarray | None = None
+    rpy_deg: np.ndarray | None = None
+    force_N: np.ndarray | None = None
+    torque_Nm: np.ndarray | None = None
+    label: str | None = None
+    at: str = "grasp"
+
+
+@dataclass(frozen=True)
+class TeachSettings:
+    compensation: str = "full"
+    motion: str = "kalman"
+    f_min: np.ndarray = field(default_factory=lambda: np.array([0.75] * 3 + [0.015] * 3))
+    adaptive_threshold: bool = True
+    start_q: np.ndarray | None = None
+    settle_s: float = 0.3
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A teach program, validated."""
+
+    name: str
+    source: str
+    description: str
+    tool_file: Path
+    seed: int
+    true_mass_scale: float
+    teach: TeachSettings
+    admittance: AdmittanceParams
+    safety: SafetyParams
+    sensor: FTSensorParams
+    encoder: EncoderParams
+    hand: HandParams
+    steps: tuple[Step, ...]
+    expect: dict
+
+    @property
+    def script_duration_s(self) -> float:
+        """The script's length [s], without the settling time."""
+        return float(sum(s.duration_s for s in self.steps))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A teach program from its file (or a bare name resolved in programs/)."""
+    p = resolve_named_file(path, PROGRAMS_DIR, "program")
+    return scenario_from_dict(read_toml(p), p)
+
+
+def scenario_from_dict(data: dict, path: Path) -> Scenario:
+    src = str(path)
+    check_keys(data, _TOP_KEYS, src, "")
+    version = require(data, "format", src, "")
+    if not (is_number(version) and version == FORMAT_VERSION):
+        raise ConfigError(src, "format", f"unsupported format version {version!r}; this wtp reads {FORMAT_VERSION}")
+    name = read_string(require(data, "name", src, ""), src, "name")
+    tool_name = read_string(require(data, "tool", src, ""), src, "tool")
+    tool_path = Path(tool_name)
+    if tool_path.suffix and not tool_path.is_absolute():
+        tool_path = (path.parent / tool_path) if (path.parent / tool_path).exists() else tool_path
+    seed = data.get("seed", 0)
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
+        raise ConfigError(src, "seed", f"expected a non-negative integer, got {seed!r}")
+    true_tool = read_table(data.get("true_tool", {}), src, "true_tool")
+    check_keys(true_tool, ("mass_scale",), src, "true_tool")
+    mass_scale = float(read_array(true_tool.get("mass_scale", 1.0), (), src, "true_tool.mass_scale"))
+    if mass_scale <= 0:
+        raise ConfigError(src, "true_tool.mass_scale", f"must be positive, got {mass_scale}")
+    steps = tuple(_read_step(s, src, i) for i, s in enumerate(_list_of_tables(require(data, "steps", src, ""), src, "steps")))
+    if not steps:
+        raise ConfigError(src, "steps", "the script is empty")
+    expect = read_table(data.get("expect", {}), src, "expect")
+    for key, bound in expect.items():
+        bound = read_table(bound, src, f"expect.{key}")
+        check_keys(bound, ("max", "min"), src, f"expect.{key}")
+        if not bound:
+            raise ConfigError(src, f"expect.{key}", "give max and/or min")
+        for k, v in bound.items():
+            read_array(v, (), src, f"expect.{key}.{k}")
+    return Scenario(
+        name=name, source=src, description=read_string(data.get("description", ""), src, "description"),
+        tool_file=tool_path, seed=seed, true_mass_scale=mass_scale,
+        teach=_read_teach(read_table(data.get("teach", {}), src, "teach"), src),
+        admittance=_build(AdmittanceParams, read_table(data.get("admittance", {}), src, "admittance"),
+                          src, "admittance", ("mass", "damping")),
+        safety=_build(SafetyParams, read_table(data.get("safety", {}), src, "safety"), src, "safety",
+                      tuple(SafetyParams.__dataclass_fields__)),
+        sensor=_read_sensor(read_table(data.get("sensor", {}), src, "sensor"), src),
+        encoder=_build(EncoderParams, read_table(data.get("encoder", {}), src, "encoder"), src, "encoder",
+                       ("resolution_rad", "noise_std_rad")),
+        hand=_build(HandParams, read_table(data.get("hand", {}), src, "hand"), src, "hand",
+                    tuple(HandParams.__dataclass_fields__)),
+        steps=steps, expect=expect,
+    )
+
+
+def _list_of_tables(value, src: str, key: str) -> list[dict]:
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise ConfigError(src, key, "expected an array of tables ([[steps]])")
+    return value
+
+
+def _read_step(table: dict, src: str, index: int) -> Step:
+    key = f"steps[{index}]"
+    check_keys(table, _STEP_KEYS, src, key)
+    action = read_string(require(table, "action", src, key), src, f"{key}.action")
+    if action not in ACTIONS:
+        raise ConfigError(src, f"{key}.action", f"unknown action {action!r}; valid: {', '.join(ACTIONS)}")
+    for needed in ACTIONS[action]:
+        require(table, needed, src, key)
+    fields = {"action": action}
+    if "duration_s" in table:
+        fields["duration_s"] = float(read_array(table["duration_s"], (), src, f"{key}.duration_s"))
+        if fields["duration_s"] <= 0:
+            raise ConfigError(src, f"{key}.duration_s", f"must be positive, got {fields['duration_s']}")
+    for vector in ("position_m", "offset_m", "rpy_deg", "force_N", "torque_Nm"):
+        if vector in table:
+            fields[vector] = read_array(table[vector], (3,), src, f"{key}.{vector}")
+    if action == "move" and ("position_m" in table) == ("offset_m" in table) and "rpy_deg" not in table:
+        raise ConfigError(src, key, "a move needs exactly one of position_m and offset_m (or only rpy_deg)")
+    if "position_m" in table and "offset_m" in table:
+        raise ConfigError(src, key, "give position_m or offset_m, not both")
+    if action == "push" and "force_N" not in table and "torque_Nm" not in table:
+        raise ConfigError(src, key, "a push needs force_N and/or torque_Nm")
+    if "label" in table:
+        fields["label"] = read_string(table["label"], src, f"{key}.label")
+    if "at" in table:
+        fields["at"] = read_string(table["at"], src, f"{key}.at")
+        if action != "push" or fields["at"] not in PUSH_POINTS:
+            raise ConfigError(src, f"{key}.at", f"only a push has a point of action: one of {', '.join(PUSH_POINTS)}")
+    return Step(**fields)
+
+
+def _read_teach(table: dict, src: str) -> TeachSettings:
+    check_keys(table, _TEACH_KEYS, src, "teach")
+    fields = {}
+    for name, choices in (("compensation", COMPENSATION_MODES), ("motion", MOTION_SOURCES)):
+        if name in table:
+            value = read_string(table[name], src, f"teach.{name}")
+            if value not in choices:
+                raise ConfigError(src, f"teach.{name}", f"{value!r} is not one of {', '.join(choices)}")
+            fields[name] = value
+    if "f_min" in table:
+        fields["f_min"] = read_array(table["f_min"], (6,), src, "teach.f_min")
+        if np.any(fields["f_min"] < 0):
+            raise ConfigError(src, "teach.f_min", "must be >= 0")
+    if "adaptive_threshold" in table:
+        if not isinstance(table["adaptive_threshold"], bool):
+            raise ConfigError(src, "teach.adaptive_threshold", "expected true or false")
+        fields["adaptive_threshold"] = table["adaptive_threshold"]
+    if "start_q" in table:
+        fields["start_q"] = read_array(table["start_q"], (7,), src, "teach.start_q")
+    if "settle_s" in table:
+        fields["settle_s"] = float(read_array(table["settle_s"], (), src, "teach.settle_s"))
+        if fields["settle_s"] < 0.05:
+            raise ConfigError(src, "teach.settle_s", "must be at least 0.05 s (the tare needs a rest)")
+    return TeachSettings(**fields)
+
+
+def _read_sensor(table: dict, src: str) -> FTSensorParams:
+    check_keys(table, (*_SENSOR_VECTORS, "sample_rate_hz", "faults"), src, "sensor")
+    fields = {}
+    for name in _SENSOR_VECTORS:
+        if name in table:
+            fields[name] = read_array(table[name], (6,), src, f"sensor.{name}")
+    if "sample_rate_hz" in table:
+        fields["sample_rate_hz"] = float(read_array(table["sample_rate_hz"], (), src, "sensor.sample_rate_hz"))
+    faults = []
+    for i, fault in enumerate(_list_of_tables(table.get("faults", []), src, "sensor.faults")):
+        key = f"sensor.faults[{i}]"
+        check_keys(fault, ("kind", "start_s", "duration_s"), src, key)
+        faults.append(_wrap(lambda: SensorFault(
+            read_string(require(fault, "kind", src, key), src, f"{key}.kind"),
+            float(read_array(require(fault, "start_s", src, key), (), src, f"{key}.start_s")),
+            float(read_array(require(fault, "duration_s", src, key), (), src, f"{key}.duration_s"))), src, key))
+    fields["faults"] = tuple(faults)
+    return _wrap(lambda: FTSensorParams(**fields), src, "sensor")
+
+
+def _build(cls, table: dict, src: str, key: str, valid: tuple[str, ...]):
+    """A params dataclass from a TOML table; its own validation errors are re-labelled with the file."""
+    check_keys(table, valid, src, key)
+    return _wrap(lambda: cls(**table), src, key)
+
+
+def _wrap(make, src: str, key: str):
+    try:
+        return make()
+    except ConfigError as error:
+        raise ConfigError(src, f"{key}.{error.key}" if error.key and not error.key.startswith(key) else error.key or key,
+                          error.problem) from None
+    except (TypeError, ValueError) as error:
+        raise ConfigError(src, key, str(error)) from None

@@ -1,0 +1,511 @@
+"""A teach session: the operator walks the arm through a program; every tick is recorded.
+
+One control tick (500 Hz), in the order of the data flow:
+  measure (encoders, F/T sample) -> motion estimate (Kalman, or the reference) -> sensor checks
+  -> compensation F_c (eq. 10) and threshold (eq. 11-12) -> admittance (eq. 2) at the TCP ->
+  safety caps -> kinematic inversion -> servo reference; then the operator's hand acts and the
+  simulator advances one tick.
+
+Before the script the arm rests `settle_s` hands off and the sensor is tared with the tool on
+(eq. 8-10; in mode `none` it was zeroed before the tool was mounted). On a sensor fault the arm
+stops and holds, and the session ends after `HOLD_AFTER_FAULT_S`, keeping what was taught. On
+Ctrl-C the session also ends cleanly: the recording is closed and program.json written.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import signal
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from wtp.control.admittance import Admittance
+from wtp.control.compensation import CompensationMode, Compensator, CompensatorParams, inertial_vector, parameter_uncertainty
+from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
+from wtp.files import write_json_atomic
+from wtp.control.ik import DifferentialIK, IKParams
+from wtp.jit import compile_seconds, quaternion_xyzw
+from wtp.teach.keyframes import TaughtProgram, extract_significant_poses, write_program
+from wtp.operators.hand import HandCommand, ScriptedOperator
+from wtp.recording.recorder import TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingParams
+from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.control.safety import SafetyMonitor
+from wtp.teach.scenario import Scenario
+from wtp.cell.sim import Cell, SimParams
+from wtp.model.tool import Tool, load_tool, with_mass_scaled
+
+HOLD_AFTER_FAULT_S = 0.5
+TARE_WINDOW_S = 0.2
+REST_SPEED_M_S = 0.002
+PROGRESS_EVERY_TICKS = 25  # progress callbacks (a terminal display) every 50 ms of simulation
+
+
+class SessionLog:
+    """Per-tick arrays kept in memory for the summary and the significant-pose extraction (grows as needed)."""
+
+    COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
+               "contact_error": (6,), "tick_us": (), "hands_on": (), "q_true": (7,), "qd_true": (7,),
+               "controlling": (), "min_singular_value": ()}
+
+    def __init__(self, capacity: int):
+        self.n = 0
+        self.capacity = max(int(capacity), 16)
+        for name, shape in self.COLUMNS.items():
+            dtype = bool if name in ("hands_on", "controlling") else float
+            setattr(self, name, np.zeros((self.capacity, *shape), dtype=dtype))
+
+    def next_row(self) -> int:
+        """The index of a free row (doubling the arrays when they are full)."""
+        if self.n == self.capacity:
+            self.capacity *= 2
+            for name in self.COLUMNS:
+                old = getattr(self, name)
+                new = np.zeros((self.capacity, *old.shape[1:]), dtype=old.dtype)
+                new[: self.n] = old
+                setattr(self, name, new)
+        return self.n
+
+    def view(self, name: str) -> np.ndarray:
+        return getattr(self, name)[: self.n]
+
+
+@dataclass
+class TeachResult:
+    """What a session produced and measured."""
+
+    out_dir: Path
+    program_path: Path | None
+    mcap_path: Path | None
+    summary: dict
+    ended_by: str  # "script", "fault", "interrupt", "operator"
+
+
+class TeachSession:
+    """Builds the cell, the controller and the operator for a program; `run` teaches and records.
+
+    Args:
+        scenario: the teach program.
+        compensation, motion, seed: override the program's settings when given.
+        operator_factory: builds the operator from the session (default: the program's script).
+    """
+
+    def __init__(self, scenario: Scenario, compensation: str | None = None, motion: str | None = None,
+                 seed: int | None = None, operator_factory: Callable | None = None):
+        self.scenario = scenario
+        self.mode = CompensationMode(compensation or scenario.teach.compensation)
+        self.motion = motion or scenario.teach.motion
+        self.seed = scenario.seed if seed is None else seed
+        self.tool = load_tool(scenario.tool_file)
+        self.true_tool: Tool = (with_mass_scaled(self.tool, scenario.true_mass_scale)
+                                if scenario.true_mass_scale != 1.0 else self.tool)
+        self.params = SimParams(sensor=scenario.sensor, encoder=scenario.encoder, seed=self.seed)
+        self.dt = self.params.control_dt
+        self.cell = Cell(self.true_tool, self.params)
+        self.kin_ref = Kinematics(self.tool)   # at the reference joints (x = x_ref)
+        self.kin_meas = Kinematics(self.tool)  # at the measured joints (recording)
+        start_q = scenario.teach.start_q if scenario.teach.start_q is not None else self.kin_ref.home
+        self.start_q = np.array(start_q, dtype=float)
+        self.cell.reset(self.start_q)
+        self.estimator = KalmanMotionEstimator(Kinematics(self.tool), self.dt, scenario.encoder)
+        self.estimator.reset(self.start_q)
+        self.reference = ReferenceMotion(self.kin_ref)
+        self.reference.reset(self.start_q)
+        delta_phi = parameter_uncertainty(self.tool) if scenario.teach.adaptive_threshold else np.zeros(10)
+        self.compensator = Compensator(CompensatorParams(
+            mode=self.mode, phi=inertial_vector(self.tool), delta_phi=delta_phi, f_min=scenario.teach.f_min,
+            sensor_bias=self.cell.sensor.bias_at(0.0) if self.mode is CompensationMode.NONE else np.zeros(6)))
+        self.admittance = Admittance(scenario.admittance, self.dt)
+        safety = scenario.safety
+        self.ik = DifferentialIK(self.kin_ref, IKParams(
+            joint_margin_rad=math.radians(safety.joint_margin_deg), tcp_speed_max_m_s=safety.tcp_speed_max_m_s,
+            tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s), self.dt)
+        self.ik.reset(self.start_q)
+        self.safety = SafetyMonitor(scenario.safety, self.dt)
+        tool = self.tool
+        self.tcp_to_grasp = tool.tcp_sensor_rotation.T @ (tool.grasp_sensor_position_m - tool.tcp_sensor_position_m)
+        self.settle_s = scenario.teach.settle_s
+        self.operator = (operator_factory or self._scripted_operator)(self)
+        self._qd_ref_previous = np.zeros(7)
+        self._qdd_ref = np.zeros(7)
+        data, model = self.cell.data, self.cell.model
+        tcp_site, self._grasp_site = model.site("tcp").id, model.site("grasp").id
+        # views into MjData (the simulator's truth: the hand feels the real tool)
+        self._hand_views = (data.site_xmat[tcp_site].reshape(3, 3), data.site_xpos[tcp_site],
+                            data.site_xpos[self._grasp_site])
+        self._grasp_velocity = np.zeros(6)  # [angular; linear], world axes
+        window = int(round(TARE_WINDOW_S / self.dt))
+        self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
+        self._recent_speed = np.full(window, np.inf)
+        self._recent_index = 0
+        self._taring = False  # a re-tare is under way: the arm holds
+        self.recorder: Recorder | None = None
+        self._wrenches = np.zeros((len(WRENCH_NAMES), 6))
+        self._link_poses = np.zeros((len(TF_FRAMES), 7))
+        self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
+
+    @staticmethod
+    def _scripted_operator(session: TeachSession) -> ScriptedOperator:
+        return ScriptedOperator(session.scenario.steps, session.scenario.hand, session.tcp_to_grasp, start_time_s=session.settle_s)
+
+    @property
+    def motion_source(self):
+        return self.estimator if self.motion == "kalman" else self.reference
+
+    def expected_duration_s(self) -> float:
+        return self.settle_s + self.scenario.script_duration_s
+
+    def run(self, out_dir: Path | None = None, on_tick: Callable[[float], None] | None = None,
+            max_duration_s: float | None = None) -> TeachResult:
+        """Teach until the script ends (or a fault, or Ctrl-C); write OUT/program.json and the recording."""
+        duration = max_duration_s or self.expected_duration_s() + 1.0
+        log = SessionLog(int(duration / self.dt) + 2)
+        marks: list[tuple[float, str | None]] = []
+        events: list[dict] = []
+        tare_samples: list[np.ndarray] = []
+        tare_gravity: list[np.ndarray] = []
+        hold_twist = np.zeros(6)
+        mcap_path = None
+        with deferred_interrupts() as interrupts:  # Ctrl-C ends the session at a tick's end, never inside one
+            if out_dir is not None:
+                out_dir.mkdir(parents=True, exist_ok=True)
+                mcap_path = out_dir / "teach.mcap"
+                self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
+                                         metadata=self._metadata())
+            try:
+                gc.collect()
+                gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
+                wall_start = time.perf_counter()
+                self._compile_seconds_at_start = compile_seconds()
+                return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
+                                   hold_twist, wall_start, on_tick, interrupts)
+            finally:
+                gc.unfreeze()
+                if self.recorder is not None:
+                    self.recorder.close()
+                    self.recorder = None
+
+    def _teach(self, out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
+               hold_twist, wall_start, on_tick, interrupts: list) -> TeachResult:
+        """The tick loop, then the outputs (the caller closes the recording, whatever happens).
+
+        `interrupts` fills when SIGINT arrives; the loop checks it at each tick's end, so the
+        log, the recording and the marks always end on the same whole tick (one at least).
+        """
+        ended_by = "script"
+        fault_time = None
+        tared = self.mode is CompensationMode.NONE
+        cell, sensor = self.cell, self.cell.sensor
+        try:
+            while cell.time < duration:
+                t = cell.time
+                tick_start = time.perf_counter_ns()
+                source = self._estimate_motion()
+                sensor_ok = self.safety.check_sensor(t, cell.ft_reading, sensor.time_s, sensor.saturated)
+                if not sensor_ok and fault_time is None:
+                    fault_time = t
+                settling = t < self.settle_s
+                if settling:
+                    if t >= self.settle_s - TARE_WINDOW_S:
+                        tare_samples.append(cell.ft_reading.copy())
+                        tare_gravity.append(source.g_S.copy())
+                    twist = hold_twist
+                else:
+                    if not tared:
+                        self._tare(tare_samples, tare_gravity, t, events, "initial tare, tool on, at rest")
+                        tared = True
+                    twist = self._control(source, hold=not sensor_ok or self._taring)
+                self.ik.step(twist)
+                self.admittance.accept(self.ik.achieved_twist)
+                self.safety.report_joint_margin(self.ik.at_margin, JOINT_NAMES)
+                cell.set_reference(self.ik.q, self.ik.qd)
+                tick_us = (time.perf_counter_ns() - tick_start) / 1e3
+                command = self._operate(t)
+                self._record(log, t, command, tick_us, controlling=not settling and fault_time is None)
+                if command.mark is not None:
+                    marks.append((t, command.mark or None))
+                    self._event(events, t, "mark", f"pose marked {command.mark!r}")
+                    if self.recorder is not None:
+                        R, p = self.kin_meas.pose("tcp")
+                        self.recorder.keyframe(len(marks) - 1, "mark", cell.q_measured,
+                                               (p, pin.Quaternion(R).coeffs()), label=command.mark, t=t)
+                self._remember()
+                self._taring = command.taring
+                if command.tare and not settling:
+                    self._retare(t, events)
+                for kind, code, message in self.safety.take_events():
+                    self._event(events, t, kind, message, code)
+                cell.step()
+                if on_tick is not None and log.n % PROGRESS_EVERY_TICKS == 0:
+                    on_tick(cell.time)
+                if command.done:
+                    ended_by = self.operator.end_reason
+                    break
+                if fault_time is not None and t - fault_time >= HOLD_AFTER_FAULT_S:
+                    ended_by = "fault"
+                    break
+                if interrupts:
+                    ended_by = "interrupt"
+                    break
+        except KeyboardInterrupt:  # only where SIGINT could not be deferred (a session outside the main thread)
+            ended_by = "interrupt"
+        finally:
+            close = getattr(self.operator, "close", None)
+            if close is not None:
+                close()
+        return self._finish(out_dir, mcap_path, log, marks, events, wall_start, ended_by)
+
+    def _finish(self, out_dir, mcap_path, log, marks, events, wall_start, ended_by) -> TeachResult:
+        """Summary, significant poses, program.json and teach.json, keyframes into the recording."""
+        compiling = compile_seconds() - self._compile_seconds_at_start  # a first run after an install
+        wall = time.perf_counter() - wall_start - compiling
+        summary = self._summary(log, events, marks, wall, ended_by)
+        summary["compile_s"] = compiling
+        program_path = None
+        if out_dir is not None:
+            program_path = out_dir / "program.json"
+            program = self._taught_program(log, marks, summary)
+            summary["poses"] = len(program.poses)
+            for pose in program.poses:
+                self.recorder.keyframe(pose.index, pose.kind, pose.q, (pose.tcp_position_m, pose.tcp_quaternion_xyzw),
+                                       label=pose.label or "", t=pose.time_s)
+            write_program(program_path, program)
+            write_json_atomic(out_dir / "teach.json", summary)
+        return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=mcap_path, ended_by=ended_by,
+                           summary=summary)
+
+    def _taught_program(self, log: SessionLog, marks, summary: dict) -> TaughtProgram:
+        """The significant poses of what was taught (from the end of the settling time on)."""
+        start = int(np.searchsorted(log.view("time_s"), self.settle_s - 1e-9))
+        start = min(start, max(log.n - 1, 0))
+        fk = lambda q: self.kin_meas.frame_pose(q, "tcp")[1]  # noqa: E731
+        t = log.view("time_s")[start:]
+        marks = [(time_s, label) for time_s, label in marks if t[0] <= time_s <= t[-1]]
+        poses, extraction = extract_significant_poses(
+            t, log.view("q")[start:], log.view("tcp_position")[start:], log.view("tcp_quaternion_xyzw")[start:],
+            marks, fk=fk)
+        sc = self.scenario
+        return TaughtProgram(
+            poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[0]),
+            tool={"name": self.tool.name, "file": str(self.tool.source), "mass_kg": self.tool.mass_kg,
+                  "true_mass_kg": self.true_tool.mass_kg},
+            settings={"program": sc.source, "program_name": sc.name, "compensation": self.mode.value,
+                      "motion": self.motion, "seed": self.seed, "control_dt_s": self.dt,
+                      "admittance": {"mass": sc.admittance.mass.tolist(), "damping": sc.admittance.damping.tolist()},
+                      "ended_by": summary["ended_by"]},
+            extraction=extraction)
+
+    def _event(self, events: list[dict], t: float, kind: str, message: str, code: str | None = None) -> None:
+        """Keep an event for the summary and write it to /events."""
+        event = {"time_s": t, "kind": kind, "message": message}
+        if code is not None:
+            event["code"] = code
+        events.append(event)
+        if self.recorder is not None:
+            self.recorder.event(kind, message, {"code": code} if code else None, t=t)
+
+    def _estimate_motion(self):
+        if self.motion == "kalman":
+            self.estimator.update(self.cell.q_measured)
+            return self.estimator
+        np.subtract(self.ik.qd, self._qd_ref_previous, out=self._qdd_ref)
+        self._qdd_ref /= self.dt
+        self._qd_ref_previous[:] = self.ik.qd
+        self.reference.update(self.ik.q, self.ik.qd, self._qdd_ref)
+        return self.reference
+
+    def _control(self, source, hold: bool) -> np.ndarray:
+        """Compensation -> admittance -> safety caps: the TCP twist for the inversion."""
+        kin = self.kin_ref
+        kin.update(self.ik.q)
+        _, p_sensor = kin.pose("ft_sensor")
+        _, p_tcp = kin.pose("tcp")
+        if hold:  # a sensor fault, or a re-tare under way
+            self.admittance.reset()
+            return self.admittance.twist
+        F_c = self.compensator.update(self.cell.ft_reading, source.a_S, source.alpha_S, source.omega_S, source.g_S)
+        twist = self.admittance.update(F_c, source.R_world_sensor, p_sensor, p_tcp)
+        self.safety.limit_twist(twist, F_c, p_tcp)
+        return twist
+
+    def _tare(self, samples, gravity, t, events, why: str) -> None:
+        if self.mode is CompensationMode.NONE:
+            return
+        self.compensator.zero(np.mean(samples, axis=0), np.mean(gravity, axis=0))
+        self._event(events, t, "tare", why)
+
+    def _retare(self, t: float, events: list[dict]) -> None:
+        """The operator asked for a re-tare: on the mean of the last TARE_WINDOW_S, only if the arm rested then."""
+        if self._recent_speed.max() > REST_SPEED_M_S:
+            self._event(events, t, "info", "re-tare refused: the arm was moving "
+                        f"({self._recent_speed.max():.3f} m/s) in the last {TARE_WINDOW_S} s")
+            return
+        self._tare(self._recent_readings, self._recent_gravity, t, events, "re-tare at rest (drift)")
+
+    def _remember(self) -> None:
+        """Keep the last TARE_WINDOW_S of readings, gravity and speed (ring buffers) for a re-tare."""
+        i = self._recent_index
+        self._recent_readings[i] = self.cell.ft_reading
+        self._recent_gravity[i] = self.motion_source.g_S
+        v = self.ik.achieved_twist
+        self._recent_speed[i] = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        self._recent_index = (i + 1) % self._recent_speed.shape[0]
+
+    def _operate(self, t: float) -> HandCommand:
+        """The operator's hand feels the real tool (simulator truth) and acts on it."""
+        velocity = self._grasp_velocity
+        mujoco.mj_objectVelocity(self.cell.model, self.cell.data, mujoco.mjtObj.mjOBJ_SITE, self._grasp_site,
+                                 velocity, 0)
+        R_tcp, p_tcp, p_grasp = self._hand_views
+        command = self.operator.update(t, R_tcp, p_tcp, p_grasp, velocity[3:], velocity[:3])
+        self.cell.set_operator_wrench(command.force_W, command.torque_W)
+        return command
+
+    def _record(self, log: SessionLog, t: float, command: HandCommand, tick_us: float, controlling: bool) -> None:
+        i = log.next_row()
+        R, p = self.kin_meas.frame_pose(self.cell.q_measured, "tcp")
+        log.time_s[i] = t
+        log.q[i] = self.cell.q_measured
+        log.tcp_position[i] = p
+        quaternion_xyzw(R, log.tcp_quaternion_xyzw[i])
+        np.subtract(self.compensator.F_c_unthresholded, self.cell.truth.operator_S, out=log.contact_error[i])
+        log.hands_on[i] = command.hands_on
+        log.controlling[i] = controlling
+        log.min_singular_value[i] = self.ik.min_singular_value
+        log.tick_us[i] = tick_us
+        log.q_true[i] = self.cell.truth.q
+        log.qd_true[i] = self.cell.truth.qd
+        log.n += 1
+        if self.recorder is not None:
+            self._record_tick(t, R, p, log.tcp_quaternion_xyzw[i])
+
+    def _record_tick(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, quaternion_xyzw: np.ndarray) -> None:
+        """One tick to teach.mcap (the kinematics are at the measured joints)."""
+        rec, w = self.recorder, self._wrenches
+        w[0] = self.cell.ft_reading
+        w[1] = self.compensator.F_nc
+        w[2] = self.compensator.F_c
+        w[3] = self.compensator.F_c_unthresholded
+        w[4] = self.cell.truth.operator_S
+        link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses) if rec.tf_due else None
+        rec.record(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(),
+                   (p_tcp, quaternion_xyzw), w, link_poses)
+
+    def _metadata(self) -> dict:
+        sc = self.scenario
+        return {"program": sc.source, "name": sc.name, "tool": self.tool.source, "compensation": self.mode.value,
+                "motion": self.motion, "seed": str(self.seed), "control_dt_s": str(self.dt)}
+
+    def hold_drift_mm(self, log: SessionLog) -> float | None:
+        """Largest TCP drift [mm] over the program's hands-off (`release`) steps of 1 s or more.
+
+        Measured from 0.1 s after the hands let go (the arm settles) to the step's end, as the
+        largest distance from where it was then. None when the program has no such step.
+        """
+        if not isinstance(self.operator, ScriptedOperator):
+            return None
+        t, p = log.view("time_s"), log.view("tcp_position")
+        start, drifts = self.settle_s, []
+        for step in self.scenario.steps:
+            duration = step.duration_s if step.action in ("move", "hold", "release", "push", "tare") else 0.0
+            if step.action == "release" and duration >= 1.0:
+                window = (t >= start + 0.1) & (t <= start + duration)
+                if window.sum() > 1:
+                    path = p[window]
+                    drifts.append(1e3 * float(np.max(np.linalg.norm(path - path[0], axis=1))))
+            start += duration
+        return max(drifts) if drifts else None
+
+    def _summary(self, log: SessionLog, events, marks, wall_s: float, ended_by: str) -> dict:
+        n = log.n
+        moving = log.view("hands_on") & log.view("controlling")
+        err = log.view("contact_error")[moving]
+        drift = self.hold_drift_mm(log)
+        sim_s = n * self.dt
+        ticks = log.view("tick_us")
+        speed, acceleration = _peak_tcp_motion(log.view("time_s"), log.view("tcp_position"))
+        limits, q_true = self.cell.limits, log.view("q_true")
+        limit_distance = np.minimum(limits.position_upper - q_true, q_true - limits.position_lower)
+        return {
+            "ended_by": ended_by,
+            "duration_s": sim_s,
+            "marks": len(marks),
+            "events": events,
+            "compensation": self.mode.value,
+            "motion": self.motion,
+            # None when the operator never acted (a hands-off program): not a perfect score
+            "force_error_rms_N": float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))) if err.size else None,
+            "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))) if err.size else None,
+            "hold_drift_mm": drift,
+            "peak_tcp_speed_m_s": speed,
+            "peak_tcp_acceleration_m_s2": acceleration,
+            "min_singular_value": float(np.min(log.view("min_singular_value"))) if n else None,
+            "max_joint_speed_ratio": float(np.max(np.abs(log.view("qd_true")) / limits.velocity)) if n else None,
+            "joint_limit_distance_min_deg": float(np.degrees(np.min(limit_distance))) if n else None,
+            "limit_events": sum(1 for e in events if e["kind"] == "limit"),
+            "joint_margin_stops": sum(1 for e in events if e.get("code") == "joints"),
+            "speed_cap_events": sum(1 for e in events if e.get("code") == "speed"),
+            "fault_events": sum(1 for e in events if e["kind"] == "fault"),
+            "tare_events": sum(1 for e in events if e["kind"] == "tare"),
+            "ended_by_fault": int(ended_by == "fault"),
+            "motion_after_fault_mm": _motion_after_first_fault_mm(log, events),
+            "realtime_factor": sim_s / wall_s if wall_s > 0 else None,  # loop wall time, a first run's compile_s left out
+            "tick_median_us": float(np.median(ticks)) if n else None,
+            "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
+        }
+
+
+def _peak_tcp_motion(t: np.ndarray, p: np.ndarray, window_s: float = 0.02) -> tuple[float | None, float | None]:
+    """Peak TCP speed [m/s] and acceleration [m/s^2] of a sampled path, smoothed over `window_s`.
+
+    The path comes from the encoders (quantised): a moving average before each difference keeps
+    the quantisation out of the figures.
+    """
+    if t.shape[0] < 8:
+        return None, None
+    dt = float(np.median(np.diff(t)))
+    width = max(1, int(round(window_s / dt)))
+    kernel = np.ones(width) / width
+
+    def smooth(x: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.convolve(x[:, i], kernel, mode="valid") for i in range(x.shape[1])])
+
+    velocity = smooth(np.diff(smooth(p), axis=0) / dt)
+    acceleration = smooth(np.diff(velocity, axis=0) / dt)
+    return float(np.max(np.linalg.norm(velocity, axis=1))), float(np.max(np.linalg.norm(acceleration, axis=1)))
+
+
+def _motion_after_first_fault_mm(log: SessionLog, events: list[dict]) -> float | None:
+    """How far the TCP moved [mm] from where it was at the first fault (None without a fault)."""
+    faults = [e["time_s"] for e in events if e["kind"] == "fault"]
+    if not faults:
+        return None
+    t, p = log.view("time_s"), log.view("tcp_position")
+    after = p[t >= faults[0]]
+    return 1e3 * float(np.max(np.linalg.norm(after - after[0], axis=1))) if after.shape[0] else 0.0
+
+
+@contextmanager
+def deferred_interrupts():
+    """SIGINT inside the block only appends to the yielded list (in the main thread; elsewhere the list stays empty).
+
+    The block decides what an interrupt means; nothing is raised after it, so a second Ctrl-C
+    while the outputs are written cannot cut them short.
+    """
+    received: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield received
+    finally:
+        signal.signal(signal.SIGINT, previous)
