@@ -173,6 +173,24 @@ def calibrate(
         _fail(str(error))
 
 
+@app.command()
+def urdf(
+    out: Path = typer.Option(..., "--out", help="URDF file to write (its folder is created if missing)."),
+    tool: Path = typer.Option(None, "--tool", help="Tool file (tools/NAME.toml or a bare NAME); without it the "
+                                                  "sensor face is bare."),
+) -> None:
+    """Write the cell as a URDF: links named like the recordings' /tf frames, joints with limits, inertials,
+    visual and collision primitives, the sensor and the tool as fixed links (flange, ft_sensor, tcp)."""
+    from wtp.cli.urdf import run_urdf
+    from wtp.errors import WtpError
+
+    try:
+        path = run_urdf(out, tool)
+    except WtpError as error:
+        _fail(str(error))
+    typer.echo(f"wrote {path}")
+
+
 def main() -> None:
     app()
 
