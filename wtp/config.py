@@ -33,13 +33,17 @@ def read_toml(path: Path) -> dict:
 
 
 def resolve_named_file(path: str | Path, folder: Path, what: str) -> Path:
-    """A path as given, or a bare name ("gripper") resolved to folder/name.toml."""
+    """A path as given, or a shipped name resolved to folder/NAME.toml.
+
+    A name is a relative path without a suffix and without "..": "gripper" is folder/gripper.toml,
+    "zoo/spindle" is folder/zoo/spindle.toml. Anything with a suffix is a path, as given.
+    """
     p = Path(path)
-    if p.suffix == "" and len(p.parts) == 1:
-        p = folder / f"{p.name}.toml"
+    if p.suffix == "" and not p.is_absolute() and ".." not in p.parts and p.parts:
+        p = folder / f"{p}.toml"
         if not p.is_file():
-            available = ", ".join(sorted(f.stem for f in folder.glob("*.toml"))) or "none"
-            raise ConfigError(p, "", f"no {what} named {str(path)!r}; available: {available}")
+            names = sorted(f.relative_to(folder).with_suffix("").as_posix() for f in folder.rglob("*.toml"))
+            raise ConfigError(p, "", f"no {what} named {str(path)!r}; available: {', '.join(names) or 'none'}")
     return p
 
 
