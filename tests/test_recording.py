@@ -1,4 +1,4 @@
-"""Tests of wtp.recording.recorder: MCAP round trips, channel contract, file safety, number format."""
+"""Tests of wtp.recording (channels, encoding, writer, recovery, reader): MCAP round trips, channel contract, file safety, number format."""
 
 import json
 import math
@@ -11,11 +11,13 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
 
 from wtp.errors import WtpError
-from wtp.recording.recorder import (
-    SCHEMAS, TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingError, RecordingParams, _fixed_width_numbers,
-    _NumberFormatter,
-    read_recording, recover_recording, replay_channels, summarize,
-)
+from wtp.errors import RecordingError
+from wtp.names import TF_FRAMES, WRENCH_NAMES
+from wtp.recording.channels import SCHEMAS, TEACH_CHANNELS, RecordingParams, replay_channels
+from wtp.recording.encoding import NumberFormatter
+from wtp.recording.reader import fixed_width_numbers, read_recording, summarize
+from wtp.recording.recovery import recover_recording
+from wtp.recording.writer import Recorder
 
 DT = 0.002
 PRECISION = 5e-10  # 9 decimal places; plus 2e-16 |x| of floating point
@@ -398,7 +400,7 @@ def test_number_format_is_fixed_point_json():
     """Numbers are strict JSON with 9 decimals (rounded), no -0, null for non-finite, %.9f beyond 1000."""
     values = np.array([[0.0, -0.0, 1e-10, -1e-10, -6e-10, 0.9999999996, -0.9999999996, 9.81, -123.456789012,
                         999.9999999994, 999.9999999996, -1500.25, 123456.75, np.nan, np.inf, -np.inf]])
-    text = _NumberFormatter(1, values.shape[1]).format(values)
+    text = NumberFormatter(1, values.shape[1]).format(values)
     fields = [bytes(text[0, j].view(np.uint8)).decode() for j in range(values.shape[1])]
     parsed = [_strict_json(f.encode()) for f in fields]
     assert [f.strip() for f in fields[:5]] == ["0.000000000"] * 4 + ["-0.000000001"]
@@ -484,7 +486,7 @@ def test_vectorised_reading_equals_json_decoding(tmp_path):
     fast_paths_used = 0
     for topic, payloads in messages.items():
         decoded = [_strict_json(p) for p in payloads]
-        fast = _fixed_width_numbers(payloads)
+        fast = fixed_width_numbers(payloads)
         if topic in ("/keyframes", "/events"):
             continue
         if fast is None:

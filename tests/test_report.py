@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from wtp.cli.app import app
 from wtp.errors import WtpError
-from wtp.recording.recorder import read_recording
+from wtp.recording.reader import read_recording
 from wtp.replay.session import run_replay
 from wtp.report.build import PLOT_NAMES, build_report, check_report, lookup
 from wtp.teach.scenario import load_scenario

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from wtp.cli.app import app
 from wtp.teach.keyframes import load_program
-from wtp.recording.recorder import read_recording, summarize
+from wtp.recording.reader import read_recording, summarize
 
 runner = CliRunner()
 WTP = [sys.executable, "-m", "wtp.cli"]

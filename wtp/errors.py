@@ -20,3 +20,12 @@ class ConfigError(WtpError):
 
 class SafetyStop(WtpError):
     """A safety limit was hit or a sensor fault was seen; the arm holds its pose."""
+
+
+class RecordingError(WtpError):
+    """A recording cannot be written or read; the message names the file."""
+
+    def __init__(self, path: object, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")

@@ -255,10 +255,11 @@ def recording(ticks: int = 20_000, seed: int = 0, tf_rate_hz: float = 50.0,
     """Times `Recorder.record` per tick, all teach channels, tf at `tf_rate_hz`, flushes (encoding,
     compression, writes) amortised, for the three input forms, with background and foreground
     writes; between ticks the loop busy-waits `loop_work_us` (the rest of a tick, not counted).
-    Prints and returns the figures [us] (see wtp.recording.recorder.measure_record_cost)."""
+    Prints and returns the figures [us] (see wtp.bench.recording.measure_record_cost)."""
     import tempfile
 
-    from wtp.recording.recorder import RecordingParams, measure_record_cost
+    from wtp.bench.recording import measure_record_cost
+    from wtp.recording.channels import RecordingParams
 
     if ticks < 1:
         raise ValueError(f"ticks must be >= 1, got {ticks}")

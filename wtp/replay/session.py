@@ -140,7 +140,9 @@ class ReplayRecorder:
     """DIR/replay.mcap: the teach channels (the raw wrench only: no compensation runs) plus the references."""
 
     def __init__(self, path: Path, program: TaughtProgram, timing: str, control_dt: float):
-        from wtp.recording.recorder import TF_FRAMES, Recorder, RecordingParams, replay_channels
+        from wtp.names import TF_FRAMES
+        from wtp.recording.channels import RecordingParams, replay_channels
+        from wtp.recording.writer import Recorder
 
         channels = tuple(c for c in replay_channels() if not c.topic.startswith("/wrench/") or c.topic == "/wrench/raw")
         self.recorder = Recorder(path, channels, RecordingParams(tick_rate_hz=1.0 / control_dt),

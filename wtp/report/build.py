@@ -57,7 +57,7 @@ class Inputs:
     directory: Path
     program: Any                 # wtp.teach.keyframes.TaughtProgram
     teach_summary: dict
-    teach: Any                   # wtp.recording.recorder.Recording of teach.mcap
+    teach: Any                   # wtp.recording.reader.Recording of teach.mcap
     replay: Any | None = None    # of replay.mcap
     trajectory: dict | None = None
     scenario: Any | None = None  # wtp.teach.scenario.Scenario of the teach program, if it could be read
@@ -80,7 +80,7 @@ class Report:
 def load_inputs(directory: Path) -> Inputs:
     """Reads the folder; a missing program.json, teach.json or teach.mcap is a WtpError naming it."""
     from wtp.teach.keyframes import load_program
-    from wtp.recording.recorder import read_recording
+    from wtp.recording.reader import read_recording
     from wtp.teach.scenario import load_scenario
 
     directory = Path(directory)
@@ -589,7 +589,7 @@ def performance_section(inputs: Inputs) -> dict:
 
 def build_report(directory: Path) -> Report:
     """Every figure and the plots' arrays, from the folder (nothing is written)."""
-    from wtp.recording.recorder import __version__
+    from wtp import __version__
 
     start = time.perf_counter()
     inputs = load_inputs(Path(directory))

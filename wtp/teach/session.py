@@ -36,7 +36,9 @@ from wtp.control.ik import DifferentialIK, IKParams
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.keyframes import TaughtProgram, extract_significant_poses, write_program
 from wtp.operators.hand import HandCommand, ScriptedOperator
-from wtp.recording.recorder import TEACH_CHANNELS, TF_FRAMES, WRENCH_NAMES, Recorder, RecordingParams
+from wtp.names import TF_FRAMES, WRENCH_NAMES
+from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
+from wtp.recording.writer import Recorder
 from wtp.model.robot import JOINT_NAMES, Kinematics
 from wtp.control.safety import SafetyMonitor
 from wtp.teach.scenario import Scenario

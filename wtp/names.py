@@ -1,0 +1,48 @@
+"""wtp's vocabulary, defined once: joint, frame and channel names, and the choices of modes, sources and kinds.
+
+A foundation module (no imports): every stage and the CLI take their names and choices from
+here, so that a program file, an MCAP channel and a CLI option say the same thing. These
+strings are contracts (file formats, channels, options): extend them, do not rename them.
+"""
+
+JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
+"""Joints of the LWR 4+, base to flange (the MJCF model's, Pinocchio's, program.json's, /joint_states')."""
+
+N_JOINTS = len(JOINT_NAMES)
+
+LINK_FRAMES = tuple(f"link{i}" for i in range(1, 8))
+"""The arm's links, base to flange."""
+
+TOOL_FRAMES = ("flange", "ft_sensor", "tcp", "grasp", "tool_com")
+"""Frames of the wrist and tool chain: flange -> ft_sensor -> tool (tcp, grasp, tool_com)."""
+
+TF_FRAMES = LINK_FRAMES + ("ft_sensor", "tcp")
+"""Child frames of `world` on /tf, in the order of the rows of `link_poses`."""
+
+WRENCH_NAMES = ("raw", "noncontact", "contact", "contact_unthresholded", "operator_truth")
+"""Wrenches recorded on /wrench/<name>, in the order of a (5, 6) `wrenches` array."""
+
+COMPENSATION_MODES = ("none", "tare", "static", "full")
+"""How the tool's wrench is removed from the sensor reading (wtp.control.compensation.CompensationMode)."""
+
+MOTION_SOURCES = ("kalman", "reference")
+"""Where the compensation's tool motion comes from: the Kalman estimate of the measured joints,
+or the admittance's own reference."""
+
+TIMING_METHODS = ("toppra", "ruckig", "recorded")
+"""How a taught program is re-timed for replay (`wtp replay --timing`)."""
+
+TRAJECTORY_METHODS = TIMING_METHODS + ("soft_start",)
+"""Methods a trajectory can carry: the timing methods and the soft start to the first pose."""
+
+POSE_KINDS = ("stop", "via")
+"""Kinds of a program's significant poses: a stop (the arm rests) or a via point (passed moving)."""
+
+KEYFRAME_KINDS = POSE_KINDS + ("mark",)
+"""Kinds on /keyframes: the program's poses and the poses the operator marked."""
+
+EVENT_KINDS = ("stop", "tare", "fault", "limit", "info", "mark")
+"""Usual event kinds on /events (any non-empty string is accepted)."""
+
+CALIBRATION_METHODS = ("ls", "tls")
+"""Estimators of a dynamic tool calibration: least squares and total least squares."""
