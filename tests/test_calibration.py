@@ -1,4 +1,4 @@
-"""Identification of the tool and the sensor offset (wtp.calibration.identify, `wtp calibrate`), against the simulator's truth.
+"""Identification of the tool and the sensor offset (wtp.calibration, `wtp calibrate`), against the simulator's truth.
 
 The simulated TRUE tool differs from the tool file (mass and inertia x 1.08, centre of mass
 moved by a few mm), so that an estimate which merely returned the file would fail. Default
@@ -17,11 +17,13 @@ import pytest
 from typer.testing import CliRunner
 
 from wtp.cell.motions import JointSinusoids, record_motion, replay_compensation, rms_norm
-from wtp.calibration.identify import (CalibrationError, ExcitationParams, _project_consistent, calibrate, consistency_problems,
-                             design_excitation, excitation_reference, write_tool_file)
+from wtp.calibration.consistency import consistency_problems, project_consistent
+from wtp.calibration.excitation import ExcitationParams, design_excitation, excitation_reference
+from wtp.calibration.session import calibrate
+from wtp.calibration.toolfile import write_tool_file
 from wtp.cli.app import app
 from wtp.control.compensation import inertial_vector, inertial_vector_from_parameters
-from wtp.errors import ConfigError
+from wtp.errors import CalibrationError, ConfigError
 from wtp.model.robot import Kinematics
 from wtp.cell.sensor import FTSensorParams
 from wtp.cell.sim import Cell, SimParams
@@ -222,11 +224,11 @@ def test_an_inconsistent_estimate_is_projected_onto_physical_parameters():
     phi = inertial_vector(tool)
     R = np.eye(22)
     x_good = np.concatenate([phi, np.arange(12.0)])
-    np.testing.assert_allclose(_project_consistent(x_good, R, 1.0)[:10], phi, rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(project_consistent(x_good, R, 1.0)[:10], phi, rtol=1e-5, atol=1e-9)
     bad_inertia = np.diag([0.004, 0.004, -0.001])
     x_bad = np.concatenate([inertial_vector_from_parameters(2.0, [0.03, 0.0, 0.09], bad_inertia), np.zeros(12)])
     assert consistency_problems(x_bad[:10])
-    projected = _project_consistent(x_bad, R, 1.0)
+    projected = project_consistent(x_bad, R, 1.0)
     assert consistency_problems(projected[:10]) == []
     assert projected[0] == pytest.approx(2.0, rel=1e-3)
 

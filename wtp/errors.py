@@ -29,3 +29,7 @@ class RecordingError(WtpError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+
+class CalibrationError(WtpError):
+    """The calibration cannot be done as asked: a non-exciting motion, bad settings, an unusable record."""

@@ -164,7 +164,7 @@ def calibrate(
                                                "TOOL's."),
 ) -> None:
     """Identify the tool's mass, centre of mass, inertia and the sensor offset in the simulated cell; write OUT."""
-    from wtp.calibration.identify import run_calibration_cli
+    from wtp.cli.calibrate import run_calibration_cli
     from wtp.errors import WtpError
 
     try:

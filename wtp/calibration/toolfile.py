@@ -1,0 +1,91 @@
+"""The identified tool as a format-1 tool file (tools/README.md), written with tomli-w, atomically."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+from wtp.calibration.session import CalibrationResult
+from wtp.calibration.summary import summary_lines
+from wtp.errors import CalibrationError, WtpError
+
+__all__ = ["tool_file_dict", "write_tool_file"]
+
+
+def _identified_parameters(result: CalibrationResult) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass [kg], COM (3,) tool frame [m], inertia about the COM (3, 3) tool axes [kg m^2])."""
+    tool, estimate = result.file_tool, result.estimate
+    R, p = np.asarray(tool.mount_rotation), np.asarray(tool.mount_position_m)
+    com_tool = R.T @ (estimate.com_sensor_m - p)
+    if result.static:
+        inertia_tool = np.asarray(tool.inertia_com_kgm2)
+    else:
+        inertia_tool = R.T @ estimate.inertia_com_sensor_kgm2 @ R
+    return estimate.mass_kg, com_tool, 0.5 * (inertia_tool + inertia_tool.T)
+
+
+def tool_file_dict(result: CalibrationResult) -> dict:
+    """The identified tool as a format-1 tool-file structure: the input's keys, the estimate's
+    mass, COM and inertia (tool frame, via the mount transform), its 3-sigma `[uncertainty]`."""
+    raw = result.raw_file
+    mass, com, inertia = _identified_parameters(result)
+    how = ("static poses, inertia kept from the file" if result.static else
+           f"dynamic excitation, {'least squares' if result.method == 'ls' else 'total least squares'}")
+    description = (f"{raw.get('description', '')} | identified by wtp calibrate ({how}; "
+                   f"condition number {result.conditioning.condition_number:.1f}) from {result.source}").lstrip(" |")
+    out = {"format": 1, "name": raw["name"], "description": description, "mass_kg": mass, "com_m": list(com),
+           "inertia": {"about_com_kgm2": [list(row) for row in inertia]}}
+    for key in ("mount", "tcp", "grasp"):
+        out[key] = raw[key]
+    u = result.uncertainty
+    out["uncertainty"] = {"mass_kg": float(u.mass_kg), "com_m": [float(v) for v in u.com_m],
+                          "inertia_kgm2": [float(v) for v in u.inertia_kgm2]}
+    return out
+
+
+def _plain(value):
+    """A tomli-w-ready copy: numpy numbers and arrays to Python ones; a non-finite number is an error."""
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(item) for item in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(value):
+            raise CalibrationError(f"cannot write a non-finite number ({float(value)}) to a tool file")
+        return float(value)
+    if isinstance(value, str):
+        return value
+    raise CalibrationError(f"cannot write {type(value).__name__} to a tool file")
+
+
+def _toml_text(data: dict, header: list[str]) -> str:
+    return "".join(f"# {line}\n" for line in header) + tomli_w.dumps(_plain(data))
+
+
+def write_tool_file(result: CalibrationResult, out: str | Path) -> Path:
+    """Writes the identified tool file atomically (OUT.part, checked by `load_tool`, renamed to OUT)."""
+    from wtp.model.tool import load_tool
+
+    out = Path(out)
+    part = out.with_name(out.name + ".part")
+    header = [f"Identified by `wtp calibrate` from {result.source}.",
+              *(f"{line}" for line in summary_lines(result))]
+    try:
+        part.write_text(_toml_text(tool_file_dict(result), header), encoding="utf-8")
+        load_tool(part)  # physically consistent and readable, or a ConfigError
+        os.replace(part, out)
+    except OSError as e:
+        part.unlink(missing_ok=True)
+        raise CalibrationError(f"cannot write {out}: {e.strerror or e}") from e
+    except WtpError:
+        part.unlink(missing_ok=True)
+        raise
+    return out
