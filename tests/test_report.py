@@ -15,7 +15,8 @@ from wtp.cli.app import app
 from wtp.errors import WtpError
 from wtp.recording.reader import read_recording
 from wtp.replay.session import run_replay
-from wtp.report.build import PLOT_NAMES, build_report, check_report, lookup
+from wtp.report.build import build_report
+from wtp.report.checks import PLOT_NAMES, check_report, lookup
 from wtp.teach.scenario import load_scenario
 from wtp.teach.session import TeachSession
 
@@ -279,14 +280,14 @@ def test_a_replay_of_another_program_is_refused(reported, tmp_path):
 
 def test_path_alignment_of_the_taught_path_itself_is_exact(reported):
     """Points halfway along the taught polyline, with the halfway orientation: zero position and orientation error."""
-    from wtp.report.build import _closest_on_path, _slerp
+    from wtp.report.tracking import closest_on_path, slerp
 
     folder, _, _ = reported
     teach = read_recording(folder / "teach.mcap")
     path, quaternions = teach.tcp_position[150:1500], teach.tcp_quaternion_xyzw[150:1500]
     halfway = 0.5 * (path[:-1] + path[1:])
-    turned = _slerp(quaternions[:-1], quaternions[1:], np.full(halfway.shape[0], 0.5))
-    closest, arc, distance, angle, cumulative = _closest_on_path(halfway, path, quaternions, turned)
+    turned = slerp(quaternions[:-1], quaternions[1:], np.full(halfway.shape[0], 0.5))
+    closest, arc, distance, angle, cumulative = closest_on_path(halfway, path, quaternions, turned)
     assert np.max(distance) < 1e-9 and np.max(np.abs(closest - halfway)) < 1e-9
     # [deg]: at the floor of arccos near 1 (the recorded quaternions are unit to 5e-10); the orientation of the
     # segment's first tick, instead of the interpolated one, would show half the taught rotation of a tick

@@ -44,7 +44,8 @@ def default_programs() -> list[Path]:
 def run_scenario(program: str, out_root: str) -> ScenarioResult:
     """Teach, replay, report and check one program (runs in a worker process)."""
     from wtp.replay.session import run_replay
-    from wtp.report.build import check_report, write_report
+    from wtp.report.build import write_report
+    from wtp.report.checks import check_report
     from wtp.teach.scenario import load_scenario
     from wtp.teach.session import TeachSession
 

@@ -103,7 +103,7 @@ def report(
 ) -> None:
     """Write DIR/report.json, DIR/report.html and DIR/plots/*.png: tracking, compensation, replay timing, performance."""
     from wtp.errors import WtpError
-    from wtp.report.build import run_report_cli
+    from wtp.cli.report import run_report_cli
 
     try:
         code = run_report_cli(directory, check=check, program=program)

@@ -16,7 +16,8 @@ DEMO_PROGRAM = "pick_and_place"
 
 def run_demo(out: Path = Path("runs/demo"), seed: int | None = None, console: Console | None = None) -> Path:
     """Teach the paper's pick-and-place with the compensated steel cylinder, replay it, report; return report.html."""
-    from wtp.report.build import print_summary, write_report
+    from wtp.report.build import write_report
+    from wtp.report.summary import print_summary
 
     console = console or Console()
     scenario = load_scenario(DEMO_PROGRAM)

@@ -1,6 +1,6 @@
 """The report's figures (matplotlib, Agg backend: no display needed), rendered to PNG bytes in memory.
 
-`render_plots(figures, series)` -> {name: PNG bytes} for the names of `wtp.report.build.PLOT_NAMES` that
+`render_plots(figures, series)` -> {name: PNG bytes} for the names of `wtp.report.checks.PLOT_NAMES` that
 the data allow (the tracking and replay figures need a replay). Colours follow the paper's Fig. 6
 for the path (taught red, reproduced blue); per-axis plots use blue/orange/green for x/y/z.
 """

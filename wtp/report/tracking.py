@@ -7,14 +7,24 @@
 - Keyframe reach: for each stop pose, the closest the replayed TCP came to it while the
   trajectory was at that pose (within `reach_window_s` of its time).
 Orientation errors are the angle of R_taught^T R_replayed [deg].
+
+`tracking_section` makes the report's tracking section (paper Fig. 6) from these.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
+from wtp.report.checks import PATH_CHUNK
+from wtp.report.figures import largest, rms
+from wtp.report.inputs import Inputs
+
+__all__ = ["closest_on_path", "distance_to_path", "keyframe_reach_m", "path_errors", "quaternion_angle_deg", "slerp",
+           "time_errors", "tracking_section"]
 
 
-def _quaternion_angle_deg(qa_xyzw: np.ndarray, qb_xyzw: np.ndarray) -> np.ndarray:
+def quaternion_angle_deg(qa_xyzw: np.ndarray, qb_xyzw: np.ndarray) -> np.ndarray:
     dot = np.abs(np.sum(qa_xyzw * qb_xyzw, axis=-1))
     return np.degrees(2.0 * np.arccos(np.clip(dot, -1.0, 1.0)))
 
@@ -53,7 +63,7 @@ def path_errors(replay_position: np.ndarray, replay_quaternion: np.ndarray,
                 taught_position: np.ndarray, taught_quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Path-aligned position [m] and orientation [deg] errors of every replayed sample."""
     distance, segment = distance_to_path(replay_position, taught_position)
-    angle = _quaternion_angle_deg(replay_quaternion, taught_quaternion[segment])
+    angle = quaternion_angle_deg(replay_quaternion, taught_quaternion[segment])
     return distance, angle
 
 
@@ -67,7 +77,7 @@ def time_errors(replay_t: np.ndarray, replay_position: np.ndarray, replay_quater
     t = replay_t[inside]
     taught = np.column_stack([np.interp(t, taught_t, taught_position[:, i]) for i in range(3)])
     index = np.clip(np.searchsorted(taught_t, t), 0, taught_t.shape[0] - 1)
-    angle = _quaternion_angle_deg(replay_quaternion[inside], taught_quaternion[index])
+    angle = quaternion_angle_deg(replay_quaternion[inside], taught_quaternion[index])
     return replay_position[inside] - taught, angle, inside
 
 
@@ -82,3 +92,113 @@ def keyframe_reach_m(replay_t: np.ndarray, replay_position: np.ndarray, pose_tim
         if window.any():
             reach[k] = float(np.min(np.linalg.norm(replay_position[window] - p_k, axis=1)))
     return reach
+
+
+def slerp(qa_xyzw: np.ndarray, qb_xyzw: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Row-wise spherical interpolation of unit quaternions (x, y, z, w) at fractions s in [0, 1] (scipy)."""
+    start = Rotation.from_quat(qa_xyzw)
+    step = (start.inv() * Rotation.from_quat(qb_xyzw)).as_rotvec()  # the shorter way, angle in [0, pi]
+    return (start * Rotation.from_rotvec(step * np.asarray(s, dtype=float)[:, None])).as_quat()
+
+
+def closest_on_path(points: np.ndarray, path: np.ndarray, quaternions: np.ndarray, replay_quaternions: np.ndarray):
+    """Per point: the nearest point of the polyline, its arc length along it, the distance and the orientation error.
+
+    The distance is wtp.report.tracking.distance_to_path's (in chunks of PATH_CHUNK points, which bounds its
+    temporary arrays); the orientation error is against the taught orientation interpolated (slerp)
+    at the nearest point, not the orientation of the segment's first sample as in
+    wtp.report.tracking.path_errors, which adds up to the taught rotation of one tick to the error.
+    """
+    n = points.shape[0]
+    closest, arc, distance, fraction = np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
+    nearest = np.zeros(n, dtype=int)
+    cumulative = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    for start in range(0, n, PATH_CHUNK):
+        chunk = slice(start, start + PATH_CHUNK)
+        distance[chunk], segment = distance_to_path(points[chunk], path)
+        nearest[chunk] = segment
+        if path.shape[0] == 1:
+            closest[chunk] = path[0]
+            continue
+        a, b = path[segment], path[segment + 1]
+        ab = b - a
+        s = np.clip(np.sum((points[chunk] - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-30), 0.0, 1.0)
+        closest[chunk] = a + s[:, None] * ab
+        arc[chunk] = cumulative[segment] + s * np.linalg.norm(ab, axis=1)
+        fraction[chunk] = s
+    if path.shape[0] == 1:
+        angle = quaternion_angle_deg(replay_quaternions, quaternions[nearest])
+    else:
+        angle = quaternion_angle_deg(replay_quaternions, slerp(quaternions[nearest], quaternions[nearest + 1], fraction))
+    return closest, arc, distance, angle, cumulative
+
+
+def tracking_section(inputs: Inputs) -> tuple[dict | None, dict]:
+    if inputs.replay is None:
+        return None, {}
+    teach, replay, trajectory, program = inputs.teach, inputs.replay, inputs.trajectory, inputs.program
+    poses = program.poses
+    t0, t1 = float(poses[0].time_s), float(poses[-1].time_s)
+    eps = 1e-6
+    taught = (teach.time_s >= t0 - eps) & (teach.time_s <= t1 + eps)
+    if not taught.any():
+        taught = np.zeros(teach.n_ticks, dtype=bool)
+        taught[np.argmin(np.abs(teach.time_s - t0))] = True
+    tt = teach.time_s[taught]
+    tp, tq = teach.tcp_position[taught], teach.tcp_quaternion_xyzw[taught]
+    program_start = float(trajectory["soft_start"]["duration_s"])
+    duration = float(trajectory["duration_s"])
+    rt = replay.time_s - program_start
+    inside = (rt >= -eps) & (rt <= duration + eps)
+    rp, rq, rt_in = replay.tcp_position[inside], replay.tcp_quaternion_xyzw[inside], rt[inside]
+    timing = trajectory["method"]
+    pose_times = np.array(trajectory["pose_times_s"], dtype=float)
+    series: dict = {"alignment": None}
+    if timing == "recorded":
+        alignment = "time"
+        known = np.isfinite(pose_times)
+        teach_times = np.array([p.time_s for p in poses])[known]
+        mapped = np.interp(rt_in, pose_times[known], teach_times) if known.sum() > 1 else t0 + rt_in
+        error, _, kept = time_errors(mapped, rp, rq, tt, tp, tq)
+        distance = np.linalg.norm(error, axis=1)
+        # orientation: the taught one interpolated (slerp) at the mapped time (time_errors takes the next sample)
+        when = mapped[kept]
+        k = np.clip(np.searchsorted(tt, when, side="right") - 1, 0, max(tt.shape[0] - 2, 0))
+        k1 = np.minimum(k + 1, tt.shape[0] - 1)
+        span = np.where(k1 > k, tt[k1] - tt[k], 1.0)
+        taught_q = slerp(tq[k], tq[k1], np.clip((when - tt[k]) / span, 0.0, 1.0))
+        angle = quaternion_angle_deg(rq[kept], taught_q)
+        series.update(x_taught=tt - t0, taught=tp, x_replay=mapped[kept] - t0, replay=rp[kept],
+                      x_label="program time on the teach clock [s]",
+                      x_poses=np.array([p.time_s for p in poses]) - t0, taught_label="taught")
+    else:
+        alignment = "path"
+        closest, _, distance, angle, _ = closest_on_path(rp, tp, tq, rq)
+        error = rp - closest
+        # plotted on the replay clock, against the taught path's point nearest each reproduced sample
+        series.update(x_taught=rt_in, taught=closest, x_replay=rt_in, replay=rp,
+                      x_label="program time on the replay clock [s]", x_poses=pose_times,
+                      taught_label="taught (its point nearest the reproduced TCP)")
+    series.update(alignment=alignment, error_mm=1e3 * error, distance_mm=1e3 * distance, angle_deg=angle)
+    positions = np.array([p.tcp_position_m for p in poses])
+    reach_mm = 1e3 * keyframe_reach_m(rt, replay.tcp_position, pose_times, positions)
+    kinds = np.array([p.kind for p in poses])
+    passed = np.isfinite(reach_mm)
+    stops, vias = reach_mm[(kinds == "stop") & passed], reach_mm[(kinds == "via") & passed]
+    section = {
+        "alignment": alignment,
+        "samples": int(distance.shape[0]),
+        "position_rms_mm": rms(1e3 * distance),
+        "position_max_mm": largest(1e3 * distance),
+        "position_axis_rms_mm": [rms(1e3 * error[:, i]) for i in range(3)],
+        "position_axis_max_mm": [largest(np.abs(1e3 * error[:, i])) for i in range(3)],
+        "orientation_rms_deg": rms(angle),
+        "orientation_max_deg": largest(angle),
+        "keyframe_error_max_mm": largest(stops),
+        "keyframe_error_rms_mm": rms(stops),
+        "via_error_max_mm": largest(vias),
+        "keyframes": [{"index": p.index, "kind": p.kind, "label": p.label, "error_mm": r}
+                      for p, r in zip(poses, reach_mm)],
+    }
+    series.update(reach_mm=reach_mm, kinds=kinds, labels=[p.label for p in poses])
+    return section, series

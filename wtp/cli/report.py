@@ -1,0 +1,44 @@
+"""`wtp report` on the terminal: write the report, print its summary, and with --check compare with [expect]."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.markup import escape
+
+from wtp.errors import WtpError
+from wtp.report.build import write_report
+from wtp.report.checks import check_report
+from wtp.report.summary import print_summary
+from wtp.teach.scenario import load_scenario
+
+__all__ = ["run_report_cli"]
+
+
+def run_report_cli(directory: Path, check: bool = False, program: Path | None = None, console=None) -> int:
+    """`wtp report`: write, print; with `check`, compare with the program's [expect] (or PROGRAM's). Exit code."""
+    console = console or Console()
+    directory = Path(directory)
+    report = write_report(directory)
+    print_summary(report, console)
+    console.print(escape(f"wrote {directory / 'report.json'}, {directory / 'report.html'} and "
+                         f"{len(report['plots'])} plots in {directory / 'plots'}"), highlight=False)
+    if not check:
+        return 0
+    source = program or report.get("program")
+    if not source:
+        raise WtpError(f"{directory / 'program.json'} names no teach program: give --program PATH for --check")
+    scenario = load_scenario(source)
+    if not scenario.expect:
+        console.print(escape(f"check: {scenario.source} has no [expect] thresholds; nothing to check"))
+        return 0
+    failures = check_report(report, scenario.expect)
+    if failures:
+        console.print(f"[red]check: {len(failures)} of {len(scenario.expect)} thresholds of {escape(str(scenario.source))} "
+                      f"fall short[/red]")
+        for line in failures:
+            console.print(f"  {line}", markup=False, highlight=False)
+        return 1
+    console.print(f"[green]check: all {len(scenario.expect)} thresholds of {escape(str(scenario.source))} hold[/green]")
+    return 0

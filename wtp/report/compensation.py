@@ -1,0 +1,223 @@
+"""The report's compensation section (paper Figs. 3-5): the estimated contact wrench against the truth,
+and the offline re-run of every compensation mode on the same recorded motion.
+
+The offline recomputation re-runs the Kalman motion estimate on the recorded joint positions and a
+`Compensator` per mode on the recorded raw wrench (`offline_compensation`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from wtp.errors import WtpError
+from wtp.report.checks import GUIDED_FORCE_N, OFFLINE_MODES
+from wtp.report.figures import largest, rms
+from wtp.report.inputs import Inputs, event_times
+
+__all__ = ["compensation_section", "error_figures", "offline_compensation", "to_world"]
+
+
+def to_world(R: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """(N, 6) sensor-axes wrenches into world axes with R (N, 3, 3) world <- sensor."""
+    return np.concatenate([np.einsum("nij,nj->ni", R, wrench[:, :3]),
+                           np.einsum("nij,nj->ni", R, wrench[:, 3:])], axis=1)
+
+
+def error_figures(error: np.ndarray, mask: np.ndarray, R: np.ndarray | None = None) -> dict:
+    """RMS and max of the force and torque error norms over `mask`; per world axis RMS when R is given."""
+    e = error[mask]
+    e = e[np.all(np.isfinite(e), axis=1)]
+    force, torque = np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
+    figures = {"samples": int(e.shape[0]), "force_error_rms_N": rms(force), "force_error_max_N": largest(force),
+               "torque_error_rms_Nm": rms(torque), "torque_error_max_Nm": largest(torque)}
+    if R is not None:
+        world = to_world(R[mask], error[mask])
+        world = world[np.all(np.isfinite(world), axis=1)]
+        figures["force_error_axis_rms_N"] = [rms(world[:, i]) for i in range(3)]
+        figures["torque_error_axis_rms_Nm"] = [rms(world[:, i]) for i in range(3, 6)]
+    return figures
+
+
+def _sensor_motion(recording, kinematics, dt: float, encoder) -> dict:
+    """Kalman estimate of the sensor motion from the recorded joints, and the sensor orientation by FK."""
+    from wtp.control.estimation import KalmanMotionEstimator
+
+    n = recording.n_ticks
+    estimator = KalmanMotionEstimator(kinematics, dt, encoder)
+    q_all = recording.q
+    estimator.reset(q_all[0])
+    out = {name: np.zeros((n, 3)) for name in ("a", "alpha", "omega", "g")}
+    R = np.zeros((n, 3, 3))
+    a, alpha, omega, g = out["a"], out["alpha"], out["omega"], out["g"]
+    for k in range(n):
+        q = q_all[k]
+        estimator.update(q)
+        a[k], alpha[k], omega[k], g[k] = estimator.a_S, estimator.alpha_S, estimator.omega_S, estimator.g_S
+        R[k] = kinematics.frame_pose(q, "ft_sensor")[0]
+    out["R"] = R
+    return out
+
+
+def _tare_plan(t: np.ndarray, tare_times: list[float], start_s: float,
+               window_s: float) -> list[tuple[int, np.ndarray, bool]]:
+    """(tick, reading indices, before_update) per tare: the initial one on the window before it, re-tares up to it."""
+    eps = 1e-6
+    plan = []
+    first = tare_times[0] if tare_times else start_s
+    k0 = int(np.searchsorted(t, first - eps))
+    window = np.nonzero((t >= first - window_s - eps) & (t < first - eps))[0]
+    plan.append((min(k0, t.shape[0] - 1), window if window.size else np.arange(min(k0, t.shape[0] - 1) + 1), True))
+    for when in tare_times[1:]:
+        k = min(int(np.searchsorted(t, when - eps)), t.shape[0] - 1)
+        plan.append((k, np.nonzero((t > when - window_s + eps) & (t <= when + eps))[0], False))
+    return plan
+
+
+def offline_compensation(recording, motion: dict, phi: np.ndarray, delta_phi: np.ndarray, f_min: np.ndarray,
+                         plan: list, modes: dict[str, np.ndarray | None]) -> dict[str, np.ndarray]:
+    """mode -> (N, 6) unthresholded contact estimate on the recorded motion (NaN before the first tare).
+
+    `modes`: mode name -> sensor bias (mode none; None for the others).
+    """
+    from wtp.control.compensation import CompensationMode, Compensator, CompensatorParams
+
+    raw = recording.wrenches["raw"]
+    n = raw.shape[0]
+    a, alpha, omega, g = motion["a"], motion["alpha"], motion["omega"], motion["g"]
+    tares = {k: (window, before) for k, window, before in plan}
+    start = plan[0][0]
+    finite = np.all(np.isfinite(raw), axis=1)
+    results = {}
+    for name, bias in modes.items():
+        compensator = Compensator(CompensatorParams(mode=CompensationMode(name), phi=phi, delta_phi=delta_phi,
+                                                    f_min=f_min, sensor_bias=np.zeros(6) if bias is None else bias))
+        estimate = np.full((n, 6), np.nan)
+        for k in range(start, n):
+            tare = tares.get(k)
+            if tare is not None and tare[1]:
+                _zero(compensator, raw, g, tare[0])
+            if finite[k] and compensator.is_zeroed:
+                compensator.update(raw[k], a[k], alpha[k], omega[k], g[k])
+                estimate[k] = compensator.F_c_unthresholded
+            if tare is not None and not tare[1]:
+                _zero(compensator, raw, g, tare[0])
+        results[name] = estimate
+    return results
+
+
+def _zero(compensator, raw: np.ndarray, g: np.ndarray, window: np.ndarray) -> None:
+    readings = raw[window]
+    readings = readings[np.all(np.isfinite(readings), axis=1)]
+    if readings.shape[0]:
+        compensator.zero(readings.mean(axis=0), g[window].mean(axis=0))
+
+
+def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
+    from wtp.control.compensation import inertial_vector, parameter_uncertainty
+    from wtp.replay.session import tools_of
+    from wtp.model.robot import Kinematics
+    from wtp.teach.scenario import TeachSettings
+    from wtp.cell.sensor import EncoderParams
+    from wtp.teach.session import TARE_WINDOW_S
+
+    rec, program = inputs.teach, inputs.program
+    missing = [name for name in ("raw", "contact", "contact_unthresholded", "noncontact", "operator_truth")
+               if name not in rec.wrenches]
+    if missing:
+        raise WtpError(f"{rec.path}: no /wrench/{missing[0]} channel (not a teach recording?)")
+    t = rec.time_s
+    dt = float(program.settings.get("control_dt_s") or np.median(np.diff(t)))
+    tool, _ = tools_of(program, inputs.directory / "program.json")
+    kinematics = Kinematics(tool)
+    scenario = inputs.scenario
+    encoder = scenario.encoder if scenario is not None else EncoderParams()
+    teach_settings = scenario.teach if scenario is not None else TeachSettings()
+    motion = _sensor_motion(rec, kinematics, dt, encoder)
+    R = motion["R"]
+
+    tare_times = event_times(rec, "tare")
+    first_pose_s = float(program.poses[0].time_s)
+    active_s = tare_times[0] if tare_times else first_pose_s
+    faults = event_times(rec, "fault")
+    fault_s = faults[0] if faults else math.inf
+    truth = rec.wrenches["operator_truth"]
+    recorded = rec.wrenches["contact_unthresholded"]
+    guided = ((t >= active_s - 1e-6) & (t < fault_s) & (np.linalg.norm(truth[:, :3], axis=1) > GUIDED_FORCE_N)
+              & np.all(np.isfinite(truth), axis=1) & np.all(np.isfinite(recorded), axis=1))
+
+    phi = inertial_vector(tool)
+    delta_phi = parameter_uncertainty(tool) if teach_settings.adaptive_threshold else np.zeros(10)
+    modes: dict[str, np.ndarray | None] = {"none": None, "tare": None, "static": None, "full": None}
+    if scenario is not None:
+        modes["none"] = np.asarray(scenario.sensor.offset, dtype=float).copy()  # bias_at(0) of the sensor model
+    else:
+        del modes["none"]
+    plan = _tare_plan(t, tare_times, first_pose_s, TARE_WINDOW_S)
+    estimates = offline_compensation(rec, motion, phi, delta_phi, np.asarray(teach_settings.f_min, float), plan, modes)
+
+    mode = str(inputs.teach_summary.get("compensation") or program.settings.get("compensation"))
+    headline = error_figures(recorded - truth, guided, R)
+    resting = ((t >= active_s - 1e-6) & (t < fault_s) & ~guided & np.all(np.isfinite(truth), axis=1)
+               & np.all(np.isfinite(recorded), axis=1))
+    resting_thresholded = error_figures(rec.wrenches["contact"] - truth, resting)
+    hands_off = {"samples": int(resting.sum()),
+                 **{k: v for k, v in error_figures(recorded - truth, resting).items() if k != "samples"},
+                 "thresholded_force_error_rms_N": resting_thresholded["force_error_rms_N"],
+                 "thresholded_torque_error_rms_Nm": resting_thresholded["torque_error_rms_Nm"]}
+    thresholded = error_figures(rec.wrenches["contact"] - truth, guided)
+    offline = {}
+    for name in OFFLINE_MODES:
+        if name not in estimates:
+            offline[name] = None
+            continue
+        offline[name] = error_figures(estimates[name] - truth, guided, R)
+        off = error_figures(estimates[name] - truth, resting)
+        offline[name]["hands_off"] = {k: v for k, v in off.items() if k != "samples"}
+    static_rms = (offline["static"] or {}).get("force_error_rms_N")
+    full_rms = (offline["full"] or {}).get("force_error_rms_N")
+    ratio = static_rms / full_rms if static_rms is not None and full_rms else None
+    reproduced = None
+    motion_source = str(inputs.teach_summary.get("motion") or program.settings.get("motion"))
+    if mode in estimates:
+        # the ticks where the session's compensator ran: controller active, before a fault, and the recorded
+        # estimate changed since the previous tick (while the arm holds for a re-tare it is not updated)
+        updated = np.concatenate([[False], np.any(np.diff(recorded, axis=0) != 0.0, axis=1)])
+        after = ((t >= active_s - 1e-6) & (t < fault_s) & updated & np.all(np.isfinite(recorded), axis=1)
+                 & np.all(np.isfinite(estimates[mode]), axis=1))
+        if after.any():
+            reproduced = float(np.max(np.abs(estimates[mode][after] - recorded[after])))
+    section = {
+        "mode": mode,
+        "motion": motion_source,
+        "frame": "world axes, at the ft_sensor origin",
+        "guided_samples": int(guided.sum()),
+        "guided_fraction": float(guided.mean()),
+        "guided_force_threshold_N": GUIDED_FORCE_N,
+        "active_from_s": active_s,
+        "force_error_rms_N": headline["force_error_rms_N"],
+        "torque_error_rms_Nm": headline["torque_error_rms_Nm"],
+        "force_error_max_N": headline["force_error_max_N"],
+        "torque_error_max_Nm": headline["torque_error_max_Nm"],
+        "force_error_axis_rms_N": headline["force_error_axis_rms_N"],
+        "torque_error_axis_rms_Nm": headline["torque_error_axis_rms_Nm"],
+        "thresholded": {k: thresholded[k] for k in ("force_error_rms_N", "force_error_max_N", "torque_error_rms_Nm",
+                                                    "torque_error_max_Nm")},
+        "hands_off": hands_off,
+        "offline": offline,
+        "offline_none_omitted": None if "none" in estimates else inputs.scenario_problem,
+        "offline_reproduces_recorded_max": reproduced,
+        "tare_times_s": tare_times,
+        "full_vs_static_ratio": ratio,
+    }
+    series = {
+        "t": t, "guided": guided, "resting": resting, "active_from_s": active_s,
+        "raw": to_world(R, rec.wrenches["raw"]),
+        "noncontact": to_world(R, rec.wrenches["noncontact"]),
+        "contact": to_world(R, recorded),
+        "truth": to_world(R, truth),
+        "offline": {name: to_world(R, est) for name, est in estimates.items()},
+        "mode": mode,
+    }
+    return section, series

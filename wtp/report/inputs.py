@@ -1,0 +1,111 @@
+"""What a report is made from: the teach (and replay) folder's files, read and checked together."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wtp.errors import WtpError
+
+__all__ = ["Inputs", "event_times", "load_inputs"]
+
+
+@dataclass
+class Inputs:
+    """What a report is made from (loaded and checked by `load_inputs`)."""
+
+    directory: Path
+    program: Any                 # wtp.teach.keyframes.TaughtProgram
+    teach_summary: dict
+    teach: Any                   # wtp.recording.reader.Recording of teach.mcap
+    replay: Any | None = None    # of replay.mcap
+    trajectory: dict | None = None
+    scenario: Any | None = None  # wtp.teach.scenario.Scenario of the teach program, if it could be read
+    scenario_problem: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def load_inputs(directory: Path) -> Inputs:
+    """Reads the folder; a missing program.json, teach.json or teach.mcap is a WtpError naming it."""
+    from wtp.teach.keyframes import load_program
+    from wtp.recording.reader import read_recording
+    from wtp.teach.scenario import load_scenario
+
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` first)")
+    for name in ("program.json", "teach.json", "teach.mcap"):
+        if not (directory / name).is_file():
+            raise WtpError(f"{directory / name}: missing (run `wtp teach PROGRAM --out {directory}` first)")
+    program = load_program(directory / "program.json")
+    try:
+        teach_summary = json.loads((directory / "teach.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise WtpError(f"{directory / 'teach.json'}: cannot read ({e})") from None
+    if not isinstance(teach_summary, dict):
+        raise WtpError(f"{directory / 'teach.json'}: expected a JSON object")
+    inputs = Inputs(directory=directory, program=program, teach_summary=teach_summary,
+                    teach=read_recording(directory / "teach.mcap"))
+    if inputs.teach.n_ticks < 2:
+        raise WtpError(f"{directory / 'teach.mcap'}: fewer than two ticks recorded")
+    program_file = program.settings.get("program")
+    try:
+        if not program_file:
+            raise WtpError("program.json has no settings.program")
+        inputs.scenario = load_scenario(program_file)
+    except WtpError as error:
+        inputs.scenario_problem = str(error)
+        inputs.notes.append(f"the teach program cannot be read ({error}): the offline comparison uses the default "
+                            f"encoder model and leaves out mode none")
+    replay_path, trajectory_path = directory / "replay.mcap", directory / "trajectory.json"
+    if not replay_path.is_file():
+        inputs.notes.append("no replay yet: run `wtp replay DIR` for the tracking and replay sections")
+        return inputs
+    if not trajectory_path.is_file():
+        raise WtpError(f"{trajectory_path}: missing beside replay.mcap (an interrupted replay?); run "
+                       f"`wtp replay {directory}` again")
+    try:
+        inputs.trajectory = json.loads(trajectory_path.read_text(encoding="utf-8"))
+        samples = inputs.trajectory["samples"]
+        inputs.trajectory["pose_times_s"] = [math.nan if t is None else float(t)
+                                             for t in inputs.trajectory["pose_times_s"]]
+        for key in ("q", "qd", "qdd"):
+            samples[key] = np.array(samples[key], dtype=float).reshape(-1, 7)
+        float(inputs.trajectory["duration_s"]), float(inputs.trajectory["soft_start"]["duration_s"])
+        inputs.trajectory["method"] = str(inputs.trajectory["method"])
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise WtpError(f"{trajectory_path}: not a trajectory file ({type(e).__name__}: {e})") from None
+    _check_same_program(inputs.trajectory, program, trajectory_path)
+    inputs.replay = read_recording(replay_path)
+    timing = inputs.replay.metadata.get("timing")
+    if timing is not None and timing != inputs.trajectory["method"]:
+        raise WtpError(f"{replay_path} was replayed with {timing} timing but {trajectory_path} says "
+                       f"{inputs.trajectory['method']}: run `wtp replay {directory}` again")
+    return inputs
+
+
+def _check_same_program(trajectory: dict, program, path: Path) -> None:
+    """trajectory.json must pass the poses of program.json (else it is a replay of another teach)."""
+    times = np.array(trajectory["pose_times_s"], dtype=float)
+    q = trajectory["samples"]["q"]
+    dt = float(trajectory["dt_s"])
+    mismatch = times.shape[0] != len(program.poses)
+    if not mismatch:
+        for t, pose in zip(times, program.poses):
+            if np.isfinite(t):
+                k = min(int(round(t / dt)), q.shape[0] - 1)
+                if np.max(np.abs(q[k] - pose.q)) > 1e-4:
+                    mismatch = True
+                    break
+    if mismatch:
+        raise WtpError(f"{path} does not pass the poses of program.json (a replay of an earlier teach?): run "
+                       f"`wtp replay {path.parent}` again")
+
+
+def event_times(recording, kind: str) -> list[float]:
+    return [float(e["time_s"]) for e in recording.events if e["kind"] == kind]
