@@ -9,7 +9,7 @@ import pytest
 from wtp.control.admittance import Admittance, AdmittanceParams
 from wtp.control.ik import DifferentialIK, IKParams
 from wtp.jit import gram, matmul, matvec, quaternion_xyzw, rmatvec, smallest_eigenvalue
-from wtp.operators.hand import _exp3, _log3
+from wtp.jit import exp3, log3
 from wtp.model.robot import Kinematics
 from wtp.control.safety import SafetyMonitor, SafetyParams
 from wtp.cell.sensor import NormalStream
@@ -222,8 +222,8 @@ def test_rotations_agree_with_pinocchio(rng, angle):
     for _ in range(100):
         R = random_rotation(rng, angle)
         w = pin.log3(R)
-        np.testing.assert_allclose(_exp3(w), pin.exp3(w), atol=1e-14)
-        np.testing.assert_allclose(_log3(R), w, atol=1e-10)
+        np.testing.assert_allclose(exp3(w), pin.exp3(w), atol=1e-14)
+        np.testing.assert_allclose(log3(R), w, atol=1e-10)
         np.testing.assert_allclose(quaternion_xyzw(R, np.empty(4)), pin.Quaternion(R).coeffs(), atol=1e-15)
 
 

@@ -198,3 +198,51 @@ def quaternion_xyzw(R, out):
     out[j] = (R[j, i] + R[i, j]) * t
     out[k] = (R[k, i] + R[i, k]) * t
     return out
+
+
+# Rotations for compiled kernels, which cannot call Pinocchio (pin.exp3 / pin.log3 outside them).
+
+@kernel
+def exp3(w):
+    """Rotation matrix of the rotation vector w [rad] (Rodrigues); pin.exp3 for compiled kernels."""
+    theta = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    if theta < 1e-8:
+        a, b = 1.0, 0.5
+    else:
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta ** 2
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2], K[1, 2] = -w[2], w[1], -w[0]
+    K[1, 0], K[2, 0], K[2, 1] = w[2], -w[1], w[0]
+    R = matmul(K, K, np.empty((3, 3)))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = b * R[i, j] + a * K[i, j] + (1.0 if i == j else 0.0)
+    return R
+
+
+@kernel
+def log3(R):
+    """Rotation vector [rad] of the rotation matrix R, angle in [0, pi]; pin.log3 for compiled kernels.
+
+    The angle from atan2(sin, cos), both read off R (accurate at every angle, unlike acos near pi).
+    """
+    w = np.empty(3)
+    w[0], w[1], w[2] = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    sin_theta = 0.5 * math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    cos_theta = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    theta = math.atan2(sin_theta, cos_theta)
+    if math.pi - theta > 1e-3:
+        scale = 0.5 if theta < 1e-6 else 0.5 * theta / sin_theta
+        for i in range(3):
+            w[i] *= scale
+        return w
+    # near pi the skew part vanishes: the axis from the diagonal, its signs from the symmetric part
+    k = 0
+    for i in range(3):
+        if R[i, i] > R[k, k]:
+            k = i
+    sign = 1.0 if w[k] >= 0.0 else -1.0
+    for i in range(3):
+        magnitude = theta * math.sqrt(max((R[i, i] - cos_theta) / (1.0 - cos_theta), 0.0))
+        w[i] = sign * (magnitude if i == k else math.copysign(magnitude, R[i, k] + R[k, i]))
+    return w

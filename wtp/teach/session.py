@@ -35,7 +35,8 @@ from wtp.files import write_json_atomic
 from wtp.control.ik import DifferentialIK, IKParams
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.keyframes import TaughtProgram, extract_significant_poses, write_program
-from wtp.operators.hand import HandCommand, ScriptedOperator
+from wtp.operators.hand import HandCommand
+from wtp.operators.scripted import ScriptedOperator
 from wtp.names import TF_FRAMES, WRENCH_NAMES
 from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
 from wtp.recording.writer import Recorder

@@ -1,0 +1,117 @@
+"""The scripted operator: a person's hand playing a teach program's `[[steps]]` against the simulated tool."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from wtp.operators.hand import HandCommand, HandParams, minimum_jerk, spring_wrench
+
+__all__ = ["ScriptedOperator", "TAKES_TIME"]
+
+TAKES_TIME = ("move", "hold", "release", "push", "tare")
+"""Step actions that last their duration_s (the others are instants)."""
+
+_NO_ROTATION = np.zeros(3)
+_NO_ROTATION.setflags(write=False)
+
+
+class ScriptedOperator:
+    """Plays a program's `[[steps]]` against the simulated tool.
+
+    Args:
+        steps: the program's `[[steps]]` (`wtp.teach.scenario.Step`).
+        hand: the hand's spring, damper and saturation.
+        tcp_to_grasp_T: the grasp point in the TCP frame [m] (from the tool file).
+        start_time_s: when the script starts (after the settling time).
+    """
+
+    end_reason = "script"  # how a session ends when this operator says it is done
+
+    def __init__(self, steps: Sequence, hand: HandParams, tcp_to_grasp_T: np.ndarray, start_time_s: float):
+        self.hand = hand
+        self.steps = tuple(steps)
+        self.grasp_T = np.asarray(tcp_to_grasp_T, dtype=float)
+        self.start_time_s = start_time_s
+        self.index = -1
+        self.step_start_s = start_time_s
+        self.from_p = self.to_p = None
+        self.from_R = self.to_R = None
+        self._pending_marks: list[str] = []
+        self._rotation = np.zeros(3)
+        self._force = np.zeros(3)
+        self._torque = np.zeros(3)
+
+    def update(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, p_grasp: np.ndarray,
+               v_grasp: np.ndarray, omega: np.ndarray) -> HandCommand:
+        """The hand's wrench at time t [s], given the tool's true TCP pose and grasp-point motion (world)."""
+        if self.to_p is None:
+            self.from_p = self.to_p = p_tcp.copy()
+            self.from_R = self.to_R = R_tcp.copy()
+        tare = self._advance(t, R_tcp, p_tcp)
+        mark = self._pending_marks.pop(0) if self._pending_marks else None
+        self._force.fill(0.0)
+        self._torque.fill(0.0)
+        if self.index >= len(self.steps):
+            return HandCommand(self._force, self._torque, hands_on=False, mark=mark, done=True)
+        step = self.steps[self.index] if self.index >= 0 else None
+        action = step.action if step else "release"
+        if action in ("move", "hold"):
+            self._spring(t, step, R_tcp, p_grasp, v_grasp, omega)
+        elif action == "push":
+            if step.force_N is not None:
+                self._force[:] = step.force_N
+            if step.torque_Nm is not None:
+                self._torque[:] = step.torque_Nm
+            if step.at == "tcp":  # the same push applied at the TCP, expressed at the grasp
+                self._torque += np.cross(p_tcp - p_grasp, self._force)
+        return HandCommand(self._force, self._torque, hands_on=action in ("move", "hold", "push"),
+                           mark=mark, tare=tare, taring=action == "tare")
+
+    def _advance(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray) -> bool:
+        """Move on to the steps whose time has come; returns True when a tare step has just ended."""
+        tare = False
+        while True:
+            if self.index >= len(self.steps):
+                return tare
+            if self.index >= 0:
+                step = self.steps[self.index]
+                if step.action in TAKES_TIME and t < self.step_start_s + step.duration_s - 1e-9:
+                    return tare
+                if step.action == "tare":
+                    tare = True
+                self.step_start_s += step.duration_s if step.action in TAKES_TIME else 0.0
+            elif t < self.start_time_s:
+                return tare
+            self.index += 1
+            if self.index < len(self.steps):
+                self._begin(self.steps[self.index])
+
+    def _begin(self, step) -> None:
+        if step.action == "mark":
+            self._pending_marks.append(step.label or "")
+        if step.action != "move":
+            return
+        self.from_p, self.from_R = self.to_p, self.to_R
+        if step.position_m is not None:
+            self.to_p = np.array(step.position_m, dtype=float)
+        elif step.offset_m is not None:
+            self.to_p = self.from_p + step.offset_m
+        if step.rpy_deg is not None:
+            self.to_R = pin.rpy.rpyToMatrix(*np.radians(step.rpy_deg))
+        self._rotation = pin.log3(self.to_R @ self.from_R.T)  # the move's rotation vector (world)
+
+    def _spring(self, t, step, R_tcp, p_grasp, v_grasp, omega) -> None:
+        """The hand's wrench towards the target of this instant: on the minimum-jerk move, or at the held pose."""
+        h = self.hand
+        if step.action == "move":
+            shape, rate = minimum_jerk((t - self.step_start_s) / step.duration_s)
+            rate /= step.duration_s
+            from_p, from_R, rotation = self.from_p, self.from_R, self._rotation
+        else:  # hold: exactly at the last target
+            shape, rate, from_p, from_R, rotation = 0.0, 0.0, self.to_p, self.to_R, _NO_ROTATION
+        spring_wrench(shape, rate, from_p, self.to_p, from_R, rotation, self.grasp_T, R_tcp, p_grasp, v_grasp,
+                      omega, h.stiffness_N_m, h.damping_N_s_m, h.force_max_N, h.stiffness_Nm_rad,
+                      h.damping_Nm_s_rad, h.torque_max_Nm, self._force, self._torque)
