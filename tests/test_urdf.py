@@ -12,7 +12,7 @@ from wtp.cli.app import app
 from wtp.model.robot import FRAME_NAMES, JOINT_NAMES, JointLimits, compile_cell
 from wtp.model.tool import ParameterUncertainty, Tool, load_tool
 from wtp.model.urdf import ROOT_LINK, cell_urdf, rpy_from_matrix
-from wtp.recording.recorder import TF_FRAMES
+from wtp.names import TF_FRAMES
 
 TOLERANCE = 1e-9
 
