@@ -191,6 +191,36 @@ def urdf(
     typer.echo(f"wrote {path}")
 
 
+class ExportFormat(str, Enum):
+    csv = "csv"
+    ros2 = "ros2"
+    ros2_yaml = "ros2-yaml"
+    krl = "krl"
+
+
+@app.command()
+def export(
+    directory: Path = typer.Argument(..., help="A replayed teach folder (program.json and trajectory.json)."),
+    fmt: ExportFormat = typer.Option(..., "--format",
+                                     help="csv: time, joint positions, velocities, accelerations per sample; "
+                                          "ros2: MCAP with one trajectory_msgs/msg/JointTrajectory (cdr); "
+                                          "ros2-yaml: the same message as YAML; krl: KUKA KRL NAME.src + NAME.dat "
+                                          "for the LWR 4+ (check it in T1 on the real cell)."),
+    out: Path = typer.Option(None, "--out", help="File to write (default: in DIR: trajectory.csv, "
+                                                 "trajectory_ros2.mcap, trajectory_ros2.yaml, wtp_program.src)."),
+) -> None:
+    """Export the replayed program: the re-timed trajectory (and the significant poses with their labels)."""
+    from wtp.cli.export import run_export
+    from wtp.errors import WtpError
+
+    try:
+        written = run_export(directory, fmt.value, out)
+    except WtpError as error:
+        _fail(str(error))
+    for path in written:
+        typer.echo(f"wrote {path}")
+
+
 def main() -> None:
     app()
 

@@ -1,0 +1,257 @@
+"""`wtp export`: CSV, ROS 2 MCAP and YAML, KUKA KRL, each read back by an independent reader into the
+replayed trajectory and the taught poses; bad input gets one line and exit 2, nothing written elsewhere."""
+
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from typer.testing import CliRunner
+
+from wtp.cli.app import app
+from wtp.export.krl import AXES
+from wtp.export.source import arm_limits
+from wtp.model.robot import JOINT_NAMES
+from wtp.replay.timing import time_ruckig, time_toppra
+from wtp.teach.keyframes import SignificantPose, TaughtProgram, write_program
+
+runner = CliRunner()
+HOSTILE_LABELS = ["pick", "place; DEF x()\r\nEND", "[red]ünï[/red]", "a" * 200, None]
+
+
+def _random_program(rng, n_poses: int) -> TaughtProgram:
+    """Poses around home within the joint limits, first and last stops, labels careless and hostile."""
+    limits = arm_limits()
+    home = np.array([0, -0.531, 0, 1.512, 0, -1.099, 0])
+    span = 0.9 * (limits.position_upper - limits.position_lower) / 2
+    Q = np.clip(home + rng.uniform(-0.6, 0.6, (n_poses, 7)), -span, span)
+    kinds = ["stop"] + [str(k) for k in rng.choice(["stop", "via"], n_poses - 2)] + ["stop"]
+    poses = [SignificantPose(index=i, kind=kinds[i], time_s=float(i), q=Q[i], tcp_position_m=np.zeros(3),
+                             tcp_quaternion_xyzw=np.array([0, 0, 0, 1.0]),
+                             label=HOSTILE_LABELS[rng.integers(len(HOSTILE_LABELS))])
+             for i in range(n_poses)]
+    return TaughtProgram(poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(n_poses),
+                         tool={"name": "hollow_cylinder", "file": "hollow_cylinder"}, settings={}, extraction={})
+
+
+def _replayed_folder(folder, rng, n_poses: int, timing: str = "toppra", speed: float = 1.0):
+    """A folder as `wtp teach` + `wtp replay` leave it, as far as export reads it: program.json, trajectory.json."""
+    folder.mkdir(parents=True)
+    program = _random_program(rng, n_poses)
+    write_program(folder / "program.json", program)
+    Q = np.array([p.q for p in program.poses])
+    kinds = [p.kind for p in program.poses]
+    trajectory = (time_toppra if timing == "toppra" else time_ruckig)(Q, kinds, arm_limits(), speed=speed)
+    data = trajectory.to_dict()
+    data["speed"] = speed
+    (folder / "trajectory.json").write_text(json.dumps(data))
+    return folder, program, data
+
+
+@pytest.fixture(scope="module", params=[(0, 2, "toppra", 1.0), (1, 6, "toppra", 0.5), (2, 5, "ruckig", 1.0)],
+                ids=["two_stops", "six_poses_half_speed", "ruckig"])
+def replayed(request, tmp_path_factory):
+    seed, n_poses, timing, speed = request.param
+    return _replayed_folder(tmp_path_factory.mktemp("export") / "run", np.random.default_rng(seed), n_poses,
+                            timing, speed)
+
+
+def _export(folder, fmt, out):
+    result = runner.invoke(app, ["export", str(folder), "--format", fmt, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return result
+
+
+def test_csv_round_trips(replayed, tmp_path):
+    """The CSV's header names every column with its unit; its numbers are trajectory.json's to 1e-9."""
+    folder, _, data = replayed
+    _export(folder, "csv", tmp_path / "t.csv")
+    with open(tmp_path / "t.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], np.array(rows[1:], dtype=float)
+    assert header[0] == "time [s]" and len(header) == 22
+    assert all(re.fullmatch(r"joint[1-7] (position \[rad\]|velocity \[rad/s\]|acceleration \[rad/s\^2\])", h)
+               for h in header[1:])
+    assert header[1:8] == [f"{j} position [rad]" for j in JOINT_NAMES]
+    samples = data["samples"]
+    np.testing.assert_allclose(body[:, 0], np.arange(len(body)) * data["dt_s"], rtol=0, atol=1e-9)
+    for block, key in zip((body[:, 1:8], body[:, 8:15], body[:, 15:22]), ("q", "qd", "qdd")):
+        np.testing.assert_allclose(block, samples[key], rtol=0, atol=1e-9)
+
+
+def test_ros2_mcap_decodes_with_mcap_ros2_support(replayed, tmp_path):
+    """mcap-ros2-support decodes one JointTrajectory (cdr, ros2msg schema) whose points are trajectory.json's."""
+    folder, program, data = replayed
+    out = tmp_path / "t.mcap"
+    _export(folder, "ros2", out)
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == "ros2"
+    assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    assert {(s.name, s.encoding) for s in summary.schemas.values()} == {("trajectory_msgs/msg/JointTrajectory",
+                                                                          "ros2msg")}
+    with open(out, "rb") as f:
+        messages = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    assert len(messages) == 1 and messages[0].channel.topic == "/joint_trajectory"
+    message = messages[0].decoded_message
+    assert list(message.joint_names) == list(JOINT_NAMES)
+    assert len(message.points) == data["n_samples"]
+    samples = data["samples"]
+    for i, point in enumerate(message.points):
+        assert point.positions == samples["q"][i]
+        assert point.velocities == samples["qd"][i]
+        assert point.accelerations == samples["qdd"][i]
+        t = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
+        assert abs(t - i * data["dt_s"]) < 1e-9
+    poses = json.loads(metadata["wtp.export"]["poses"])
+    assert [(p["kind"], p["label"]) for p in poses] == [(p.kind, p.label) for p in program.poses]
+
+
+def _parse_yaml_points(text: str) -> tuple[list[str], list[dict]]:
+    """A reader of the YAML layout (no YAML library in wtp's dependencies): flow lists are JSON."""
+    names, points = None, []
+    for line in text.splitlines():
+        if line.startswith("#"):
+            continue
+        if line.startswith("joint_names:"):
+            names = json.loads(line.split(":", 1)[1])
+        match = re.fullmatch(r"(- |  )(positions|velocities|accelerations|effort): (\[.*\])", line)
+        if match:
+            if match.group(1) == "- ":
+                points.append({})
+            points[-1][match.group(2)] = json.loads(match.group(3))
+        match = re.fullmatch(r"  time_from_start: \{sec: (\d+), nanosec: (\d+)\}", line)
+        if match:
+            points[-1]["t"] = int(match.group(1)) + int(match.group(2)) * 1e-9
+    return names, points
+
+
+def test_ros2_yaml_holds_the_same_message(replayed, tmp_path):
+    """The YAML's points are trajectory.json's; hostile labels stay inside their comment lines."""
+    folder, program, data = replayed
+    out = tmp_path / "t.yaml"
+    _export(folder, "ros2-yaml", out)
+    text = out.read_text()
+    names, points = _parse_yaml_points(text)
+    assert names == list(JOINT_NAMES)
+    assert len(points) == data["n_samples"]
+    for i, point in enumerate(points):
+        assert point["positions"] == data["samples"]["q"][i]
+        assert point["velocities"] == data["samples"]["qd"][i]
+        assert point["accelerations"] == data["samples"]["qdd"][i]
+        assert point["effort"] == []
+        assert abs(point["t"] - i * data["dt_s"]) < 1e-9
+    structure = [line for line in text.splitlines() if not line.startswith("#")]
+    assert structure[:5] == ["header:", "  stamp:", "    sec: 0", "    nanosec: 0", "  frame_id: world"]
+
+
+def _parse_krl(src: str, dat: str) -> list[tuple[str, str | None, dict[str, float]]]:
+    """The motions of NAME.src in order: (PTP target, C_PTP or None, axis values [deg] from NAME.dat)."""
+    declared = {}
+    for name, body in re.findall(r"^DECL E6AXIS (\w+)=\{([^}]*)\}", dat, flags=re.M):
+        declared[name] = {axis: float(value) for axis, value in (field.split() for field in body.split(","))}
+    motions = []
+    for line in src.splitlines():
+        if line.startswith(";"):
+            continue
+        match = re.fullmatch(r"PTP (\w+)( C_PTP)?", line)
+        if match:
+            motions.append((match.group(1), match.group(2), declared[match.group(1)]))
+    return motions
+
+
+def test_krl_reads_back_as_the_significant_poses(replayed, tmp_path):
+    """The KRL program moves through every pose in order (stops exact, vias C_PTP), E6AXIS in degrees equal to
+    the poses to 1e-4 deg and inside the joint limits; overrides are integer percent; the header warns (T1)."""
+    folder, program, _ = replayed
+    _export(folder, "krl", tmp_path / "prog.src")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["prog.dat", "prog.src"]
+    src = (tmp_path / "prog.src").read_bytes().decode("ascii")
+    dat = (tmp_path / "prog.dat").read_bytes().decode("ascii")
+    for text in (src, dat):
+        assert "SIMULATION" in text and "T1" in text and "reduced" in text
+        assert all(line.startswith(";") or ";" not in line.split(";")[0] for line in text.split("\r\n"))
+    assert "DEF prog( )" in src and src.rstrip().endswith("END") and "DEFDAT prog PUBLIC" in dat
+    # every line is a statement wtp writes, a comment or a fold: a label cannot inject a statement
+    allowed = re.compile(r"(;.*|&ACCESS RVP|&REL 1|DEF prog\( \)|  BAS \(#INITMOV,0 \)|\$APO\.CPTP=\d+|"
+                         r"\$(VEL|ACC)_(AXIS|EXTAX)\[\d\]=\d+|PTP XP\d+( C_PTP)?|END|)")
+    assert all(allowed.fullmatch(line) for line in src.split("\r\n")), src
+    motions = _parse_krl(src, dat)
+    assert len(motions) == len(program.poses)
+    limits = arm_limits()
+    for pose, (target, approximate, axes) in zip(program.poses, motions):
+        assert target == f"XP{pose.index + 1}"
+        assert (approximate is not None) == (pose.kind == "via")
+        q_deg = np.array([axes[axis] for axis in AXES])
+        np.testing.assert_allclose(q_deg, np.degrees(pose.q), rtol=0, atol=1e-4)
+        assert np.all(np.radians(q_deg) >= limits.position_lower) and np.all(np.radians(q_deg) <= limits.position_upper)
+        assert all(axes[f"E{i}"] == 0.0 for i in range(2, 7))
+    overrides = [int(v) for v in re.findall(r"^\$(?:VEL|ACC)_(?:AXIS|EXTAX)\[\d\]=(\d+)$", src.replace("\r", ""),
+                                            flags=re.M)]
+    assert len(overrides) == 14 * len(program.poses) and all(1 <= v <= 100 for v in overrides)
+
+
+def test_krl_overrides_follow_the_trajectory(tmp_path):
+    """Half speed gives at most about half the velocity overrides of full speed, and the first motion's are 25 %."""
+    def velocity_overrides(speed, name):
+        folder, _, _ = _replayed_folder(tmp_path / name, np.random.default_rng(5), 4, speed=speed)
+        _export(folder, "krl", tmp_path / f"{name}.src")
+        src = (tmp_path / f"{name}.src").read_text()
+        values = [int(v) for v in re.findall(r"^\$VEL_(?:AXIS|EXTAX)\[\d\]=(\d+)", src, flags=re.M)]
+        return np.array(values).reshape(-1, 7)
+    full, half = velocity_overrides(1.0, "full"), velocity_overrides(0.5, "half")
+    assert np.all(full[0] == 25) and np.all(half[0] == 25)
+    assert full[1:].max() >= 90  # time-optimal: some axis near its limit on every stretch
+    assert np.all(half[1:] <= np.ceil(full[1:] / 2) + 1)
+
+
+def test_export_without_a_replay_says_what_to_run(tmp_path):
+    """No trajectory.json: `wtp replay DIR` first; no program.json: `wtp teach`; one line, exit 2, nothing written."""
+    folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(1), 3)
+    (folder / "trajectory.json").unlink()
+    cases = [(folder, "wtp replay"), (tmp_path / "empty", "wtp teach"), (tmp_path / "missing", "wtp teach")]
+    (tmp_path / "empty").mkdir()
+    before = sorted(tmp_path.rglob("*"))
+    for directory, hint in cases:
+        for fmt in ("csv", "ros2", "ros2-yaml", "krl"):
+            result = runner.invoke(app, ["export", str(directory), "--format", fmt])
+            assert result.exit_code == 2, result.output
+            assert len(result.output.strip().splitlines()) == 1 and hint in result.output, result.output
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_bad_output_and_broken_trajectory_rejected(tmp_path):
+    """--out a folder, a KRL name KRL refuses, a broken trajectory.json: one line, exit 2, nothing written."""
+    folder, _, data = _replayed_folder(tmp_path / "run", np.random.default_rng(2), 3)
+    runs = [["--format", "csv", "--out", str(tmp_path)], ["--format", "krl", "--out", str(tmp_path / "1bad name.src")],
+            ["--format", "krl", "--out", str(tmp_path / "prog.txt")], ["--format", "pdf"]]
+    before = sorted(tmp_path.rglob("*"))
+    for args in runs:
+        result = runner.invoke(app, ["export", str(folder), *args])
+        assert result.exit_code == 2, result.output
+        assert len(result.output.strip().splitlines()) == 1 or "pdf" in result.output
+    for broken in ({**data, "samples": {**data["samples"], "q": [[0.0] * 6] * 3}}, {**data, "dt_s": -1},
+                   {**data, "pose_times_s": []}, [1, 2]):
+        (folder / "trajectory.json").write_text(json.dumps(broken))
+        result = runner.invoke(app, ["export", str(folder), "--format", "csv"])
+        assert result.exit_code == 2 and "trajectory.json" in result.output, result.output
+    (folder / "trajectory.json").write_text("{ not json")
+    result = runner.invoke(app, ["export", str(folder), "--format", "csv"])
+    assert result.exit_code == 2 and "trajectory.json" in result.output
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_default_outputs_land_in_the_folder(tmp_path):
+    """Without --out each format writes its default file in DIR, and only there."""
+    folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(3), 3)
+    for fmt in ("csv", "ros2", "ros2-yaml", "krl"):
+        runner.invoke(app, ["export", str(folder), "--format", fmt])
+    assert sorted(p.name for p in tmp_path.rglob("*")) == sorted(
+        ["run", "program.json", "trajectory.json", "trajectory.csv", "trajectory_ros2.mcap", "trajectory_ros2.yaml",
+         "wtp_program.src", "wtp_program.dat"])

@@ -1,0 +1,53 @@
+"""`wtp export DIR --format csv|ros2|ros2-yaml|krl [--out FILE]`: the replayed program out of wtp."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from wtp.errors import WtpError
+from wtp.export.source import load_export_source
+from wtp.files import prepare_output_file, write_bytes_atomic, write_text_atomic
+
+FORMATS = ("csv", "ros2", "ros2-yaml", "krl")
+DEFAULT_NAMES = {"csv": "trajectory.csv", "ros2": "trajectory_ros2.mcap", "ros2-yaml": "trajectory_ros2.yaml",
+                 "krl": "wtp_program.src"}
+"""Default output file in DIR per format (krl also writes the .dat beside the .src)."""
+
+
+def run_export(directory: Path, fmt: str, out: Path | None = None) -> list[Path]:
+    """Export DIR's replayed trajectory; returns the files written (each whole, or not at all)."""
+    if fmt not in FORMATS:
+        raise WtpError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    source = load_export_source(directory)
+    out = prepare_output_file(Path(out) if out is not None else Path(directory) / DEFAULT_NAMES[fmt])
+    try:
+        if fmt == "csv":
+            from wtp.export.table import csv_text
+            write_text_atomic(out, csv_text(source))
+            return [out]
+        if fmt == "ros2":
+            from wtp.export.ros2 import ros2_mcap_bytes
+            write_bytes_atomic(out, ros2_mcap_bytes(source))
+            return [out]
+        if fmt == "ros2-yaml":
+            from wtp.export.ros2 import ros2_yaml_text
+            write_text_atomic(out, ros2_yaml_text(source))
+            return [out]
+        return _write_krl(source, out)
+    except OSError as error:
+        raise WtpError(f"{out}: cannot write: {error.strerror or error}") from None
+
+
+def _write_krl(source, out: Path) -> list[Path]:
+    from wtp.export.krl import check_program_name, krl_files
+
+    if out.suffix.lower() not in ("", ".src"):
+        raise WtpError(f"{out}: a KRL program is NAME.src (and NAME.dat beside it); give --out NAME.src")
+    src_path, dat_path = out.with_suffix(".src"), out.with_suffix(".dat")
+    src, dat = krl_files(source, check_program_name(out.stem))
+    if dat_path.is_dir() or src_path.is_dir():
+        raise WtpError(f"{out}: a folder of that name is in the way")
+    # .dat first: a .src without its .dat would not load on the controller
+    write_text_atomic(dat_path, dat)
+    write_text_atomic(src_path, src)
+    return [src_path, dat_path]

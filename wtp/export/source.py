@@ -1,0 +1,117 @@
+"""What an export reads: DIR/trajectory.json (the replay's re-timed trajectory) and DIR/program.json (the poses)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wtp.errors import WtpError
+from wtp.model.robot import JOINT_NAMES, JointLimits, compile_cell
+from wtp.teach.keyframes import SignificantPose, load_program
+
+
+@dataclass(frozen=True)
+class ExportSource:
+    """A replayed program, ready to export.
+
+    Attributes:
+        directory: the teach/replay folder.
+        method: the replay's timing ("toppra", "ruckig", "recorded").
+        dt_s: sample period [s]; sample i is at i * dt_s from the program's start.
+        q, qd, qdd: (N, 7) joint positions [rad], velocities [rad/s], accelerations [rad/s^2].
+        pose_times_s: (K,) when the trajectory passes each significant pose [s] (NaN: not known).
+        poses: the significant poses of program.json (kind "stop" or "via", label or None).
+        limits: the arm's own joint limits (the MJCF model's, not scaled by the replay's speed).
+        speed: the fraction of the limits the replay used.
+    """
+
+    directory: Path
+    method: str
+    dt_s: float
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    pose_times_s: np.ndarray
+    poses: tuple[SignificantPose, ...]
+    limits: JointLimits
+    speed: float
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """(N,) sample times [s] from the program's start."""
+        return np.arange(len(self.q)) * self.dt_s
+
+
+def arm_limits() -> JointLimits:
+    """The arm's joint limits from the MJCF model (they do not depend on the tool)."""
+    return JointLimits.from_model(compile_cell(None))
+
+
+def load_export_source(directory: Path) -> ExportSource:
+    """Read and check DIR/trajectory.json and DIR/program.json; a WtpError says which command to run first."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` and "
+                       f"`wtp replay {directory}` first)")
+    program_path, trajectory_path = directory / "program.json", directory / "trajectory.json"
+    if not program_path.is_file():
+        raise WtpError(f"{directory}: no program.json: nothing was taught here (run `wtp teach PROGRAM --out "
+                       f"{directory}`, then `wtp replay {directory}`)")
+    if not trajectory_path.is_file():
+        raise WtpError(f"{directory}: no trajectory.json: the program was not replayed (run `wtp replay {directory}` "
+                       "first)")
+    program = load_program(program_path)
+    try:
+        data = json.loads(trajectory_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise WtpError(f"{trajectory_path}: not readable JSON: {error}") from None
+    return _from_dict(data, trajectory_path, directory, tuple(program.poses))
+
+
+def _array(value: object, shape: tuple, where: Path, key: str) -> np.ndarray:
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise WtpError(f"{where}: {key}: expected numbers") from None
+    if array.ndim != len(shape) or any(n is not None and n != m for n, m in zip(shape, array.shape)):
+        raise WtpError(f"{where}: {key}: expected shape {tuple('N' if n is None else n for n in shape)}, "
+                       f"got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise WtpError(f"{where}: {key}: non-finite number")
+    return array
+
+
+def _from_dict(data: object, where: Path, directory: Path, poses: tuple[SignificantPose, ...]) -> ExportSource:
+    if not isinstance(data, dict):
+        raise WtpError(f"{where}: expected a JSON object")
+    try:
+        samples = data["samples"]
+        names = data["joint_names"]
+        method, dt = data["method"], data["dt_s"]
+        pose_times = data["pose_times_s"]
+        q, qd, qdd = samples["q"], samples["qd"], samples["qdd"]
+    except (KeyError, TypeError) as error:
+        raise WtpError(f"{where}: missing key {error}; run `wtp replay {directory}` again") from None
+    if list(names) != list(JOINT_NAMES):
+        raise WtpError(f"{where}: joint_names: expected {list(JOINT_NAMES)}")
+    if not (isinstance(dt, (int, float)) and not isinstance(dt, bool) and math.isfinite(dt) and dt > 0):
+        raise WtpError(f"{where}: dt_s: expected a positive number, got {dt!r}")
+    q = _array(q, (None, 7), where, "samples.q")
+    if len(q) < 2:
+        raise WtpError(f"{where}: samples.q: a trajectory needs at least 2 samples, got {len(q)}")
+    qd = _array(qd, q.shape, where, "samples.qd")
+    qdd = _array(qdd, q.shape, where, "samples.qdd")
+    if not isinstance(pose_times, list) or len(pose_times) != len(poses):
+        raise WtpError(f"{where}: pose_times_s: expected one time per pose of program.json ({len(poses)}); "
+                       f"run `wtp replay {directory}` again")
+    if not all(t is None or (isinstance(t, (int, float)) and math.isfinite(t)) for t in pose_times):
+        raise WtpError(f"{where}: pose_times_s: expected numbers or null")
+    times = np.array([math.nan if t is None else float(t) for t in pose_times])
+    speed = data.get("speed", 1.0)
+    return ExportSource(directory=directory, method=str(method), dt_s=float(dt), q=q, qd=qd, qdd=qdd,
+                        pose_times_s=times, poses=poses, limits=arm_limits(),
+                        speed=float(speed) if isinstance(speed, (int, float)) else 1.0)
