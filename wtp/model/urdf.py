@@ -66,7 +66,7 @@ def _origin(parent: ET.Element, pos, R: np.ndarray | None = None) -> None:
 
 def _geom_shapes(model: mujoco.MjModel, g: int) -> list[tuple[np.ndarray, np.ndarray, str, dict]]:
     """(pos, R, URDF shape tag, attributes) in the body's frame for geom g; [] for what URDF cannot draw."""
-    kind = model.geom_type[g]
+    kind = mujoco.mjtGeom(int(model.geom_type[g]))
     size = model.geom_size[g]
     pos, R = model.geom_pos[g].copy(), _matrix(model.geom_quat[g])
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
