@@ -12,7 +12,6 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from wtp.teach import keyframes
 from wtp.errors import ConfigError
 from wtp.teach.keyframes import (
     FORMAT,
@@ -27,7 +26,8 @@ from wtp.teach.keyframes import (
     program_to_dict,
     write_program,
 )
-from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.model.robot import Kinematics
+from wtp.names import JOINT_NAMES
 from wtp.model.tool import load_tool
 
 DT = 0.002
@@ -142,8 +142,9 @@ def interpolation_deviation(poses, t, p, fk, spline):
 
 
 def test_joint_names_match_the_robot():
-    """The program's joint names are wtp.model.robot.JOINT_NAMES."""
-    assert keyframes._JOINT_NAMES == JOINT_NAMES
+    """The program's joint names (wtp.names.JOINT_NAMES) are the MJCF model's, in order."""
+    model = Kinematics(None).mj_model
+    assert tuple(model.joint(i).name for i in range(len(JOINT_NAMES))) == JOINT_NAMES
 
 
 def test_stops_at_start_pauses_and_end(teach, extracted):

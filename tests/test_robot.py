@@ -5,7 +5,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from wtp.model.robot import FRAME_NAMES, JOINT_NAMES, Kinematics, compile_cell
+from wtp.model.robot import Kinematics, compile_cell
+from wtp.names import FRAME_NAMES, JOINT_NAMES
 
 DATASHEET_POSITION_DEG = [170, 120, 170, 120, 170, 120, 170]
 DATASHEET_VELOCITY_DEG_S = [110, 110, 128, 128, 204, 184, 184]

@@ -12,7 +12,8 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from wtp.errors import WtpError
-from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.model.robot import Kinematics
+from wtp.names import JOINT_NAMES
 from wtp.replay.timing import (
     GRID_STEP_RAD,
     JointTrajectory,

@@ -9,10 +9,10 @@ import pytest
 from typer.testing import CliRunner
 
 from wtp.cli.app import app
-from wtp.model.robot import FRAME_NAMES, JOINT_NAMES, JointLimits, compile_cell
+from wtp.model.robot import JointLimits, compile_cell
+from wtp.names import FRAME_NAMES, JOINT_NAMES, TF_FRAMES
 from wtp.model.tool import ParameterUncertainty, Tool, load_tool
 from wtp.model.urdf import ROOT_LINK, cell_urdf, rpy_from_matrix
-from wtp.names import TF_FRAMES
 
 TOLERANCE = 1e-9
 

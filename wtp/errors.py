@@ -1,4 +1,9 @@
-"""The one error family of wtp: the CLI turns a WtpError into a one-line message."""
+"""The one error family of wtp: every error wtp raises on purpose is a WtpError, which the CLI turns into one line.
+
+A foundation module (no imports). Two errors also derive from the built-in error a caller
+would expect (ProgramError is a ValueError, NumericalError a FloatingPointError), so that
+code catching those keeps working.
+"""
 
 
 class WtpError(Exception):
@@ -18,8 +23,20 @@ class ConfigError(WtpError):
         super().__init__(f"{self.path}: {key}: {problem}" if key else f"{self.path}: {problem}")
 
 
-class SafetyStop(WtpError):
-    """A safety limit was hit or a sensor fault was seen; the arm holds its pose."""
+class ProgramError(WtpError, ValueError):
+    """Taught data that does not make a program: arrays that do not fit, times that do not increase, a bad pose."""
+
+
+class EstimationError(WtpError):
+    """Bad motion-estimator settings or inputs of the wrong shape."""
+
+
+class CompensationError(WtpError):
+    """Bad compensation parameters, or a compensator used before it was zeroed."""
+
+
+class NumericalError(WtpError, FloatingPointError):
+    """A computation broke down numerically (e.g. the inversion's damped normal matrix is not positive definite)."""
 
 
 class RecordingError(WtpError):
@@ -33,3 +50,7 @@ class RecordingError(WtpError):
 
 class CalibrationError(WtpError):
     """The calibration cannot be done as asked: a non-exciting motion, bad settings, an unusable record."""
+
+
+class Interrupted(WtpError):
+    """A session was interrupted (Ctrl-C); its outputs are complete. The CLI exits with 130."""

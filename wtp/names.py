@@ -13,7 +13,7 @@ N_JOINTS = len(JOINT_NAMES)
 LINK_FRAMES = tuple(f"link{i}" for i in range(1, 8))
 """The arm's links, base to flange."""
 
-TOOL_FRAMES = ("flange", "ft_sensor", "tcp", "grasp", "tool_com")
+FRAME_NAMES = ("flange", "ft_sensor", "tcp", "grasp", "tool_com")
 """Frames of the wrist and tool chain: flange -> ft_sensor -> tool (tcp, grasp, tool_com)."""
 
 TF_FRAMES = LINK_FRAMES + ("ft_sensor", "tcp")
@@ -28,6 +28,10 @@ COMPENSATION_MODES = ("none", "tare", "static", "full")
 MOTION_SOURCES = ("kalman", "reference")
 """Where the compensation's tool motion comes from: the Kalman estimate of the measured joints,
 or the admittance's own reference."""
+
+OPERATORS = ("scripted", "keyboard", "viewer")
+"""Who guides the arm in a teach session (`wtp teach --operator`): the program's script, a person at
+the keyboard, or the mouse in the MuJoCo viewer."""
 
 TIMING_METHODS = ("toppra", "ruckig", "recorded")
 """How a taught program is re-timed for replay (`wtp replay --timing`)."""

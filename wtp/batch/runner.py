@@ -45,7 +45,7 @@ def run_scenario(program: str, out_root: str) -> ScenarioResult:
     """Teach, replay, report and check one program (runs in a worker process)."""
     from wtp.replay.session import run_replay
     from wtp.report.build import write_report
-    from wtp.report.checks import check_report
+    from wtp.report.checks import check_report, lookup
     from wtp.teach.scenario import load_scenario
     from wtp.teach.session import TeachSession
 
@@ -60,20 +60,13 @@ def run_scenario(program: str, out_root: str) -> ScenarioResult:
         run_replay(out_dir)
         report = write_report(out_dir)
         failures = check_report(report, scenario.expect)
-        figures = {key: _lookup(report, key) for key in scenario.expect}
+        figures = {key: lookup(report, key, None) for key in scenario.expect}
         return ScenarioResult(name, str(program), str(out_dir), not failures, time.perf_counter() - start,
                               failures, None, figures)
     except Exception as error:  # a scenario that cannot run is a failed scenario, with its reason
         detail = str(error) if isinstance(error, WtpError) else traceback.format_exc(limit=6)
         return ScenarioResult(name, str(program), str(out_dir), False, time.perf_counter() - start,
                               [], f"{type(error).__name__}: {detail}")
-
-
-def _lookup(report: dict, dotted: str):
-    value = report
-    for part in dotted.split("."):
-        value = value.get(part) if isinstance(value, dict) else None
-    return value
 
 
 def run_batch(programs: list[Path], out_root: Path, jobs: int, on_result=None) -> list[ScenarioResult]:

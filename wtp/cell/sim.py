@@ -30,8 +30,8 @@ import mujoco
 import numpy as np
 
 from wtp.jit import kernel, matvec, rmatvec
-from wtp.model.robot import (FT_MEASURE_SITE, JOINT_NAMES, TOOL_BODY, JointLimits, compile_cell,
-                       home_configuration)
+from wtp.model.robot import FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
+from wtp.names import JOINT_NAMES
 from wtp.cell.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams
 from wtp.model.tool import Tool
 

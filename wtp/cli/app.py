@@ -8,6 +8,8 @@ from typing import NoReturn
 
 import typer
 
+from wtp.names import COMPENSATION_MODES, MOTION_SOURCES, OPERATORS, TIMING_METHODS
+
 app = typer.Typer(
     name="wtp",
     help="Walk-through programming of a simulated KUKA LWR 4+ with a compensated tool: "
@@ -23,22 +25,15 @@ def _fail(message: str, code: int = 2) -> NoReturn:
     raise typer.Exit(code)
 
 
-class Compensation(str, Enum):
-    none = "none"
-    tare = "tare"
-    static = "static"
-    full = "full"
+def _choices(name: str, values: tuple[str, ...]) -> type[Enum]:
+    """An option's choices for typer, from wtp.names (member name = value)."""
+    return Enum(name, {value: value for value in values}, type=str)
 
 
-class Motion(str, Enum):
-    kalman = "kalman"
-    reference = "reference"
-
-
-class Operator(str, Enum):
-    scripted = "scripted"
-    keyboard = "keyboard"
-    viewer = "viewer"
+Compensation = _choices("Compensation", COMPENSATION_MODES)
+Motion = _choices("Motion", MOTION_SOURCES)
+Operator = _choices("Operator", OPERATORS)
+Timing = _choices("Timing", TIMING_METHODS)
 
 
 @app.command()
@@ -55,7 +50,8 @@ def teach(
 ) -> None:
     """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
     from wtp.errors import WtpError
-    from wtp.cli.teach import Interrupted, run_teach
+    from wtp.cli.teach import run_teach
+    from wtp.errors import Interrupted
 
     try:
         run_teach(program, out, operator.value, compensation.value if compensation else None,
@@ -64,12 +60,6 @@ def teach(
         _fail(str(interrupted), code=130)
     except WtpError as error:
         _fail(str(error))
-
-
-class Timing(str, Enum):
-    toppra = "toppra"
-    ruckig = "ruckig"
-    recorded = "recorded"
 
 
 @app.command()

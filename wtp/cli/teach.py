@@ -8,7 +8,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from wtp.errors import WtpError
+from wtp.errors import Interrupted, WtpError
 from wtp.teach.scenario import load_scenario
 from wtp.teach.session import TeachResult, TeachSession
 
@@ -46,10 +46,6 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
     if result.ended_by == "interrupt":
         raise Interrupted(f"interrupted; what was taught is in {out}")
     return result
-
-
-class Interrupted(WtpError):
-    """The session was interrupted (Ctrl-C); its outputs are complete. The CLI exits with 130."""
 
 
 def print_summary(console: Console, session: TeachSession, result: TeachResult) -> None:

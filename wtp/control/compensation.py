@@ -36,8 +36,9 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from wtp.errors import WtpError
+from wtp.errors import CompensationError
 from wtp.jit import checked, kernel, matmul
+from wtp.names import COMPENSATION_MODES
 
 if TYPE_CHECKING:
     from wtp.model.tool import Tool
@@ -60,10 +61,6 @@ __all__ = [
 ]
 
 Vector = np.ndarray | Sequence[float]
-
-
-class CompensationError(WtpError):
-    """Bad compensation parameters, or a compensator used before it was zeroed."""
 
 
 def _floats(v: Vector) -> Sequence[float]:
@@ -328,19 +325,16 @@ def apply_deadband(F_c: Vector, F_th: Vector) -> np.ndarray:
 # Compensation modes and the per-tick compensator
 
 
-class CompensationMode(StrEnum):
-    """What is removed from the sensor reading to estimate the operator's wrench F_c.
+CompensationMode = StrEnum("CompensationMode", [(mode.upper(), mode) for mode in COMPENSATION_MODES],
+                           module=__name__)
+CompensationMode.__doc__ = """What is removed from the sensor reading to estimate the operator's wrench F_c
+(members NONE, TARE, STATIC, FULL: the strings of wtp.names.COMPENSATION_MODES).
 
     - none: the sensor's own bias measured without the tool (given by the caller); no model.
     - tare: the reading taken at rest with the tool on; no model, no F_g_init.
     - static: the eq. 8-10 tare and the tool's gravity, F_nc = -V(0, 0, 0, g) phi.
     - full: eq. (10) with the full V(a, alpha, omega, g).
     """
-
-    NONE = "none"
-    TARE = "tare"
-    STATIC = "static"
-    FULL = "full"
 
 
 @dataclass(frozen=True, eq=False)

@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import solve_discrete_are
 
-from wtp.errors import WtpError
+from wtp.errors import EstimationError
 from wtp.model.robot import Kinematics
 from wtp.cell.sensor import EncoderParams
 
@@ -67,10 +67,6 @@ noise floor."""
 MIN_MEASUREMENT_VARIANCE = 1e-18
 """Floor of the measurement variance [rad^2] (1e-9 rad): keeps the Riccati equation
 well-posed for ideal encoders."""
-
-
-class EstimationError(WtpError):
-    """Bad estimator settings or inputs of the wrong shape."""
 
 
 @runtime_checkable

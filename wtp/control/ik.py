@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from wtp.errors import ConfigError
+from wtp.errors import ConfigError, NumericalError
 from wtp.jit import checked, gram, kernel, matvec, rmatvec, smallest_eigenvalue
 from wtp.model.robot import Kinematics
 
@@ -116,7 +116,7 @@ class DifferentialIK:
             p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s,
             self.achieved_twist, self.at_margin)
         if not solved:
-            raise FloatingPointError("IK: the damped normal matrix is not positive definite")
+            raise NumericalError("IK: the damped normal matrix is not positive definite")
         return self.qd
 
 

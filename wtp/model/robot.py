@@ -20,14 +20,13 @@ import pinocchio as pin
 
 from wtp.config import frozen_array
 from wtp.jit import quaternion_xyzw
+from wtp.names import FRAME_NAMES, JOINT_NAMES
 from wtp.paths import LWR_DIR
 from wtp.model.tool import Tool
 
-JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
 SCENE_XML = LWR_DIR / "scene.xml"
 TOOL_BODY = "tool"
 FT_MEASURE_SITE = "ft_measure"  # on the tool body, at the ft_sensor frame: MuJoCo's force sensor site
-FRAME_NAMES = ("flange", "ft_sensor", "tcp", "grasp", "tool_com")
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,8 @@ import mujoco
 import numpy as np
 
 from wtp.files import write_text_atomic
-from wtp.model.robot import FRAME_NAMES, JOINT_NAMES, JointLimits, compile_cell
+from wtp.model.robot import JointLimits, compile_cell
+from wtp.names import FRAME_NAMES, JOINT_NAMES
 from wtp.model.tool import Tool
 
 __all__ = ["ROOT_LINK", "cell_urdf", "write_cell_urdf"]

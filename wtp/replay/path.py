@@ -24,7 +24,8 @@ from scipy.interpolate import CubicSpline
 
 from wtp.config import frozen_array
 from wtp.errors import WtpError
-from wtp.model.robot import JOINT_NAMES, JointLimits
+from wtp.model.robot import JointLimits
+from wtp.names import JOINT_NAMES
 from wtp.replay.trajectory import DUPLICATE_TOLERANCE_RAD, NDOF, POSITION_TOLERANCE_RAD, check_poses
 
 _NDOF = NDOF

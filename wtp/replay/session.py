@@ -26,8 +26,8 @@ from wtp.teach.keyframes import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
 from wtp.cell.sim import Cell, SimParams
 from wtp.model.tool import Tool, load_tool, with_mass_scaled
+from wtp.names import TIMING_METHODS
 
-TIMINGS = ("toppra", "ruckig", "recorded")
 SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
 SOFT_START_SPEED = 0.25  # fraction of the joint limits for the move to the first pose
 PROGRESS_EVERY_TICKS = 25  # progress callbacks every 50 ms of simulation
@@ -66,8 +66,8 @@ def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: flo
     """The program's joint trajectory under the chosen timing (raises WtpError on a bad program)."""
     import wtp.replay.timing as timing_module
 
-    if timing not in TIMINGS:
-        raise WtpError(f"unknown timing {timing!r}; choose one of {', '.join(TIMINGS)}")
+    if timing not in TIMING_METHODS:
+        raise WtpError(f"unknown timing {timing!r}; choose one of {', '.join(TIMING_METHODS)}")
     if not 0 < speed <= 1:
         raise WtpError(f"--speed must be in (0, 1], got {speed}")
     Q = np.array([pose.q for pose in program.poses])

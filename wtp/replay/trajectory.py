@@ -26,12 +26,13 @@ import pinocchio as pin
 
 from wtp.config import frozen_array
 from wtp.errors import WtpError
-from wtp.model.robot import JOINT_NAMES, JointLimits
+from wtp.model.robot import JointLimits
+from wtp.names import JOINT_NAMES, POSE_KINDS, TRAJECTORY_METHODS
 
 DT_S = 0.002
 """Default sample period [s] (the 500 Hz control rate)."""
-KINDS = ("stop", "via")
-METHODS = ("toppra", "ruckig", "recorded", "soft_start")
+KINDS = POSE_KINDS
+METHODS = TRAJECTORY_METHODS
 CHECK_TOLERANCE = 1.005
 """Default tolerance of `check_limits`: samples may reach 100.5 % of a limit."""
 DUPLICATE_TOLERANCE_RAD = 1e-9

@@ -9,12 +9,14 @@ from __future__ import annotations
 from typing import Any
 
 from wtp.errors import WtpError
+from wtp.names import COMPENSATION_MODES
 
 REPORT_FORMAT = "wtp.report"
 REPORT_VERSION = 1
 GUIDED_FORCE_N = 0.5
 """A sample is "guided" when the operator's true force exceeds this [N] (and the controller runs)."""
-OFFLINE_MODES = ("none", "tare", "static", "full")
+OFFLINE_MODES = COMPENSATION_MODES
+"""The modes the report re-runs offline on the recorded motion: every compensation mode."""
 PLOT_NAMES = ("tracking_position", "tracking_keyframes", "compensation_wrenches", "compensation_modes",
               "compensation_errors", "replay_timing")
 """Every plot `wtp report` may write as DIR/plots/NAME.png (the tracking and replay ones need a replay)."""
@@ -108,8 +110,12 @@ DEFINITIONS = {
 _MISSING = object()
 
 
-def lookup(report: dict, key: str) -> Any:
-    """The value of a dotted key ("tracking.position_rms_mm"); raises KeyError for a key the report does not have.
+_NO_DEFAULT = object()
+
+
+def lookup(report: dict, key: str, default: Any = _NO_DEFAULT) -> Any:
+    """The value of a dotted key ("tracking.position_rms_mm"); for a key the report does not have, `default`
+    if given, else a KeyError.
 
     A key inside a section that is null before a replay (tracking, replay) is known and gives None.
     """
@@ -119,6 +125,8 @@ def lookup(report: dict, key: str) -> Any:
         if value is None and i == 1 and parts[0] in NULL_SECTIONS and part in NULL_SECTIONS[parts[0]]:
             return None
         if not isinstance(value, dict) or part not in value:
+            if default is not _NO_DEFAULT:
+                return default
             raise KeyError(key)
         value = value[part]
     return value

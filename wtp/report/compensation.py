@@ -149,7 +149,7 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
 
     phi = inertial_vector(tool)
     delta_phi = parameter_uncertainty(tool) if teach_settings.adaptive_threshold else np.zeros(10)
-    modes: dict[str, np.ndarray | None] = {"none": None, "tare": None, "static": None, "full": None}
+    modes: dict[str, np.ndarray | None] = {mode: None for mode in OFFLINE_MODES}
     if scenario is not None:
         modes["none"] = np.asarray(scenario.sensor.offset, dtype=float).copy()  # bias_at(0) of the sensor model
     else:

@@ -16,6 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from wtp.report.checks import OFFLINE_MODES  # noqa: E402
+
 DPI = 100
 AXES = ("x", "y", "z")
 AXIS_COLOURS = ("tab:blue", "tab:orange", "tab:green")
@@ -297,7 +299,7 @@ def compensation_errors(figures: dict, s: dict) -> bytes:
     which = "guided" if guided else "hands-off (no guided tick)"
     width = _ticks(t, ERROR_WINDOW_S)
     step = _step(t.shape[0])
-    modes = [m for m in ("none", "tare", "static", "full") if m in s["offline"]]
+    modes = [m for m in OFFLINE_MODES if m in s["offline"]]
     fig, axes = plt.subplots(2, 2, figsize=(14, 8.5), gridspec_kw={"height_ratios": [1.3, 1]})
     fig.subplots_adjust(left=0.07, right=0.99, top=0.9, bottom=0.08, wspace=0.18, hspace=0.38)
     ratio = comp.get("full_vs_static_ratio")

@@ -64,7 +64,8 @@ from pathlib import Path
 
 import numpy as np
 
-from wtp.errors import ConfigError
+from wtp.errors import ConfigError, ProgramError
+from wtp.names import JOINT_NAMES, N_JOINTS, POSE_KINDS
 
 __all__ = [
     "FORMAT",
@@ -83,13 +84,9 @@ __all__ = [
 
 FORMAT = "wtp.program"
 VERSION = 1
-KINDS = ("stop", "via")
+KINDS = POSE_KINDS
 RULE = "stops (start, end, pauses, marks) + joint-space RDP checked in Cartesian space, linear and spline"
 
-# Joint names of the LWR 4+ (wtp.model.robot.JOINT_NAMES), repeated so that reading a program does not
-# import MuJoCo and Pinocchio; tests check that the two agree.
-_JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
-_N_JOINTS = len(_JOINT_NAMES)
 _TOP_KEYS = ("format", "version", "joint_names", "teach_duration_s", "tool", "settings", "extraction", "poses")
 _POSE_KEYS = ("index", "kind", "time_s", "q", "tcp_position_m", "tcp_quaternion_xyzw", "label")
 _OPTIONAL_POSE_KEYS = ("label",)
@@ -99,9 +96,9 @@ _QUATERNION_NORM_TOLERANCE = 1e-6
 def _frozen(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
     array = np.array(value, dtype=float)
     if array.shape != shape:
-        raise ValueError(f"{name}: shape {array.shape}, expected {shape}")
+        raise ProgramError(f"{name}: shape {array.shape}, expected {shape}")
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name}: not finite: {array.tolist()}")
+        raise ProgramError(f"{name}: not finite: {array.tolist()}")
     array.setflags(write=False)
     return array
 
@@ -131,14 +128,14 @@ class SignificantPose:
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
-            raise ValueError(f"kind {self.kind!r}: expected one of {KINDS}")
+            raise ProgramError(f"kind {self.kind!r}: expected one of {KINDS}")
         if not math.isfinite(self.time_s):
-            raise ValueError(f"time_s: not finite: {self.time_s}")
+            raise ProgramError(f"time_s: not finite: {self.time_s}")
         if self.label is not None and not isinstance(self.label, str):
-            raise ValueError(f"label: expected a string or None, got {self.label!r}")
+            raise ProgramError(f"label: expected a string or None, got {self.label!r}")
         object.__setattr__(self, "index", int(self.index))
         object.__setattr__(self, "time_s", float(self.time_s))
-        object.__setattr__(self, "q", _frozen(self.q, (_N_JOINTS,), "q"))
+        object.__setattr__(self, "q", _frozen(self.q, (N_JOINTS,), "q"))
         object.__setattr__(self, "tcp_position_m", _frozen(self.tcp_position_m, (3,), "tcp_position_m"))
         object.__setattr__(self, "tcp_quaternion_xyzw", _frozen(self.tcp_quaternion_xyzw, (4,), "tcp_quaternion_xyzw"))
 
@@ -262,7 +259,7 @@ def extract_significant_poses(
         "reference_spline", "stops": [{"pose", "time_s", "sources", "still_s"}]}.
 
     Raises:
-        ValueError: the arrays do not fit together, times do not increase, a mark lies outside
+        ProgramError (a ValueError): the arrays do not fit together, times do not increase, a mark lies outside
             the session, or tcp_position does not match fk(q) (a wrong tool or model).
     """
     t = np.asarray(time_s, dtype=float)
@@ -271,15 +268,15 @@ def extract_significant_poses(
     quat = np.asarray(tcp_quaternion_xyzw, dtype=float)
     n = t.shape[0] if t.ndim == 1 else -1
     if n < 1:
-        raise ValueError(f"time_s: expected a non-empty 1-D array, got shape {t.shape}")
-    for name, array, width in (("q", q, _N_JOINTS), ("tcp_position", p, 3), ("tcp_quaternion_xyzw", quat, 4)):
+        raise ProgramError(f"time_s: expected a non-empty 1-D array, got shape {t.shape}")
+    for name, array, width in (("q", q, N_JOINTS), ("tcp_position", p, 3), ("tcp_quaternion_xyzw", quat, 4)):
         if array.shape != (n, width):
-            raise ValueError(f"{name}: shape {array.shape}, expected {(n, width)}")
+            raise ProgramError(f"{name}: shape {array.shape}, expected {(n, width)}")
     for name, array in (("time_s", t), ("q", q), ("tcp_position", p), ("tcp_quaternion_xyzw", quat)):
         if not np.all(np.isfinite(array)):
-            raise ValueError(f"{name}: contains non-finite values")
+            raise ProgramError(f"{name}: contains non-finite values")
     if n > 1 and not np.all(np.diff(t) > 0):
-        raise ValueError("time_s: must increase strictly")
+        raise ProgramError("time_s: must increase strictly")
 
     _check_fk_residual(q, p, fk, min(params.path_tolerance_m, params.linear_tolerance_m))
     stop_sources, pauses, still_s = _find_stops(t, q, p, marks, params)
@@ -330,7 +327,7 @@ def _check_fk_residual(q: np.ndarray, p: np.ndarray, fk: Callable, tolerance_m: 
     step = max(1, len(q) // 200)
     worst = max(float(np.linalg.norm(np.asarray(fk(q[k]), dtype=float) - p[k])) for k in range(0, len(q), step))
     if worst > 0.25 * tolerance_m:
-        raise ValueError(f"tcp_position differs from fk(q) by up to {worst * 1e3:.3f} mm "
+        raise ProgramError(f"tcp_position differs from fk(q) by up to {worst * 1e3:.3f} mm "
                          f"(more than a quarter of the tolerance): fk is not the taught tool's kinematics")
 
 
@@ -371,9 +368,9 @@ def _find_stops(t: np.ndarray, q: np.ndarray, p: np.ndarray, marks: Sequence[tup
     for time, label in sorted(marks, key=lambda m: m[0]):
         time = float(time)
         if not (math.isfinite(time) and t[0] - tick <= time <= t[-1] + tick):
-            raise ValueError(f"mark at {time} s lies outside the session [{t[0]}, {t[-1]}] s")
+            raise ProgramError(f"mark at {time} s lies outside the session [{t[0]}, {t[-1]}] s")
         if label is not None and not isinstance(label, str):
-            raise ValueError(f"mark at {time} s: label must be a string or None, got {label!r}")
+            raise ProgramError(f"mark at {time} s: label must be a string or None, got {label!r}")
         k = _nearest(t, time)
         target = next((s for (a, b), s in zip(pauses, pause_stop)
                        if t[a] - params.mark_merge_s <= time <= t[b] + params.mark_merge_s), None)
@@ -591,8 +588,8 @@ def program_from_dict(data: object, source: str) -> TaughtProgram:
     if isinstance(version, bool) or version != VERSION:
         raise ConfigError(source, "version", f"this wtp reads version {VERSION}, got {version!r}")
     names = data["joint_names"]
-    if not isinstance(names, list) or tuple(names) != _JOINT_NAMES:
-        raise ConfigError(source, "joint_names", f"expected {list(_JOINT_NAMES)}, got {names!r}")
+    if not isinstance(names, list) or tuple(names) != JOINT_NAMES:
+        raise ConfigError(source, "joint_names", f"expected {list(JOINT_NAMES)}, got {names!r}")
     duration = _number(data["teach_duration_s"], source, "teach_duration_s")
     if duration < 0:
         raise ConfigError(source, "teach_duration_s", f"must be >= 0, got {duration}")
@@ -621,7 +618,7 @@ def program_from_dict(data: object, source: str) -> TaughtProgram:
         time = _number(raw["time_s"], source, f"{key}.time_s")
         if poses and time <= poses[-1].time_s:
             raise ConfigError(source, f"{key}.time_s", f"{time} is not after poses[{n - 1}]'s {poses[-1].time_s}")
-        q = _vector(raw["q"], _N_JOINTS, source, f"{key}.q")
+        q = _vector(raw["q"], N_JOINTS, source, f"{key}.q")
         position = _vector(raw["tcp_position_m"], 3, source, f"{key}.tcp_position_m")
         quaternion = _vector(raw["tcp_quaternion_xyzw"], 4, source, f"{key}.tcp_quaternion_xyzw")
         if abs(float(np.linalg.norm(quaternion)) - 1.0) > _QUATERNION_NORM_TOLERANCE:

@@ -48,14 +48,13 @@ from wtp.control.admittance import AdmittanceParams
 from wtp.config import (check_keys, is_number, read_array, read_string, read_table, read_toml, require,
                         resolve_named_file)
 from wtp.errors import ConfigError
+from wtp.names import COMPENSATION_MODES, MOTION_SOURCES
 from wtp.operators.hand import HandParams
 from wtp.paths import PROGRAMS_DIR
 from wtp.control.safety import SafetyParams
 from wtp.cell.sensor import EncoderParams, FTSensorParams, SensorFault
 
 FORMAT_VERSION = 1
-COMPENSATION_MODES = ("none", "tare", "static", "full")
-MOTION_SOURCES = ("kalman", "reference")
 ACTIONS = {
     "move": ("duration_s",),
     "hold": ("duration_s",),

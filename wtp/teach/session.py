@@ -37,10 +37,10 @@ from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.keyframes import TaughtProgram, extract_significant_poses, write_program
 from wtp.operators.hand import HandCommand
 from wtp.operators.scripted import ScriptedOperator
-from wtp.names import TF_FRAMES, WRENCH_NAMES
 from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
 from wtp.recording.writer import Recorder
-from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.model.robot import Kinematics
+from wtp.names import JOINT_NAMES, TF_FRAMES, WRENCH_NAMES
 from wtp.control.safety import SafetyMonitor
 from wtp.teach.scenario import Scenario
 from wtp.cell.sim import Cell, SimParams
