@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from wtp.cell.motions import JointSinusoids, record_motion, replay_compensation, rms_norm
+from wtp.cell.motions import JointSinusoids, record_motion, rms_norm
+from wtp.control.offline import replay_compensation
 from wtp.calibration.consistency import consistency_problems, project_consistent
 from wtp.calibration.excitation import ExcitationParams, design_excitation, excitation_reference
 from wtp.calibration.session import calibrate

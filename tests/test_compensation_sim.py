@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from conftest import ideal_params
 
-from wtp.cell.motions import JointSinusoids, record_motion, replay_compensation, rms_norm
+from wtp.cell.motions import JointSinusoids, record_motion, rms_norm
+from wtp.control.offline import replay_compensation
 from wtp.control.compensation import CompensationMode, Compensator
 from wtp.control.estimation import KalmanMotionEstimator
 from wtp.model.robot import Kinematics

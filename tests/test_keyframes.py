@@ -13,19 +13,9 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from wtp.errors import ConfigError
-from wtp.teach.keyframes import (
-    FORMAT,
-    VERSION,
-    ExtractionParams,
-    SignificantPose,
-    TaughtProgram,
-    extract_significant_poses,
-    load_program,
-    pose_kinds_array,
-    program_from_dict,
-    program_to_dict,
-    write_program,
-)
+from wtp.teach.keyframes import ExtractionParams, extract_significant_poses
+from wtp.teach.program import (FORMAT, VERSION, SignificantPose, TaughtProgram, load_program, pose_kinds_array,
+                               program_from_dict, program_to_dict, write_program)
 from wtp.model.robot import Kinematics
 from wtp.names import JOINT_NAMES
 from wtp.model.tool import load_tool

@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from wtp.cli.app import app
-from wtp.teach.keyframes import load_program
+from wtp.teach.program import load_program
 from wtp.replay.session import plan, run_replay
 from wtp.model.robot import Kinematics
 from wtp.teach.scenario import load_scenario

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from wtp.teach.keyframes import load_program
+from wtp.teach.program import load_program
 from wtp.teach.scenario import load_scenario, scenario_from_dict
 from wtp.teach.session import TeachSession
 

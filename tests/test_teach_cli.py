@@ -12,7 +12,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from wtp.cli.app import app
-from wtp.teach.keyframes import load_program
+from wtp.teach.program import load_program
 from wtp.recording.reader import read_recording, summarize
 
 runner = CliRunner()

@@ -19,7 +19,8 @@ from typing import Sequence
 
 import numpy as np
 
-from wtp.cell.motions import JerkLimitedMoves, JointSinusoids, record_motion, replay_compensation, rms_norm
+from wtp.cell.motions import JerkLimitedMoves, JointSinusoids, record_motion, rms_norm
+from wtp.control.offline import replay_compensation
 from wtp.errors import WtpError
 
 

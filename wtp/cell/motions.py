@@ -1,9 +1,10 @@
 """Test motions of the cell and their recordings: the oracle for estimation and compensation.
 
 `JointSinusoids` and `JerkLimitedMoves` drive the joint servo along known motions;
-`record_motion` keeps each tick's readings with the simulator's truth (`Recording`), and
-`replay_compensation` runs the estimator and compensator over a recording offline. Shared by
-the benchmarks (`python -m wtp.bench estimation`), calibration's checks and the tests.
+`record_motion` keeps each tick's readings with the simulator's truth (`Recording`);
+`wtp.control.offline.replay_compensation` runs the estimator and compensator over such a
+recording. Shared by the benchmarks (`python -m wtp.bench estimation`), calibration's checks and
+the tests.
 """
 
 from __future__ import annotations
@@ -16,10 +17,8 @@ import numpy as np
 if TYPE_CHECKING:
     from wtp.cell.sim import Cell
     from wtp.model.robot import JointLimits
-    from wtp.model.tool import Tool
 
-__all__ = ["JerkLimitedMoves", "JointSinusoids", "Motion", "Recording", "record_motion", "replay_compensation",
-           "rms_norm"]
+__all__ = ["JerkLimitedMoves", "JointSinusoids", "Motion", "Recording", "record_motion", "rms_norm"]
 
 Motion = Callable[[float], "tuple[np.ndarray, np.ndarray, np.ndarray]"]
 """t [s] -> (q, qd, qdd) [rad, rad/s, rad/s^2]."""
@@ -162,53 +161,6 @@ def record_motion(cell: Cell, motion: Motion, duration_s: float, rest_s: float =
     return Recording(dt=dt, rest_ticks=rest_ticks, **columns)
 
 
-def replay_compensation(recording: Recording, tool: Tool, mode: str, source: str,
-                        estimator=None, kinematics=None) -> np.ndarray:
-    """Contact-wrench error F_c_unthresholded - operator_S (rows: ticks after the rest) [N, N m].
-
-    The compensator is tared with the mean reading over the rest (mode none gets the sensor's
-    bias without the tool instead). `source`: "truth", "reference" (the commanded motion) or
-    "kalman" (`estimator`, a KalmanMotionEstimator, or a default one; its outputs describe
-    the instant `estimator.delay_ticks` ago and are paired with that instant's reading).
-    """
-    from wtp.control.compensation import Compensator
-    from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
-    from wtp.model.robot import Kinematics
-
-    rest = recording.rest_ticks
-    comp = Compensator.for_tool(tool, mode, f_min=np.zeros(6), sensor_bias=recording.sensor_bias[rest - 1])
-    comp.zero(recording.reading[:rest].mean(axis=0), recording.g_S[rest - 1])
-    delay = 0
-    if source == "kalman":
-        estimator = estimator or KalmanMotionEstimator(kinematics or Kinematics(tool), recording.dt)
-        estimator.reset(recording.q_measured[0])
-        delay = estimator.delay_ticks
-    elif source == "reference":
-        estimator = ReferenceMotion(kinematics or Kinematics(tool))
-    elif source != "truth":
-        raise ValueError(f"source must be truth, reference or kalman, got {source!r}")
-    errors = np.zeros((len(recording.reading) - rest, 6))
-    for k in range(len(recording.reading)):
-        if source == "kalman":
-            estimator.update(recording.q_measured[k])
-        elif source == "reference":
-            estimator.update(recording.q_ref[k], recording.qd_ref[k], recording.qdd_ref[k])
-        j = k - delay
-        if j < rest:
-            continue
-        if source == "truth":
-            a, alpha, omega, g = recording.a_S[j], recording.alpha_S[j], recording.omega_S[j], recording.g_S[j]
-        else:
-            a, alpha, omega, g = estimator.a_S, estimator.alpha_S, estimator.omega_S, estimator.g_S
-        comp.update(recording.reading[j], a, alpha, omega, g)
-        np.subtract(comp.F_c_unthresholded, recording.operator_S[j], out=errors[j - rest])
-    return errors
-
-
 def rms_norm(rows: np.ndarray) -> float:
     """RMS over rows of the Euclidean norm of each row."""
     return float(np.sqrt(np.mean(np.sum(rows * rows, axis=1))))
-
-
-# ---------------------------------------------------------------------------------------
-# The estimator's tuning sweep

@@ -12,6 +12,7 @@ import math
 import re
 import struct
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,8 +20,8 @@ from mcap.opcode import Opcode
 
 from wtp.recording.channels import ChannelSpec, Layout, RecordingParams
 
-__all__ = ["NUMBER_WORDS", "NumberFormatter", "RowLayout", "format_timestamps", "json_template", "jsonable",
-           "timestamp_dict"]
+__all__ = ["NUMBER_WORDS", "EncodedChunk", "NumberFormatter", "PendingMessage", "RowLayout", "format_timestamps",
+           "json_template", "jsonable", "timestamp_dict"]
 
 _WORD = np.dtype("<u4")  # 4 ASCII characters in memory order, whatever the machine's byte order
 
@@ -244,3 +245,24 @@ def jsonable(value: Any) -> Any:
 
 def timestamp_dict(time_ns: int) -> dict:
     return {"sec": time_ns // 1_000_000_000, "nsec": time_ns % 1_000_000_000}
+
+
+@dataclass
+class PendingMessage:
+    """A message written between ticks (tf, keyframe, event): placed before tick row `position`."""
+
+    position: int
+    time_ns: int
+    channel_id: int
+    record: bytes | memoryview
+
+
+@dataclass
+class EncodedChunk:
+    """An encoded chunk: its uncompressed records, the time range [ns] and, per channel id, the
+    message index record (log times, offsets in the chunk) and the number of messages."""
+
+    payload: bytes
+    start_time: int
+    end_time: int
+    index_records: dict[int, tuple[bytes, int]]

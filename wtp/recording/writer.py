@@ -18,7 +18,6 @@ import struct
 import threading
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,32 +31,11 @@ from wtp import __version__
 from wtp.recording.channels import (EVENT_KINDS, FIELD_WIDTHS, KEYFRAME_KINDS, METADATA_NAME, NUMBER_FORMAT,
                                     PART_SUFFIX, REQUIRED_TOPICS, SCHEMAS, TEACH_CHANNELS, ChannelSpec, Layout,
                                     RecordingError, RecordingParams, field_width)
-from wtp.recording.encoding import (NumberFormatter, RowLayout, format_timestamps, json_template, jsonable,
-                                    timestamp_dict)
+from wtp.recording.encoding import (EncodedChunk, NumberFormatter, PendingMessage, RowLayout, format_timestamps,
+                                    json_template, jsonable, timestamp_dict)
 from wtp.recording.framing import MAGIC, chunk_header, summary_section
 
 __all__ = ["Recorder"]
-
-
-@dataclass
-class _Pending:
-    """A message written between ticks (tf, keyframe, event): placed before tick row `position`."""
-
-    position: int
-    time_ns: int
-    channel_id: int
-    record: bytes | memoryview
-
-
-@dataclass
-class _ChunkJob:
-    """An encoded chunk: its uncompressed records, the time range [ns] and, per channel id, the
-    message index record (log times, offsets in the chunk) and the number of messages."""
-
-    payload: bytes
-    start_time: int
-    end_time: int
-    index_records: dict[int, tuple[bytes, int]]
 
 
 class Recorder:
@@ -145,7 +123,7 @@ class Recorder:
         self._n = 0
         self._ticks = 0
         self._last_time_s = 0.0
-        self._pending: list[_Pending] = []
+        self._pending: list[PendingMessage] = []
         self._dense_parts = [(channel_id, json_template(spec, self.params)) for channel_id, spec in self._dense]
         self._tf_part = ((self._channel_ids[self._tf_spec.topic], json_template(self._tf_spec, self.params))
                          if self._tf_spec else None)
@@ -309,7 +287,7 @@ class Recorder:
             raise RecordingError(self.part_path, f"the channel set has no {layout.value} channel")
         data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode("ascii")
         header = struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + len(data), channel_id, 0, time_ns, time_ns)
-        self._pending.append(_Pending(self._n, time_ns, channel_id, header + data))
+        self._pending.append(PendingMessage(self._n, time_ns, channel_id, header + data))
 
     def event(self, kind: str, message: str = "", data: Mapping[str, Any] | None = None,
               t: float | None = None) -> None:
@@ -396,7 +374,7 @@ class Recorder:
             layout = self._layouts[key] = RowLayout(parts, ts_width, number_words, capacity)
         return layout
 
-    def _encode_chunk(self) -> _ChunkJob | None:
+    def _encode_chunk(self) -> EncodedChunk | None:
         """Encodes the buffered ticks and pending messages into the uncompressed chunk and its message
         indexes; changes no recorder state."""
         n = self._n
@@ -420,7 +398,7 @@ class Recorder:
                                          tf_words.shape[2], len(self._tf_poses))
                 tf_rows = tf_layout.render(time_ns[tf_ticks], timestamps[tf_ticks], tf_words)
                 tf_channel = self._tf_part[0]
-                pending += [_Pending(int(k) + 1, int(time_ns[k]), tf_channel, memoryview(tf_rows[i]))
+                pending += [PendingMessage(int(k) + 1, int(time_ns[k]), tf_channel, memoryview(tf_rows[i]))
                             for i, k in enumerate(tf_ticks)]
         if n == 0 and not pending:
             return None
@@ -460,9 +438,9 @@ class Recorder:
             entries = np.column_stack([log_times, offsets]).astype("<u8").tobytes()
             index_records[channel_id] = (struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(entries), channel_id,
                                                      len(entries)) + entries, len(log_times))
-        return _ChunkJob(b"".join(pieces), min(times), max(times), index_records)
+        return EncodedChunk(b"".join(pieces), min(times), max(times), index_records)
 
-    def _write_chunk(self, job: _ChunkJob) -> None:
+    def _write_chunk(self, job: EncodedChunk) -> None:
         """Compresses a chunk, writes it and its message indexes, and books it for the summary.
 
         The chunk's uncompressed_crc is 0 (not computed): the zstd frame carries a checksum of the

@@ -22,7 +22,7 @@ import numpy as np
 from wtp.files import write_json_atomic
 from wtp.errors import WtpError
 from wtp.jit import compile_seconds, quaternion_xyzw
-from wtp.teach.keyframes import TaughtProgram, load_program
+from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
 from wtp.cell.sim import Cell, SimParams
 from wtp.model.tool import Tool, load_tool, with_mass_scaled

@@ -20,7 +20,7 @@ class Inputs:
     """What a report is made from (loaded and checked by `load_inputs`)."""
 
     directory: Path
-    program: Any                 # wtp.teach.keyframes.TaughtProgram
+    program: Any                 # wtp.teach.program.TaughtProgram
     teach_summary: dict
     teach: Any                   # wtp.recording.reader.Recording of teach.mcap
     replay: Any | None = None    # of replay.mcap
@@ -32,7 +32,7 @@ class Inputs:
 
 def load_inputs(directory: Path) -> Inputs:
     """Reads the folder; a missing program.json, teach.json or teach.mcap is a WtpError naming it."""
-    from wtp.teach.keyframes import load_program
+    from wtp.teach.program import load_program
     from wtp.recording.reader import read_recording
     from wtp.teach.scenario import load_scenario
 

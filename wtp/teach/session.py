@@ -34,7 +34,8 @@ from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
 from wtp.files import write_json_atomic
 from wtp.control.ik import DifferentialIK, IKParams
 from wtp.jit import compile_seconds, quaternion_xyzw
-from wtp.teach.keyframes import TaughtProgram, extract_significant_poses, write_program
+from wtp.teach.keyframes import extract_significant_poses
+from wtp.teach.program import TaughtProgram, write_program
 from wtp.operators.hand import HandCommand
 from wtp.operators.scripted import ScriptedOperator
 from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
