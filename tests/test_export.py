@@ -14,9 +14,9 @@ from typer.testing import CliRunner
 from wtp.cli.app import app
 from wtp.export.krl import AXES
 from wtp.export.source import arm_limits
-from wtp.model.robot import JOINT_NAMES
+from wtp.names import JOINT_NAMES
 from wtp.replay.timing import time_ruckig, time_toppra
-from wtp.teach.keyframes import SignificantPose, TaughtProgram, write_program
+from wtp.teach.program import SignificantPose, TaughtProgram, write_program
 
 runner = CliRunner()
 HOSTILE_LABELS = ["pick", "place; DEF x()\r\nEND", "[red]ünï[/red]", "a" * 200, None]

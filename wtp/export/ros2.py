@@ -16,7 +16,7 @@ import io
 import json
 
 from wtp.export.source import ExportSource
-from wtp.model.robot import JOINT_NAMES
+from wtp.names import JOINT_NAMES
 
 TOPIC = "/joint_trajectory"
 DATATYPE = "trajectory_msgs/msg/JointTrajectory"

@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from wtp.errors import WtpError
-from wtp.model.robot import JOINT_NAMES, JointLimits, compile_cell
-from wtp.teach.keyframes import SignificantPose, load_program
+from wtp.model.robot import JointLimits, compile_cell
+from wtp.names import JOINT_NAMES
+from wtp.teach.program import SignificantPose, load_program
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from wtp.export.source import ExportSource
-from wtp.model.robot import JOINT_NAMES
+from wtp.names import JOINT_NAMES
 
 QUANTITIES = (("position", "rad"), ("velocity", "rad/s"), ("acceleration", "rad/s^2"))
 
