@@ -103,11 +103,11 @@ def test_channel_names_and_message_counts(tmp_path, tf_rate_hz, tf_every):
     counts = summarize(tmp_path / "teach.mcap")
     assert list(counts) == [spec.topic for spec in TEACH_CHANNELS]
     assert set(counts) == {"/tf", "/tcp", "/joint_states", "/wrench/raw", "/wrench/noncontact", "/wrench/contact",
-                           "/wrench/contact_unthresholded", "/wrench/operator_truth", "/keyframes", "/events"}
+                           "/wrench/contact_unthresholded", "/wrench/operator_truth", "/keyframes", "/events", "/scene"}
     assert counts["/tf"] == math.ceil(n / tf_every)
     for topic in ("/tcp", "/joint_states", *(f"/wrench/{name}" for name in WRENCH_NAMES)):
         assert counts[topic] == n
-    assert counts["/keyframes"] == counts["/events"] == 0
+    assert counts["/keyframes"] == counts["/events"] == counts["/scene"] == 0
 
 
 def test_schemas_are_jsonschema_with_foxglove_names(tmp_path):
@@ -452,6 +452,8 @@ def _foxglove_readable(schema: dict, where: str) -> None:
     assert schema.get("type") == "object" and isinstance(schema.get("properties"), dict), where
     for name, field in schema["properties"].items():
         kind = field.get("type")
+        if kind is None and all("const" in choice for choice in field.get("oneOf", [{}])):
+            continue  # an enumeration, as Foxglove's own published schemas (foxglove.SceneUpdate) write them
         assert kind in ("boolean", "string", "number", "integer", "object", "array"), f"{where}.{name}: {kind}"
         if kind == "object":
             _foxglove_readable(field, f"{where}.{name}")

@@ -24,6 +24,9 @@ topic                           schema                    rate        content
 /wrench/operator_truth          wtp.Wrench                every tick  the simulator's true operator wrench on the tool
 /keyframes                      wtp.Keyframe              event       significant pose: index, kind stop|via|mark, label, q, tcp
 /events                         wtp.Event                 event       kind (stop, tare, fault, limit, info, ...), message, data
+/scene                          foxglove.SceneUpdate      start, end  the cell from the model's geoms, frame-locked to /tf frames
+                                                                      (start); the taught path and the labelled stops and
+                                                                      vias (teach: at the end; replay: at the start)
 /tcp_reference (replay)         foxglove.PoseInFrame      every tick  TCP reference pose in `world`
 /joint_reference (replay)       wtp.JointState            every tick  position q_ref [rad], velocity qd_ref [rad/s],
                                                                       effort qdd_ref [rad/s^2] (or empty)

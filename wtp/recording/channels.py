@@ -6,9 +6,11 @@ the table of channels is in the package docstring (wtp.recording).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from enum import Enum
+from importlib.resources import files
 
 from wtp.errors import RecordingError
 from wtp.names import EVENT_KINDS, JOINT_NAMES, KEYFRAME_KINDS, TF_FRAMES, WRENCH_NAMES
@@ -164,8 +166,12 @@ EVENT_SCHEMA = {
     "required": ["timestamp", "kind", "message"],
 }
 
+SCENE_UPDATE_SCHEMA: dict = json.loads(files("wtp.recording").joinpath("foxglove_scene_update.json").read_text())
+"""foxglove.SceneUpdate's JSON Schema as Foxglove publishes it (@foxglove/schemas 2.1.0, MIT), unchanged."""
+
 SCHEMAS: dict[str, dict] = {s["title"]: s for s in (
-    POSE_IN_FRAME_SCHEMA, FRAME_TRANSFORMS_SCHEMA, JOINT_STATE_SCHEMA, WRENCH_SCHEMA, KEYFRAME_SCHEMA, EVENT_SCHEMA)}
+    POSE_IN_FRAME_SCHEMA, FRAME_TRANSFORMS_SCHEMA, JOINT_STATE_SCHEMA, WRENCH_SCHEMA, KEYFRAME_SCHEMA, EVENT_SCHEMA,
+    SCENE_UPDATE_SCHEMA)}
 """Schema name -> JSON Schema, as written into the file (schema encoding "jsonschema")."""
 
 
@@ -182,6 +188,7 @@ class Layout(str, Enum):
     TRANSFORMS = "transforms"    # the `link_poses` rows (one per TF frame: x, y, z, qx, qy, qz, qw), decimated
     KEYFRAME = "keyframe"        # event-like: Recorder.keyframe
     EVENT = "event"              # event-like: Recorder.event
+    SCENE = "scene"              # event-like: Recorder.scene (a foxglove.SceneUpdate)
 
 
 FIELD_WIDTHS = {"q": 7, "qd": 7, "tau": 7, "tcp_position": 3, "tcp_quaternion_xyzw": 4,
@@ -192,10 +199,10 @@ FIELD_WIDTHS = {"q": 7, "qd": 7, "tau": 7, "tcp_position": 3, "tcp_quaternion_xy
 `wrench.<name>` (any name; the five of WRENCH_NAMES are the teach set)."""
 
 _LAYOUT_WIDTHS = {Layout.JOINT_STATE: (7, 7, 7), Layout.POSE: (3, 4), Layout.WRENCH: (6,),
-                  Layout.TRANSFORMS: (), Layout.KEYFRAME: (), Layout.EVENT: ()}
+                  Layout.TRANSFORMS: (), Layout.KEYFRAME: (), Layout.EVENT: (), Layout.SCENE: ()}
 _LAYOUT_SCHEMAS = {Layout.JOINT_STATE: "wtp.JointState", Layout.POSE: "foxglove.PoseInFrame",
                    Layout.WRENCH: "wtp.Wrench", Layout.TRANSFORMS: "foxglove.FrameTransforms",
-                   Layout.KEYFRAME: "wtp.Keyframe", Layout.EVENT: "wtp.Event"}
+                   Layout.KEYFRAME: "wtp.Keyframe", Layout.EVENT: "wtp.Event", Layout.SCENE: "foxglove.SceneUpdate"}
 
 
 _POSE_FIELDS = (("tcp_position", "tcp_quaternion_xyzw"), ("tcp_reference_position", "tcp_reference_quaternion_xyzw"))
@@ -276,6 +283,9 @@ TEACH_CHANNELS: tuple[ChannelSpec, ...] = (
     *(_wrench_spec(name) for name in WRENCH_NAMES),
     ChannelSpec("/keyframes", Layout.KEYFRAME, (), "world", "significant poses: index, kind, label, q, TCP pose"),
     ChannelSpec("/events", Layout.EVENT, (), "", "session events: kind, message, optional data"),
+    ChannelSpec("/scene", Layout.SCENE, (), "world",
+                "the cell in 3D (wtp.recording.scene): the model's geoms frame-locked to the /tf frames, written at "
+                "the start; the program's path and poses once known (teach: at the end; replay: at the start)"),
 )
 """The channels of OUT/teach.mcap."""
 

@@ -320,6 +320,13 @@ class Recorder:
                 "tcp": {"position": dict(zip("xyz", p)), "orientation": dict(zip("xyzw", o))}}
         self._queue(Layout.KEYFRAME, time_ns, body)
 
+    def scene(self, update: Mapping[str, Any], t: float | None = None) -> None:
+        """Writes a foxglove.SceneUpdate (wtp.recording.scene builds them) on /scene at time t [s] (default: the
+        last recorded tick's)."""
+        if not isinstance(update, Mapping) or "entities" not in update:
+            raise RecordingError(self.part_path, "scene: expected a foxglove.SceneUpdate (a mapping with entities)")
+        self._queue(Layout.SCENE, self._event_time_ns(t), dict(update))
+
     # -- file -------------------------------------------------------------------------------
 
     def _open(self) -> None:

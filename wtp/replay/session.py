@@ -104,6 +104,8 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
     log_q, log_ref = np.zeros((n, 7)), np.zeros((n, 7))
     log_p, log_quat, log_t = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros(n)
     recorder = _open_recorder(directory, program, timing) if record else None
+    if recorder is not None:
+        recorder.scene(cell, kinematics, trajectory.q, program.poses)
     wall_start, compiled_before = time.perf_counter(), compile_seconds()
     try:
         for k in range(n):
@@ -151,6 +153,16 @@ class ReplayRecorder:
         self.frame_ids: list[int] | None = None
         self.link_poses = np.zeros((len(TF_FRAMES), 7))
         self.wrench = np.zeros((1, 6))
+
+    def scene(self, cell: Cell, kinematics: Kinematics, q_path: np.ndarray, poses) -> None:
+        """/scene at the start: the cell, and the program (its path: the TCP along the trajectory, at most 2000
+        points; its poses), since the replay knows both before it moves."""
+        from wtp.recording.scene import PATH_POINTS_MAX, cell_scene, program_scene
+
+        rows = np.unique(np.linspace(0, len(q_path) - 1, min(len(q_path), PATH_POINTS_MAX)).round().astype(int))
+        path = np.array([kinematics.frame_pose(q_path[i], "tcp")[1] for i in rows])
+        self.recorder.scene(cell_scene(cell.model), t=0.0)
+        self.recorder.scene(program_scene(path, poses, "program path: the TCP along the replayed trajectory"), t=0.0)
 
     def tick(self, cell: Cell, kinematics: Kinematics, R: np.ndarray, p: np.ndarray, quaternion: np.ndarray,
              q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> None:

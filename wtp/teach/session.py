@@ -42,6 +42,7 @@ from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
 from wtp.recording.writer import Recorder
 from wtp.model.robot import Kinematics
 from wtp.names import JOINT_NAMES, TF_FRAMES, WRENCH_NAMES
+from wtp.recording.scene import cell_scene, program_scene
 from wtp.control.safety import SafetyMonitor
 from wtp.teach.scenario import Scenario
 from wtp.cell.sim import Cell, SimParams
@@ -152,6 +153,7 @@ class TeachSession:
         self._recent_index = 0
         self._taring = False  # a re-tare is under way: the arm holds
         self.recorder: Recorder | None = None
+        self.live = None  # a wtp.teach.live.LiveView, set by `wtp teach --live`
         self._wrenches = np.zeros((len(WRENCH_NAMES), 6))
         self._link_poses = np.zeros((len(TF_FRAMES), 7))
         self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
@@ -184,6 +186,7 @@ class TeachSession:
                 mcap_path = out_dir / "teach.mcap"
                 self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
                                          metadata=self._metadata())
+                self.recorder.scene(cell_scene(self.cell.model), t=0.0)
             try:
                 gc.collect()
                 gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
@@ -281,6 +284,12 @@ class TeachSession:
             for pose in program.poses:
                 self.recorder.keyframe(pose.index, pose.kind, pose.q, (pose.tcp_position_m, pose.tcp_quaternion_xyzw),
                                        label=pose.label or "", t=pose.time_s)
+            # the path is known only now: a second SceneUpdate, at the session's end
+            end_s = float(log.view("time_s")[-1])
+            taught = program_scene(log.view("tcp_position"), program.poses, "taught TCP path", end_s)
+            self.recorder.scene(taught, t=end_s)
+            if self.live is not None:
+                self.live.add_scene_entities(taught["entities"])
             write_program(program_path, program)
             write_json_atomic(out_dir / "teach.json", summary)
         return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=mcap_path, ended_by=ended_by,
@@ -390,18 +399,31 @@ class TeachSession:
         log.n += 1
         if self.recorder is not None:
             self._record_tick(t, R, p, log.tcp_quaternion_xyzw[i])
+        if self.live is not None and self.live.due():
+            self._publish_live(t, p, log.tcp_quaternion_xyzw[i])
 
     def _record_tick(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, quaternion_xyzw: np.ndarray) -> None:
         """One tick to teach.mcap (the kinematics are at the measured joints)."""
-        rec, w = self.recorder, self._wrenches
+        rec, w = self.recorder, self._fill_wrenches()
+        link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses) if rec.tf_due else None
+        rec.record(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(),
+                   (p_tcp, quaternion_xyzw), w, link_poses)
+
+    def _fill_wrenches(self) -> np.ndarray:
+        """The tick's wrenches in WRENCH_NAMES order (raw, noncontact, contact, unthresholded, truth), a buffer."""
+        w = self._wrenches
         w[0] = self.cell.ft_reading
         w[1] = self.compensator.F_nc
         w[2] = self.compensator.F_c
         w[3] = self.compensator.F_c_unthresholded
         w[4] = self.cell.truth.operator_S
-        link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses) if rec.tf_due else None
-        rec.record(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(),
-                   (p_tcp, quaternion_xyzw), w, link_poses)
+        return w
+
+    def _publish_live(self, t: float, p_tcp: np.ndarray, quaternion_xyzw: np.ndarray) -> None:
+        """One tick to the live view (`wtp teach --live`; the kinematics are at the measured joints)."""
+        link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses)
+        self.live.publish(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(), p_tcp,
+                          quaternion_xyzw, self._fill_wrenches(), link_poses)
 
     def _metadata(self) -> dict:
         sc = self.scenario
