@@ -362,6 +362,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--program", default="pick_and_place", help="teach program (default pick_and_place)")
     p.set_defaults(run=lambda args: teach(args.runs, args.program))
 
+    p = benchmarks.add_parser("live", help="teach sessions with and without --live (and a Foxglove client): "
+                                           "real-time factor")
+    p.add_argument("--runs", type=int, default=5, help="sessions of each kind (default 5)")
+    p.add_argument("--program", default="pick_and_place", help="teach program (default pick_and_place)")
+    p.set_defaults(run=lambda args: __import__("wtp.bench.live", fromlist=["live"]).live(args.runs, args.program))
+
     args = parser.parse_args(argv)
     if getattr(args, "ticks", 1) < 1:
         parser.error("--ticks must be >= 1")

@@ -47,6 +47,9 @@ def teach(
                                               help="Tool compensation (default: the program's)."),
     motion: Motion = typer.Option(None, "--motion", help="Motion source for the compensation (default: the program's)."),
     seed: int = typer.Option(None, "--seed", help="Seed of the sensor and encoder noise (default: the program's)."),
+    live: bool = typer.Option(False, "--live", help="Serve the session to the Foxglove app while it runs (Foxglove "
+                                                   "WebSocket on 127.0.0.1, ~50 Hz, with the 3D scene)."),
+    port: int = typer.Option(8765, "--port", help="--live: TCP port on 127.0.0.1 (0: any free port)."),
 ) -> None:
     """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
     from wtp.errors import WtpError
@@ -55,7 +58,7 @@ def teach(
 
     try:
         run_teach(program, out, operator.value, compensation.value if compensation else None,
-                  motion.value if motion else None, seed)
+                  motion.value if motion else None, seed, live_port=port if live else None)
     except Interrupted as interrupted:
         _fail(str(interrupted), code=130)
     except WtpError as error:
