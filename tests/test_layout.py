@@ -34,6 +34,7 @@ ALLOWED_UPWARD = {
     # the recording, whose format the next stage defines and the replay and report read.
     ("wtp.teach.session", "wtp.recording.channels"): "the teach session writes teach.mcap",
     ("wtp.teach.session", "wtp.recording.writer"): "the teach session writes teach.mcap",
+    ("wtp.teach.session", "wtp.recording.scene"): "the teach session writes teach.mcap's /scene",
 }
 
 

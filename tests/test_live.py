@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 from wtp.bench.live import FoxgloveClient
 from wtp.cli.app import app
-from wtp.teach.live import HOST, LiveView, live_view
+from wtp.recording.live import HOST, LiveView, live_view
 from wtp.teach.scenario import load_scenario
 from wtp.teach.session import TeachSession
 

@@ -324,6 +324,12 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
     return result
 
 
+def _live(runs: int, program: str) -> dict[str, float]:
+    from wtp.bench.live import live
+
+    return live(runs, program)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the benchmark named on the command line; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m wtp.bench", description=__doc__.splitlines()[0])
@@ -366,7 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                            "real-time factor")
     p.add_argument("--runs", type=int, default=5, help="sessions of each kind (default 5)")
     p.add_argument("--program", default="pick_and_place", help="teach program (default pick_and_place)")
-    p.set_defaults(run=lambda args: __import__("wtp.bench.live", fromlist=["live"]).live(args.runs, args.program))
+    p.set_defaults(run=lambda args: _live(args.runs, args.program))
 
     args = parser.parse_args(argv)
     if getattr(args, "ticks", 1) < 1:

@@ -89,7 +89,7 @@ def _client_process(port: int) -> subprocess.Popen:
 
 def live(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
     """Median real-time factor of teach sessions without --live, with it and no client, with a reading client."""
-    from wtp.teach.live import live_view
+    from wtp.recording.live import live_view
     from wtp.teach.scenario import load_scenario
     from wtp.teach.session import TeachSession
 

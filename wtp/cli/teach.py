@@ -17,7 +17,7 @@ MAX_INTERACTIVE_S = 3600.0  # an interactive session ends by itself after an hou
 
 def run_teach(program: Path, out: Path | None, operator: str, compensation: str | None, motion: str | None,
               seed: int | None, console: Console | None = None, live_port: int | None = None) -> TeachResult:
-    """Load the program, teach, write the outputs, print the summary; `live_port`: serve it live (wtp.teach.live)."""
+    """Load the program, teach, write the outputs, print the summary; `live_port`: serve it live (wtp.recording.live)."""
     console = console or Console()
     scenario = load_scenario(program)
     out = out or Path("runs") / scenario.name
@@ -31,7 +31,7 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
     session = TeachSession(scenario, compensation=compensation, motion=motion, seed=seed, operator_factory=factory)
     if live_port is None:
         return _teach(session, out, operator, console)
-    from wtp.teach.live import live_view
+    from wtp.recording.live import live_view
 
     session.live = live_view(session.cell.model, live_port)
     console.print(f"live view: {session.live.url} (in Foxglove: Open connection, Foxglove WebSocket)", markup=False)

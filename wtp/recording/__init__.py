@@ -7,6 +7,9 @@ Modules, in the order of the data:
 - framing: MCAP records the recorder writes itself (chunk head, summary section, footer);
 - recovery: `recover_recording(NAME.part)` finishes a recording whose process died;
 - reader: `read_recording` decodes a file back into numpy arrays; `summarize` counts the messages per channel.
+- scene: the /scene channel's foxglove.SceneUpdate messages (the cell's geoms, the program's path and poses);
+- live: `LiveView`, the same channels served to the Foxglove app while teaching (`wtp teach --live`);
+- layout: the Foxglove layout shipped beside it (foxglove_layout.json).
 
 Channels (topic, schema, rate, content). Teach uses `TEACH_CHANNELS`, replay `replay_channels()`:
 

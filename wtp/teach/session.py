@@ -153,7 +153,7 @@ class TeachSession:
         self._recent_index = 0
         self._taring = False  # a re-tare is under way: the arm holds
         self.recorder: Recorder | None = None
-        self.live = None  # a wtp.teach.live.LiveView, set by `wtp teach --live`
+        self.live = None  # a wtp.recording.live.LiveView, set by `wtp teach --live`
         self._wrenches = np.zeros((len(WRENCH_NAMES), 6))
         self._link_poses = np.zeros((len(TF_FRAMES), 7))
         self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
