@@ -32,6 +32,7 @@ import numpy as np
 from wtp.jit import kernel, matvec, rmatvec
 from wtp.model.robot import FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
 from wtp.names import JOINT_NAMES
+from wtp.cell.plant import JointReference, Measurement
 from wtp.cell.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams
 from wtp.model.tool import Tool
 
@@ -84,6 +85,10 @@ class Truth:
 class Cell:
     """Robot + F/T sensor + tool in MuJoCo, with a joint position servo and an operator's hand.
 
+    A `wtp.cell.plant.Plant`: `read` (the encoders and the sensor at the tick), `write` (the
+    servo's reference), `advance` (one control tick of physics), `reset`. The operator's hand
+    (`set_operator_wrench`) and the truth stay outside that interface.
+
     Args:
         tool: the TRUE tool that is physically mounted (the controller may believe another file).
         params: simulation settings.
@@ -127,6 +132,8 @@ class Cell:
         self._hermite_weights = self._servo_weights()
         self._operator_force_W = np.zeros(3)
         self._operator_torque_W = np.zeros(3)
+        # the plant's measurement: the encoders' and the sensor's own buffers, the scalars refreshed by `read`
+        self._measurement = Measurement(q=self.encoders.q, wrench=self.sensor.wrench)
         self.reset()
 
     def _bind_views(self) -> None:
@@ -165,6 +172,29 @@ class Cell:
     def time(self) -> float:
         """Simulation time [s]."""
         return float(self.data.time)
+
+    @property
+    def control_dt(self) -> float:
+        """The control period [s]."""
+        return self.params.control_dt
+
+    def read(self) -> Measurement:
+        """The encoders and the F/T sensor at the tick's end (`Plant.read`; buffers valid until `advance`)."""
+        m, sensor = self._measurement, self.sensor
+        m.time_s = float(self.data.time)
+        m.wrench_time_s = sensor.time_s
+        m.wrench_fresh = sensor.fresh
+        m.saturated = sensor.saturated
+        return m
+
+    def write(self, reference: JointReference) -> None:
+        """`Plant.write`: the servo's reference (q [rad], qd [rad/s]) for the end of the next tick."""
+        self.q_ref[:] = reference.q
+        self.qd_ref[:] = reference.qd
+
+    def advance(self) -> None:
+        """`Plant.advance`: one control tick (`step`)."""
+        self.step()
 
     def reset(self, q: np.ndarray | None = None) -> None:
         """Put the arm at rest at q [rad] (default `home`), reference = q, no operator, and sample."""
