@@ -1,15 +1,15 @@
 """A teach session: the operator walks the arm through a program; every tick is recorded.
 
-One control tick (500 Hz), in the order of the data flow:
-  measure (encoders, F/T sample) -> motion estimate (Kalman, or the reference) -> sensor checks
-  -> compensation F_c (eq. 10) and threshold (eq. 11-12) -> admittance (eq. 2) at the TCP ->
-  safety caps -> kinematic inversion -> servo reference; then the operator's hand acts and the
-  simulator advances one tick.
+The session wires a plant (the simulated cell, wtp.cell.sim.Cell), the operator's hand, the
+controller (wtp.control.controller.Controller: one `step` per 500 Hz tick) and the recorder:
 
-Before the script the arm rests `settle_s` hands off and the sensor is tared with the tool on
-(eq. 8-10; in mode `none` it was zeroed before the tool was mounted). On a sensor fault the arm
-stops and holds, and the session ends after `HOLD_AFTER_FAULT_S`, keeping what was taught. On
-Ctrl-C the session also ends cleanly: the recording is closed and program.json written.
+  plant.read() -> controller.step(measurement) -> plant.write(command) -> the operator's hand
+  feels the tool (the simulator's truth) and acts on it -> record the tick -> plant.advance().
+
+Before the script the arm rests `settle_s` hands off and the controller tares the sensor with the
+tool on (eq. 8-10; in mode `none` it was zeroed before the tool was mounted). On a sensor fault
+the arm stops and holds, and the session ends after `HOLD_AFTER_FAULT_S`, keeping what was taught.
+On Ctrl-C the session also ends cleanly: the recording is closed and program.json written.
 """
 
 from __future__ import annotations
@@ -28,11 +28,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from wtp.control.admittance import Admittance
-from wtp.control.compensation import CompensationMode, Compensator, CompensatorParams, inertial_vector, parameter_uncertainty
-from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
+from wtp.control.compensation import CompensationMode
+from wtp.control.controller import REST_SPEED_M_S, TARE_WINDOW_S, Command, Controller, ControllerParams, Event
 from wtp.files import write_json_atomic
-from wtp.control.ik import DifferentialIK, IKParams
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.keyframes import extract_significant_poses
 from wtp.teach.program import TaughtProgram, write_program
@@ -43,14 +41,13 @@ from wtp.recording.writer import Recorder
 from wtp.model.robot import Kinematics
 from wtp.names import JOINT_NAMES, TF_FRAMES, WRENCH_NAMES
 from wtp.recording.scene import cell_scene, program_scene
-from wtp.control.safety import SafetyMonitor
 from wtp.teach.scenario import Scenario
 from wtp.cell.sim import Cell, SimParams
 from wtp.model.tool import Tool, load_tool, with_mass_scaled
 
+__all__ = ["HOLD_AFTER_FAULT_S", "REST_SPEED_M_S", "TARE_WINDOW_S", "SessionLog", "TeachResult", "TeachSession"]
+
 HOLD_AFTER_FAULT_S = 0.5
-TARE_WINDOW_S = 0.2
-REST_SPEED_M_S = 0.002
 PROGRESS_EVERY_TICKS = 25  # progress callbacks (a terminal display) every 50 ms of simulation
 
 
@@ -114,57 +111,43 @@ class TeachSession:
                                 if scenario.true_mass_scale != 1.0 else self.tool)
         self.params = SimParams(sensor=scenario.sensor, encoder=scenario.encoder, seed=self.seed)
         self.dt = self.params.control_dt
-        self.cell = Cell(self.true_tool, self.params)
-        self.kin_ref = Kinematics(self.tool)   # at the reference joints (x = x_ref)
+        self.cell = Cell(self.true_tool, self.params)  # the plant (wtp.cell.plant.Plant)
         self.kin_meas = Kinematics(self.tool)  # at the measured joints (recording)
-        start_q = scenario.teach.start_q if scenario.teach.start_q is not None else self.kin_ref.home
+        start_q = scenario.teach.start_q if scenario.teach.start_q is not None else self.kin_meas.home
         self.start_q = np.array(start_q, dtype=float)
         self.cell.reset(self.start_q)
-        self.estimator = KalmanMotionEstimator(Kinematics(self.tool), self.dt, scenario.encoder)
-        self.estimator.reset(self.start_q)
-        self.reference = ReferenceMotion(self.kin_ref)
-        self.reference.reset(self.start_q)
-        delta_phi = parameter_uncertainty(self.tool) if scenario.teach.adaptive_threshold else np.zeros(10)
-        self.compensator = Compensator(CompensatorParams(
-            mode=self.mode, phi=inertial_vector(self.tool), delta_phi=delta_phi, f_min=scenario.teach.f_min,
-            sensor_bias=self.cell.sensor.bias_at(0.0) if self.mode is CompensationMode.NONE else np.zeros(6)))
-        self.admittance = Admittance(scenario.admittance, self.dt)
-        safety = scenario.safety
-        self.ik = DifferentialIK(self.kin_ref, IKParams(
-            joint_margin_rad=math.radians(safety.joint_margin_deg), tcp_speed_max_m_s=safety.tcp_speed_max_m_s,
-            tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s), self.dt)
-        self.ik.reset(self.start_q)
-        self.safety = SafetyMonitor(scenario.safety, self.dt)
+        teach = scenario.teach
+        self.controller = Controller(self.tool, ControllerParams(
+            dt_s=self.dt, compensation=self.mode, motion=self.motion, f_min=teach.f_min,
+            adaptive_threshold=teach.adaptive_threshold, settle_s=teach.settle_s, admittance=scenario.admittance,
+            safety=scenario.safety, encoder=scenario.encoder,
+            sensor_bias=self.cell.sensor.bias_at(0.0)),  # mode none: zeroed before the tool was mounted
+            self.start_q)
         tool = self.tool
         self.tcp_to_grasp = tool.tcp_sensor_rotation.T @ (tool.grasp_sensor_position_m - tool.tcp_sensor_position_m)
-        self.settle_s = scenario.teach.settle_s
+        self.settle_s = teach.settle_s
         self.operator = (operator_factory or self._scripted_operator)(self)
-        self._qd_ref_previous = np.zeros(7)
-        self._qdd_ref = np.zeros(7)
         data, model = self.cell.data, self.cell.model
         tcp_site, self._grasp_site = model.site("tcp").id, model.site("grasp").id
         # views into MjData (the simulator's truth: the hand feels the real tool)
         self._hand_views = (data.site_xmat[tcp_site].reshape(3, 3), data.site_xpos[tcp_site],
                             data.site_xpos[self._grasp_site])
         self._grasp_velocity = np.zeros(6)  # [angular; linear], world axes
-        window = int(round(TARE_WINDOW_S / self.dt))
-        self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
-        self._recent_speed = np.full(window, np.inf)
-        self._recent_index = 0
-        self._taring = False  # a re-tare is under way: the arm holds
+        self._command: Command = self.controller.command
         self.recorder: Recorder | None = None
         self.live = None  # a wtp.recording.live.LiveView, set by `wtp teach --live`
         self._wrenches = np.zeros((len(WRENCH_NAMES), 6))
         self._link_poses = np.zeros((len(TF_FRAMES), 7))
         self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
 
+    @property
+    def compensator(self):
+        """The controller's compensator (its F_c, F_th buffers)."""
+        return self.controller.compensator
+
     @staticmethod
     def _scripted_operator(session: TeachSession) -> ScriptedOperator:
         return ScriptedOperator(session.scenario.steps, session.scenario.hand, session.tcp_to_grasp, start_time_s=session.settle_s)
-
-    @property
-    def motion_source(self):
-        return self.estimator if self.motion == "kalman" else self.reference
 
     def expected_duration_s(self) -> float:
         return self.settle_s + self.scenario.script_duration_s
@@ -176,9 +159,6 @@ class TeachSession:
         log = SessionLog(int(duration / self.dt) + 2)
         marks: list[tuple[float, str | None]] = []
         events: list[dict] = []
-        tare_samples: list[np.ndarray] = []
-        tare_gravity: list[np.ndarray] = []
-        hold_twist = np.zeros(6)
         mcap_path = None
         with deferred_interrupts() as interrupts:  # Ctrl-C ends the session at a tick's end, never inside one
             if out_dir is not None:
@@ -192,71 +172,53 @@ class TeachSession:
                 gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
                 wall_start = time.perf_counter()
                 self._compile_seconds_at_start = compile_seconds()
-                return self._teach(out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
-                                   hold_twist, wall_start, on_tick, interrupts)
+                return self._teach(out_dir, mcap_path, log, marks, events, duration, wall_start, on_tick,
+                                   interrupts)
             finally:
                 gc.unfreeze()
                 if self.recorder is not None:
                     self.recorder.close()
                     self.recorder = None
 
-    def _teach(self, out_dir, mcap_path, log, marks, events, tare_samples, tare_gravity, duration,
-               hold_twist, wall_start, on_tick, interrupts: list) -> TeachResult:
+    def _teach(self, out_dir, mcap_path, log, marks, events, duration, wall_start, on_tick,
+               interrupts: list) -> TeachResult:
         """The tick loop, then the outputs (the caller closes the recording, whatever happens).
 
         `interrupts` fills when SIGINT arrives; the loop checks it at each tick's end, so the
         log, the recording and the marks always end on the same whole tick (one at least).
         """
         ended_by = "script"
-        fault_time = None
-        tared = self.mode is CompensationMode.NONE
-        cell, sensor = self.cell, self.cell.sensor
+        plant, controller = self.cell, self.controller
         try:
-            while cell.time < duration:
-                t = cell.time
+            while True:
+                measurement = plant.read()
+                t = measurement.time_s
+                if t >= duration:
+                    break
                 tick_start = time.perf_counter_ns()
-                source = self._estimate_motion()
-                sensor_ok = self.safety.check_sensor(t, cell.ft_reading, sensor.time_s, sensor.saturated)
-                if not sensor_ok and fault_time is None:
-                    fault_time = t
-                settling = t < self.settle_s
-                if settling:
-                    if t >= self.settle_s - TARE_WINDOW_S:
-                        tare_samples.append(cell.ft_reading.copy())
-                        tare_gravity.append(source.g_S.copy())
-                    twist = hold_twist
-                else:
-                    if not tared:
-                        self._tare(tare_samples, tare_gravity, t, events, "initial tare, tool on, at rest")
-                        tared = True
-                    twist = self._control(source, hold=not sensor_ok or self._taring)
-                self.ik.step(twist)
-                self.admittance.accept(self.ik.achieved_twist)
-                self.safety.report_joint_margin(self.ik.at_margin, JOINT_NAMES)
-                cell.set_reference(self.ik.q, self.ik.qd)
+                command = controller.step(measurement)
                 tick_us = (time.perf_counter_ns() - tick_start) / 1e3
-                command = self._operate(t)
-                self._record(log, t, command, tick_us, controlling=not settling and fault_time is None)
-                if command.mark is not None:
-                    marks.append((t, command.mark or None))
-                    self._event(events, t, "mark", f"pose marked {command.mark!r}")
+                plant.write(command)
+                hand = self._operate(t)
+                self._record(log, t, hand, tick_us, controlling=command.controlling)
+                self._events(events, command.events)
+                if hand.mark is not None:
+                    marks.append((t, hand.mark or None))
+                    self._event(events, t, "mark", f"pose marked {hand.mark!r}")
                     if self.recorder is not None:
                         R, p = self.kin_meas.pose("tcp")
-                        self.recorder.keyframe(len(marks) - 1, "mark", cell.q_measured,
-                                               (p, pin.Quaternion(R).coeffs()), label=command.mark, t=t)
-                self._remember()
-                self._taring = command.taring
-                if command.tare and not settling:
-                    self._retare(t, events)
-                for kind, code, message in self.safety.take_events():
-                    self._event(events, t, kind, message, code)
-                cell.step()
+                        self.recorder.keyframe(len(marks) - 1, "mark", measurement.q,
+                                               (p, pin.Quaternion(R).coeffs()), label=hand.mark, t=t)
+                controller.request_hold(hand.taring)
+                if hand.tare:
+                    self._events(events, controller.request_retare())
+                plant.advance()
                 if on_tick is not None and log.n % PROGRESS_EVERY_TICKS == 0:
-                    on_tick(cell.time)
-                if command.done:
+                    on_tick(plant.time)
+                if hand.done:
                     ended_by = self.operator.end_reason
                     break
-                if fault_time is not None and t - fault_time >= HOLD_AFTER_FAULT_S:
+                if controller.fault_time_s is not None and t - controller.fault_time_s >= HOLD_AFTER_FAULT_S:
                     ended_by = "fault"
                     break
                 if interrupts:
@@ -325,52 +287,10 @@ class TeachSession:
         if self.recorder is not None:
             self.recorder.event(kind, message, {"code": code} if code else None, t=t)
 
-    def _estimate_motion(self):
-        if self.motion == "kalman":
-            self.estimator.update(self.cell.q_measured)
-            return self.estimator
-        np.subtract(self.ik.qd, self._qd_ref_previous, out=self._qdd_ref)
-        self._qdd_ref /= self.dt
-        self._qd_ref_previous[:] = self.ik.qd
-        self.reference.update(self.ik.q, self.ik.qd, self._qdd_ref)
-        return self.reference
-
-    def _control(self, source, hold: bool) -> np.ndarray:
-        """Compensation -> admittance -> safety caps: the TCP twist for the inversion."""
-        kin = self.kin_ref
-        kin.update(self.ik.q)
-        _, p_sensor = kin.pose("ft_sensor")
-        _, p_tcp = kin.pose("tcp")
-        if hold:  # a sensor fault, or a re-tare under way
-            self.admittance.reset()
-            return self.admittance.twist
-        F_c = self.compensator.update(self.cell.ft_reading, source.a_S, source.alpha_S, source.omega_S, source.g_S)
-        twist = self.admittance.update(F_c, source.R_world_sensor, p_sensor, p_tcp)
-        self.safety.limit_twist(twist, F_c, p_tcp)
-        return twist
-
-    def _tare(self, samples, gravity, t, events, why: str) -> None:
-        if self.mode is CompensationMode.NONE:
-            return
-        self.compensator.zero(np.mean(samples, axis=0), np.mean(gravity, axis=0))
-        self._event(events, t, "tare", why)
-
-    def _retare(self, t: float, events: list[dict]) -> None:
-        """The operator asked for a re-tare: on the mean of the last TARE_WINDOW_S, only if the arm rested then."""
-        if self._recent_speed.max() > REST_SPEED_M_S:
-            self._event(events, t, "info", "re-tare refused: the arm was moving "
-                        f"({self._recent_speed.max():.3f} m/s) in the last {TARE_WINDOW_S} s")
-            return
-        self._tare(self._recent_readings, self._recent_gravity, t, events, "re-tare at rest (drift)")
-
-    def _remember(self) -> None:
-        """Keep the last TARE_WINDOW_S of readings, gravity and speed (ring buffers) for a re-tare."""
-        i = self._recent_index
-        self._recent_readings[i] = self.cell.ft_reading
-        self._recent_gravity[i] = self.motion_source.g_S
-        v = self.ik.achieved_twist
-        self._recent_speed[i] = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        self._recent_index = (i + 1) % self._recent_speed.shape[0]
+    def _events(self, events: list[dict], new: tuple[Event, ...] | list[Event]) -> None:
+        """The controller's events (`Event`) into the summary's list and /events."""
+        for event in new:
+            self._event(events, event.time_s, event.kind, event.message, event.code)
 
     def _operate(self, t: float) -> HandCommand:
         """The operator's hand feels the real tool (simulator truth) and acts on it."""
@@ -378,24 +298,25 @@ class TeachSession:
         mujoco.mj_objectVelocity(self.cell.model, self.cell.data, mujoco.mjtObj.mjOBJ_SITE, self._grasp_site,
                                  velocity, 0)
         R_tcp, p_tcp, p_grasp = self._hand_views
-        command = self.operator.update(t, R_tcp, p_tcp, p_grasp, velocity[3:], velocity[:3])
-        self.cell.set_operator_wrench(command.force_W, command.torque_W)
-        return command
+        hand = self.operator.update(t, R_tcp, p_tcp, p_grasp, velocity[3:], velocity[:3])
+        self.cell.set_operator_wrench(hand.force_W, hand.torque_W)
+        return hand
 
-    def _record(self, log: SessionLog, t: float, command: HandCommand, tick_us: float, controlling: bool) -> None:
+    def _record(self, log: SessionLog, t: float, hand: HandCommand, tick_us: float, controlling: bool) -> None:
         i = log.next_row()
-        R, p = self.kin_meas.frame_pose(self.cell.q_measured, "tcp")
+        q_measured, command, truth = self.cell.q_measured, self._command, self.cell.truth
+        R, p = self.kin_meas.frame_pose(q_measured, "tcp")
         log.time_s[i] = t
-        log.q[i] = self.cell.q_measured
+        log.q[i] = q_measured
         log.tcp_position[i] = p
         quaternion_xyzw(R, log.tcp_quaternion_xyzw[i])
-        np.subtract(self.compensator.F_c_unthresholded, self.cell.truth.operator_S, out=log.contact_error[i])
-        log.hands_on[i] = command.hands_on
+        np.subtract(command.F_c_unthresholded, truth.operator_S, out=log.contact_error[i])
+        log.hands_on[i] = hand.hands_on
         log.controlling[i] = controlling
-        log.min_singular_value[i] = self.ik.min_singular_value
+        log.min_singular_value[i] = command.min_singular_value
         log.tick_us[i] = tick_us
-        log.q_true[i] = self.cell.truth.q
-        log.qd_true[i] = self.cell.truth.qd
+        log.q_true[i] = truth.q
+        log.qd_true[i] = truth.qd
         log.n += 1
         if self.recorder is not None:
             self._record_tick(t, R, p, log.tcp_quaternion_xyzw[i])
@@ -406,23 +327,23 @@ class TeachSession:
         """One tick to teach.mcap (the kinematics are at the measured joints)."""
         rec, w = self.recorder, self._fill_wrenches()
         link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses) if rec.tf_due else None
-        rec.record(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(),
+        rec.record(t, self.cell.q_measured, self._command.qd_estimate, self.cell.actuator_torques(),
                    (p_tcp, quaternion_xyzw), w, link_poses)
 
     def _fill_wrenches(self) -> np.ndarray:
         """The tick's wrenches in WRENCH_NAMES order (raw, noncontact, contact, unthresholded, truth), a buffer."""
-        w = self._wrenches
+        w, command = self._wrenches, self._command
         w[0] = self.cell.ft_reading
-        w[1] = self.compensator.F_nc
-        w[2] = self.compensator.F_c
-        w[3] = self.compensator.F_c_unthresholded
+        w[1] = command.F_nc
+        w[2] = command.F_c
+        w[3] = command.F_c_unthresholded
         w[4] = self.cell.truth.operator_S
         return w
 
     def _publish_live(self, t: float, p_tcp: np.ndarray, quaternion_xyzw: np.ndarray) -> None:
         """One tick to the live view (`wtp teach --live`; the kinematics are at the measured joints)."""
         link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses)
-        self.live.publish(t, self.cell.q_measured, self.estimator.qd, self.cell.actuator_torques(), p_tcp,
+        self.live.publish(t, self.cell.q_measured, self._command.qd_estimate, self.cell.actuator_torques(), p_tcp,
                           quaternion_xyzw, self._fill_wrenches(), link_poses)
 
     def _metadata(self) -> dict:

@@ -1,0 +1,315 @@
+"""The hand-guiding controller: one control tick is one `Controller.step(measurement) -> command`.
+
+The rule is kept apart from the I/O (in the spirit of ros2_controllers' AdmittanceRule): the
+controller reads a `wtp.cell.plant.Measurement` (time, measured joints, F/T sample and its
+status) and returns a `Command` (q_ref, qd_ref for the end of the next tick, and the tick's
+events as data); whoever calls it (wtp.teach.session with the simulated cell, or a real arm's
+driver loop) writes the reference to the plant and keeps the events.
+
+One step, in the order of the data flow:
+  motion estimate of the sensor frame (Kalman on the measured joints, or the reference,
+  wtp.control.estimation) -> sensor checks (NaN, stale, saturated: a latched fault, stop and
+  hold; wtp.control.safety) -> compensation F_c (eq. 10) and threshold (eq. 11-12,
+  wtp.control.compensation) -> admittance (eq. 2) at the TCP (wtp.control.admittance) -> safety
+  caps -> kinematic inversion under the joint limits (wtp.control.ik).
+
+Tare: for `settle_s` after the start the arm holds, hands off, and at the first step after it
+the sensor is tared with the tool on (eq. 8-10) on the mean of the readings of the last
+TARE_WINDOW_S (mode `none` needs no tare: its bias is the reading without the tool). A re-tare
+(`request_retare`, e.g. after thermal drift) uses the last TARE_WINDOW_S of readings too, and
+only if the arm rested then; while `request_hold(True)` is on, the arm holds (the operator's
+hands are off for the re-tare).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from wtp.cell.plant import Measurement
+from wtp.cell.sensor import EncoderParams
+from wtp.control.admittance import Admittance, AdmittanceParams
+from wtp.control.compensation import (CompensationMode, Compensator, CompensatorParams, inertial_vector,
+                                      parameter_uncertainty)
+from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
+from wtp.control.ik import DifferentialIK, IKParams
+from wtp.control.safety import SafetyMonitor, SafetyParams
+from wtp.errors import ConfigError
+from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.model.tool import Tool
+
+__all__ = ["MOTION_SOURCES", "REST_SPEED_M_S", "TARE_WINDOW_S", "Command", "Controller", "ControllerParams",
+           "Event"]
+
+TARE_WINDOW_S = 0.2
+"""A tare averages the readings of this long [s] (before the end of the settling time, or before a re-tare)."""
+
+REST_SPEED_M_S = 0.002
+"""A re-tare needs the TCP's reference speed below this [m/s] over the whole tare window."""
+
+MOTION_SOURCES = ("kalman", "reference")
+
+
+class Event(NamedTuple):
+    """Something that happened in a step: kind "tare" | "info" | "limit" | "fault", a code, a one-line message.
+
+    Codes: wrench, speed, workspace, joints (limits); nan, stale, saturated (faults); None otherwise.
+    """
+
+    time_s: float
+    kind: str
+    code: str | None
+    message: str
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerParams:
+    """What the controller is set up with (a teach program's `[teach]`, `[admittance]`, `[safety]` tables).
+
+    Attributes:
+        dt_s: the control period [s].
+        compensation: none | tare | static | full (wtp.control.compensation.CompensationMode).
+        motion: the compensation's motion source, "kalman" (measured joints) or "reference" (x = x_ref).
+        f_min: (6,) threshold floor F_min of eq. (11) [N, N m].
+        adaptive_threshold: |V dphi| + F_min (eq. 11) with the tool file's uncertainty; False: F_min only.
+        settle_s: hands-off rest before the initial tare [s].
+        admittance: Lambda_d, D_d.
+        safety: caps, workspace, sensor staleness, joint margins.
+        encoder: the encoders' model (the Kalman filter's measurement variance).
+        sensor_bias: (6,) mode none: the sensor's reading without the tool, zeroed before it was mounted [N, N m].
+    """
+
+    dt_s: float
+    compensation: CompensationMode | str = CompensationMode.FULL
+    motion: str = "kalman"
+    f_min: np.ndarray = field(default_factory=lambda: np.array([0.75] * 3 + [0.015] * 3))
+    adaptive_threshold: bool = True
+    settle_s: float = 0.3
+    admittance: AdmittanceParams = field(default_factory=AdmittanceParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    encoder: EncoderParams = field(default_factory=EncoderParams)
+    sensor_bias: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    def __post_init__(self):
+        if not (isinstance(self.dt_s, (int, float)) and math.isfinite(self.dt_s) and self.dt_s > 0):
+            raise ConfigError("controller", "dt_s", f"must be a positive number of seconds, got {self.dt_s!r}")
+        try:
+            object.__setattr__(self, "compensation", CompensationMode(self.compensation))
+        except ValueError:
+            raise ConfigError("teach", "compensation", f"{self.compensation!r} is not one of "
+                              f"{', '.join(m.value for m in CompensationMode)}") from None
+        if self.motion not in MOTION_SOURCES:
+            raise ConfigError("teach", "motion", f"{self.motion!r} is not one of {', '.join(MOTION_SOURCES)}")
+        if not (isinstance(self.settle_s, (int, float)) and self.settle_s > 0):
+            raise ConfigError("teach", "settle_s", f"must be a positive number (the tare needs a rest), "
+                              f"got {self.settle_s!r}")
+
+
+class Command:
+    """A step's result; the same object (and buffers) every step, valid until the next.
+
+    Attributes:
+        q: (7,) joint position reference for the end of the next tick [rad].
+        qd: (7,) joint velocity reference [rad/s].
+        events: the step's events (`Event`), in order; emptied at the next step.
+        controlling: the admittance is in charge (settled, and no sensor fault).
+        F_c: (6,) contact wrench estimate, thresholded (eq. 12) [N, N m], sensor axes.
+        F_c_unthresholded: (6,) the same before the threshold.
+        F_nc: (6,) the model's non-contact load of the tool on the sensor.
+        qd_estimate: (7,) the Kalman filter's joint velocity estimate [rad/s] (zeros with the reference source).
+        min_singular_value: the smallest singular value of the TCP Jacobian at q_ref [-].
+    """
+
+    __slots__ = ("q", "qd", "events", "controlling", "F_c", "F_c_unthresholded", "F_nc", "qd_estimate",
+                 "min_singular_value")
+
+    def __init__(self, q, qd, F_c, F_c_unthresholded, F_nc, qd_estimate):
+        self.q, self.qd = q, qd
+        self.events: list[Event] = []
+        self.controlling = False
+        self.F_c, self.F_c_unthresholded, self.F_nc = F_c, F_c_unthresholded, F_nc
+        self.qd_estimate = qd_estimate
+        self.min_singular_value = 1.0
+
+
+class Controller:
+    """Admittance hand-guiding with tool compensation and safety limits, one `step` per control tick.
+
+    Args:
+        tool: the tool the controller believes in (the tool file; the mounted one may differ).
+        params: settings.
+        start_q: (7,) where the arm rests at the start [rad] (default: the robot's home).
+    """
+
+    def __init__(self, tool: Tool, params: ControllerParams, start_q: np.ndarray | None = None):
+        self.tool = tool
+        self.params = params
+        self.mode = CompensationMode(params.compensation)
+        self.motion = params.motion
+        self.dt = params.dt_s
+        self.settle_s = params.settle_s
+        self.kinematics = Kinematics(tool)  # at the reference joints (x = x_ref)
+        self.estimator = KalmanMotionEstimator(Kinematics(tool), self.dt, params.encoder)
+        self.reference = ReferenceMotion(self.kinematics)
+        delta_phi = parameter_uncertainty(tool) if params.adaptive_threshold else np.zeros(10)
+        self.compensator = Compensator(CompensatorParams(
+            mode=self.mode, phi=inertial_vector(tool), delta_phi=delta_phi, f_min=params.f_min,
+            sensor_bias=params.sensor_bias if self.mode is CompensationMode.NONE else np.zeros(6)))
+        self.admittance = Admittance(params.admittance, self.dt)
+        safety = params.safety
+        self.ik = DifferentialIK(self.kinematics, IKParams(
+            joint_margin_rad=math.radians(safety.joint_margin_deg), tcp_speed_max_m_s=safety.tcp_speed_max_m_s,
+            tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s), self.dt)
+        self.safety = SafetyMonitor(safety, self.dt)
+        self.command = Command(self.ik.q, self.ik.qd, self.compensator.F_c, self.compensator.F_c_unthresholded,
+                               self.compensator.F_nc, self.estimator.qd)
+        self.motion_source = self.estimator if self.motion == "kalman" else self.reference
+        self._sensor_frame, self._tcp_frame = self.kinematics.frame_ids["ft_sensor"], self.kinematics.frame_ids["tcp"]
+        self._hold_twist = np.zeros(6)
+        self._qd_ref_previous = np.zeros(7)
+        self._qdd_ref = np.zeros(7)
+        window = int(round(TARE_WINDOW_S / self.dt))
+        # the settling time's readings for the initial tare, in order (a few rows to spare for rounding)
+        self._settle_readings, self._settle_gravity = np.zeros((window + 4, 6)), np.zeros((window + 4, 3))
+        # the last TARE_WINDOW_S of readings, gravity and TCP speed (ring buffers) for a re-tare
+        self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
+        self._recent_speed = np.full(window, np.inf)
+        self.reset(self.kinematics.home if start_q is None else start_q)
+
+    def reset(self, q: np.ndarray) -> None:
+        """At rest at q [rad], before the settling time: untared (but mode none), no fault, no events."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            raise ConfigError("controller", "start_q", f"must be 7 finite joint positions [rad], got {q.tolist()}")
+        self.estimator.reset(q)
+        self.reference.reset(q)
+        self.ik.reset(q)
+        self.admittance.reset()
+        self._qd_ref_previous.fill(0.0)
+        self._qdd_ref.fill(0.0)
+        self._settle_count = 0
+        self._recent_speed.fill(np.inf)
+        self._recent_index = 0
+        self._tared = self.mode is CompensationMode.NONE
+        self._hold_requested = False
+        self._settling = True
+        self._time_s = -math.inf
+        self.fault_time_s: float | None = None
+        self.command.events.clear()
+        self.command.controlling = False
+
+    @property
+    def fault(self) -> str | None:
+        """The latched sensor fault's reason (the arm holds), or None."""
+        return self.safety.fault
+
+    def step(self, measurement: Measurement) -> Command:
+        """One control tick: the reference for the end of the next tick, and the tick's events."""
+        command, safety = self.command, self.safety
+        events = command.events
+        events.clear()
+        t = measurement.time_s
+        self._time_s = t
+        reading = measurement.wrench
+        source = self._estimate_motion(measurement.q)
+        sensor_ok = safety.check_sensor(t, reading, measurement.wrench_time_s, measurement.saturated)
+        if not sensor_ok and self.fault_time_s is None:
+            self.fault_time_s = t
+        self._settling = t < self.settle_s
+        if self._settling:
+            if t >= self.settle_s - TARE_WINDOW_S:
+                self._keep_for_initial_tare(reading, source.g_S)
+            twist = self._hold_twist
+        else:
+            if not self._tared:
+                n = self._settle_count
+                tare = self._tare(self._settle_readings[:n], self._settle_gravity[:n], t,
+                                  "initial tare, tool on, at rest")
+                if tare is not None:
+                    events.append(tare)
+                self._tared = True
+            twist = self._control(source, reading, hold=not sensor_ok or self._hold_requested)
+        ik = self.ik
+        ik.step(twist)
+        self.admittance.accept(ik.achieved_twist)
+        safety.report_joint_margin(ik.at_margin, JOINT_NAMES)
+        self._remember(reading, source.g_S)
+        for kind, code, message in safety.take_events():
+            events.append(Event(t, kind, code, message))
+        command.controlling = not self._settling and self.fault_time_s is None
+        command.min_singular_value = ik.min_singular_value
+        return command
+
+    def request_hold(self, hold: bool) -> None:
+        """From the next step on, hold the arm still (True, e.g. while the operator's hands are off for a re-tare)."""
+        self._hold_requested = bool(hold)
+
+    def request_retare(self) -> tuple[Event, ...]:
+        """Re-tare now on the mean of the last TARE_WINDOW_S (up to the last step), if the arm rested then.
+
+        Returns the event that says what was done (a tare, or why it was refused); nothing while
+        the arm is still settling before its initial tare.
+        """
+        if self._settling:
+            return ()
+        t = self._time_s
+        fastest = float(self._recent_speed.max())
+        if fastest > REST_SPEED_M_S:
+            return (Event(t, "info", None, f"re-tare refused: the arm was moving ({fastest:.3f} m/s) in the "
+                                          f"last {TARE_WINDOW_S} s"),)
+        event = self._tare(self._recent_readings, self._recent_gravity, t, "re-tare at rest (drift)")
+        return () if event is None else (event,)
+
+    def _estimate_motion(self, q_measured: np.ndarray):
+        if self.motion == "kalman":
+            self.estimator.update(q_measured)
+            return self.estimator
+        # the reference commanded for this instant (the last step's): x = x_ref
+        np.subtract(self.ik.qd, self._qd_ref_previous, out=self._qdd_ref)
+        self._qdd_ref /= self.dt
+        self._qd_ref_previous[:] = self.ik.qd
+        self.reference.update(self.ik.q, self.ik.qd, self._qdd_ref)
+        return self.reference
+
+    def _control(self, source, reading: np.ndarray, hold: bool) -> np.ndarray:
+        """Compensation -> admittance -> safety caps: the TCP twist for the inversion."""
+        kin = self.kinematics
+        kin.update(self.ik.q)
+        _, p_sensor = kin.pose("ft_sensor")
+        _, p_tcp = kin.pose("tcp")
+        if hold:  # a sensor fault, or a re-tare under way
+            self.admittance.reset()
+            return self.admittance.twist
+        F_c = self.compensator.update(reading, source.a_S, source.alpha_S, source.omega_S, source.g_S)
+        twist = self.admittance.update(F_c, source.R_world_sensor, p_sensor, p_tcp)
+        self.safety.limit_twist(twist, F_c, p_tcp)
+        return twist
+
+    def _tare(self, readings: np.ndarray, gravity: np.ndarray, t: float, why: str) -> Event | None:
+        """Zero the compensator on the mean reading and gravity; the tare's event (None in mode none)."""
+        if self.mode is CompensationMode.NONE:
+            return None
+        self.compensator.zero(np.mean(readings, axis=0), np.mean(gravity, axis=0))
+        return Event(t, "tare", None, why)
+
+    def _keep_for_initial_tare(self, reading: np.ndarray, g_S: np.ndarray) -> None:
+        i = self._settle_count
+        if i == self._settle_readings.shape[0]:  # more ticks than the window holds (a rounding of the clock)
+            self._settle_readings[:-1] = self._settle_readings[1:]
+            self._settle_gravity[:-1] = self._settle_gravity[1:]
+            i -= 1
+        self._settle_readings[i] = reading
+        self._settle_gravity[i] = g_S
+        self._settle_count = i + 1
+
+    def _remember(self, reading: np.ndarray, g_S: np.ndarray) -> None:
+        """Keep the last TARE_WINDOW_S of readings, gravity and TCP speed (ring buffers) for a re-tare."""
+        i = self._recent_index
+        self._recent_readings[i] = reading
+        self._recent_gravity[i] = g_S
+        v = self.ik.achieved_twist
+        self._recent_speed[i] = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        self._recent_index = (i + 1) % self._recent_speed.shape[0]
