@@ -38,10 +38,11 @@ from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
 from wtp.control.ik import DifferentialIK, IKParams
 from wtp.control.safety import SafetyMonitor, SafetyParams
 from wtp.errors import ConfigError
-from wtp.model.robot import JOINT_NAMES, Kinematics
+from wtp.model.robot import Kinematics
 from wtp.model.tool import Tool
+from wtp.names import JOINT_NAMES, MOTION_SOURCES
 
-__all__ = ["MOTION_SOURCES", "REST_SPEED_M_S", "TARE_WINDOW_S", "Command", "Controller", "ControllerParams",
+__all__ = ["REST_SPEED_M_S", "TARE_WINDOW_S", "Command", "Controller", "ControllerParams",
            "Event"]
 
 TARE_WINDOW_S = 0.2
@@ -49,8 +50,6 @@ TARE_WINDOW_S = 0.2
 
 REST_SPEED_M_S = 0.002
 """A re-tare needs the TCP's reference speed below this [m/s] over the whole tare window."""
-
-MOTION_SOURCES = ("kalman", "reference")
 
 
 class Event(NamedTuple):
