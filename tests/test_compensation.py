@@ -2,7 +2,7 @@
 
 Oracle: a rigid body given as point masses, or as (m, c, I about the COM); its wrench
 is computed about the COM (f = m (a_c - g), tau_O = I_c alpha + omega x I_c omega + c x f),
-never through the regressor. Sign convention as in wtp/compensation.py: the reading is
+never through the regressor. Sign convention as in wtp/control/compensation.py: the reading is
 the tool's load on the sensor, reading = bias + F_op - (sensor's wrench on the tool).
 """
 
@@ -28,10 +28,10 @@ from wtp.control.compensation import (
 
 try:
     from wtp.model.tool import ParameterUncertainty, Tool
-except ImportError:  # wtp/tool.py is written by another engineer; skip until it lands
+except ImportError:  # wtp/model/tool.py was written by another engineer; skipped until it landed
     Tool = ParameterUncertainty = None
 
-needs_tool = pytest.mark.skipif(Tool is None, reason="wtp/tool.py has not landed yet")
+needs_tool = pytest.mark.skipif(Tool is None, reason="wtp/model/tool.py has not landed yet")
 
 G = 9.81
 ZERO3 = np.zeros(3)

@@ -99,7 +99,7 @@ def test_constant_joint_velocity_gives_zero_joint_acceleration(encoder, kinemati
             qd_error.append(estimator.qd - velocity)
             a_error.append(estimator.a_S - reference.a_S)
     assert np.linalg.norm(reference.a_S) > 0.2  # the centripetal part is not trivially zero
-    # Quantisation noise alone: qdd ~0.04 rad/s^2 RMS per joint for 1e-6 rad steps (wtp/estimation.md).
+    # Quantisation noise alone: qdd ~0.04 rad/s^2 RMS per joint for 1e-6 rad steps (wtp/control/estimation.md).
     tolerance = 1e-6 if encoder.resolution_rad == 0 else 0.06
     assert np.sqrt(np.mean(np.square(qdd))) < tolerance
     assert np.abs(qd_error).max() < (1e-9 if encoder.resolution_rad == 0 else 5e-4)

@@ -5,7 +5,7 @@ stage per tick with `time.perf_counter_ns`, over varied inputs prepared beforeha
 prints the median and the 99th percentile in microseconds.
 
 `estimation` is a benchmark of accuracy instead: the tuning sweep of the motion estimator
-against the simulator's truth (wtp/estimation.md). The test motions it uses (`JointSinusoids`,
+against the simulator's truth (wtp/control/estimation.md). The test motions it uses (`JointSinusoids`,
 `JerkLimitedMoves`) live in `wtp.cell.motions`, shared with the tests.
 """
 

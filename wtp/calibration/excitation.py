@@ -138,7 +138,7 @@ def _project_to_rest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 class _ExcitationDesign:
-    """Scaling of candidate shapes to the limits and their conditioning cost (see the module docstring)."""
+    """Scaling of candidate shapes to the limits and their conditioning cost (see the package docstring, wtp.calibration)."""
 
     def __init__(self, kinematics, tool, params: ExcitationParams, dt: float, noise_std: np.ndarray):
         from wtp.control.estimation import SensorFrameKinematics
@@ -228,7 +228,7 @@ def condition_number(A: np.ndarray) -> float:
 
 def design_excitation(kinematics, tool, params: ExcitationParams | None = None, dt: float = 0.002,
                       noise_std: Sequence[float] | None = None) -> FourierExcitation:
-    """The Fourier excitation about home with the best-conditioned regressor found (module docstring).
+    """The Fourier excitation about home with the best-conditioned regressor found (wtp.calibration docstring).
 
     Args:
         kinematics: `wtp.model.robot.Kinematics` of the cell (limits, home, the sensor frame).

@@ -266,7 +266,7 @@ def _noise_std(reading: np.ndarray) -> np.ndarray:
 
 def identify_dynamic(record: CalibrationRecord, drift: bool = True, what: str = "the calibration motion",
                      fallback_mass: float = 1.0) -> tuple[dict, np.ndarray, Conditioning, np.ndarray, float]:
-    """LS and TLS estimates, each made consistent, from a recorded run (module docstring).
+    """LS and TLS estimates, each made consistent, from a recorded run (wtp.calibration docstring).
 
     Returns ({"ls": ParameterEstimate, "tls": ParameterEstimate}, LS covariance of the unknowns,
     the conditioning, the noise std (6,) [N, N m] estimated at rest, t_mid [s]). Raises a
@@ -331,7 +331,7 @@ def static_matrix(g: np.ndarray, t_centered: np.ndarray, drift: bool) -> np.ndar
 
 def identify_static(times: np.ndarray, readings: np.ndarray, gravity: np.ndarray, noise: np.ndarray,
                     samples_per_pose: int, drift: bool = True):
-    """LS of m, m c, offset (and drift) from averaged static readings (module docstring).
+    """LS of m, m c, offset (and drift) from averaged static readings (wtp.calibration docstring).
 
     Returns (x, covariance, conditioning, t_mid [s], whitened residual (K, 6)) with
     x = [m, m cx, m cy, m cz, offset (6)(, drift (6))].

@@ -16,7 +16,7 @@ buffers (the `MotionSource` protocol):
   maps (q, qd, qdd) to the sensor frame. The default model is a white-snap chain of four
   integrators (state q, qd, qdd, qddd): its acceleration estimate has no lag below ~5 Hz,
   where the white-jerk (constant-acceleration) model's estimate lags ~2 ms, which triples the torque
-  error of full compensation on brisk motions. Design, tuning sweep and lag: wtp/estimation.md.
+  error of full compensation on brisk motions. Design, tuning sweep and lag: wtp/control/estimation.md.
 - `ReferenceMotion`: the same kinematics from the commanded (q_ref, qd_ref, qdd_ref), the
   paper's x = x_ref assumption.
 
@@ -59,7 +59,7 @@ DEFAULT_ORDER = 4
 DEFAULT_PROCESS_PSD = 3e4
 """PSD of the default model's white joint snap [rad^2/s^7], for the default order 4.
 
-Chosen with `python -m wtp.bench estimation` (wtp/estimation.md): with the 1e-6 rad encoders
+Chosen with `python -m wtp.bench estimation` (wtp/control/estimation.md): with the 1e-6 rad encoders
 it is within 6 % of the best order-4 PSD on brisk and gentle sinusoids and on jerk-limited
 moves (contact-wrench error of full compensation), the force error within 4 % of the sensor's
 noise floor."""
