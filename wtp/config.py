@@ -125,22 +125,17 @@ def read_frame(value: object, source: str, key: str) -> tuple[np.ndarray, np.nda
 
 
 def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    """Rotation matrix of the unit quaternion (w, x, y, z) (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(q, dtype=float), scalar_first=True).as_matrix()
 
 
 def rpy_to_matrix(rpy_rad: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
-    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy_rad), np.sin(rpy_rad)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]) + 0.0  # turns -0.0 into 0.0 for readable printing
+    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (scipy: extrinsic x, y, z)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("xyz", np.asarray(rpy_rad, dtype=float)).as_matrix() + 0.0  # -0.0 to 0.0 for printing
 
 
 def frozen_array(values, dtype=float) -> np.ndarray:
