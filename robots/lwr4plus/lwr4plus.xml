@@ -92,7 +92,7 @@
   <custom>
     <numeric name="velocity_limit" data="1.919862 1.919862 2.234021 2.234021 3.560472 3.211406 3.211406"/>
     <numeric name="acceleration_limit" data="8 8 10 10 12 12 12"/>
-    <numeric name="jerk_limit" data="80 80 100 100 120 120 120"/>
+    <numeric name="jerk_limit" data="800 800 1000 1000 1200 1200 1200"/>
   </custom>
 
   <keyframe>

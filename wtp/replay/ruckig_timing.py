@@ -1,20 +1,53 @@
-"""Ruckig: jerk-limited time-optimal moves (community edition, offline `calculate`).
+"""Ruckig: jerk-limited replay along the taught path (community edition, offline `calculate` only).
 
-`time_ruckig` moves between consecutive STOP poses; vias are skipped (their `pose_times_s` are
-NaN): the community edition's intermediate waypoints need Ruckig's cloud service. `soft_start`
-is a reduced-speed move from wherever the arm is to the first pose, run before a replay instead
-of jumping there as fast as possible. Each move lasts a multiple of dt
-(`DurationDiscretization.Discrete`), so its end lands on a sample.
+`time_ruckig` passes every significant pose, at rest at the stops and at speed through the vias,
+under the joint velocity, acceleration and jerk limits, and stays close to the path the keyframes
+were checked against (`wtp.replay.path`). Ruckig's community edition has no offline intermediate
+waypoints (that API calls a cloud service), so it is used the way an interpolator would be, one
+state-to-state move at a time:
+
+1. A time-optimal REFERENCE along the path: TOPP-RA with the jerk bound
+   (`toppra_segments(..., jerk_limited=True)`), planned under `REFERENCE_MARGIN` of the limits so
+   that its states are strictly inside what Ruckig accepts. It gives every pose a state on the
+   path: the position, the velocity along the path's tangent and the acceleration.
+2. Ruckig moves from each pose's reference state to the next one's (zero velocity and
+   acceleration at the stops), time-optimal and synchronised, each lasting a whole number of
+   samples (`DurationDiscretization.Discrete`), so every pose lands on a sample.
+3. Each move is checked against the reference between its two poses (the reference at the same
+   fraction of the move's time, an upper bound of the distance to the path): joint deviation
+   <= `JOINT_TOLERANCE_RAD` and, given `tcp`, TCP deviation <= `TCP_TOLERANCE_M`. A move that
+   strays is split at the reference's middle time into two moves through that intermediate
+   reference state, until it holds or the moves are `MIN_MOVE_S` short. The largest deviations
+   left are in `limits["path_deviation"]`.
+
+Why not Ruckig tracking the reference online (as MoveIt smooths a time-parameterised path): it
+lags the reference and cuts its corners by however much the reference is infeasible, with no
+bound on the deviation and no exact passage of the poses; with a jerk-feasible reference it
+would track it closely anyway, so the offline moves give the same motion with checked bounds.
+A reference of TOPP-RA without the jerk bound is no good either: its accelerations jump at the
+switching points, and Ruckig, forced through those states, makes detours of tenths of a rad.
+
+Every move's samples hold the limits by construction (Ruckig's profiles: velocity, acceleration
+and jerk bounded, the jerk piecewise constant, so the sampled finite differences too); moves
+join with continuous position, velocity and acceleration.
+
+`soft_start` is a reduced-speed rest-to-rest move from wherever the arm is to the first pose,
+run before a replay instead of jumping there as fast as possible.
 """
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+import math
+from dataclasses import replace
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
+from wtp.replay.path import joint_path
+from wtp.replay.time_law import TimedSegment
+from wtp.replay.toppra_timing import pose_times, toppra_segments
 from wtp.replay.trajectory import (
     DT_S,
     DUPLICATE_TOLERANCE_RAD,
@@ -24,77 +57,205 @@ from wtp.replay.trajectory import (
     check_dt,
     check_joint_vector,
     check_limits_object,
-    check_poses,
     check_speed,
     scale_limits,
 )
 
 _NDOF = NDOF
+REFERENCE_MARGIN = 0.99
+"""The reference is planned under this fraction of the velocity, acceleration and jerk limits."""
+JOINT_TOLERANCE_RAD = 1e-3
+"""Largest joint deviation [rad] of a Ruckig move from the reference before it is split."""
+TCP_TOLERANCE_M = 0.3e-3
+"""Largest TCP deviation [m] of a Ruckig move from the reference before it is split (with `tcp`)."""
+MIN_MOVE_S = 0.016
+"""Moves are not split below this duration of the reference [s]."""
+TCP_CHECK_EVERY = 4
+"""The TCP deviation is computed on every this many samples of a move (and its last)."""
 
 
-# --- Ruckig ----------------------------------------------------------------------------------
+def _limits_dict(scaled: JointLimits) -> dict:
+    return {"velocity": list(map(float, scaled.velocity)), "acceleration": list(map(float, scaled.acceleration)),
+            "jerk": list(map(float, scaled.jerk))}
 
 
-def _ruckig_move(q0: np.ndarray, q1: np.ndarray, vlim: np.ndarray, alim: np.ndarray, jlim: np.ndarray,
-                 dt: float, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class _Mover:
+    """Ruckig state-to-state moves under fixed limits."""
+
+    def __init__(self, scaled: JointLimits, dt: float):
+        from ruckig import Ruckig
+
+        self.dt = dt
+        self.otg = Ruckig(_NDOF, dt)
+        self.limits = [np.asarray(getattr(scaled, n), float) for n in ("velocity", "acceleration", "jerk")]
+
+    def move(self, start: Sequence[np.ndarray], target: Sequence[np.ndarray], what: str, *,
+             minimum_duration: float | None = None, discrete: bool = False):
+        """Ruckig's trajectory from state `start` to state `target` (each (q, qd, qdd)), lasting at
+        least `minimum_duration` [s], or a whole number of dt if `discrete`."""
+        from ruckig import DurationDiscretization, InputParameter, Result, RuckigError, Trajectory
+
+        inp = InputParameter(_NDOF)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = (list(map(float, x)) for x in start)
+        inp.target_position, inp.target_velocity, inp.target_acceleration = (list(map(float, x)) for x in target)
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = (x.tolist() for x in self.limits)
+        if discrete:
+            inp.duration_discretization = DurationDiscretization.Discrete
+        if minimum_duration is not None:
+            inp.minimum_duration = float(minimum_duration)
+        trajectory = Trajectory(_NDOF)
+        try:
+            result = self.otg.calculate(inp, trajectory)
+        except RuckigError as e:
+            raise WtpError(f"Ruckig {what}: {str(e).strip()}") from e
+        if result not in (Result.Working, Result.Finished):
+            raise WtpError(f"Ruckig {what}: no trajectory ({result})")
+        return trajectory
+
+    def inside(self, state: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The state with its velocity and acceleration clipped to 99.9 % of the limits (a reference
+        evaluated between its samples may touch them)."""
+        q, qd, qdd = state
+        v, a, _ = self.limits
+        return q, np.clip(qd, -0.999 * v, 0.999 * v), np.clip(qdd, -0.999 * a, 0.999 * a)
+
+
+def _sample(trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    states = np.array([trajectory.at_time(float(t)) for t in times]).reshape(len(times), 3, _NDOF)
+    return states[:, 0].copy(), states[:, 1].copy(), states[:, 2].copy()
+
+
+def _ruckig_move(q0: np.ndarray, q1: np.ndarray, scaled: JointLimits, dt: float, what: str):
     """A jerk-limited time-optimal move from rest at q0 to rest at q1, duration a multiple of dt."""
-    from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, RuckigError, Trajectory
-
-    inp = InputParameter(_NDOF)
-    inp.current_position, inp.target_position = q0.tolist(), q1.tolist()
-    inp.current_velocity = inp.current_acceleration = [0.0] * _NDOF
-    inp.target_velocity = inp.target_acceleration = [0.0] * _NDOF
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = vlim.tolist(), alim.tolist(), jlim.tolist()
-    inp.duration_discretization = DurationDiscretization.Discrete
-    trajectory = Trajectory(_NDOF)
-    try:
-        result = Ruckig(_NDOF, dt).calculate(inp, trajectory)
-    except RuckigError as e:
-        raise WtpError(f"Ruckig {what}: {str(e).strip()}") from e
-    if result not in (Result.Working, Result.Finished):
-        raise WtpError(f"Ruckig {what}: no trajectory ({result})")
-    n = int(round(trajectory.duration / dt))
-    states = [trajectory.at_time(i * dt) for i in range(n + 1)]
-    q = np.array([s[0] for s in states])
-    qd = np.array([s[1] for s in states])
-    qdd = np.array([s[2] for s in states])
-    q[0], q[-1] = q0, q1  # exact ends (Ruckig's end is within ~1e-15)
+    rest = np.zeros(_NDOF)
+    trajectory = _Mover(scaled, dt).move((q0, rest, rest), (q1, rest, rest), what, discrete=True)
+    q, qd, qdd = _sample(trajectory, np.arange(max(1, int(round(trajectory.duration / dt))) + 1) * dt)
+    q[0], q[-1] = q0, q1  # exact ends (Ruckig's are within ~1e-15)
     qd[0] = qd[-1] = qdd[0] = qdd[-1] = 0.0
     return q, qd, qdd
 
 
-def _ruckig_used(limits: JointLimits, speed: float) -> tuple[dict, JointLimits]:
-    scaled = scale_limits(limits, speed)
-    return ({"speed": speed, "velocity": list(map(float, scaled.velocity)),
-             "acceleration": list(map(float, scaled.acceleration)), "jerk": list(map(float, scaled.jerk))}, scaled)
+class _SegmentFollower:
+    """Ruckig moves through the poses of one stop-to-stop segment, split where they stray (module docstring)."""
+
+    def __init__(self, mover: _Mover, reference: TimedSegment, poses: np.ndarray,
+                 tcp: Callable[[np.ndarray], np.ndarray] | None):
+        self.mover, self.reference, self.tcp = mover, reference, tcp
+        self.poses = poses  # (M, 7): the exact poses at the reference's knot times
+        self.joint_max, self.tcp_max = 0.0, 0.0
+        self.moves: list = []  # Ruckig trajectories in order
+        self.what = f"move between pose {reference.segment.first} and pose {reference.segment.last}"
+
+    def state(self, t: float, pose: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, qd, qdd = (x[0] for x in self.reference.state(np.array([t])))
+        if pose is not None:
+            q = self.poses[pose].copy()
+            if pose in (0, len(self.poses) - 1):
+                return q, np.zeros(_NDOF), np.zeros(_NDOF)
+        return self.mover.inside((q, qd, qdd))
+
+    def run(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """The segment's samples every dt, and each pose's time from the segment's start [s]."""
+        times = self.reference.knot_times
+        pose_times_s = np.zeros(len(times))
+        for k in range(len(times) - 1):
+            self._follow(times[k], times[k + 1], self.state(times[k], k), self.state(times[k + 1], k + 1),
+                         last=k == len(times) - 2)
+            pose_times_s[k + 1] = sum(m.duration for m in self.moves)
+        return self._samples(), pose_times_s
+
+    def _follow(self, ta: float, tb: float, start, target, last: bool) -> None:
+        """Moves from `start` (at reference time ta) to `target` (tb), split until each holds the tolerances."""
+        elapsed = sum(m.duration for m in self.moves)
+        duration = tb - ta
+        if last:  # the move into the stop ends the segment on a sample
+            duration = math.ceil((elapsed + duration) / self.mover.dt - 1e-9) * self.mover.dt - elapsed
+        try:
+            move = self.mover.move(start, target, self.what, minimum_duration=duration)
+        except WtpError:
+            if tb - ta < 2 * MIN_MOVE_S:
+                raise
+            move = None
+        if move is not None:
+            local = np.linspace(0.0, move.duration, max(2, int(math.ceil(move.duration / self.mover.dt)) + 1))
+            q = _sample(move, local)[0]
+            q_ref = self.reference.state(ta + (tb - ta) * local / move.duration)[0]
+            joint = float(np.max(np.abs(q - q_ref)))
+            tcp = 0.0
+            if self.tcp is not None:
+                rows = np.unique(np.r_[np.arange(0, len(local), TCP_CHECK_EVERY), len(local) - 1])
+                tcp = float(np.max(np.linalg.norm(self.tcp(q[rows]) - self.tcp(q_ref[rows]), axis=1)))
+            ok = joint <= JOINT_TOLERANCE_RAD and tcp <= TCP_TOLERANCE_M
+            if ok or tb - ta < 2 * MIN_MOVE_S:
+                self.joint_max, self.tcp_max = max(self.joint_max, joint), max(self.tcp_max, tcp)
+                self.moves.append(move)
+                return
+        tm = 0.5 * (ta + tb)
+        middle = self.state(tm, None)
+        self._follow(ta, tm, start, middle, last=False)
+        self._follow(tm, tb, middle, target, last=last)
+
+    def _samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        starts = np.cumsum([0.0] + [m.duration for m in self.moves])
+        n = int(round(starts[-1] / self.mover.dt))
+        t = np.arange(n + 1) * self.mover.dt
+        which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.moves) - 1)
+        q, qd, qdd = (np.empty((n + 1, _NDOF)) for _ in range(3))
+        for i, move in enumerate(self.moves):
+            rows = np.flatnonzero(which == i)
+            if len(rows):
+                q[rows], qd[rows], qdd[rows] = _sample(move, np.minimum(t[rows] - starts[i], move.duration))
+        q[0], q[-1] = self.poses[0], self.poses[-1]
+        qd[0] = qd[-1] = qdd[0] = qdd[-1] = 0.0
+        return q, qd, qdd
 
 
-def time_ruckig(Q: Any, kinds: Sequence[str], limits: JointLimits, speed: float = 1.0,
-                dt: float = DT_S) -> JointTrajectory:
-    """Jerk-limited time-optimal point-to-point moves (Ruckig) between consecutive stop poses.
+def time_ruckig(Q: Any, kinds: Sequence[str], limits: JointLimits, speed: float = 1.0, dt: float = DT_S, *,
+                tcp: Callable[[np.ndarray], np.ndarray] | None = None) -> JointTrajectory:
+    """Jerk-limited trajectory through every pose along the taught path (module docstring).
 
-    Vias are skipped: the arm moves on Ruckig's time-optimal (not straight) joint-space curve
-    from stop to stop and rests at each; a via's `pose_times_s` is NaN. (Ruckig's intermediate
-    waypoints are not in the community edition offline.) Velocity, acceleration and jerk limits
-    are scaled by `speed` as in `scale_limits`. Each move lasts a multiple of dt.
+    Args:
+        Q: (K, 7) significant poses [rad]; kinds: (K,) "stop" / "via".
+        limits: the joint limits; velocity, acceleration and jerk, scaled by `speed` as in
+            `scale_limits`; positions bound the poses and the path.
+        speed: override in (0, 1]. dt: sample period [s].
+        tcp: (N, 7) joints [rad] -> (N, 3) TCP positions [m]; with it the moves are also held
+            within `TCP_TOLERANCE_M` of the reference.
+
+    Returns:
+        The trajectory, method "ruckig". Every pose lands on a sample. `limits` holds the limits
+        used, "reference" (the reference's margin and its re-timing), and "path_deviation":
+        the largest joint [rad] and TCP [m] deviation of a move from the reference (null TCP
+        without `tcp`), the tolerances and the number of moves.
     """
     limits = check_limits_object(limits)
     speed = check_speed(speed)
     check_dt(dt)
-    Q, kinds = check_poses(Q, kinds, limits)
-    used, scaled = _ruckig_used(limits, speed)
-    vlim, alim, jlim = (np.asarray(getattr(scaled, n), float) for n in ("velocity", "acceleration", "jerk"))
-    stops = [k for k, kind in enumerate(kinds) if kind == "stop"]
-    pose_times = np.full(len(kinds), np.nan)
-    pose_times[0] = 0.0
-    pieces, t0 = [], 0.0
-    for a, b in zip(stops[:-1], stops[1:]):
-        if np.linalg.norm(Q[b] - Q[a]) > DUPLICATE_TOLERANCE_RAD:
-            piece = _ruckig_move(Q[a], Q[b], vlim, alim, jlim, dt, f"move from pose {a} to pose {b}")
-            pieces.append(piece)
-            t0 += (len(piece[0]) - 1) * dt
-        pose_times[b] = t0
-    return assemble("ruckig", dt, Q[0], pieces, pose_times, used)
+    path = joint_path(Q, kinds, limits)
+    scaled = scale_limits(limits, speed)
+    m = REFERENCE_MARGIN
+    reference_limits = replace(scaled, velocity=scaled.velocity * m, acceleration=scaled.acceleration * m,
+                               jerk=scaled.jerk * m)
+    rounds, reference_used = toppra_segments(path, reference_limits, dt, jerk_limited=True)
+    mover = _Mover(scaled, dt)
+    pieces, knot_times, t0 = [], {}, 0.0
+    joint_max, tcp_max, moves = 0.0, 0.0, 0
+    for r in rounds:
+        seg = r.timed.segment
+        follower = _SegmentFollower(mover, r.timed, path.poses[list(seg.knots)], tcp)
+        samples, seg_times = follower.run()
+        pieces.append(samples)
+        for knot, tk in zip(seg.knots, seg_times):
+            knot_times[knot] = t0 + tk
+        t0 += seg_times[-1]
+        joint_max, tcp_max, moves = max(joint_max, follower.joint_max), max(tcp_max, follower.tcp_max), moves + len(follower.moves)
+    used = {"speed": speed, **_limits_dict(scaled),
+            "reference": {"margin": m, "duration_s": float(sum(r.timed.duration for r in rounds)),
+                          "retime": reference_used["retime"]},
+            "path_deviation": {"joint_max_rad": joint_max, "tcp_max_m": tcp_max if tcp is not None else None,
+                               "joint_tolerance_rad": JOINT_TOLERANCE_RAD,
+                               "tcp_tolerance_m": TCP_TOLERANCE_M if tcp is not None else None, "moves": moves}}
+    return assemble("ruckig", dt, path.poses[0], pieces, pose_times(path, knot_times), used)
 
 
 def soft_start(q_now: Any, q_first: Any, limits: JointLimits, speed_fraction: float = 0.25,
@@ -111,11 +272,10 @@ def soft_start(q_now: Any, q_first: Any, limits: JointLimits, speed_fraction: fl
     check_dt(dt)
     q_now = check_joint_vector(q_now, "current position", limits)
     q_first = check_joint_vector(q_first, "first pose", limits)
-    used, scaled = _ruckig_used(limits, speed_fraction)
+    scaled = scale_limits(limits, speed_fraction)
+    used = {"speed": speed_fraction, **_limits_dict(scaled)}
     pieces = []
     if np.linalg.norm(q_first - q_now) > DUPLICATE_TOLERANCE_RAD:
-        pieces.append(_ruckig_move(q_now, q_first,
-                                   *(np.asarray(getattr(scaled, n), float) for n in ("velocity", "acceleration", "jerk")),
-                                   dt, "soft start to the first pose"))
+        pieces.append(_ruckig_move(q_now, q_first, scaled, dt, "soft start to the first pose"))
     duration = (len(pieces[0][0]) - 1) * dt if pieces else 0.0
     return assemble("soft_start", dt, q_first, pieces, np.array([duration]), used)

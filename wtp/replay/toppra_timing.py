@@ -23,14 +23,15 @@ delays each via to the next sample (at most one `dt` per pose; never faster than
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline
 
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
 from wtp.replay.path import JointPath, PathSegment, joint_path
+from wtp.replay.time_law import BoxFilteredLaw, ConstantAccelerationLaw, TimedSegment
 from wtp.replay.trajectory import (
     CHECK_TOLERANCE,
     DT_S,
@@ -55,6 +56,8 @@ RETIME_TARGET = 1.001
 RETIME_ITERATIONS = 6
 """Re-timing rounds per segment at most (each a full TOPP-RA solve of the segment); then the best
 round is kept if its samples are within `CHECK_TOLERANCE`, else a WtpError."""
+JERK_RETIME_ITERATIONS = 16
+"""The same with the jerk bound (a round that only widens the jerk filter solves nothing again)."""
 
 
 # --- TOPP-RA ---------------------------------------------------------------------------------
@@ -104,68 +107,199 @@ def _toppra_solve(seg: PathSegment, grid: np.ndarray, constraints: list, torque:
     return sd
 
 
-def _grid_aligned_warp(tau_knots: np.ndarray, dt: float) -> tuple[np.ndarray, Any]:
-    """(t_knots, warp): sample-aligned knot times, each the first sample at or after its knot
-    delayed as much as the previous one, and a monotone C1 map t -> tau through the knots whose
-    slope never exceeds 1 at the ends and at interior knots (the trajectory never runs faster)."""
-    t_knots = np.zeros_like(tau_knots)
-    n_prev, delay = 0, 0.0
-    for k in range(1, len(tau_knots)):
-        n = max(n_prev + 1, int(math.ceil((tau_knots[k] + delay) / dt - 1e-9)))
-        t_knots[k] = n * dt
-        delay, n_prev = t_knots[k] - tau_knots[k], n
-    secants = np.diff(tau_knots) / np.diff(t_knots)
-    slopes = np.empty_like(tau_knots)
-    slopes[0], slopes[-1] = secants[0], secants[-1]
-    h = np.diff(t_knots)
-    w1, w2 = 2 * h[1:] + h[:-1], h[1:] + 2 * h[:-1]  # Fritsch-Butland weighted harmonic mean (PCHIP)
-    slopes[1:-1] = (w1 + w2) / (w1 / secants[:-1] + w2 / secants[1:])
-    return t_knots, CubicHermiteSpline(t_knots, tau_knots, slopes)
+def _jerk_ratio(qdd: np.ndarray, jlim: np.ndarray, dt: float) -> float:
+    """Largest |finite-difference jerk of the samples| / limit."""
+    return float(np.max(np.abs(np.diff(qdd, axis=0)) / (dt * jlim))) if len(qdd) > 1 else 0.0
 
 
-def _sample_toppra(seg: PathSegment, grid: np.ndarray, sd: np.ndarray, knot_grid_index: np.ndarray,
-                   dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(q, qd, qdd) every dt along the segment, and the knots' times (multiples of dt)."""
-    ds = np.diff(grid)
-    tau_grid = np.concatenate([[0.0], np.cumsum(2.0 * ds / (sd[:-1] + sd[1:]))])
-    u = (sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)  # constant path acceleration per grid interval
-    t_knots, warp = _grid_aligned_warp(tau_grid[knot_grid_index], dt)
-    t = np.arange(int(round(t_knots[-1] / dt)) + 1) * dt
-    tau = np.clip(warp(t), 0.0, tau_grid[-1])
-    rate, rate_d = warp(t, 1), warp(t, 2)
-    i = np.clip(np.searchsorted(tau_grid, tau, side="right") - 1, 0, len(u) - 1)
-    h = tau - tau_grid[i]
-    v = np.maximum(sd[i] + u[i] * h, 0.0)
-    s = np.clip(grid[i] + sd[i] * h + 0.5 * u[i] * h * h, grid[i], grid[i + 1])
-    p1, p2 = seg(s, 1), seg(s, 2)
-    sd_t = v * rate  # ds/dt
-    sdd_t = u[i] * rate ** 2 + v * rate_d  # d2s/dt2
-    q = seg(s)
-    qd = p1 * sd_t[:, None]
-    qdd = p2 * (sd_t ** 2)[:, None] + p1 * sdd_t[:, None]
-    qd[0] = qd[-1] = 0.0
-    return q, qd, qdd, t_knots
+def _initial_width(qdd: np.ndarray, jlim: np.ndarray, dt: float) -> float:
+    """The shortest box window [s] over which the unfiltered acceleration swings by at most
+    jerk limit * window on every joint: the filtered jerk is about that swing / window."""
+    m_max = max(1, len(qdd) - 1)
+    for m in range(1, m_max + 1):
+        swing = np.max(np.abs(qdd[m:] - qdd[:-m]), axis=0)
+        if np.all(swing <= 0.98 * jlim * m * dt):
+            return m * dt
+    return m_max * dt
 
+
+@dataclass
+class _Round:
+    worst: float
+    timed: TimedSegment
+    samples: tuple
+    factors: tuple
+    rounds: int
+
+
+def _time_segment(seg: PathSegment, grid_step_rad: float, dt: float, vlim: np.ndarray, alim: np.ndarray,
+                  jlim: np.ndarray | None, torque: TorqueModel | None, tlim: np.ndarray | None,
+                  nominal: list) -> _Round:
+    """One stop-to-stop segment timed and re-timed until its samples hold the limits (module docstring)."""
+    grid, knot_grid_index = _segment_grid(seg, grid_step_rad)
+    if jlim is not None:
+        return _time_segment_jerk_limited(seg, grid, knot_grid_index, dt, vlim, alim, jlim, torque, tlim)
+    fv = fa = ft = 1.0
+    best: _Round | None = None
+    for rounds in range(RETIME_ITERATIONS + 1):
+        constraints = nominal if rounds == 0 else _toppra_constraints(
+            vlim * fv, alim * fa, torque, None if tlim is None else tlim * ft)
+        law = ConstantAccelerationLaw(grid, _toppra_solve(seg, grid, constraints, torque is not None))
+        timed = TimedSegment(seg, law, knot_grid_index, dt)
+        sampled = timed.samples()
+        torques = torque.torques(*sampled) if torque is not None else None
+        rv, ra, rt = limit_ratios(sampled[1], sampled[2], vlim, alim, torques, tlim)
+        worst = max(rv, ra, rt)
+        if best is None or worst < best.worst:
+            best = _Round(worst, timed, sampled, (fv, fa, ft, None), rounds)
+        if worst <= RETIME_TARGET:
+            break
+        # Scale each limit that the samples exceed down by its overshoot (a hair more).
+        fv *= 0.9995 / rv if rv > RETIME_TARGET else 1.0
+        fa *= 0.9995 / ra if ra > RETIME_TARGET else 1.0
+        ft *= 0.9995 / rt if rt > RETIME_TARGET else 1.0
+    return _converged(best, seg, RETIME_ITERATIONS)
+
+
+def _converged(best: _Round, seg: PathSegment, iterations: int) -> _Round:
+    if best.worst > CHECK_TOLERANCE:
+        raise WtpError(f"re-timing between pose {seg.first} and pose {seg.last} did not converge: "
+                       f"the samples reach {best.worst:.2%} of a limit after {iterations} rounds")
+    return best
+
+
+def _time_segment_jerk_limited(seg: PathSegment, grid: np.ndarray, knot_grid_index: np.ndarray, dt: float,
+                               vlim: np.ndarray, alim: np.ndarray, jlim: np.ndarray, torque: TorqueModel | None,
+                               tlim: np.ndarray | None) -> _Round:
+    """The jerk-limited re-timing of a segment (module docstring): TOPP-RA, box filter, then where a
+    sample exceeds a limit the path speed is capped around it (by the overshoot's cube root for
+    the jerk, square root for the acceleration), or the filter widened where the jerk comes from
+    the time law's switching rather than the path's shape."""
+    cap = np.full(len(grid), np.inf)
+    ft, width, law = 1.0, None, None
+    best: _Round | None = None
+    third = seg.spline.derivative(3)
+    for rounds in range(JERK_RETIME_ITERATIONS + 1):
+        if law is None:
+            constraints = _toppra_constraints(vlim, alim, torque, None if tlim is None else tlim * ft)
+            if np.any(np.isfinite(cap)):
+                constraints.append(_path_speed_cap(cap))
+            law = ConstantAccelerationLaw(grid, _toppra_solve(seg, grid, constraints, torque is not None))
+            if width is None:
+                width = _initial_width(TimedSegment(seg, law, knot_grid_index, dt).samples()[2], jlim, dt)
+        timed = TimedSegment(seg, BoxFilteredLaw(law, width), knot_grid_index, dt)
+        sampled = timed.samples()
+        torques = torque.torques(*sampled) if torque is not None else None
+        rv, ra, rt = limit_ratios(sampled[1], sampled[2], vlim, alim, torques, tlim)
+        jerk = np.diff(sampled[2], axis=0) / dt
+        rj = float(np.max(np.abs(jerk) / jlim)) if len(jerk) else 0.0
+        worst = max(rv, ra, rt, rj)
+        if best is None or worst < best.worst:
+            best = _Round(worst, timed, sampled, (1.0, 1.0, ft, width), rounds)
+        if worst <= RETIME_TARGET:
+            break
+        t = np.arange(timed.n_samples + 1) * dt
+        s, sd, sdd = timed.law.state(timed.rate * t)
+        sd, sdd = timed.rate * sd, timed.rate ** 2 * sdd
+        caps_before = cap.copy()
+        ratio_v = np.max(np.abs(sampled[1]) / vlim, axis=1)
+        ratio_a = np.max(np.abs(sampled[2]) / alim, axis=1)
+        for ratio, power in ((ratio_v, 1.0), (ratio_a, 0.5)):
+            for i in np.flatnonzero(ratio > RETIME_TARGET):
+                _lower_cap(cap, grid, s[i], sd[i] * width, sd[i] * (0.999 / ratio[i]) ** power)
+        if rj > RETIME_TARGET:
+            # Where the path's shape makes the jerk (q3 sd^3 + 3 q2 sd sdd, q3 and q2 the path's
+            # third and second derivatives), slow down there; where the time law's switching does
+            # (q1 sddd), widen the filter.
+            mid = 0.5 * (s[1:] + s[:-1])
+            sd_mid, sdd_mid = 0.5 * (sd[1:] + sd[:-1]), 0.5 * (sdd[1:] + sdd[:-1])
+            shape = third(mid) * (sd_mid ** 3)[:, None] + 3 * seg(mid, 2) * (sd_mid * sdd_mid)[:, None]
+            ratio_j = np.abs(jerk) / jlim
+            widen = 1.0
+            for i in np.flatnonzero(np.max(ratio_j, axis=1) > RETIME_TARGET):
+                j = int(np.argmax(ratio_j[i]))
+                if abs(shape[i, j]) >= 0.5 * abs(jerk[i, j]):
+                    _lower_cap(cap, grid, mid[i], sd_mid[i] * width, sd_mid[i] * (0.999 / ratio_j[i, j]) ** (1 / 3))
+                else:
+                    widen = max(widen, ratio_j[i, j])
+            width *= 1.0005 * widen if widen > 1.0 else 1.0
+        if rt > RETIME_TARGET:
+            ft *= 0.9995 / rt
+        if rt > RETIME_TARGET or not np.array_equal(cap, caps_before):
+            law = None
+    return _converged(best, seg, JERK_RETIME_ITERATIONS)
+
+
+def _lower_cap(cap: np.ndarray, grid: np.ndarray, s: float, radius: float, value: float) -> None:
+    """Caps the path speed at `value` [rad/s] on the grid points within `radius` (at least 2
+    grid steps) of path parameter `s` [rad]."""
+    step = float(np.max(np.diff(grid))) if len(grid) > 1 else 0.0
+    near = np.abs(grid - s) <= max(radius, 2.0 * step)
+    cap[near] = np.minimum(cap[near], max(value, 1e-3))
+
+
+def _path_speed_cap(cap: np.ndarray):
+    """A toppra constraint sd <= cap at the grid points (sd^2 bounded: toppra's x bound)."""
+    from toppra.constraint.linear_constraint import LinearConstraint
+
+    class PathSpeedCap(LinearConstraint):
+        def __init__(self):
+            super().__init__()
+            self.dof = _NDOF
+
+        def compute_constraint_params(self, path, gridpoints):
+            bound = np.where(np.isfinite(cap), cap, 1e6) ** 2
+            return None, None, None, None, None, None, np.column_stack([np.zeros_like(bound), bound])
+
+    return PathSpeedCap()
+
+
+def toppra_segments(path: JointPath, scaled: JointLimits, dt: float, torque: TorqueModel | None = None, *,
+                    grid_step_rad: float = GRID_STEP_RAD, jerk_limited: bool = False) -> tuple[list[_Round], dict]:
+    """Every stop-to-stop segment of `path` timed by TOPP-RA under the (already scaled) limits, with
+    the jerk bound if `jerk_limited`; and the `limits` entry of the trajectory (what was used)."""
+    vlim, alim = np.asarray(scaled.velocity, float), np.asarray(scaled.acceleration, float)
+    jlim = np.asarray(scaled.jerk, float) if jerk_limited else None
+    tlim = None if torque is None else np.asarray(torque.torque_limits, float)
+    used: dict = {"velocity": vlim.tolist(), "acceleration": alim.tolist()}
+    if jlim is not None:
+        used["jerk"] = jlim.tolist()
+    if tlim is not None:
+        used["torque"] = tlim.tolist()
+    nominal = _toppra_constraints(vlim, alim, torque, tlim) if path.segments else []
+    rounds = [_time_segment(seg, grid_step_rad, dt, vlim, alim, jlim, torque, tlim, nominal) for seg in path.segments]
+    factors = [r.factors for r in rounds] or [(1.0, 1.0, 1.0, None)]
+    used["retime"] = {"velocity": min(f[0] for f in factors), "acceleration": min(f[1] for f in factors),
+                      "torque": min(f[2] for f in factors), "rounds": max((r.rounds for r in rounds), default=0),
+                      "target": RETIME_TARGET, "grid_step_rad": grid_step_rad}
+    if jlim is not None:
+        used["retime"]["filter_width_s"] = max((f[3] for f in factors if f[3] is not None), default=0.0)
+    return rounds, used
 
 
 def time_toppra(Q: Any, kinds: Sequence[str], limits: JointLimits, speed: float = 1.0, dt: float = DT_S,
-                torque: TorqueModel | None = None, *, grid_step_rad: float = GRID_STEP_RAD) -> JointTrajectory:
+                torque: TorqueModel | None = None, *, grid_step_rad: float = GRID_STEP_RAD,
+                jerk_limited: bool = False) -> JointTrajectory:
     """Time-optimal trajectory along `joint_path(Q, kinds)` (TOPP-RA), re-timed until its samples
     hold the limits (module docstring).
 
     Args:
         Q: (K, 7) significant poses [rad]; kinds: (K,) "stop" / "via".
-        limits: the joint limits; velocity and acceleration are used, scaled by `speed` as in
-            `scale_limits`; positions bound the poses and the path.
+        limits: the joint limits; velocity and acceleration (and jerk, if `jerk_limited`) are
+            used, scaled by `speed` as in `scale_limits`; positions bound the poses and the path.
         speed: override in (0, 1].
         dt: sample period [s].
         torque: if given, joint torque limits too (TOPP-RA's JointTorqueConstraint on RNEA).
         grid_step_rad: TOPP-RA grid spacing along the path [rad].
+        jerk_limited: also hold the jerk limits (finite differences of the sampled acceleration):
+            the time law is box-filtered (`wtp.replay.time_law.BoxFilteredLaw`), still exactly
+            on the path.
 
     Returns:
         The trajectory, method "toppra"; `limits["retime"]` holds the smallest factors by which
-        re-timing scaled the velocity, acceleration and torque limits of a segment (1.0: never)
-        and the largest number of re-timing rounds a segment took.
+        re-timing scaled the velocity, acceleration and torque limits of a segment (1.0: never),
+        the largest number of re-timing rounds a segment took and, jerk-limited, the widest
+        filter window [s]; `limits["jerk_limited"]` says which.
     """
     limits = check_limits_object(limits)
     speed = check_speed(speed)
@@ -173,52 +307,19 @@ def time_toppra(Q: Any, kinds: Sequence[str], limits: JointLimits, speed: float 
     if not (math.isfinite(grid_step_rad) and grid_step_rad > 0):
         raise WtpError(f"grid_step_rad must be positive, got {grid_step_rad!r}")
     path = joint_path(Q, kinds, limits)
-    scaled = scale_limits(limits, speed)
-    vlim, alim = np.asarray(scaled.velocity, float), np.asarray(scaled.acceleration, float)
-    tlim = None if torque is None else np.asarray(torque.torque_limits, float)
-    used = {"speed": speed, "velocity": vlim.tolist(), "acceleration": alim.tolist()}
-    if tlim is not None:
-        used["torque"] = tlim.tolist()
-    factor_min = {"velocity": 1.0, "acceleration": 1.0, "torque": 1.0}
-    rounds_max = 0
-    pieces, knot_times = [], {}
-    t0 = 0.0
-    nominal = _toppra_constraints(vlim, alim, torque, tlim) if path.segments else []
-    for seg in path.segments:
-        grid, knot_grid_index = _segment_grid(seg, grid_step_rad)
-        fv = fa = ft = 1.0
-        best = None
-        for rounds in range(RETIME_ITERATIONS + 1):
-            constraints = nominal if rounds == 0 else _toppra_constraints(
-                vlim * fv, alim * fa, torque, None if tlim is None else tlim * ft)
-            sd = _toppra_solve(seg, grid, constraints, torque is not None)
-            sampled = _sample_toppra(seg, grid, sd, knot_grid_index, dt)
-            torques = torque.torques(*sampled[:3]) if torque is not None else None
-            rv, ra, rt = limit_ratios(sampled[1], sampled[2], vlim, alim, torques, tlim)
-            if best is None or max(rv, ra, rt) < best[0]:
-                best = (max(rv, ra, rt), sampled, (fv, fa, ft), rounds)
-            if max(rv, ra, rt) <= RETIME_TARGET:
-                break
-            # Scale each limit that the samples exceed down by its overshoot (a hair more).
-            fv *= 0.9995 / rv if rv > RETIME_TARGET else 1.0
-            fa *= 0.9995 / ra if ra > RETIME_TARGET else 1.0
-            ft *= 0.9995 / rt if rt > RETIME_TARGET else 1.0
-        worst, (q, qd, qdd, t_knots), (fv, fa, ft), rounds = best
-        if worst > CHECK_TOLERANCE:
-            raise WtpError(f"re-timing between pose {seg.first} and pose {seg.last} did not converge: "
-                           f"the samples reach {worst:.2%} of a limit after {RETIME_ITERATIONS} rounds")
-        factor_min = {"velocity": min(factor_min["velocity"], fv),
-                      "acceleration": min(factor_min["acceleration"], fa), "torque": min(factor_min["torque"], ft)}
-        rounds_max = max(rounds_max, rounds)
-        pieces.append((q, qd, qdd))
-        for knot, tk in zip(seg.knots, t_knots):
+    rounds, used = toppra_segments(path, scale_limits(limits, speed), dt, torque, grid_step_rad=grid_step_rad,
+                                   jerk_limited=jerk_limited)
+    used = {"speed": speed, **used, "jerk_limited": bool(jerk_limited)}
+    pieces, knot_times, t0 = [], {}, 0.0
+    for r in rounds:
+        pieces.append(r.samples)
+        for knot, tk in zip(r.timed.segment.knots, r.timed.knot_times):
             knot_times[knot] = t0 + tk
-        t0 += t_knots[-1]
-    used["retime"] = {**factor_min, "rounds": rounds_max, "target": RETIME_TARGET, "grid_step_rad": grid_step_rad}
-    return assemble("toppra", dt, path.poses[0], pieces, _pose_times(path, knot_times), used)
+        t0 += r.timed.duration
+    return assemble("toppra", dt, path.poses[0], pieces, pose_times(path, knot_times), used)
 
 
-def _pose_times(path: JointPath, knot_times: dict[int, float]) -> np.ndarray:
+def pose_times(path: JointPath, knot_times: dict[int, float]) -> np.ndarray:
     """Times of every pose: a duplicate shares the time of the first pose of its run."""
     times = np.zeros(len(path.kinds))
     last = 0.0

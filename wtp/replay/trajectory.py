@@ -1,9 +1,11 @@
 """The result of every timing method, a joint trajectory sampled every dt, and its checks.
 
-A `JointTrajectory` is sampled on a uniform grid (`DT_S` = 2 ms by default). Every significant
-pose it passes lands exactly on a sample: `pose_times_s` are multiples of `dt`, and
-`q[pose_indices[k]]` is pose k (to ~1e-12 rad). Poses are numbered from 0, as the rows of the
-program's `Q`, in every message.
+A `JointTrajectory` is sampled on a uniform grid (`DT_S` = 2 ms by default). Every stop lands
+exactly on a sample (its `pose_times_s` is a multiple of `dt` and `q[pose_indices[k]]` is pose k
+to ~1e-12 rad), and so does every pose of `ruckig` and `recorded`; `toppra` passes its vias
+between samples, at their exact `pose_times_s` (`pose_indices` is then the nearest sample, within
+half a sample's motion of the pose). Poses are numbered from 0, as the rows of the program's
+`Q`, in every message.
 
 Speed override. `speed` in (0, 1] scales the velocity limits by speed, the accelerations by
 speed^2 and the jerks by speed^3 (`scale_limits`): without torque limits a time-optimal
@@ -58,8 +60,8 @@ class JointTrajectory:
         q: (N, 7) joint positions [rad].
         qd: (N, 7) joint velocities [rad/s].
         qdd: (N, 7) joint accelerations [rad/s^2] (at a stop: the departing value).
-        pose_times_s: (K,) when the trajectory passes each significant pose [s], multiples of
-            dt; NaN for a pose it does not pass (a via skipped by Ruckig).
+        pose_times_s: (K,) when the trajectory passes each significant pose [s] (multiples of
+            dt but for toppra's vias, module docstring); NaN for a pose it does not pass.
         limits: the limits used, JSON-able: "speed" (the override), "velocity" [rad/s],
             "acceleration" [rad/s^2], where used "jerk" [rad/s^3] and "torque" [N m] (per joint,
             the override applied), and method-specific entries ("retime" for toppra, "time_scale"
@@ -281,8 +283,9 @@ def assemble(method: str, dt: float, q_start: np.ndarray, pieces: list, pose_tim
     q = [p[0][:-1] for p in pieces] + [pieces[-1][0][-1:]]
     qd = [p[1][:-1] for p in pieces] + [pieces[-1][1][-1:]]
     qdd = [p[2][:-1] for p in pieces] + [pieces[-1][2][-1:]]
-    # Round the pose times to the samples they were built on (they are multiples of dt).
-    pose_times = np.where(np.isnan(pose_times), np.nan, np.rint(np.nan_to_num(pose_times) / dt) * dt)
+    # Times built on samples become exact multiples of dt (vias passed between samples keep theirs).
+    n = np.rint(np.nan_to_num(pose_times) / dt)
+    pose_times = np.where(np.abs(np.nan_to_num(pose_times) / dt - n) < 1e-6, n * dt, pose_times)
     return JointTrajectory(method, dt, np.concatenate(q), np.concatenate(qd), np.concatenate(qdd), pose_times, used)
 
 
