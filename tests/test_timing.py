@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from wtp.errors import WtpError
 from wtp.model.robot import Kinematics
@@ -70,19 +70,33 @@ PROGRAMS = [(0, 5, 0.6), (1, 12, 0.7), (2, 30, 0.5), (3, 8, 0.0), (4, 10, 1.0)]
 def timed(request, kin, limits):
     seed, n, via_fraction = request.param
     Q, kinds = program(kin, seed, n, via_fraction)
-    return Q, kinds, time_toppra(Q, kinds, limits), time_ruckig(Q, kinds, limits)
+    return Q, kinds, time_toppra(Q, kinds, limits), time_ruckig(Q, kinds, limits, tcp=tcp_of(kin))
+
+
+def tcp_of(kin):
+    return lambda q: np.array([kin.frame_pose(row, "tcp")[1] for row in q])
 
 
 def stops_of(kinds):
     return [k for k, kind in enumerate(kinds) if kind == "stop"]
 
 
-def assert_passes_poses(traj, Q, poses):
-    """Each pose in `poses` is a sample of the trajectory, at its pose time (a multiple of dt)."""
+def passed_at(traj, t):
+    """The trajectory at times t between its samples: the samples' cubic Hermite curve (q, qd)."""
+    return CubicHermiteSpline(traj.times_s, traj.q, traj.qd)(t)
+
+
+def assert_passes_poses(traj, Q, poses, kinds=None):
+    """Each pose in `poses` is passed at its pose time: a stop (all poses if `kinds` is None) is a
+    sample (a multiple of dt), a via is on the samples' Hermite curve within 1e-5 rad."""
+    poses = np.asarray(poses)
     t = traj.pose_times_s[poses]
     assert np.all(np.isfinite(t))
-    np.testing.assert_allclose(t / traj.dt, np.rint(t / traj.dt), atol=1e-9)
-    np.testing.assert_allclose(traj.q[traj.pose_indices[poses]], Q[poses], atol=1e-6, rtol=0)
+    stop = np.array([kinds is None or kinds[k] == "stop" for k in poses], dtype=bool)
+    np.testing.assert_allclose(t[stop] / traj.dt, np.rint(t[stop] / traj.dt), atol=1e-9)
+    np.testing.assert_allclose(traj.q[traj.pose_indices[poses[stop]]], Q[poses[stop]], atol=1e-6, rtol=0)
+    if np.any(~stop):
+        np.testing.assert_allclose(passed_at(traj, t[~stop]), Q[poses[~stop]], atol=1e-5, rtol=0)
 
 
 # --- TOPP-RA -------------------------------------------------------------------------------
@@ -103,7 +117,7 @@ def test_toppra_passes_every_pose_and_rests_at_stops(timed):
     velocity at stops, and starts and ends at rest at the first and last pose."""
     Q, kinds, traj, _ = timed
     assert traj.method == "toppra" and traj.dt == DT
-    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    assert_passes_poses(traj, Q, np.arange(len(Q)), kinds)
     assert np.all(np.diff(traj.pose_times_s) > 0)
     assert traj.pose_times_s[0] == 0.0 and traj.pose_times_s[-1] == pytest.approx(traj.duration_s)
     np.testing.assert_allclose(traj.qd[traj.pose_indices[stops_of(kinds)]], 0.0, atol=1e-9)
@@ -143,9 +157,9 @@ def test_toppra_duration_is_not_over_conservative(kin, limits, seed, n, walk_ste
     Q, kinds = program(kin, seed, n) if walk_step is None else walk_program(kin, seed, n, walk_step)
     traj = time_toppra(Q, kinds, limits)
     assert check_limits(traj, limits) == []
-    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    assert_passes_poses(traj, Q, np.arange(len(Q)), kinds)
     reference = toppra_reference_duration(joint_path(Q, kinds), limits, GRID_STEP_RAD / 4)
-    assert reference * 0.99 <= traj.duration_s <= reference * 1.05
+    assert reference * 0.99 <= traj.duration_s <= reference * 1.02
 
 
 def test_toppra_speed_override_slows_down_uniformly(kin, limits):
@@ -172,7 +186,7 @@ def test_toppra_holds_binding_torque_limits(kin, limits):
     assert check_limits(traj, limits, torque=model) == []
     assert check_limits(plain, limits, torque=model) != []  # the limits do bind
     assert traj.duration_s > 1.1 * plain.duration_s
-    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    assert_passes_poses(traj, Q, np.arange(len(Q)), kinds)
     assert traj.limits["torque"] == pytest.approx(list(model.torque_limits))
 
 
@@ -189,17 +203,110 @@ def test_ruckig_samples_hold_velocity_acceleration_jerk_and_position_limits(time
     assert np.all(np.abs(traj.qdd) <= 1.005 * limits.acceleration)
 
 
-def test_ruckig_rests_at_every_stop_and_skips_vias(timed):
-    """Ruckig moves stop to stop: each stop is a sample at rest (zero velocity and acceleration),
-    vias have no pose time."""
+def test_ruckig_passes_every_pose_rests_at_stops_and_moves_through_vias(timed):
+    """Ruckig passes every pose at its pose time: each stop a sample at rest (zero velocity and
+    acceleration), each via passed at speed."""
     Q, kinds, _, traj = timed
-    stops = stops_of(kinds)
-    assert_passes_poses(traj, Q, stops)
-    idx = traj.pose_indices[stops]
+    assert traj.method == "ruckig"
+    assert_passes_poses(traj, Q, np.arange(len(Q)), kinds)
+    assert np.all(np.diff(traj.pose_times_s) > 0)
+    idx = traj.pose_indices[stops_of(kinds)]
     np.testing.assert_allclose(traj.qd[idx], 0.0, atol=1e-9)
     np.testing.assert_allclose(traj.qdd[idx], 0.0, atol=1e-9)
     vias = [k for k, kind in enumerate(kinds) if kind == "via"]
-    assert np.all(np.isnan(traj.pose_times_s[vias])) and np.all(traj.pose_indices[vias] == -1)
+    if vias:
+        speed_at_vias = np.linalg.norm(CubicHermiteSpline(traj.times_s, traj.qd, traj.qdd)(traj.pose_times_s[vias]), axis=1)
+        assert np.all(speed_at_vias > 1e-2)
+
+
+def distance_to_path(path, q, samples_per_rad=2000):
+    """(N,) largest-joint distance [rad] of each row of q to the nearest point of the path (densely sampled)."""
+    from scipy.spatial import cKDTree
+
+    curve = path(np.linspace(0.0, path.length, max(2, int(path.length * samples_per_rad))))
+    return cKDTree(curve).query(q, p=np.inf)[0]
+
+
+def test_ruckig_stays_near_the_path_and_costs_little_time(timed, kin, limits):
+    """Every sample of the Ruckig trajectory is within its joint tolerance of the keyframes' path
+    (plus the path's sampling), and it lasts at most 1.25x TOPP-RA's time-optimal duration."""
+    from wtp.replay.ruckig_timing import JOINT_TOLERANCE_RAD
+
+    Q, kinds, optimal, traj = timed
+    deviation = distance_to_path(joint_path(Q, kinds), traj.q[::5])
+    assert deviation.max() <= JOINT_TOLERANCE_RAD + 1e-3
+    assert traj.limits["path_deviation"]["joint_max_rad"] <= JOINT_TOLERANCE_RAD
+    print(f"ruckig / toppra duration {traj.duration_s / optimal.duration_s:.3f}, "
+          f"largest distance to the path {deviation.max():.2e} rad")
+    assert traj.duration_s <= 1.25 * optimal.duration_s
+
+
+def random_program(rng, limits, n):
+    """n random joint poses anywhere inside 60 % of the joint ranges (the spline between them stays inside), random kinds (first and last stops)."""
+    Q = rng.uniform(0.6 * limits.position_lower, 0.6 * limits.position_upper, size=(n, 7))
+    kinds = ["stop"] + list(rng.choice(["stop", "via"], size=n - 2)) + ["stop"]
+    return Q, kinds
+
+
+def close_program(rng, limits, n, step):
+    """A random walk of n poses, each joint up to +-step rad per pose, random kinds: a taught path's spacing."""
+    Q = [rng.uniform(0.5 * limits.position_lower, 0.5 * limits.position_upper)]
+    for _ in range(n - 1):
+        Q.append(np.clip(Q[-1] + rng.uniform(-step, step, 7), 0.9 * limits.position_lower, 0.9 * limits.position_upper))
+    kinds = ["stop"] + list(rng.choice(["stop", "via", "via"], size=n - 2)) + ["stop"]
+    return np.array(Q), kinds
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_jerk_limited_methods_hold_every_limit_on_random_paths(kin, limits, seed):
+    """Random joint-space poses within the limits, random stop/via kinds, a random speed: ruckig and
+    toppra --jerk-limited hold 100.5 % of the (scaled) velocity, acceleration and jerk limits at
+    every 2 ms sample, pass every pose, stop exactly at rest at the stops."""
+    rng = np.random.default_rng(1000 + seed)
+    maker = random_program if seed % 2 == 0 else lambda r, lim, n: close_program(r, lim, n, 0.08)
+    Q, kinds = maker(rng, limits, int(rng.integers(3, 9)) if seed % 2 == 0 else 14)
+    speed = float(rng.choice([1.0, 0.5, 0.2]))
+    scaled = scale_limits(limits, speed)
+    for traj in (time_ruckig(Q, kinds, limits, speed=speed), time_toppra(Q, kinds, limits, speed=speed, jerk_limited=True)):
+        assert check_limits(traj, scaled) == [], traj.method
+        assert np.all(np.abs(np.diff(traj.qdd, axis=0)) / traj.dt <= 1.005 * scaled.jerk)
+        assert_passes_poses(traj, Q, np.arange(len(Q)), joint_path(Q, kinds).kinds)
+        idx = traj.pose_indices[stops_of(joint_path(Q, kinds).kinds)]
+        np.testing.assert_allclose(traj.qd[idx], 0.0, atol=1e-9)
+        np.testing.assert_allclose(traj.qdd[idx], 0.0, atol=1e-9)
+
+
+def test_toppra_jerk_limited_stays_on_the_path_and_costs_little_time(timed, limits):
+    """toppra --jerk-limited moves on the path itself (its samples are spline points) and lasts at most
+    1.25x the unbounded toppra on these programs (poses 0.2-0.8 rad apart)."""
+    Q, kinds, optimal, _ = timed
+    traj = time_toppra(Q, kinds, limits, jerk_limited=True)
+    assert traj.limits["jerk_limited"] and "jerk" in traj.limits
+    assert distance_to_path(joint_path(Q, kinds), traj.q[::7]).max() <= 2e-3  # the path's sampling only
+    assert traj.duration_s <= 1.25 * optimal.duration_s
+
+
+@pytest.mark.parametrize("method", ["toppra", "toppra_jerk", "ruckig", "recorded"])
+def test_speed_scales_every_limit_of_every_method(kin, limits, method):
+    """--speed s holds velocity * s, acceleration * s^2 and (for the jerk-limited methods) jerk * s^3,
+    and the trajectory is slower, for each method."""
+    Q, kinds = program(kin, 1, 8)
+    taught = np.linspace(0.0, 6.0, len(Q))
+    make = {"toppra": lambda sp: time_toppra(Q, kinds, limits, speed=sp),
+            "toppra_jerk": lambda sp: time_toppra(Q, kinds, limits, speed=sp, jerk_limited=True),
+            "ruckig": lambda sp: time_ruckig(Q, kinds, limits, speed=sp),
+            "recorded": lambda sp: time_recorded(taught, Q, kinds, limits, speed=sp)}[method]
+    full, slow = make(1.0), make(0.4)
+    scaled = scale_limits(limits, 0.4)
+    assert check_limits(slow, scaled) == []
+    np.testing.assert_allclose(scaled.jerk, 0.4 ** 3 * limits.jerk)
+    if "jerk" in slow.limits:
+        np.testing.assert_allclose(slow.limits["jerk"], 0.4 ** 3 * limits.jerk)
+        assert np.max(np.abs(np.diff(slow.qdd, axis=0))) / slow.dt <= 1.005 * np.max(scaled.jerk)
+    if method != "recorded":
+        np.testing.assert_allclose(slow.limits["velocity"], 0.4 * limits.velocity)
+        np.testing.assert_allclose(slow.limits["acceleration"], 0.16 * limits.acceleration)
+    assert slow.duration_s >= 2.0 * full.duration_s
 
 
 def test_soft_start_stays_within_reduced_limits_and_ends_at_rest(kin, limits):
@@ -289,7 +396,7 @@ def test_duplicate_poses_share_a_time(kin, limits):
     kinds = ["stop", "via", "stop", "via", "stop"]
     traj = time_toppra(Q, kinds, limits)
     assert traj.pose_times_s[1] == traj.pose_times_s[2]
-    assert_passes_poses(traj, Q, np.arange(len(Q)))
+    assert_passes_poses(traj, Q, np.arange(len(Q)), ["stop", "stop", "stop", "via", "stop"])
     np.testing.assert_allclose(traj.qd[traj.pose_indices[1]], 0.0, atol=1e-9)  # a stop now
 
 

@@ -88,7 +88,8 @@
   </actuator>
 
   <!-- Limits that MJCF has no field for, read by wtp (joint1..joint7). Velocity: CentroEPiaggio/kuka-lwr
-       (110 110 128 128 204 184 184 deg/s); acceleration and jerk: chosen by wtp, no public source. -->
+       (110 110 128 128 204 184 184 deg/s); acceleration: chosen by wtp, no public source; jerk: the acceleration
+       reached in 10 ms (jerk = acceleration / 0.01 s), derivation in README.md. -->
   <custom>
     <numeric name="velocity_limit" data="1.919862 1.919862 2.234021 2.234021 3.560472 3.211406 3.211406"/>
     <numeric name="acceleration_limit" data="8 8 10 10 12 12 12"/>

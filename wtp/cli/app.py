@@ -69,10 +69,12 @@ def teach(
 def replay(
     directory: Path = typer.Argument(..., help="A teach output folder (with program.json)."),
     timing: Timing = typer.Option(Timing.toppra, "--timing",
-                                  help="toppra: time-optimal along the taught path; ruckig: jerk-limited, "
-                                       "stop to stop; recorded: the taught pace."),
+                                  help="toppra: time-optimal along the taught path; ruckig: jerk-limited "
+                                       "through every pose, within 0.3 mm of that path; recorded: the taught pace."),
     speed: float = typer.Option(1.0, "--speed", help="Fraction of the joint limits to use, in (0, 1]."),
     torque: bool = typer.Option(False, "--torque-limits", help="toppra: also respect the joint torque limits."),
+    jerk_limited: bool = typer.Option(False, "--jerk-limited",
+                                      help="toppra: also hold the joint jerk limits (ruckig always does)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
 ) -> None:
     """Re-time the taught poses and replay them on the arm; write DIR/replay.mcap and DIR/trajectory.json."""
@@ -80,7 +82,7 @@ def replay(
     from wtp.cli.replay import run_replay_cli
 
     try:
-        run_replay_cli(directory, timing.value, speed, torque, seed)
+        run_replay_cli(directory, timing.value, speed, torque, seed, jerk_limited=jerk_limited)
     except WtpError as error:
         _fail(str(error))
 

@@ -26,6 +26,7 @@ from wtp.replay.trajectory import (
     check_poses,
     check_speed,
     limit_ratios,
+    scale_limits,
 )
 
 _NDOF = NDOF
@@ -46,7 +47,9 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
     If `limits` is given, the poses and the sampled trajectory must be inside the position limits
     (else a WtpError), and where the taught pace exceeds the velocity or acceleration limits
     (the spline can be brisker than the hand was), the whole timing is stretched uniformly until
-    the samples hold them: the replay is never faster than taught and never over the limits.
+    the samples hold them: the replay is never faster than taught and never over the limits. The
+    limits are scaled by `speed` as every method's (`scale_limits`), so a reduced speed is the
+    speed-1 trajectory slowed down by 1 / speed (up to the rounding of the pose times).
     `limits["time_scale"]` is that stretch (1.0: none).
     """
     speed = check_speed(speed)
@@ -54,6 +57,7 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
     if limits is not None:
         limits = check_limits_object(limits)
     Q, kinds = check_poses(Q, kinds, limits)
+    scaled = scale_limits(limits, speed) if limits is not None else None
     try:
         taught = np.array(times_s, dtype=float)
     except (TypeError, ValueError) as e:
@@ -89,7 +93,7 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
             break
         qd_all = np.concatenate([p[1] for p in pieces])
         qdd_all = np.concatenate([p[2] for p in pieces])
-        rv, ra, _ = limit_ratios(qd_all, qdd_all, limits.velocity, limits.acceleration, None, None)
+        rv, ra, _ = limit_ratios(qd_all, qdd_all, scaled.velocity, scaled.acceleration, None, None)
         if max(rv, ra) <= 1.0:
             break
         scale *= max(rv, math.sqrt(ra)) * 1.001
@@ -97,7 +101,7 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
         raise WtpError(f"the taught timing could not be stretched within the limits in {max_stretch_rounds} rounds")
     used: dict = {"speed": speed, "time_scale": scale}
     if limits is not None:
-        used.update(velocity=list(map(float, limits.velocity)), acceleration=list(map(float, limits.acceleration)))
+        used.update(velocity=list(map(float, scaled.velocity)), acceleration=list(map(float, scaled.acceleration)))
     traj = assemble("recorded", dt, Q[0], pieces, n * dt if pieces else np.zeros(len(n)), used)
     if limits is not None:
         for problem in check_limits(traj, limits, tolerance=1.0):

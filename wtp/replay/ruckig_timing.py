@@ -11,8 +11,12 @@ state-to-state move at a time:
    that its states are strictly inside what Ruckig accepts. It gives every pose a state on the
    path: the position, the velocity along the path's tangent and the acceleration.
 2. Ruckig moves from each pose's reference state to the next one's (zero velocity and
-   acceleration at the stops), time-optimal and synchronised, each lasting a whole number of
-   samples (`DurationDiscretization.Discrete`), so every pose lands on a sample.
+   acceleration at the stops), synchronised, lasting as long as the reference between the two
+   (Ruckig's `minimum_duration`; it is feasible, so Ruckig needs no longer). Moves between vias
+   are not rounded to whole samples: a move between two moving states cannot be stretched by a
+   fraction of a sample without a detour (Ruckig's `Discrete` durations made detours of tenths of
+   a rad), so the vias are passed between samples; the move into a stop is, so every stop lands
+   on a sample. The concatenated moves are then sampled every dt.
 3. Each move is checked against the reference between its two poses (the reference at the same
    fraction of the move's time, an upper bound of the distance to the path): joint deviation
    <= `JOINT_TOLERANCE_RAD` and, given `tcp`, TCP deviation <= `TCP_TOLERANCE_M`. A move that
@@ -223,7 +227,7 @@ def time_ruckig(Q: Any, kinds: Sequence[str], limits: JointLimits, speed: float 
             within `TCP_TOLERANCE_M` of the reference.
 
     Returns:
-        The trajectory, method "ruckig". Every pose lands on a sample. `limits` holds the limits
+        The trajectory, method "ruckig". Every stop lands on a sample. `limits` holds the limits
         used, "reference" (the reference's margin and its re-timing), and "path_deviation":
         the largest joint [rad] and TCP [m] deviation of a move from the reference (null TCP
         without `tcp`), the tolerances and the number of moves.

@@ -1,8 +1,8 @@
 """`wtp replay`: the taught program, re-timed, replayed on the position-controlled arm and recorded.
 
 Reads DIR/program.json (the significant poses), builds the joint trajectory with the chosen
-timing (`toppra` time-optimal along the C2 path through the poses, `ruckig` jerk-limited stop to
-stop, or `recorded`, the taught pace), prepends a soft start (a reduced-speed Ruckig move from
+timing (`toppra` time-optimal along the C2 path through the poses, optionally jerk-limited,
+`ruckig` jerk-limited through every pose close to that path, or `recorded`, the taught pace), prepends a soft start (a reduced-speed Ruckig move from
 where the arm rests to the first pose), and plays it on the same simulated cell and joint
 position servo as teaching, without admittance, the tool attached (the true tool, if teaching
 had one that differed from its file). Writes DIR/replay.mcap (/tf, /tcp, /joint_states with the
@@ -62,8 +62,11 @@ def tools_of(program: TaughtProgram, source: Path) -> tuple[Tool, Tool]:
     return tool, true_tool
 
 
-def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: float, torque: bool = False):
-    """The program's joint trajectory under the chosen timing (raises WtpError on a bad program)."""
+def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: float, torque: bool = False,
+         jerk_limited: bool = False):
+    """The program's joint trajectory under the chosen timing (raises WtpError on a bad program).
+
+    `jerk_limited` adds the jerk bound to toppra (ruckig always has it; recorded ignores it)."""
     import wtp.replay.timing as timing_module
 
     if timing not in TIMING_METHODS:
@@ -75,15 +78,22 @@ def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: flo
     limits = kinematics.limits
     if timing == "toppra":
         model = timing_module.TorqueModel(kinematics) if torque else None
-        return timing_module.time_toppra(Q, kinds, limits, speed=speed, torque=model)
+        return timing_module.time_toppra(Q, kinds, limits, speed=speed, torque=model, jerk_limited=jerk_limited)
     if timing == "ruckig":
-        return timing_module.time_ruckig(Q, kinds, limits, speed=speed)
+        return timing_module.time_ruckig(Q, kinds, limits, speed=speed, tcp=tcp_positions(kinematics))
     times = np.array([pose.time_s for pose in program.poses])
     return timing_module.time_recorded(times - times[0], Q, kinds, limits, speed=speed)
 
 
+def tcp_positions(kinematics: Kinematics):
+    """(N, 7) joints [rad] -> (N, 3) TCP positions [m] in world, for the tool of `kinematics`."""
+    def tcp(q: np.ndarray) -> np.ndarray:
+        return np.array([kinematics.frame_pose(row, "tcp")[1] for row in q]).reshape(len(q), 3)
+    return tcp
+
+
 def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torque: bool = False,
-               seed: int = 0, record: bool = True, on_tick=None) -> ReplayResult:
+               seed: int = 0, record: bool = True, on_tick=None, jerk_limited: bool = False) -> ReplayResult:
     """Plan, replay and record; see the module docstring."""
     import wtp.replay.timing as timing_module
 
@@ -92,7 +102,11 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
     program = load_program(source)
     tool, true_tool = tools_of(program, source)
     kinematics = Kinematics(tool)
-    trajectory = plan(program, kinematics, timing, speed, torque)
+    trajectory = plan(program, kinematics, timing, speed, torque, jerk_limited)
+    # What the timing costs: TOPP-RA's time-optimal duration on the same path under the same
+    # (kinematic) limits (trajectory.json time_optimal_duration_s).
+    optimal = trajectory if timing == "toppra" and not (torque or jerk_limited) else plan(
+        program, kinematics, "toppra", speed)
     cell = Cell(true_tool, SimParams(seed=seed))
     start = timing_module.soft_start(cell.home, trajectory.q[0], kinematics.limits, speed_fraction=SOFT_START_SPEED)
     q_ref = np.concatenate([start.q, trajectory.q[1:]])
@@ -130,6 +144,8 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
     summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": SOFT_START_SPEED,
                              "from_q": cell.home.tolist()}
     summary["speed"] = speed
+    summary["time_optimal_duration_s"] = optimal.duration_s
+    summary["jerk_limits_rad_s3"] = (np.asarray(kinematics.limits.jerk) * speed ** 3).tolist()
     write_json_atomic(directory / "trajectory.json", summary)
     return ReplayResult(out_dir=directory, timing=timing, duration_s=trajectory.duration_s,
                         soft_start_s=start.duration_s, time_s=log_t, q=log_q, q_reference=log_ref,

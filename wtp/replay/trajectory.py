@@ -2,9 +2,9 @@
 
 A `JointTrajectory` is sampled on a uniform grid (`DT_S` = 2 ms by default). Every stop lands
 exactly on a sample (its `pose_times_s` is a multiple of `dt` and `q[pose_indices[k]]` is pose k
-to ~1e-12 rad), and so does every pose of `ruckig` and `recorded`; `toppra` passes its vias
+to ~1e-12 rad), and so does every pose of `recorded`; `toppra` and `ruckig` pass their vias
 between samples, at their exact `pose_times_s` (`pose_indices` is then the nearest sample, within
-half a sample's motion of the pose). Poses are numbered from 0, as the rows of the program's
+half a sample's motion of the pose; the samples' cubic Hermite curve passes the pose there). Poses are numbered from 0, as the rows of the program's
 `Q`, in every message.
 
 Speed override. `speed` in (0, 1] scales the velocity limits by speed, the accelerations by

@@ -49,6 +49,11 @@ def replay_section(inputs: Inputs) -> tuple[dict | None, dict]:
     measured = None
     if inputs.replay is not None and inputs.replay.qd.size:
         measured = float(np.nanmax(np.abs(inputs.replay.qd) / v_limit))
+    jerk_peak, jerk_limit, jerk_ratio = _jerk(trajectory)
+    optimal = trajectory.get("time_optimal_duration_s")
+    deviation = limits.get("path_deviation") or {}
+    on_path = trajectory["method"] == "toppra"  # TOPP-RA's samples lie on the reference path by construction
+    tcp_deviation = deviation.get("tcp_max_m")
     section = {
         "timing": trajectory["method"],
         "speed": trajectory.get("speed"),
@@ -63,11 +68,29 @@ def replay_section(inputs: Inputs) -> tuple[dict | None, dict]:
                     "acceleration_limit_rad_s2": a_limit[j], "acceleration_ratio": a_ratio[j]}
                    for j, name in enumerate(names)],
         "measured_max_velocity_ratio": measured,
+        "jerk_limited": "jerk" in limits,
+        "time_optimal_duration_s": optimal,
+        "duration_vs_time_optimal": duration / optimal if optimal else None,
+        "max_jerk_ratio": float(np.nanmax(jerk_ratio)) if np.isfinite(jerk_ratio).any() else None,
+        "path_deviation_max_mm": 0.0 if on_path else (1e3 * tcp_deviation if tcp_deviation is not None else None),
+        "path_deviation_joint_max_rad": 0.0 if on_path else deviation.get("joint_max_rad"),
     }
+    for j, joint in enumerate(section["joints"]):
+        joint.update(peak_jerk_rad_s3=jerk_peak[j], jerk_limit_rad_s3=jerk_limit[j], jerk_ratio=jerk_ratio[j])
     series = {"names": names, "velocity_ratio": v_ratio, "acceleration_ratio": a_ratio,
               "t": np.arange(qd.shape[0]) * float(trajectory["dt_s"]),
               "qd_ratio": np.abs(qd) / v_limit, "qdd_ratio": np.abs(qdd) / a_limit, "timing": trajectory["method"]}
     return section, series
+
+
+def _jerk(trajectory: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per joint: peak |jerk| of the planned samples (finite differences of qdd) [rad/s^3], the jerk
+    limit (the robot's times speed^3; NaN for a trajectory.json that predates it) and their ratio."""
+    qdd, dt = trajectory["samples"]["qdd"], float(trajectory["dt_s"])
+    limit = np.array(trajectory.get("jerk_limits_rad_s3") or trajectory.get("limits", {}).get("jerk") or [np.nan] * 7,
+                     dtype=float)
+    peak = np.max(np.abs(np.diff(qdd, axis=0)), axis=0) / dt if qdd.shape[0] > 1 else np.zeros(7)
+    return peak, limit, peak / limit
 
 
 def teach_section(inputs: Inputs) -> dict:

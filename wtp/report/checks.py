@@ -26,7 +26,9 @@ TRACKING_KEYS = ("alignment", "samples", "position_rms_mm", "position_max_mm", "
                  "position_axis_max_mm", "orientation_rms_deg", "orientation_max_deg", "keyframe_error_max_mm",
                  "keyframe_error_rms_mm", "via_error_max_mm", "keyframes")
 REPLAY_KEYS = ("timing", "speed", "duration_s", "taught_duration_s", "duration_ratio", "soft_start_s",
-               "max_velocity_ratio", "max_acceleration_ratio", "joints", "measured_max_velocity_ratio")
+               "max_velocity_ratio", "max_acceleration_ratio", "joints", "measured_max_velocity_ratio",
+               "jerk_limited", "time_optimal_duration_s", "duration_vs_time_optimal", "max_jerk_ratio",
+               "path_deviation_max_mm", "path_deviation_joint_max_rad")
 NULL_SECTIONS = {"tracking": TRACKING_KEYS, "replay": REPLAY_KEYS}
 """Sections that are null before a replay, with the keys they hold once there is one."""
 
@@ -102,6 +104,23 @@ DEFINITIONS = {
         "limits."),
     "replay.duration": "duration_s: the program trajectory [s] (without soft start and settling); taught_duration_s: "
                        "first to last significant pose on the teach clock [s].",
+    "replay.jerk": (
+        "Peak |jerk| of the planned program trajectory per joint, by finite differences of the 2 ms samples of "
+        "qdd (trajectory.json), divided by the robot's jerk limit times speed^3 (trajectory.json "
+        "jerk_limits_rad_s3); max_jerk_ratio: over the joints. Reported for every timing: toppra without "
+        "--jerk-limited and recorded do not bound it (their acceleration may jump between two samples). "
+        "jerk_limited: the timing held the jerk limits (ruckig, toppra --jerk-limited)."),
+    "replay.time_optimal": (
+        "time_optimal_duration_s: TOPP-RA's time-optimal duration on the same path (the spline through the "
+        "poses) under the same joint velocity and acceleration limits and speed, no jerk or torque bound "
+        "[s]; duration_vs_time_optimal: duration_s / that, what the chosen timing costs in time."),
+    "replay.path_deviation": (
+        "How far the planned trajectory strays from the path the keyframes were checked against (the spline "
+        "through the poses): toppra 0 (its samples lie on it); ruckig the largest TCP [mm] and joint [rad] "
+        "deviation of its moves from TOPP-RA's jerk-limited reference at the same fraction of each move "
+        "(trajectory.json limits.path_deviation; an upper bound of the distance to the path); recorded null "
+        "(its spline in time is another curve through the poses). The tracking section measures the "
+        "replayed motion itself against the taught path, whatever the timing."),
     "performance": "From teach.json: simulated / wall-clock time of the session, and the control tick's "
                    "computation time (median, 99th percentile) [us].",
 }
@@ -132,6 +151,15 @@ def lookup(report: dict, key: str, default: Any = _NO_DEFAULT) -> Any:
     return value
 
 
+def _timing_note(report: dict, key: str) -> str:
+    """For a figure of the replay: which timing it was replayed with (a bound may hold for one and not another)."""
+    replay = report.get("replay")
+    if key.split(".")[0] in NULL_SECTIONS and isinstance(replay, dict) and replay.get("timing"):
+        limited = " --jerk-limited" if replay["timing"] == "toppra" and replay.get("jerk_limited") else ""
+        return f" (replayed with {replay['timing']}{limited} timing)"
+    return ""
+
+
 def check_report(report: dict, expect: dict) -> list[str]:
     """One line per [expect] threshold that the report falls short of ("key = value, bound"); [] when all hold.
 
@@ -155,5 +183,5 @@ def check_report(report: dict, expect: dict) -> list[str]:
                 why = " (no replay yet)" if section in NULL_SECTIONS and report.get(section) is None else ""
                 failures.append(f"{key} = null{why}, {side} {limit:g}")
             elif (side == "max" and not value <= limit) or (side == "min" and not value >= limit):
-                failures.append(f"{key} = {value:.6g}, {side} {limit:g}")
+                failures.append(f"{key} = {value:.6g}, {side} {limit:g}{_timing_note(report, key)}")
     return failures

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.interpolate import CubicHermiteSpline
 
 from wtp.errors import WtpError
 
@@ -92,16 +93,18 @@ def load_inputs(directory: Path) -> Inputs:
 def _check_same_program(trajectory: dict, program, path: Path) -> None:
     """trajectory.json must pass the poses of program.json (else it is a replay of another teach)."""
     times = np.array(trajectory["pose_times_s"], dtype=float)
-    q = trajectory["samples"]["q"]
+    q, qd = trajectory["samples"]["q"], trajectory["samples"]["qd"]
     dt = float(trajectory["dt_s"])
     mismatch = times.shape[0] != len(program.poses)
-    if not mismatch:
-        for t, pose in zip(times, program.poses):
-            if np.isfinite(t):
-                k = min(int(round(t / dt)), q.shape[0] - 1)
-                if np.max(np.abs(q[k] - pose.q)) > 1e-4:
-                    mismatch = True
-                    break
+    if not mismatch and q.shape[0] > 1:
+        # A pose may be passed between two samples (toppra's vias): the samples' cubic Hermite curve there.
+        known = np.isfinite(times)
+        curve = CubicHermiteSpline(np.arange(q.shape[0]) * dt, q, qd)
+        passed = curve(np.clip(times[known], 0.0, (q.shape[0] - 1) * dt))
+        taught = np.array([pose.q for pose in program.poses])[known]
+        mismatch = bool(np.any(np.max(np.abs(passed - taught), axis=1) > 1e-4))
+    elif not mismatch:
+        mismatch = any(np.max(np.abs(q[0] - pose.q)) > 1e-4 for pose in program.poses)
     if mismatch:
         raise WtpError(f"{path} does not pass the poses of program.json (a replay of an earlier teach?): run "
                        f"`wtp replay {path.parent}` again")
