@@ -5,6 +5,7 @@ import shutil
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicHermiteSpline
 from typer.testing import CliRunner
 
 from wtp.cli.app import app
@@ -37,22 +38,24 @@ def taught(tmp_path_factory):
     return out, log.view("tcp_position").copy(), log.view("tcp_quaternion_xyzw").copy()
 
 
-@pytest.mark.parametrize("timing", ["toppra", "ruckig", "recorded"])
+@pytest.mark.parametrize("timing", ["toppra", "toppra_jerk", "ruckig", "recorded"])
 def test_planned_trajectory_holds_the_limits_and_passes_the_poses(taught, timing):
-    """Every 2 ms sample within 100.5 % of the joint limits; every (kept) pose passed within 1e-6 rad, at rest at stops."""
+    """Every 2 ms sample within 100.5 % of the joint limits (the jerk too for the jerk-limited
+    timings); every stop a sample at rest within 1e-6 rad, every via passed within 1e-5 rad."""
     folder, _, _ = taught
     program = load_program(folder / "program.json")
     kinematics = Kinematics(None)
-    trajectory = plan(program, kinematics, timing, speed=1.0)
+    trajectory = plan(program, kinematics, timing.removesuffix("_jerk"), speed=1.0, jerk_limited=timing.endswith("_jerk"))
+    assert ("jerk" in trajectory.limits) == (timing in ("ruckig", "toppra_jerk"))
     assert check_limits(trajectory, kinematics.limits) == []
     for k, pose in enumerate(program.poses):
         index = trajectory.pose_indices[k]
-        if index < 0:
-            assert timing == "ruckig" and pose.kind == "via"
-            continue
-        np.testing.assert_allclose(trajectory.q[index], pose.q, atol=1e-6)
         if pose.kind == "stop":
+            np.testing.assert_allclose(trajectory.q[index], pose.q, atol=1e-6)
             np.testing.assert_allclose(trajectory.qd[index], 0.0, atol=1e-9)
+        else:  # a via may be passed between two samples
+            curve = CubicHermiteSpline(trajectory.times_s, trajectory.q, trajectory.qd)
+            np.testing.assert_allclose(curve(trajectory.pose_times_s[k]), pose.q, atol=1e-5)
 
 
 def test_pick_and_place_replay_reproduces_the_taught_path(taught):
@@ -73,6 +76,33 @@ def test_pick_and_place_replay_reproduces_the_taught_path(taught):
     assert rms <= 2.0 and worst <= 5.0
 
 
+def test_ruckig_and_jerk_limited_toppra_follow_the_taught_path_at_little_cost(taught):
+    """The issue's acceptance on pick_and_place: ruckig's replay strays <= 1 mm RMS and <= 3 mm
+    from the taught TCP path, reaches the stops within 0.5 mm, lasts <= 1.25x toppra; toppra
+    --jerk-limited lasts <= 1.15x toppra (both hold the jerk limits: the test above)."""
+    folder, taught_position, taught_quaternion = taught
+    program = load_program(folder / "program.json")
+    kinematics = Kinematics(None)
+    optimal = plan(program, kinematics, "toppra", 1.0).duration_s
+    jerk_limited = plan(program, kinematics, "toppra", 1.0, jerk_limited=True).duration_s
+    result = run_replay(folder, timing="ruckig", record=False)
+    moving = result.time_s >= result.program_start_s
+    distance, _ = path_errors(result.tcp_position[moving], result.tcp_quaternion_xyzw[moving],
+                              taught_position, taught_quaternion)
+    positions = np.array([pose.tcp_position_m for pose in program.poses])
+    reach = keyframe_reach_m(result.time_s, result.tcp_position, result.pose_times_s, positions)
+    stops = [k for k, pose in enumerate(program.poses) if pose.kind == "stop"]
+    rms, worst = 1e3 * np.sqrt(np.mean(distance**2)), 1e3 * distance.max()
+    print(f"replay ruckig: path deviation RMS {rms:.3f} mm, max {worst:.3f} mm; stop reach max "
+          f"{1e3 * np.max(reach[stops]):.3f} mm; duration {result.duration_s:.3f} s = "
+          f"{result.duration_s / optimal:.3f}x toppra's {optimal:.3f} s; toppra --jerk-limited "
+          f"{jerk_limited:.3f} s = {jerk_limited / optimal:.3f}x")
+    assert np.max(reach[stops]) <= 0.5e-3
+    assert rms <= 1.0 and worst <= 3.0
+    assert result.duration_s <= 1.25 * optimal
+    assert jerk_limited <= 1.15 * optimal
+
+
 def test_replay_writes_the_trajectory_file(taught, tmp_path):
     """trajectory.json says the timing method, the duration, the limits used, and holds the samples."""
     folder = tmp_path / "copy"
@@ -84,6 +114,9 @@ def test_replay_writes_the_trajectory_file(taught, tmp_path):
     assert trajectory["duration_s"] > 0 and trajectory["speed"] == 0.5
     assert len(trajectory["samples"]["q"]) == trajectory["n_samples"]
     assert "velocity" in json.dumps(trajectory["limits"])
+    assert trajectory["limits"]["path_deviation"]["tcp_max_m"] <= 0.3e-3
+    assert trajectory["time_optimal_duration_s"] < trajectory["duration_s"]
+    np.testing.assert_allclose(trajectory["jerk_limits_rad_s3"], 0.125 * Kinematics(None).limits.jerk)
 
 
 def _break(folder, edit):

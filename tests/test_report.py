@@ -234,6 +234,30 @@ def test_recorded_timing_is_time_aligned(reported, tmp_path):
     assert report["tracking"]["position_max_mm"] < 10.0
 
 
+def test_replay_section_says_what_each_timing_costs(reported, tmp_path):
+    """report.json replay: the duration against TOPP-RA's time-optimal on the same path, the peak jerk
+    against its limit and the planned path deviation, for toppra and for ruckig; a threshold that
+    falls short names the timing."""
+    folder, report, _ = reported
+    toppra = report["replay"]
+    assert toppra["duration_vs_time_optimal"] == pytest.approx(1.0) and toppra["jerk_limited"] is False
+    assert toppra["path_deviation_max_mm"] == 0.0 and toppra["max_jerk_ratio"] > 0
+    run = _copy(folder, tmp_path / "ruckig", replay=False)
+    run_replay(run, timing="ruckig")
+    result = runner.invoke(app, ["report", str(run)])
+    assert result.exit_code == 0, result.output
+    ruckig = _strict((run / "report.json").read_text())["replay"]
+    assert ruckig["timing"] == "ruckig" and ruckig["jerk_limited"] is True
+    assert ruckig["time_optimal_duration_s"] == pytest.approx(toppra["duration_s"])
+    assert 1.0 <= ruckig["duration_vs_time_optimal"] <= 1.25
+    assert ruckig["max_jerk_ratio"] <= 1.005 < toppra["max_jerk_ratio"]
+    assert 0.0 < ruckig["path_deviation_max_mm"] <= 0.3 and 0.0 < ruckig["path_deviation_joint_max_rad"] <= 1e-3
+    for joint in ruckig["joints"]:
+        assert joint["jerk_ratio"] == pytest.approx(joint["peak_jerk_rad_s3"] / joint["jerk_limit_rad_s3"])
+    [line] = check_report(_strict((run / "report.json").read_text()), {"replay.duration_vs_time_optimal": {"max": 1.0}})
+    assert "(replayed with ruckig timing)" in line
+
+
 def test_no_replay_yet(reported, tmp_path):
     """Without replay.mcap: tracking and replay are null, the report says so, exit 0; their plots are not left over."""
     folder, _, _ = reported

@@ -152,7 +152,12 @@ def render_html(report: dict, plots: dict[str, bytes], expect: dict | None) -> s
                              ("replay / taught", rep["duration_ratio"]), ("soft start [s]", rep["soft_start_s"]),
                              ("peak joint velocity / limit", rep["max_velocity_ratio"]),
                              ("peak joint acceleration / limit", rep["max_acceleration_ratio"]),
-                             ("measured peak joint velocity / limit", rep["measured_max_velocity_ratio"])]))
+                             ("measured peak joint velocity / limit", rep["measured_max_velocity_ratio"]),
+                             ("jerk-limited", "yes" if rep.get("jerk_limited") else "no"),
+                             ("TOPP-RA time-optimal duration, same path [s]", rep.get("time_optimal_duration_s")),
+                             ("duration / time-optimal", rep.get("duration_vs_time_optimal")),
+                             ("peak joint jerk / limit", rep.get("max_jerk_ratio")),
+                             ("planned path deviation [mm]", rep.get("path_deviation_max_mm"))]))
         parts.append(_table([(j["name"], j["peak_velocity_rad_s"], j["velocity_limit_rad_s"], j["velocity_ratio"],
                               j["peak_acceleration_rad_s2"], j["acceleration_limit_rad_s2"], j["acceleration_ratio"])
                              for j in rep["joints"]],

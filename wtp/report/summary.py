@@ -53,6 +53,11 @@ def print_summary(report: dict, console=None) -> None:
         table.add_row("peak joint velocity / acceleration of limit",
                       f"{_fmt(rep['max_velocity_ratio'], fmt='{:.0%}')} / "
                       f"{_fmt(rep['max_acceleration_ratio'], fmt='{:.0%}')}")
+        table.add_row("duration / time-optimal, peak jerk of limit",
+                      f"{_fmt(rep.get('duration_vs_time_optimal'), 'x', '{:.3f}')}, "
+                      f"{_fmt(rep.get('max_jerk_ratio'), fmt='{:.0%}')}"
+                      f"{'' if rep.get('jerk_limited') else ' (not jerk-limited)'}")
+        table.add_row("planned path deviation", _fmt(rep.get("path_deviation_max_mm"), "mm", "{:.3f}"))
     table.add_row("teach real-time factor", _fmt(perf["teach_realtime_factor"], "x", "{:.1f}"))
     table.add_row("control tick median / p99",
                   f"{_fmt(perf['tick_median_us'], fmt='{:.0f}')} / {_fmt(perf['tick_p99_us'], 'us', '{:.0f}')}")
