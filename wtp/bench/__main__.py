@@ -204,16 +204,18 @@ def estimation(tool: str = "gripper", seed: int = 0, sweep=SWEEP, delays: Sequen
     return rows
 
 
-TIMING_TARGET_S = 1.0
-"""Budget of `time_toppra` for a 60 s taught program (~50 significant poses)."""
+TIMING_TARGET_S = 0.3
+"""Budget of each timing method for a 60 s taught program (~50 significant poses)."""
 
 
 def timing(runs: int = 5, poses: int = 50, seed: int = 0, tool: str = "hollow_cylinder") -> dict[str, float]:
     """Times the parameterisation of a 60 s taught program of `poses` significant poses (home +
     joint deltas of +-0.2..0.8 rad inside 75 % of the range, every third pose a stop) with
-    `time_toppra`, `time_ruckig` and `time_recorded` (sampled at 2 ms); prints and returns the
+    `time_toppra` (without and with the jerk bound), `time_ruckig` (TCP tolerance on, as `wtp replay`
+    runs it) and `time_recorded` (sampled at 2 ms); prints and returns the
     median wall time [s] of each over `runs` runs, after one warm-up run (which imports toppra)."""
     from wtp.model.robot import Kinematics
+    from wtp.replay.session import tcp_positions
     from wtp.replay.timing import check_limits, time_recorded, time_ruckig, time_toppra
     from wtp.model.tool import load_tool
 
@@ -227,7 +229,10 @@ def timing(runs: int = 5, poses: int = 50, seed: int = 0, tool: str = "hollow_cy
                                             0.75 * limits.position_upper)])
     kinds = ["stop" if k % 3 == 0 or k == poses - 1 else "via" for k in range(poses)]
     taught_s = np.linspace(0.0, 60.0, poses) + np.r_[0.0, rng.uniform(-0.3, 0.3, poses - 2), 0.0]
-    timers = {"toppra": lambda: time_toppra(Q, kinds, limits), "ruckig": lambda: time_ruckig(Q, kinds, limits),
+    tcp = tcp_positions(kinematics)
+    timers = {"toppra": lambda: time_toppra(Q, kinds, limits),
+              "toppra --jerk-limited": lambda: time_toppra(Q, kinds, limits, jerk_limited=True),
+              "ruckig": lambda: time_ruckig(Q, kinds, limits, tcp=tcp),
               "recorded": lambda: time_recorded(taught_s, Q, kinds, limits)}
     print(f"timing: a 60 s taught program, {poses} significant poses ({kinds.count('stop')} stops), "
           f"tool {tool}, seed {seed}; median of {runs} runs after a warm-up")
@@ -243,11 +248,12 @@ def timing(runs: int = 5, poses: int = 50, seed: int = 0, tool: str = "hollow_cy
             elapsed.append(time.perf_counter() - t0)
         result[f"{name}_median_s"] = float(np.median(elapsed))
         problems = check_limits(trajectory, limits)
-        print(f"  {name:9s} median {result[name + '_median_s'] * 1e3:7.1f} ms   (first run {first_s * 1e3:7.1f} ms)   "
+        print(f"  {name:21s} median {result[name + '_median_s'] * 1e3:7.1f} ms   (first run {first_s * 1e3:7.1f} ms)   "
               f"trajectory {trajectory.duration_s:6.2f} s, {trajectory.n_samples} samples, "
               f"{'limits held' if not problems else f'{len(problems)} limit violations'}")
-    verdict = "within" if result["toppra_median_s"] < TIMING_TARGET_S else "OVER"
-    print(f"  target toppra median < {TIMING_TARGET_S:.0f} s: {verdict}")
+    over = [name for name in timers if result[f"{name}_median_s"] >= TIMING_TARGET_S]
+    print(f"  target median < {TIMING_TARGET_S:g} s for each method: "
+          f"{'within' if not over else 'OVER for ' + ', '.join(over)}")
     return result
 
 
@@ -348,7 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--delays", type=int, nargs="+", default=[0], help="fixed lags to try, in ticks (default 0)")
     p.set_defaults(run=lambda args: estimation(args.tool, args.seed, delays=args.delays))
 
-    p = benchmarks.add_parser("timing", help="time_toppra / time_ruckig / time_recorded of a 60 s program")
+    p = benchmarks.add_parser("timing", help="each timing method on a 60 s program (toppra, jerk-limited, ruckig, recorded)")
     p.add_argument("--runs", type=int, default=5, help="number of timed runs (default 5)")
     p.add_argument("--poses", type=int, default=50, help="significant poses of the program (default 50)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random poses (default 0)")

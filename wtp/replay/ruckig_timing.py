@@ -42,7 +42,7 @@ run before a replay instead of jumping there as fast as possible.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -74,7 +74,9 @@ TCP_TOLERANCE_M = 0.3e-3
 """Largest TCP deviation [m] of a Ruckig move from the reference before it is split (with `tcp`)."""
 MIN_MOVE_S = 0.016
 """Moves are not split below this duration of the reference [s]."""
-TCP_CHECK_EVERY = 4
+FIRST_MOVE_S = 0.06
+"""Moves are first cut to at most this duration of the reference [s], then split where they stray."""
+TCP_CHECK_EVERY = 8
 """The TCP deviation is computed on every this many samples of a move (and its last)."""
 
 
@@ -125,8 +127,25 @@ class _Mover:
 
 
 def _sample(trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    states = np.array([trajectory.at_time(float(t)) for t in times]).reshape(len(times), 3, _NDOF)
-    return states[:, 0].copy(), states[:, 1].copy(), states[:, 2].copy()
+    """(q, qd, qdd) of a Ruckig trajectory at times [s] (clipped to it), each (len(times), 7):
+    its per-joint jerk profiles evaluated vectorised (Ruckig's `at_time` one by one where a joint
+    has a braking or accelerating pre-phase)."""
+    times = np.clip(np.asarray(times, float), 0.0, trajectory.duration)
+    profiles = trajectory.profiles
+    if len(profiles) != 1 or any(p.brake.duration > 0 or p.accel.duration > 0 for p in profiles[0]):
+        states = np.array([trajectory.at_time(float(t)) for t in times]).reshape(len(times), 3, _NDOF)
+        return states[:, 0].copy(), states[:, 1].copy(), states[:, 2].copy()
+    phase_times = np.array([p.t for p in profiles[0]], dtype=float)  # (7 joints, 7 phases)
+    j, a, v, p = (np.array([getattr(x, name) for x in profiles[0]], dtype=float)[:, :7] for name in "javp")
+    ends = np.cumsum(phase_times, axis=1)
+    phase = np.minimum(np.sum(times[:, None, None] >= ends[None, :, :-1], axis=2), 6)  # (N, 7)
+    dof = np.arange(_NDOF)[None, :]
+    h = times[:, None] - (ends - phase_times)[dof, phase]
+    j, a, v, p = j[dof, phase], a[dof, phase], v[dof, phase], p[dof, phase]
+    q = p + h * (v + h * (a / 2 + h * j / 6))
+    qd = v + h * (a + h * j / 2)
+    qdd = a + h * j
+    return q, qd, qdd
 
 
 def _ruckig_move(q0: np.ndarray, q1: np.ndarray, scaled: JointLimits, dt: float, what: str):
@@ -139,68 +158,117 @@ def _ruckig_move(q0: np.ndarray, q1: np.ndarray, scaled: JointLimits, dt: float,
     return q, qd, qdd
 
 
+@dataclass
+class _Move:
+    """A pending or accepted Ruckig move between reference times ta and tb."""
+
+    ta: float
+    tb: float
+    start: tuple
+    target: tuple
+    trajectory: Any = None
+    done: bool = False  # checked and accepted
+
+
 class _SegmentFollower:
-    """Ruckig moves through the poses of one stop-to-stop segment, split where they stray (module docstring)."""
+    """Ruckig moves through the poses of one stop-to-stop segment, split where they stray (module
+    docstring). The moves are planned and checked a round at a time: one vectorised evaluation of
+    the reference and of the TCP per round, not per move."""
 
     def __init__(self, mover: _Mover, reference: TimedSegment, poses: np.ndarray,
                  tcp: Callable[[np.ndarray], np.ndarray] | None):
         self.mover, self.reference, self.tcp = mover, reference, tcp
         self.poses = poses  # (M, 7): the exact poses at the reference's knot times
         self.joint_max, self.tcp_max = 0.0, 0.0
-        self.moves: list = []  # Ruckig trajectories in order
+        self.moves: list[_Move] = []
         self.what = f"move between pose {reference.segment.first} and pose {reference.segment.last}"
 
-    def state(self, t: float, pose: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        q, qd, qdd = (x[0] for x in self.reference.state(np.array([t])))
-        if pose is not None:
-            q = self.poses[pose].copy()
-            if pose in (0, len(self.poses) - 1):
-                return q, np.zeros(_NDOF), np.zeros(_NDOF)
-        return self.mover.inside((q, qd, qdd))
+    def _states(self, times: np.ndarray) -> list[tuple]:
+        q, qd, qdd = self.reference.state(np.asarray(times, float))
+        return [self.mover.inside((q[i], qd[i], qdd[i])) for i in range(len(times))]
 
     def run(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
         """The segment's samples every dt, and each pose's time from the segment's start [s]."""
         times = self.reference.knot_times
-        pose_times_s = np.zeros(len(times))
-        for k in range(len(times) - 1):
-            self._follow(times[k], times[k + 1], self.state(times[k], k), self.state(times[k + 1], k + 1),
-                         last=k == len(times) - 2)
-            pose_times_s[k + 1] = sum(m.duration for m in self.moves)
+        states = self._states(times)
+        rest = np.zeros(_NDOF)
+        states = [(self.poses[k], rest, rest) if k in (0, len(times) - 1) else (self.poses[k], *states[k][1:])
+                  for k in range(len(times))]
+        # First cut: moves of at most FIRST_MOVE_S of the reference (most are then accepted at once).
+        cuts = [np.linspace(times[k], times[k + 1], max(1, int(math.ceil((times[k + 1] - times[k]) / FIRST_MOVE_S))) + 1)
+                for k in range(len(times) - 1)]
+        inner = np.concatenate([c[1:-1] for c in cuts])
+        inner_states = iter(self._states(inner)) if len(inner) else iter(())
+        pending = []
+        for k, c in enumerate(cuts):
+            chain = [states[k]] + [next(inner_states) for _ in c[1:-1]] + [states[k + 1]]
+            pending += [_Move(c[i], c[i + 1], chain[i], chain[i + 1]) for i in range(len(c) - 1)]
+        while True:
+            for move in pending:
+                if move.trajectory is None:
+                    try:
+                        move.trajectory = self.mover.move(move.start, move.target, self.what,
+                                                          minimum_duration=move.tb - move.ta)
+                    except WtpError:
+                        if move.tb - move.ta < 2 * MIN_MOVE_S:
+                            raise
+            split = self._check(pending)
+            if not split:
+                break
+            middles = self._states([0.5 * (pending[i].ta + pending[i].tb) for i in sorted(split)])
+            middle_of = dict(zip(sorted(split), middles))
+            refined = []
+            for i, move in enumerate(pending):
+                if i in middle_of:
+                    tm, middle = 0.5 * (move.ta + move.tb), middle_of[i]
+                    refined += [_Move(move.ta, tm, move.start, middle), _Move(tm, move.tb, middle, move.target)]
+                else:
+                    refined.append(move)
+            pending = refined
+        self.moves = pending
+        # The move into the stop ends the segment on a sample (a move ending at rest can be stretched).
+        last, elapsed = self.moves[-1], sum(m.trajectory.duration for m in self.moves[:-1])
+        rounded = math.ceil((elapsed + last.trajectory.duration) / self.mover.dt - 1e-9) * self.mover.dt - elapsed
+        last.trajectory = self.mover.move(last.start, last.target, self.what, minimum_duration=rounded)
+        ends = np.cumsum([m.trajectory.duration for m in self.moves])
+        pose_times_s = np.concatenate([[0.0], [ends[i] for i, m in enumerate(self.moves) if m.tb in set(times)]])
         return self._samples(), pose_times_s
 
-    def _follow(self, ta: float, tb: float, start, target, last: bool) -> None:
-        """Moves from `start` (at reference time ta) to `target` (tb), split until each holds the tolerances."""
-        elapsed = sum(m.duration for m in self.moves)
-        duration = tb - ta
-        if last:  # the move into the stop ends the segment on a sample
-            duration = math.ceil((elapsed + duration) / self.mover.dt - 1e-9) * self.mover.dt - elapsed
-        try:
-            move = self.mover.move(start, target, self.what, minimum_duration=duration)
-        except WtpError:
-            if tb - ta < 2 * MIN_MOVE_S:
-                raise
-            move = None
-        if move is not None:
-            local = np.linspace(0.0, move.duration, max(2, int(math.ceil(move.duration / self.mover.dt)) + 1))
-            q = _sample(move, local)[0]
-            q_ref = self.reference.state(ta + (tb - ta) * local / move.duration)[0]
-            joint = float(np.max(np.abs(q - q_ref)))
-            tcp = 0.0
-            if self.tcp is not None:
-                rows = np.unique(np.r_[np.arange(0, len(local), TCP_CHECK_EVERY), len(local) - 1])
-                tcp = float(np.max(np.linalg.norm(self.tcp(q[rows]) - self.tcp(q_ref[rows]), axis=1)))
-            ok = joint <= JOINT_TOLERANCE_RAD and tcp <= TCP_TOLERANCE_M
-            if ok or tb - ta < 2 * MIN_MOVE_S:
-                self.joint_max, self.tcp_max = max(self.joint_max, joint), max(self.tcp_max, tcp)
-                self.moves.append(move)
-                return
-        tm = 0.5 * (ta + tb)
-        middle = self.state(tm, None)
-        self._follow(ta, tm, start, middle, last=False)
-        self._follow(tm, tb, middle, target, last=last)
+    def _check(self, pending: list[_Move]) -> set[int]:
+        """Indices of the pending moves to split: those that failed, and those that stray from the
+        reference by more than the tolerances and are long enough; the others are accepted (their
+        largest deviations kept)."""
+        split = {i for i, m in enumerate(pending) if m.trajectory is None}
+        todo = [i for i, m in enumerate(pending) if m.trajectory is not None and not m.done]
+        if not todo:
+            return split
+        moves = [pending[i] for i in todo]
+        dt = self.mover.dt
+        local = [np.linspace(0.0, m.trajectory.duration, max(2, int(math.ceil(m.trajectory.duration / dt)) + 1))
+                 for m in moves]
+        q_ref = self.reference.state(np.concatenate([m.ta + (m.tb - m.ta) * t / m.trajectory.duration
+                                                     for m, t in zip(moves, local)]))[0]
+        q = np.concatenate([_sample(m.trajectory, t)[0] for m, t in zip(moves, local)])
+        bounds = np.cumsum([0] + [len(t) for t in local])
+        gap = np.max(np.abs(q - q_ref), axis=1)
+        joint = np.maximum.reduceat(gap, bounds[:-1])
+        tcp = np.zeros(len(moves))
+        if self.tcp is not None:
+            rows = np.concatenate([a + np.unique(np.r_[np.arange(0, b - a, TCP_CHECK_EVERY), b - a - 1,
+                                                       np.argmax(gap[a:b])]) for a, b in zip(bounds[:-1], bounds[1:])])
+            distance = np.linalg.norm(self.tcp(q[rows]) - self.tcp(q_ref[rows]), axis=1)
+            np.maximum.at(tcp, np.searchsorted(bounds, rows, side="right") - 1, distance)
+        strays = (joint > JOINT_TOLERANCE_RAD) | (tcp > TCP_TOLERANCE_M)
+        for k, (i, move) in enumerate(zip(todo, moves)):
+            if strays[k] and move.tb - move.ta >= 2 * MIN_MOVE_S:
+                split.add(i)
+            else:
+                move.done = True
+                self.joint_max, self.tcp_max = max(self.joint_max, float(joint[k])), max(self.tcp_max, float(tcp[k]))
+        return split
 
     def _samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        starts = np.cumsum([0.0] + [m.duration for m in self.moves])
+        starts = np.cumsum([0.0] + [m.trajectory.duration for m in self.moves])
         n = int(round(starts[-1] / self.mover.dt))
         t = np.arange(n + 1) * self.mover.dt
         which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.moves) - 1)
@@ -208,7 +276,8 @@ class _SegmentFollower:
         for i, move in enumerate(self.moves):
             rows = np.flatnonzero(which == i)
             if len(rows):
-                q[rows], qd[rows], qdd[rows] = _sample(move, np.minimum(t[rows] - starts[i], move.duration))
+                q[rows], qd[rows], qdd[rows] = _sample(move.trajectory,
+                                                       np.minimum(t[rows] - starts[i], move.trajectory.duration))
         q[0], q[-1] = self.poses[0], self.poses[-1]
         qd[0] = qd[-1] = qdd[0] = qdd[-1] = 0.0
         return q, qd, qdd

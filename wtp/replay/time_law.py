@@ -27,8 +27,10 @@ import numpy as np
 
 from wtp.replay.path import PathSegment
 
-BISECTION_STEPS = 60
-"""Bisection steps to find when a filtered law reaches a pose (each halves a bracket of the duration)."""
+TABLE_STEP_S = 0.0005
+"""Time step of the table from which a filtered law's pose times are first interpolated [s]."""
+NEWTON_STEPS = 3
+"""Newton steps that then refine them (each squares the error: from ~1e-7 s to round-off)."""
 
 
 class ConstantAccelerationLaw:
@@ -91,14 +93,14 @@ class BoxFilteredLaw:
         return s, (s_a - s_b) / w, (sd_a - sd_b) / w
 
     def knot_times(self, knot_grid_index: np.ndarray, s_knots: np.ndarray) -> np.ndarray:
-        """When the filtered law reaches each pose's s (it increases strictly inside): bisection."""
+        """When the filtered law reaches each pose's s (it increases strictly inside): interpolated
+        on a fine table, then Newton steps (s and its rate are exact)."""
         s_knots = np.asarray(s_knots, float)
-        lo, hi = np.zeros_like(s_knots), np.full_like(s_knots, self.duration)
-        for _ in range(BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            below = self.state(mid)[0] < s_knots
-            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        times = 0.5 * (lo + hi)
+        table_t = np.linspace(0.0, self.duration, max(2, int(self.duration / TABLE_STEP_S) + 2))
+        times = np.interp(s_knots, self.state(table_t)[0], table_t)
+        for _ in range(NEWTON_STEPS):
+            s, sd, _ = self.state(times)
+            times = np.clip(times - np.where(sd > 1e-9, (s - s_knots) / np.maximum(sd, 1e-9), 0.0), 0.0, self.duration)
         times[0], times[-1] = 0.0, self.duration
         return times
 
