@@ -65,8 +65,13 @@ class JerkLimitedMoves:
     """A jerk-limited point-to-point move q0 -> q0 + delta and back (Ruckig, offline), 0.1 s apart.
 
     Limits: min(2 rad/s, 0.9 * velocity limit), min(10 rad/s^2, 0.9 * acceleration limit) and
-    0.9 * jerk limit, times `speed`: piecewise-constant jerk, as replayed programs have.
+    0.9 * acceleration limit / `RAMP_S` of jerk, times `speed`: piecewise-constant jerk, as
+    jerk-limited replays have. The jerk is the elastic-arm rule (acceleration reached in 0.1 s,
+    robots/lwr4plus/README.md), the motion the motion estimator's tuning was measured on
+    (wtp/control/estimation.md), not the robot's jerk limit (acceleration in 10 ms).
     """
+
+    RAMP_S = 0.1
 
     DEFAULT_DELTA = (0.8, -0.5, 0.7, -0.6, 0.9, 0.7, 1.0)
 
@@ -83,7 +88,7 @@ class JerkLimitedMoves:
             request.current_position, request.target_position = start, end
             request.max_velocity = np.minimum(2.0, 0.9 * limits.velocity) * speed
             request.max_acceleration = np.minimum(10.0, 0.9 * limits.acceleration) * speed
-            request.max_jerk = 0.9 * limits.jerk * speed
+            request.max_jerk = 0.9 * limits.acceleration / self.RAMP_S * speed
             trajectory = Trajectory(len(q0))
             if Ruckig(len(q0)).calculate(request, trajectory) not in (Result.Working, Result.Finished):
                 raise ValueError("JerkLimitedMoves: Ruckig found no trajectory")
