@@ -127,6 +127,45 @@ def batch(
         raise typer.Exit(1)
 
 
+class Engine(str, Enum):
+    local = "local"
+    dask = "dask"
+    ray = "ray"
+
+
+@app.command()
+def sweep(
+    study: Path = typer.Argument(..., help="Study file: programs/studies/NAME.toml, or a bare NAME."),
+    out: Path = typer.Option(..., "--out", help="Output folder: the results table, summary.html, a folder per case. "
+                                                "Run again with the same folder to complete an interrupted study."),
+    jobs: int = typer.Option(None, "--jobs", help="Cases run at a time (default: the cores available; with "
+                                                  "--address the cluster decides)."),
+    engine: Engine = typer.Option(Engine.local, "--engine", help="local: processes on this machine; dask: a "
+                                                                  "dask.distributed cluster (pip install 'wtp\\[cluster]')."),
+    address: str = typer.Option(None, "--address", help="Scheduler of a running cluster to join (e.g. "
+                                                        "tcp://host:8786); none: start a local one."),
+    figures_only: bool = typer.Option(False, "--figures-only", help="Keep only each case's figures (the table), "
+                                                                    "not its recordings and report."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Run the cases that failed before again."),
+) -> None:
+    """Run teach -> replay -> report for every case of a study; write results.parquet/.csv and summary.html."""
+    from wtp.batch.runner import default_jobs
+    from wtp.cli.sweep import run_sweep_cli
+    from wtp.errors import WtpError
+
+    if jobs is not None and jobs < 1:
+        _fail(f"--jobs must be >= 1, got {jobs}")
+    try:
+        result = run_sweep_cli(study, out, jobs or default_jobs(), engine.value, address, figures_only, retry_failed)
+    except KeyboardInterrupt:
+        _fail(f"interrupted; the finished cases are kept in {out}: run the same command again to complete the study",
+              code=130)
+    except WtpError as error:
+        _fail(str(error))
+    if result.shortfalls:
+        raise typer.Exit(1)
+
+
 @app.command()
 def demo(
     out: Path = typer.Option(Path("runs/demo"), "--out", help="Output folder."),

@@ -1,0 +1,1 @@
+"""Parameter studies: a study file (study), one case on a worker (case), the engines, the results, the page."""

@@ -1,0 +1,186 @@
+"""Where a study's cases run: local processes, or a dask.distributed cluster (`pip install 'wtp[cluster]'`).
+
+An engine takes the cases (id, spec, case folder) and yields `(case id, row)` as each finishes, in any
+order; a case interrupted on its worker yields nothing. `open_engine` connects (or starts) what the engine
+needs and checks it before any case is submitted, so an unreachable `--address` is a WtpError up front.
+
+- `local`: a process pool of `jobs` workers (fork of this process); a case writes its outputs straight into
+  the study's folder.
+- `dask`: `distributed.Client(address)` joins a running scheduler; without an address a `LocalCluster` of
+  `jobs` worker processes (one thread each) is started and closed with the engine. The workers get the case
+  as text and return the row, with the outputs zipped unless --figures-only (the client unpacks them).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Iterator
+
+from wtp import __version__
+from wtp.errors import WtpError
+from wtp.sweep.case import CaseInterrupted, run_case
+
+ENGINES = ("local", "dask", "ray")
+CONNECT_TIMEOUT_S = 5.0
+WORKERS_TIMEOUT_S = 60.0
+Task = tuple[str, dict, Path]  # case id, spec, the case's folder in the study's output
+
+
+def open_engine(name: str, jobs: int, address: str | None) -> "LocalEngine | DaskEngine":
+    """The engine, ready to run; WtpError when it cannot be had (not installed, unreachable, no wtp on workers)."""
+    if name not in ENGINES:
+        raise WtpError(f"--engine: unknown engine {name!r}; choose one of {', '.join(ENGINES)}")
+    if name == "ray":
+        raise WtpError("--engine ray: not supported by this wtp; use --engine dask (pip install 'wtp[cluster]')")
+    if name == "local":
+        if address is not None:
+            raise WtpError("--address: only a cluster engine joins a cluster; add --engine dask")
+        return LocalEngine(jobs)
+    return DaskEngine(jobs, address)
+
+
+def _worker_signals() -> None:
+    """Workers leave Ctrl-C to the parent (a teach session still ends cleanly on one: it installs its own
+    handler), and die on SIGTERM (the parent's SIGTERM handler, inherited by the fork, is not theirs)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+class LocalEngine:
+    """`jobs` local worker processes; outputs are written in place."""
+
+    name = "local"
+    outputs_in_place = True
+
+    def __init__(self, jobs: int):
+        self.jobs = max(1, jobs)
+        self._pool: ProcessPoolExecutor | None = None
+
+    def describe(self) -> str:
+        return f"local engine, {self.jobs} processes"
+
+    def run(self, tasks: list[Task], figures: tuple[str, ...], figures_only: bool) -> Iterator[tuple[str, dict]]:
+        if not tasks:
+            return
+        self._pool = ProcessPoolExecutor(max_workers=min(self.jobs, len(tasks)), initializer=_worker_signals)
+        futures = {self._pool.submit(run_case, spec, figures, "none" if figures_only else "here", str(folder)): case_id
+                   for case_id, spec, folder in tasks}
+        for future in as_completed(futures):
+            try:
+                yield futures[future], future.result()
+            except CaseInterrupted:
+                continue
+            except Exception as error:  # the worker died (killed, out of memory): the case failed
+                yield futures[future], engine_failure(error)
+
+    def close(self, interrupted: bool = False) -> None:
+        """Let the workers exit; interrupted: at once, pending cases cancelled, running ones killed (their
+        folders are redone next run)."""
+        if self._pool is None:
+            return
+        if not interrupted:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+            return
+        processes = list(getattr(self._pool, "_processes", {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+        for process in processes:
+            process.join(timeout=5)
+        self._pool = None
+
+
+class DaskEngine:
+    """A dask.distributed cluster: joined at `address`, or a LocalCluster of `jobs` workers started here."""
+
+    name = "dask"
+    outputs_in_place = False
+
+    def __init__(self, jobs: int, address: str | None):
+        try:
+            import distributed
+        except ImportError:
+            raise WtpError("--engine dask: dask.distributed is not installed (pip install 'wtp[cluster]')") from None
+        self.address = address
+        self.cluster = None
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        try:
+            if address is None:
+                self.cluster = distributed.LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True,
+                                                        dashboard_address=None, silence_logs=logging.ERROR)
+                self.client = distributed.Client(self.cluster, timeout=f"{WORKERS_TIMEOUT_S}s")
+            else:
+                self.client = distributed.Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except Exception as error:  # OSError, TimeoutError, ValueError (a malformed address), ...
+            self.close()
+            where = f"--address {address}: cannot reach a dask scheduler" if address else "cannot start a local dask cluster"
+            raise WtpError(f"{where} ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})") from None
+        try:
+            self.client.wait_for_workers(1, timeout=WORKERS_TIMEOUT_S)
+            versions = self.client.run(worker_wtp_version)
+        except Exception as error:
+            self.close()
+            raise WtpError(f"the dask cluster{f' at {address}' if address else ''} has no worker that runs wtp "
+                           f"({type(error).__name__}: {error}); install wtp on every worker") from None
+        self.workers = len(versions)
+        self.versions = sorted(set(versions.values()))
+
+    def describe(self) -> str:
+        where = f"scheduler {self.address}" if self.address else "a local cluster"
+        return f"dask engine, {where}, {self.workers} workers (wtp {', '.join(self.versions)})"
+
+    def run(self, tasks: list[Task], figures: tuple[str, ...], figures_only: bool) -> Iterator[tuple[str, dict]]:
+        import distributed
+
+        if not tasks:
+            return
+        futures = [self.client.submit(run_case, spec, figures, "none" if figures_only else "pack", None,
+                                      key=f"wtp-case-{case_id}-{os.getpid()}", pure=False, retries=0)
+                   for case_id, spec, _ in tasks]
+        ids = {future.key: case_id for future, (case_id, _, _) in zip(futures, tasks)}
+        self._futures = futures
+        for future in distributed.as_completed(futures):
+            try:
+                row = future.result()
+            except CaseInterrupted:
+                continue
+            except Exception as error:  # KilledWorker, a worker that lost its connection, ...
+                row = engine_failure(error)
+            future.release()
+            yield ids[future.key], row
+
+    def close(self, interrupted: bool = False) -> None:
+        futures = getattr(self, "_futures", None)
+        if interrupted and futures:
+            try:
+                self.client.cancel(futures, force=True)
+            except Exception:  # the scheduler is gone already
+                pass
+        for thing in (getattr(self, "client", None), self.cluster):
+            if thing is not None:
+                try:
+                    if thing is self.cluster:
+                        thing.close(timeout=10)
+                    else:
+                        thing.close()
+                except Exception:  # closing a cluster that did not start, or one already gone
+                    pass
+        self.cluster = None
+
+
+def worker_wtp_version() -> str:
+    """Run on each worker: the wtp version it imports (fails there if it has none)."""
+    return __version__
+
+
+def engine_failure(error: BaseException) -> dict:
+    """The row of a case whose worker failed under it."""
+    text = str(error).strip().splitlines()
+    return {"status": "failed", "error": f"engine: {type(error).__name__}: {text[0] if text else ''}",
+            "traceback": None, "ended_by": None, "seconds": None}
