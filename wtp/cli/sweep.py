@@ -34,7 +34,7 @@ def sigterm_as_interrupt():
 def run_sweep_cli(study_path: Path, out: Path, jobs: int, engine: str, address: str | None, figures_only: bool,
                   retry_failed: bool, console: Console | None = None) -> SweepResult:
     """Load (and validate) the study, run it, print where the results are and the [expect] verdict."""
-    console = console or Console()
+    console = console or Console(soft_wrap=True)  # paths and case lines stay whole, to copy
     study = load_study(study_path)
     name = escape(study.name)
 

@@ -1,0 +1,269 @@
+"""wtp sweep: study files, cases shipped as text, local vs dask engine, resume after a kill, bad input.
+
+The studies here run a tiny program (~1 s taught) so that the whole file stays well under a minute.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from wtp.cli.app import app
+from wtp.errors import ConfigError
+from wtp.model.tool import load_tool, tool_from_dict
+from wtp.sweep.results import read_table
+from wtp.sweep.study import load_study, shipped_studies
+from wtp.teach.scenario import scenario_from_dict
+
+runner = CliRunner()
+
+TINY = """format = 1
+name = "tiny"
+description = "a short push and a hands-off rest"
+tool = "hollow_cylinder"
+seed = 3
+
+[teach]
+settle_s = 0.3
+
+[[steps]]
+action = "move"
+offset_m = [0.0, 0.06, 0.0]
+duration_s = 0.4
+
+[[steps]]
+action = "release"
+duration_s = 0.4
+"""
+
+FIGURES = ["compensation.force_error_rms_N", "teach.peak_tcp_speed_m_s", "compensation.force_error_axis_rms_N",
+           "teach.ended_by", "tracking.position_rms_mm"]
+DETERMINISTIC = ["case", "index", "teach.compensation", "seed", *FIGURES, "status", "error", "ended_by"]
+
+
+def write_study(folder: Path, axes: str, extra: str = "", name: str = "small", program: str = "tiny.toml") -> Path:
+    (folder / "tiny.toml").write_text(TINY)
+    study = folder / f"{name}.toml"
+    study.write_text(f'format = 1\nname = "{name}"\nprogram = "{program}"\nfigures = {json.dumps(FIGURES)}\n'
+                     f'{extra}\n[axes]\n{axes}\n')
+    return study
+
+
+SIX = '"teach.compensation" = ["tare", "static", "full"]\nseed = [1, 2]'
+
+
+# --------------------------------------------------------------------------------------------
+# The study file
+# --------------------------------------------------------------------------------------------
+
+def test_a_grid_is_every_combination_and_each_case_is_a_program_with_its_values(tmp_path):
+    study = load_study(write_study(tmp_path, SIX))
+    assert len(study.cases) == 6 and len({c.id for c in study.cases}) == 6
+    for case in study.cases:
+        program = tomllib.loads(case.spec["program_text"])
+        assert program["teach"]["compensation"] == case.values["teach.compensation"]
+        assert program["seed"] == case.values["seed"] == case.seed
+        assert program["tool"] == "tool.toml"  # no path of this machine: the tool travels as text
+        assert str(tmp_path) not in case.spec["program_text"] and str(tmp_path) not in case.spec["tool_text"]
+        scenario_from_dict(program, Path("program.toml"))
+    assert load_study(write_study(tmp_path, SIX)).cases == study.cases  # the same file, the same ids
+
+
+def test_tool_axes_edit_the_shipped_tool_text(tmp_path):
+    """Random mass scales and COM offsets: the case's tool is the base tool so scaled and moved."""
+    rng = np.random.default_rng(7)
+    base = load_tool("gripper")
+    scales = [float(f"{s:.6g}") for s in rng.uniform(0.2, 3.5, 3)]
+    offsets = [[float(f"{x:.4g}") for x in rng.uniform(-0.05, 0.05, 3)] for _ in range(2)]
+    study = load_study(write_study(tmp_path, f'tool = ["gripper"]\n"tool.mass_scale" = {scales}\n'
+                                             f'"tool.com_offset_m" = {offsets}'))
+    assert len(study.cases) == 6
+    for case in study.cases:
+        tool = tool_from_dict(tomllib.loads(case.spec["tool_text"]), "tool.toml")
+        scale, offset = case.values["tool.mass_scale"], np.array(case.values["tool.com_offset_m"])
+        assert tool.mass_kg == pytest.approx(base.mass_kg * scale, rel=1e-12)
+        np.testing.assert_allclose(tool.inertia_com_kgm2, base.inertia_com_kgm2 * scale, rtol=1e-12)
+        np.testing.assert_allclose(tool.com_sensor_m, base.com_sensor_m + base.mount_rotation @ offset, atol=1e-12)
+        assert tool.uncertainty.mass_kg == pytest.approx(base.uncertainty.mass_kg * scale, rel=1e-12)
+
+
+def test_a_random_sample_is_drawn_from_its_seed(tmp_path):
+    axes = '"admittance.mass_scale" = { min = 0.5, max = 8.0, log = true }\nseed = { min = 0, max = 1000 }'
+    first = load_study(write_study(tmp_path, axes, '[sample]\nkind = "random"\nn = 12\nseed = 4\n'))
+    again = load_study(write_study(tmp_path, axes, '[sample]\nkind = "random"\nn = 12\nseed = 4\n'))
+    other = load_study(write_study(tmp_path, axes, '[sample]\nkind = "random"\nn = 12\nseed = 5\n'))
+    assert [c.values for c in first.cases] == [c.values for c in again.cases]
+    assert [c.values for c in first.cases] != [c.values for c in other.cases]
+    for case in first.cases:
+        assert 0.5 <= case.values["admittance.mass_scale"] <= 8.0 and 0 <= case.seed <= 1000
+        mass = tomllib.loads(case.spec["program_text"])["admittance"]["mass"]
+        np.testing.assert_allclose(mass, np.array([0.3, 0.3, 0.3, 0.005, 0.005, 0.005])
+                                   * case.values["admittance.mass_scale"])
+
+
+@pytest.mark.parametrize("axes, key, words", [
+    ('"teach.flavour" = ["x"]', "axes.teach.flavour", "unknown key"),          # not a key of the program format
+    ('bogus = [1]', "axes.bogus", "unknown axis"),
+    ('"steps.x" = [1]', "axes.steps.x", "unknown axis"),
+    ('seed = [1.5]', "axes.seed[0]", "non-negative integer"),
+    ('"teach.compensation" = ["full", 3]', "axes.teach.compensation", "expected a string"),
+    ('"admittance.mass" = [[0.3, 0.3]]', "axes.admittance.mass", "6 finite numbers"),
+    ('"hand.force_max_N" = [500.0]', "axes.hand.force_max_N", "(0, 200]"),   # the program refuses the value
+    ('"tool.mass_scale" = [-1.0]', "axes.tool.mass_scale[0]", "positive"),
+    ('tool = ["no_such_tool"]', "axes.tool", "no_such_tool"),
+    ('"replay.timing" = ["fast"]', "axes.replay.timing[0]", "toppra"),
+    ('seed = []', "axes.seed", "non-empty"),
+])
+def test_bad_axes_name_the_file_and_key(tmp_path, axes, key, words):
+    path = write_study(tmp_path, axes)
+    with pytest.raises(ConfigError) as error:
+        load_study(path)
+    assert error.value.path == str(path) and error.value.key == key and words in error.value.problem, str(error.value)
+
+
+def test_the_cli_refuses_bad_input_in_one_line_before_any_case_runs(tmp_path):
+    cases = {
+        "unknown axis": write_study(tmp_path, 'flavour = ["a"]', name="a1"),
+        "wrong type": write_study(tmp_path, '"sensor.noise_scale" = ["loud"]', name="a2"),
+        "program cannot take": write_study(tmp_path, '"teach.start_q" = [[0.0, 1.0]]', name="a3"),
+        "unknown expect": write_study(tmp_path, SIX, '[expect]\n"teach.nope" = { max = 1 }', name="a4"),
+    }
+    for what, study in cases.items():
+        out = tmp_path / f"out-{study.stem}"
+        result = runner.invoke(app, ["sweep", str(study), "--out", str(out)])
+        assert result.exit_code == 2, (what, result.output)
+        lines = result.output.strip().splitlines()
+        assert len(lines) == 1 and str(study) in lines[0] and ("axes." in lines[0] or "expect." in lines[0]), lines
+        assert not out.exists(), what  # nothing ran, nothing written
+
+
+def test_an_unreachable_address_is_one_line_and_exit_2(tmp_path):
+    study = write_study(tmp_path, SIX)
+    out = tmp_path / "out"
+    start = time.perf_counter()
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(out), "--engine", "dask",
+                                 "--address", "tcp://127.0.0.1:9"])
+    assert result.exit_code == 2, result.output
+    assert result.output.strip().count("\n") == 0 and "--address tcp://127.0.0.1:9" in result.output
+    assert time.perf_counter() - start < 30
+    assert not list((out / "rows").glob("*.json"))
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(out), "--address", "tcp://127.0.0.1:9"])
+    assert result.exit_code == 2 and "--address" in result.output  # the local engine joins no cluster
+
+
+def test_shipped_studies_load_and_stay_out_of_the_batch():
+    from wtp.batch.runner import default_programs
+
+    studies = shipped_studies()
+    assert {p.stem for p in studies} >= {"zoo_compensation", "sensor_noise", "admittance_map"}
+    for path in studies:
+        study = load_study(path)
+        assert study.cases and study.figures
+    assert not any("studies" in p.parts for p in default_programs())
+
+
+# --------------------------------------------------------------------------------------------
+# Running studies
+# --------------------------------------------------------------------------------------------
+
+def _deterministic(rows: list[dict]) -> list[dict]:
+    return [{k: r[k] for k in DETERMINISTIC} for r in rows]
+
+
+def test_local_and_dask_engines_give_the_same_table(tmp_path):
+    """3 x 2 cases: the local engine and a real local dask cluster of two workers give the same rows."""
+    pytest.importorskip("distributed", reason="the test extra installs dask.distributed: pip install -e '.[test]'")
+    study = write_study(tmp_path, SIX, '[expect]\n"compensation.force_error_rms_N" = { max = 5.0 }\n'
+                                       'failed_cases = { max = 0 }\n')
+    local, cluster = tmp_path / "local", tmp_path / "dask"
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(local), "--jobs", "2", "--figures-only"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(cluster), "--jobs", "2", "--engine", "dask",
+                                 "--figures-only"])
+    assert result.exit_code == 0, result.output
+    assert "dask engine, a local cluster, 2 workers" in result.output
+    a, b = read_table(local / "results.parquet"), read_table(cluster / "results.parquet")
+    assert len(a) == 6 and all(r["status"] == "ok" for r in a), a
+    assert _deterministic(a) == _deterministic(b)
+    assert sorted({(r["teach.compensation"], r["seed"]) for r in a}) == sorted(
+        (m, s) for m in ("tare", "static", "full") for s in (1, 2))
+    full = [r["compensation.force_error_rms_N"] for r in a if r["teach.compensation"] == "full"]
+    tare = [r["compensation.force_error_rms_N"] for r in a if r["teach.compensation"] == "tare"]
+    assert max(full) < min(tare)  # the figures are the session's: full compensation beats a tare alone
+    assert (local / "results.csv").read_text().count("\n") == 7
+    assert all(r["outputs"] is None for r in a + b)  # --figures-only keeps no case folder
+    assert (cluster / "summary.html").is_file() and "the study's [expect] held" in result.output
+
+
+def test_a_case_run_elsewhere_comes_back_as_its_folder(tmp_path):
+    """outputs="pack" (a cluster worker): the case's files zipped, unpacked here with their paths rewritten."""
+    from wtp.sweep.case import run_case, unzip_folder
+
+    case = load_study(write_study(tmp_path, '"teach.compensation" = ["full"]')).cases[0]
+    row = run_case(case.spec, tuple(FIGURES), outputs="pack")
+    assert row["status"] == "ok", row["traceback"]
+    assert not Path(row["_outputs_root"]).exists()  # the worker's temporary folder is gone
+    folder = tmp_path / "out" / "cases" / case.id
+    folder.parent.mkdir(parents=True)
+    unzip_folder(row["_outputs_zip"], folder, row["_outputs_root"])
+    program = json.loads((folder / "program.json").read_text())
+    assert Path(program["tool"]["file"]) == (folder / "inputs" / "tool.toml").resolve()
+    assert Path(program["settings"]["program"]) == (folder / "inputs" / "program.toml").resolve()
+    report = json.loads((folder / "report.json").read_text())
+    assert report["compensation"]["force_error_rms_N"] == row["compensation.force_error_rms_N"]
+    assert (folder / "teach.mcap").is_file() and (folder / "report.html").is_file()
+    result = runner.invoke(app, ["report", str(folder)])  # the unpacked case is a case like any other
+    assert result.exit_code == 0, result.output
+
+
+def test_a_study_that_falls_short_exits_1_and_a_failed_case_is_a_row(tmp_path):
+    study = write_study(tmp_path, '"teach.compensation" = ["full"]\n"replay.speed" = [1.0]',
+                        '[expect]\n"compensation.force_error_rms_N" = { max = 0.001 }\n')
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(out), "--figures-only"])
+    assert result.exit_code == 1, result.output
+    assert "compensation.force_error_rms_N" in result.output and "max 0.001" in result.output
+    # a figure the report does not have fails each case, not the study; exit 0 without [expect]
+    study.write_text(study.read_text().replace('"teach.ended_by"', '"teach.no_such_figure"').split("[expect]")[0])
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(out), "--figures-only"])
+    assert result.exit_code == 0, result.output
+    rows = read_table(out / "results.parquet")
+    assert rows[0]["status"] == "failed" and "teach.no_such_figure" in rows[0]["error"]
+
+
+def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path):
+    """Ctrl-C (SIGINT to the process group) midway, then the same command: the finished cases are not run again."""
+    study = write_study(tmp_path, '"teach.compensation" = ["tare", "static", "full"]\nseed = [1, 2]')
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "wtp.cli", "sweep", str(study), "--out", str(out), "--jobs", "1",
+               "--figures-only"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(list((out / "rows").glob("*.json"))) < 2 and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, (stdout, stderr)
+    assert "Traceback" not in stdout + stderr and stderr.strip().count("\n") == 0, stderr
+    done = {p.name: p.read_bytes() for p in (out / "rows").glob("*.json")}
+    assert 2 <= len(done) < 6, (len(done), stdout)
+    assert not list(out.rglob("*.part"))
+    assert len(read_table(out / "results.parquet")) == len(done)  # the table of what finished
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert f"{len(done)} done before, {6 - len(done)} to run" in result.stdout
+    assert f"{6 - len(done)} cases run" in result.stdout
+    for name, content in done.items():
+        assert (out / "rows" / name).read_bytes() == content  # not run again
+    rows = read_table(out / "results.parquet")
+    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
+    assert [r["index"] for r in rows] == list(range(6))
