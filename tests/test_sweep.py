@@ -121,6 +121,9 @@ def test_a_random_sample_is_drawn_from_its_seed(tmp_path):
     ('tool = ["no_such_tool"]', "axes.tool", "no_such_tool"),
     ('"replay.timing" = ["fast"]', "axes.replay.timing[0]", "toppra"),
     ('seed = []', "axes.seed", "non-empty"),
+    ('"teach.compensation" = [1979-05-27]', "axes.teach.compensation[0]", "finite numbers"),
+    ('"sensor.noise_scale" = [nan]', "axes.sensor.noise_scale[0]", "finite numbers"),
+    ('seed = { min = 0, max = 99999, n = 99999 }', "axes", "at most 20000"),
 ])
 def test_bad_axes_name_the_file_and_key(tmp_path, axes, key, words):
     path = write_study(tmp_path, axes)
@@ -135,13 +138,14 @@ def test_the_cli_refuses_bad_input_in_one_line_before_any_case_runs(tmp_path):
         "wrong type": write_study(tmp_path, '"sensor.noise_scale" = ["loud"]', name="a2"),
         "program cannot take": write_study(tmp_path, '"teach.start_q" = [[0.0, 1.0]]', name="a3"),
         "unknown expect": write_study(tmp_path, SIX, '[expect]\n"teach.nope" = { max = 1 }', name="a4"),
+        "bad base program": write_study(tmp_path, SIX, name="a5", program="missing.toml"),
     }
     for what, study in cases.items():
         out = tmp_path / f"out-{study.stem}"
         result = runner.invoke(app, ["sweep", str(study), "--out", str(out)])
         assert result.exit_code == 2, (what, result.output)
         lines = result.output.strip().splitlines()
-        assert len(lines) == 1 and str(study) in lines[0] and ("axes." in lines[0] or "expect." in lines[0]), lines
+        assert len(lines) == 1 and str(study) in lines[0] and any(k in lines[0] for k in ("axes.", "expect.", "program:")), lines
         assert not out.exists(), what  # nothing ran, nothing written
 
 

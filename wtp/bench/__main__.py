@@ -26,6 +26,12 @@ from wtp.errors import WtpError
 
 __all__ = ["compensation", "estimation", "main", "recording", "teach", "timing"]
 
+
+def _sweep(*args):
+    from wtp.bench.sweep import sweep
+
+    return sweep(*args)
+
 COMPENSATION_TARGET_MEDIAN_US = 15.0
 """Budget of `Compensator.update` per 2 ms tick (motion estimation is budgeted separately)."""
 
@@ -379,6 +385,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=5, help="sessions of each kind (default 5)")
     p.add_argument("--program", default="pick_and_place", help="teach program (default pick_and_place)")
     p.set_defaults(run=lambda args: _live(args.runs, args.program))
+
+    p = benchmarks.add_parser("sweep", help="cases per minute of a study, local engine vs dask, overhead per case")
+    p.add_argument("--study", default="zoo_compensation", help="study name or path (default zoo_compensation)")
+    p.add_argument("--cases", type=int, default=8, help="cases taken, spread over the study (default 8)")
+    p.add_argument("--jobs", type=int, default=2, help="workers (default 2)")
+    p.add_argument("--runs", type=int, default=1, help="runs per engine; the median is printed (default 1)")
+    p.add_argument("--engines", nargs="+", default=["local", "dask"], help="engines (default local dask)")
+    p.set_defaults(run=lambda args: _sweep(args.study, args.cases, args.jobs, args.runs, tuple(args.engines)))
 
     args = parser.parse_args(argv)
     if getattr(args, "ticks", 1) < 1:

@@ -162,6 +162,8 @@ def sweep(
               code=130)
     except WtpError as error:
         _fail(str(error))
+    except OSError as error:  # the output folder's disk is full, or it went away
+        _fail(f"{out}: cannot write ({error.strerror or error}); the finished cases are kept, run again to complete")
     if result.shortfalls:
         raise typer.Exit(1)
 

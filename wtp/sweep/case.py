@@ -21,6 +21,7 @@ import json
 import math
 import shutil
 import tempfile
+import threading
 import time
 import traceback
 import zipfile
@@ -35,6 +36,8 @@ from wtp.sweep.study import CASE_FILE_PROGRAM, CASE_FILE_TOOL
 INPUTS = "inputs"
 """The case folder's sub-folder with the program and tool files it was taught from."""
 OUTPUT_MODES = ("here", "pack", "none")
+_ONE_CASE_AT_A_TIME = threading.Lock()
+"""A worker with several threads (dask's --nthreads) still runs one case at a time: pyplot's state is global."""
 
 
 class CaseInterrupted(WtpError):
@@ -45,6 +48,11 @@ def run_case(spec: dict, figures: tuple[str, ...], outputs: str = "none", case_d
     """Teach, replay and report one case; its row (see the module docstring). Never raises but CaseInterrupted."""
     if outputs not in OUTPUT_MODES:
         raise ValueError(f"outputs must be one of {OUTPUT_MODES}, got {outputs!r}")
+    with _ONE_CASE_AT_A_TIME:
+        return _run_case(spec, figures, outputs, case_dir)
+
+
+def _run_case(spec: dict, figures: tuple[str, ...], outputs: str, case_dir: str | None) -> dict:
     start = time.perf_counter()
     row: dict[str, Any] = {"seed": spec["seed"], "wtp_version": __version__, "status": "failed", "error": None,
                            "traceback": None, "ended_by": None}

@@ -89,6 +89,7 @@ DERIVED_AXES = ("program", "tool", "tool.mass_scale", "tool.com_offset_m", "seed
 CASE_FILE_PROGRAM = "program.toml"
 CASE_FILE_TOOL = "tool.toml"
 FAILED_CASES = "failed_cases"
+MAX_CASES = 20_000
 _TOP_KEYS = ("format", "name", "description", "program", "figures", "sample", "axes", "replay", "expect")
 
 
@@ -150,11 +151,15 @@ def study_from_dict(data: dict, path: Path) -> Study:
     base = _read_program_source(require(data, "program", src, ""), path, src, "program")
     if kind == "grid":
         axes = {axis: _grid_values(axis, spec, src) for axis, spec in axes_table.items()}
+        count = math.prod(len(values) for values in axes.values())
+        if count > MAX_CASES:
+            raise ConfigError(src, "axes", f"the grid has {count} cases; at most {MAX_CASES} (split the study, or "
+                                           f"sample it: [sample] kind = \"random\")")
         combos = [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())] if axes else [{}]
     else:
         n = sample.get("n")
-        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
-            raise ConfigError(src, "sample.n", f"expected a positive integer, got {short(n)}")
+        if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_CASES):
+            raise ConfigError(src, "sample.n", f"expected an integer from 1 to {MAX_CASES}, got {short(n)}")
         seed = sample.get("seed", 0)
         if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
             raise ConfigError(src, "sample.seed", f"expected a non-negative integer, got {short(seed)}")
@@ -168,9 +173,10 @@ def study_from_dict(data: dict, path: Path) -> Study:
         if figure in axes or figure in ("case", "seed", "status", "error"):
             raise ConfigError(src, "figures", f"{figure!r} is also the name of a column (an axis or case field)")
     builder = _CaseBuilder(src, path, base, base_replay)
+    builder.spec({}, blame="program")  # the base program as it is, first
     for axis, values in axes.items():  # each value alone first, so that a refusal names its axis
         for value in values:
-            builder.spec({axis: value}, check_only=axis)
+            builder.spec({axis: value}, blame=f"axes.{axis}")
     cases = []
     seen: dict[str, int] = {}
     for index, values in enumerate(combos):
@@ -256,7 +262,7 @@ def _grid_values(axis: str, spec: object, src: str) -> list:
             values = sorted({int(round(v)) for v in values})
         values = [float(f"{v:.12g}") if isinstance(v, float) else v for v in values]
     elif isinstance(spec, list) and spec:
-        values = spec
+        values = _check_plain(spec, src, key)
     else:
         raise ConfigError(src, key, f"expected a non-empty list of values or a range {{min, max, n}}, got {short(spec)}")
     if kind == "derived":
@@ -267,7 +273,7 @@ def _grid_values(axis: str, spec: object, src: str) -> list:
 def _draw(axis: str, spec: object, rng: np.random.Generator, src: str) -> Any:
     key = f"axes.{axis}"
     if isinstance(spec, list) and spec:
-        value = spec[int(rng.integers(len(spec)))]
+        value = _check_plain(spec, src, key)[int(rng.integers(len(spec)))]
     elif isinstance(spec, dict):
         low, high, log = _range(spec, src, key, ("min", "max", "log"))
         if axis == "seed":
@@ -282,6 +288,27 @@ def _draw(axis: str, spec: object, rng: np.random.Generator, src: str) -> Any:
 
 def _describe(values: dict) -> str:
     return ", ".join(f"{k} = {json.dumps(v)}" for k, v in values.items()) or "no axes"
+
+
+def _plain(value: object) -> bool:
+    """A value a case can carry: finite numbers, strings, booleans, and lists or tables of them."""
+    if isinstance(value, (str, bool, int)):
+        return True
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, list):
+        return all(_plain(v) for v in value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _plain(v) for k, v in value.items())
+    return False
+
+
+def _check_plain(values: list, src: str, key: str) -> list:
+    for i, value in enumerate(values):
+        if not _plain(value):
+            raise ConfigError(src, f"{key}[{i}]", f"expected finite numbers, strings, booleans or lists or tables of "
+                                                  f"them, got {short(value)}")
+    return values
 
 
 # --------------------------------------------------------------------------------------------
@@ -337,9 +364,8 @@ class _CaseBuilder:
             self._sources[kind, name] = _read_source(name, self.study_path, folder, what, self.src, key)
         return self._sources[kind, name]
 
-    def spec(self, values: dict, check_only: str | None = None) -> dict:
-        """The case's spec; `check_only` names the axis to blame for a refusal (else every axis set is named)."""
-        blame = f"axes.{check_only}" if check_only else "axes"
+    def spec(self, values: dict, blame: str = "axes") -> dict:
+        """The case's spec; a refusal names the key `blame` and the values set."""
         program = self._source("program", values["program"], blame) if "program" in values else self.base
         data = copy.deepcopy(program.data)
         tool = self._program_tool(program, values.get("tool"), blame)
@@ -368,7 +394,7 @@ class _CaseBuilder:
         tool_text = tool.text if tool_data == tool.data else tomli_w.dumps(tool_data)
         data["tool"] = CASE_FILE_TOOL
         program_text = tomli_w.dumps(data)
-        where = f" ({_describe(values)})" if check_only is None else f" (value {json.dumps(values[check_only])})"
+        where = f" ({_describe(values)})" if values else ""
         key = program_text + "\0" + tool_text
         if key not in self._checked:
             try:

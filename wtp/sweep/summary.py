@@ -1,7 +1,8 @@
 """OUT/summary.html: a study's figures by axis, one self-contained page like the report's (wtp.report.html).
 
 Per figure: for each axis, the figure of every case that ran against the axis's value (numbers on a
-numeric axis, one column per value otherwise), with the median per value joined; where the study has two
+numeric axis, one column per value otherwise), coloured by another varied axis, with the median per
+value joined; where the study has two
 numeric axes, a map of the median over the first two (e.g. Lambda_d x D_d). Then the study's [expect]
 verdicts and every case's row. Numeric figures only are plotted; list figures show in the table.
 """
@@ -44,8 +45,16 @@ def numeric_axes(study: Study) -> list[str]:
                                                                                    for v in values)]
 
 
+def _colour_axis(study: Study, axis: str) -> str | None:
+    """The other varied axis that colours the points (the first with at most 10 values), or None."""
+    for other, values in study.axes.items():
+        if other != axis and 1 < len(values) <= 10:
+            return other
+    return None
+
+
 def figure_by_axis(study: Study, rows: list[dict], figure: str, axis: str) -> bytes:
-    """The figure of each case that ran against the axis's value, the median per value joined."""
+    """The figure of each case that ran against the axis's value, coloured by another axis, medians joined."""
     ok = [r for r in rows if r.get("status") == "ok" and _number(r.get(figure)) is not None]
     numeric = axis in numeric_axes(study)
     values = study.axes[axis]
@@ -61,17 +70,25 @@ def figure_by_axis(study: Study, rows: list[dict], figure: str, axis: str) -> by
         ax.set_xticks(positions, [label if len(label) <= 18 else label[:16] + ".." for label in labels],
                       rotation=30 if len(labels) > 3 else 0, ha="right" if len(labels) > 3 else "center")
     y = [float(r[figure]) for r in ok]
-    ax.plot(x, y, "o", alpha=0.5, color="tab:blue", label="cases")
-    medians = [(p, float(np.median([yy for xx, yy in zip(x, y) if xx == p]))) for p in positions if p in x]
-    if medians:
-        ax.plot(*zip(*medians), "-", color="tab:red", label="median")
+    group = _colour_axis(study, axis)
+    groups = sorted({_label(r[group]) for r in ok}, key=[_label(v) for v in study.axes[group]].index) if group \
+        else [None]
+    for i, name in enumerate(groups):
+        member = [group is None or _label(r[group]) == name for r in ok]
+        gx = [xx for xx, m in zip(x, member) if m]
+        gy = [yy for yy, m in zip(y, member) if m]
+        colour = f"C{i % 10}"
+        ax.plot(gx, gy, "o", alpha=0.5, color=colour, label=f"{group} = {name}" if group else "cases")
+        medians = [(p, float(np.median([yy for xx, yy in zip(gx, gy) if xx == p]))) for p in positions if p in gx]
+        if medians:
+            ax.plot(*zip(*medians), "-", color=colour, label=None if group else "median")
     if numeric and len(positions) > 2 and positions[0] > 0 and positions[-1] / positions[0] > 20:
         ax.set_xscale("log")
     ax.set_xlabel(axis)
     ax.set_ylabel(figure if len(figure) < 36 else "..." + figure[-33:])
     ax.grid(True, alpha=0.3)
     if ok:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7)
     failed = sum(1 for r in rows if r.get("status") != "ok")
     ax.set_title(f"{figure} by {axis}" + (f" ({failed} failed)" if failed else ""), fontsize=9)
     return _png(fig)
