@@ -65,6 +65,7 @@ SIX = '"teach.compensation" = ["tare", "static", "full"]\nseed = [1, 2]'
 # --------------------------------------------------------------------------------------------
 
 def test_a_grid_is_every_combination_and_each_case_is_a_program_with_its_values(tmp_path):
+    """A 3 x 2 grid: six cases, each a valid program with its values written in and no path of this machine."""
     study = load_study(write_study(tmp_path, SIX))
     assert len(study.cases) == 6 and len({c.id for c in study.cases}) == 6
     for case in study.cases:
@@ -96,6 +97,7 @@ def test_tool_axes_edit_the_shipped_tool_text(tmp_path):
 
 
 def test_a_random_sample_is_drawn_from_its_seed(tmp_path):
+    """The same seed draws the same cases, another seed others, all within the ranges and written in."""
     axes = '"admittance.mass_scale" = { min = 0.5, max = 8.0, log = true }\nseed = { min = 0, max = 1000 }'
     first = load_study(write_study(tmp_path, axes, '[sample]\nkind = "random"\nn = 12\nseed = 4\n'))
     again = load_study(write_study(tmp_path, axes, '[sample]\nkind = "random"\nn = 12\nseed = 4\n'))
@@ -126,6 +128,7 @@ def test_a_random_sample_is_drawn_from_its_seed(tmp_path):
     ('seed = { min = 0, max = 99999, n = 99999 }', "axes", "at most 20000"),
 ])
 def test_bad_axes_name_the_file_and_key(tmp_path, axes, key, words):
+    """Each bad axis is a ConfigError naming the study file, the axis (and value) and what is wrong."""
     path = write_study(tmp_path, axes)
     with pytest.raises(ConfigError) as error:
         load_study(path)
@@ -133,6 +136,7 @@ def test_bad_axes_name_the_file_and_key(tmp_path, axes, key, words):
 
 
 def test_the_cli_refuses_bad_input_in_one_line_before_any_case_runs(tmp_path):
+    """Bad input on the command line: exit 2, one line with the file and the key, no output folder made."""
     cases = {
         "unknown axis": write_study(tmp_path, 'flavour = ["a"]', name="a1"),
         "wrong type": write_study(tmp_path, '"sensor.noise_scale" = ["loud"]', name="a2"),
@@ -145,11 +149,13 @@ def test_the_cli_refuses_bad_input_in_one_line_before_any_case_runs(tmp_path):
         result = runner.invoke(app, ["sweep", str(study), "--out", str(out)])
         assert result.exit_code == 2, (what, result.output)
         lines = result.output.strip().splitlines()
-        assert len(lines) == 1 and str(study) in lines[0] and any(k in lines[0] for k in ("axes.", "expect.", "program:")), lines
+        assert len(lines) == 1 and str(study) in lines[0], lines
+        assert any(key in lines[0] for key in ("axes.", "expect.", "program:")), lines
         assert not out.exists(), what  # nothing ran, nothing written
 
 
 def test_an_unreachable_address_is_one_line_and_exit_2(tmp_path):
+    """A scheduler nobody listens at: exit 2 in one line naming the address, within seconds, no case run."""
     study = write_study(tmp_path, SIX)
     out = tmp_path / "out"
     start = time.perf_counter()
@@ -164,6 +170,7 @@ def test_an_unreachable_address_is_one_line_and_exit_2(tmp_path):
 
 
 def test_shipped_studies_load_and_stay_out_of_the_batch():
+    """The shipped studies load (every case a valid program) and `wtp batch` does not take them for programs."""
     from wtp.batch.runner import default_programs
 
     studies = shipped_studies()
@@ -229,6 +236,7 @@ def test_a_case_run_elsewhere_comes_back_as_its_folder(tmp_path):
 
 
 def test_a_study_that_falls_short_exits_1_and_a_failed_case_is_a_row(tmp_path):
+    """A threshold no case meets: exit 1 naming it; a missing figure fails the cases (rows), not the study."""
     study = write_study(tmp_path, '"teach.compensation" = ["full"]\n"replay.speed" = [1.0]',
                         '[expect]\n"compensation.force_error_rms_N" = { max = 0.001 }\n')
     out = tmp_path / "out"

@@ -97,6 +97,15 @@ def check_keys(table: dict, valid: tuple[str, ...], source: str, prefix: str) ->
                               f"unknown key; valid keys: {', '.join(valid)}")
 
 
+def read_header(data: dict, valid: tuple[str, ...], source: str, version: int) -> str:
+    """Checks a format-versioned file's top-level keys and `format`; returns its `name`."""
+    check_keys(data, valid, source, "")
+    found = require(data, "format", source, "")
+    if not (is_number(found) and found == version):
+        raise ConfigError(source, "format", f"unsupported format version {found!r}; this wtp reads {version}")
+    return read_string(require(data, "name", source, ""), source, "name")
+
+
 def read_string(value: object, source: str, key: str) -> str:
     if not isinstance(value, str):
         raise ConfigError(source, key, f"expected a string, got {short(value)}")

@@ -119,8 +119,10 @@ class DaskEngine:
                 self.client = distributed.Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
         except Exception as error:  # OSError, TimeoutError, ValueError (a malformed address), ...
             self.close()
-            where = f"--address {address}: cannot reach a dask scheduler" if address else "cannot start a local dask cluster"
-            raise WtpError(f"{where} ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})") from None
+            where = (f"--address {address}: cannot reach a dask scheduler" if address
+                     else "cannot start a local dask cluster")
+            first = str(error).splitlines()[0] if str(error) else ""
+            raise WtpError(f"{where} ({type(error).__name__}: {first})") from None
         try:
             self.client.wait_for_workers(1, timeout=WORKERS_TIMEOUT_S)
             versions = self.client.run(worker_wtp_version)

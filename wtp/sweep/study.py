@@ -69,8 +69,8 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from wtp.config import (check_keys, is_number, read_array, read_string, read_table, read_toml, require,
-                        resolve_named_file, short)
+from wtp.config import (check_keys, is_number, read_array, read_header, read_string, read_table, read_toml,
+                        require, resolve_named_file, short)
 from wtp.control.admittance import PAPER_DAMPING, PAPER_MASS
 from wtp.cell.sensor import FTSensorParams
 from wtp.errors import ConfigError
@@ -129,11 +129,7 @@ def load_study(path: str | Path) -> Study:
 
 def study_from_dict(data: dict, path: Path) -> Study:
     src = str(path)
-    check_keys(data, _TOP_KEYS, src, "")
-    version = require(data, "format", src, "")
-    if not (is_number(version) and version == FORMAT_VERSION):
-        raise ConfigError(src, "format", f"unsupported format version {version!r}; this wtp reads {FORMAT_VERSION}")
-    name = read_string(require(data, "name", src, ""), src, "name")
+    name = read_header(data, _TOP_KEYS, src, FORMAT_VERSION)
     figures = _read_figures(require(data, "figures", src, ""), src)
     sample = read_table(data.get("sample", {}), src, "sample")
     check_keys(sample, ("kind", "n", "seed"), src, "sample")
@@ -264,7 +260,8 @@ def _grid_values(axis: str, spec: object, src: str) -> list:
     elif isinstance(spec, list) and spec:
         values = _check_plain(spec, src, key)
     else:
-        raise ConfigError(src, key, f"expected a non-empty list of values or a range {{min, max, n}}, got {short(spec)}")
+        raise ConfigError(src, key, f"expected a non-empty list of values or a range {{min, max, n}}, "
+                                    f"got {short(spec)}")
     if kind == "derived":
         values = [_check_value(axis, v, src, f"{key}[{i}]") for i, v in enumerate(values)]
     return values
@@ -434,7 +431,8 @@ def _scale_tool_mass(tool: dict, factor: float) -> None:
 
 
 def _scale_program_vector(data: dict, axis: str, factor: float) -> None:
-    section, key = {"admittance.mass_scale": ("admittance", "mass"), "admittance.damping_scale": ("admittance", "damping"),
+    section, key = {"admittance.mass_scale": ("admittance", "mass"),
+                    "admittance.damping_scale": ("admittance", "damping"),
                     "sensor.noise_scale": ("sensor", "noise_std")}[axis]
     defaults = {"mass": PAPER_MASS, "damping": PAPER_DAMPING, "noise_std": tuple(FTSensorParams().noise_std)}
     table = data.setdefault(section, {})

@@ -146,7 +146,8 @@ def render_summary(study: Study, rows: list[dict], shortfalls: list[str]) -> str
         if len(numeric) >= 2:
             parts.append(f'<img alt="{e(figure)} map" src="{data_uri(figure_map(study, rows, figure, *numeric[:2]))}">')
         for axis in varied:
-            parts.append(f'<img alt="{e(figure)} by {e(axis)}" src="{data_uri(figure_by_axis(study, rows, figure, axis))}">')
+            png = figure_by_axis(study, rows, figure, axis)
+            parts.append(f'<img alt="{e(figure)} by {e(axis)}" src="{data_uri(png)}">')
     failed = [r for r in rows if r.get("status") != "ok"]
     if failed:
         parts.append("<h2>Failed cases</h2><table><tr><th>case</th><th>error</th></tr>")

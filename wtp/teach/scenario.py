@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp.control.admittance import AdmittanceParams
-from wtp.config import (check_keys, is_number, read_array, read_string, read_table, read_toml, require,
+from wtp.config import (check_keys, read_array, read_header, read_string, read_table, read_toml, require,
                         resolve_named_file)
 from wtp.errors import ConfigError
 from wtp.names import COMPENSATION_MODES, MOTION_SOURCES
@@ -129,11 +129,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def scenario_from_dict(data: dict, path: Path) -> Scenario:
     src = str(path)
-    check_keys(data, _TOP_KEYS, src, "")
-    version = require(data, "format", src, "")
-    if not (is_number(version) and version == FORMAT_VERSION):
-        raise ConfigError(src, "format", f"unsupported format version {version!r}; this wtp reads {FORMAT_VERSION}")
-    name = read_string(require(data, "name", src, ""), src, "name")
+    name = read_header(data, _TOP_KEYS, src, FORMAT_VERSION)
     tool_name = read_string(require(data, "tool", src, ""), src, "tool")
     tool_path = Path(tool_name)
     if tool_path.suffix and not tool_path.is_absolute():
