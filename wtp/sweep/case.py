@@ -87,7 +87,8 @@ def _run_case(spec: dict, figures: tuple[str, ...], outputs: str, case_dir: str 
 
 def _teach_replay_report(spec: dict, directory: Path, figures_only: bool) -> tuple[dict, str]:
     from wtp.replay.session import run_replay
-    from wtp.report.build import _clean, build_report, write_report
+    from wtp.report.build import build_report, write_report
+    from wtp.report.figures import clean
     from wtp.teach.scenario import load_scenario
     from wtp.teach.session import TeachSession
 
@@ -100,7 +101,7 @@ def _teach_replay_report(spec: dict, directory: Path, figures_only: bool) -> tup
     if result.ended_by == "interrupt":
         raise CaseInterrupted("interrupted while teaching")
     run_replay(directory, timing=spec["timing"], speed=spec["speed"], seed=spec["seed"])
-    report = _clean(build_report(directory).figures) if figures_only else write_report(directory)
+    report = clean(build_report(directory).figures) if figures_only else write_report(directory)
     return report, result.ended_by
 
 
