@@ -4,8 +4,8 @@ Imports are read with `ast` from the sources (module-level and function-level al
 TYPE_CHECKING:` blocks too), so that a lazy import inside a function counts as much as one at
 the top. Stages, in the order of the data:
 
-    model < cell < control < operators < teach < recording < replay < report < export < calibration < batch < cli
-    < bench
+    model < cell < control < operators < teach < recording < replay < report < export < calibration < batch < sweep
+    < cli < bench
 
 and below all of them the foundations (errors, names, config, files, paths, jit, the package
 itself), which import no stage.
@@ -20,7 +20,7 @@ import wtp
 
 PACKAGE = Path(wtp.__file__).parent
 STAGES = ("model", "cell", "control", "operators", "teach", "recording", "replay", "report", "export", "calibration",
-          "batch", "cli", "bench")
+          "batch", "sweep", "cli", "bench")
 FOUNDATIONS = ("wtp", "wtp.errors", "wtp.names", "wtp.config", "wtp.files", "wtp.paths", "wtp.jit")
 FOUNDATION_ORDER = {name: i for i, name in enumerate(("wtp", "wtp.errors", "wtp.names", "wtp.paths", "wtp.files",
                                                       "wtp.config", "wtp.jit"))}

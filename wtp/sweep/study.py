@@ -76,7 +76,7 @@ from wtp.cell.sensor import FTSensorParams
 from wtp.errors import ConfigError
 from wtp.model.tool import tool_from_dict
 from wtp.paths import PROGRAMS_DIR, TOOLS_DIR
-from wtp.replay.session import TIMINGS
+from wtp.names import TIMING_METHODS as TIMINGS
 from wtp.teach.scenario import scenario_from_dict
 
 FORMAT_VERSION = 1
