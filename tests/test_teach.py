@@ -107,3 +107,25 @@ def test_teach_writes_a_valid_program_with_the_marked_poses(tmp_path):
     summary = json.loads((tmp_path / "teach.json").read_text())
     assert summary["marks"] == 2 and math.isfinite(summary["realtime_factor"])
     assert result.program_path == tmp_path / "program.json"
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"timing": "fastest"}, "replay.timing"),
+    ({"jerk_limited": "yes"}, "replay.jerk_limited"),
+    ({"speed": 1.5}, "replay.speed"),
+    ({"tempo": 1}, "replay.tempo"),
+])
+def test_replay_table_of_a_program_is_checked(tmp_path, table, message):
+    """[replay] (how `wtp batch` replays a program): a bad entry is a ConfigError naming the file and the key;
+    a good one is read, and the shipped deburring_pass replays with ruckig."""
+    from wtp.errors import ConfigError
+
+    data = {"format": 1, "name": "x", "tool": "hollow_cylinder", "steps": [{"action": "hold", "duration_s": 0.1}]}
+    good = scenario_from_dict({**data, "replay": {"timing": "toppra", "jerk_limited": True, "speed": 0.5}},
+                              tmp_path / "x.toml")
+    assert (good.replay.timing, good.replay.jerk_limited, good.replay.speed) == ("toppra", True, 0.5)
+    assert scenario_from_dict(data, tmp_path / "x.toml").replay.timing == "toppra"
+    assert load_scenario("deburring_pass").replay.timing == "ruckig"
+    with pytest.raises(ConfigError, match=message) as error:
+        scenario_from_dict({**data, "replay": table}, tmp_path / "x.toml")
+    assert "x.toml" in str(error.value)

@@ -1,7 +1,7 @@
 """`wtp batch`: teach -> replay -> report --check for each scenario, in parallel processes.
 
 Each scenario (a teach program with `[expect]` thresholds) runs in its own process:
-`TeachSession(...).run(OUT/NAME)`, `run_replay(OUT/NAME)` (toppra timing), then the report and its
+`TeachSession(...).run(OUT/NAME)`, `run_replay(OUT/NAME)` (the program's [replay] timing, toppra by default), then the report and its
 check against the program's thresholds. The batch prints a line per finished scenario (a live
 progress display on a terminal), a summary table, optionally JUnit XML, and exits 1 when any
 scenario falls short or fails to run.
@@ -57,7 +57,8 @@ def run_scenario(program: str, out_root: str) -> ScenarioResult:
         name = scenario.name
         out_dir = Path(out_root) / name
         TeachSession(scenario).run(out_dir)
-        run_replay(out_dir)
+        run_replay(out_dir, timing=scenario.replay.timing, speed=scenario.replay.speed,
+                   jerk_limited=scenario.replay.jerk_limited)
         report = write_report(out_dir)
         failures = check_report(report, scenario.expect)
         figures = {key: lookup(report, key, None) for key in scenario.expect}

@@ -33,6 +33,8 @@ settle_s = 0.3                    # hands off at rest before the tare and the sc
   {action = "mark", label = "pick"}    mark this pose as significant
   {action = "tare", duration_s = 0.5}  hands off; at its end, with the arm at rest, re-tare the sensor
 
+[replay]      how `wtp batch` replays it (optional): timing = "toppra"|"ruckig"|"recorded" (default
+              toppra), jerk_limited = true|false (toppra: also hold the jerk limits), speed (0, 1]
 [expect]      thresholds for `wtp report --check`: "report.key" = {max = x} or {min = x}
 ```
 """
@@ -48,7 +50,7 @@ from wtp.control.admittance import AdmittanceParams
 from wtp.config import (check_keys, read_array, read_header, read_string, read_table, read_toml, require,
                         resolve_named_file)
 from wtp.errors import ConfigError
-from wtp.names import COMPENSATION_MODES, MOTION_SOURCES
+from wtp.names import COMPENSATION_MODES, MOTION_SOURCES, TIMING_METHODS
 from wtp.operators.hand import HandParams
 from wtp.paths import PROGRAMS_DIR
 from wtp.control.safety import SafetyParams
@@ -66,9 +68,32 @@ ACTIONS = {
 _STEP_KEYS = ("action", "duration_s", "position_m", "offset_m", "rpy_deg", "force_N", "torque_Nm", "label", "at")
 PUSH_POINTS = ("grasp", "tcp")
 _TOP_KEYS = ("format", "name", "description", "tool", "seed", "true_tool", "teach", "admittance", "safety",
-             "sensor", "encoder", "hand", "steps", "expect")
+             "sensor", "encoder", "hand", "steps", "replay", "expect")
 _TEACH_KEYS = ("compensation", "motion", "f_min", "adaptive_threshold", "start_q", "settle_s")
 _SENSOR_VECTORS = ("noise_std", "offset", "drift_per_s", "quantum", "range")
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """How `wtp batch` replays the taught program: `wtp replay --timing T [--jerk-limited] --speed S`."""
+
+    timing: str = "toppra"
+    jerk_limited: bool = False
+    speed: float = 1.0
+
+
+def _read_replay(table: dict, src: str) -> ReplaySettings:
+    check_keys(table, ("timing", "jerk_limited", "speed"), src, "replay")
+    timing = table.get("timing", "toppra")
+    if timing not in TIMING_METHODS:
+        raise ConfigError(src, "replay.timing", f"expected one of {list(TIMING_METHODS)}, got {timing!r}")
+    jerk_limited = table.get("jerk_limited", False)
+    if not isinstance(jerk_limited, bool):
+        raise ConfigError(src, "replay.jerk_limited", f"expected true or false, got {jerk_limited!r}")
+    speed = table.get("speed", 1.0)
+    if not (is_number(speed) and 0.0 < speed <= 1.0):
+        raise ConfigError(src, "replay.speed", f"expected a number in (0, 1], got {speed!r}")
+    return ReplaySettings(str(timing), jerk_limited, float(speed))
 
 
 @dataclass(frozen=True)
@@ -114,6 +139,7 @@ class Scenario:
     hand: HandParams
     steps: tuple[Step, ...]
     expect: dict
+    replay: ReplaySettings = ReplaySettings()
 
     @property
     def script_duration_s(self) -> float:
@@ -166,7 +192,7 @@ def scenario_from_dict(data: dict, path: Path) -> Scenario:
                        ("resolution_rad", "noise_std_rad")),
         hand=_build(HandParams, read_table(data.get("hand", {}), src, "hand"), src, "hand",
                     tuple(HandParams.__dataclass_fields__)),
-        steps=steps, expect=expect,
+        steps=steps, expect=expect, replay=_read_replay(read_table(data.get("replay", {}), src, "replay"), src),
     )
 
 
