@@ -9,6 +9,7 @@ from scipy.interpolate import CubicHermiteSpline
 from typer.testing import CliRunner
 
 from wtp.cli.app import app
+from wtp.recording.reader import read_recording
 from wtp.teach.program import load_program
 from wtp.replay.session import plan, run_replay
 from wtp.model.robot import Kinematics
@@ -22,20 +23,11 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def taught(tmp_path_factory):
-    """pick_and_place taught once: the folder and the taught TCP path (every tick)."""
+    """pick_and_place taught once: the folder and the taught TCP path (every tick, as recorded in teach.mcap)."""
     out = tmp_path_factory.mktemp("pick_and_place")
-    session = TeachSession(load_scenario("pick_and_place"))
-    logs = {}
-    summary = session._summary
-
-    def keep(log, *args):
-        logs["log"] = log
-        return summary(log, *args)
-
-    session._summary = keep
-    session.run(out)
-    log = logs["log"]
-    return out, log.view("tcp_position").copy(), log.view("tcp_quaternion_xyzw").copy()
+    TeachSession(load_scenario("pick_and_place")).run(out)
+    teach = read_recording(out / "teach.mcap")
+    return out, teach.tcp_position, teach.tcp_quaternion_xyzw
 
 
 @pytest.mark.parametrize("timing", ["toppra", "toppra_jerk", "ruckig", "recorded"])

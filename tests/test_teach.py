@@ -8,6 +8,7 @@ import pytest
 
 from wtp.teach.program import load_program
 from wtp.teach.scenario import load_scenario, scenario_from_dict
+from wtp.recording.reader import read_recording
 from wtp.teach.session import TeachSession
 
 PUSH_PROGRAM = {
@@ -42,17 +43,9 @@ def test_hold_still_without_compensation_the_tool_falls(hold_still_runs):
 def test_steady_push_moves_the_tcp_at_force_over_damping(tmp_path):
     """A steady 10 N push along +x of the world moves the TCP along +x at (10 N - threshold) / 60 N s/m within 5 %."""
     session = TeachSession(program(PUSH_PROGRAM, tmp_path))
-    positions = []
-    original = session._record
-
-    def record(log, t, command, tick_us, controlling):
-        original(log, t, command, tick_us, controlling)
-        positions.append((t, log.tcp_position[log.n - 1].copy()))
-
-    session._record = record
-    session.run()
-    t = np.array([p[0] for p in positions])
-    p = np.array([p[1] for p in positions])
+    session.run(tmp_path / "out")
+    teach = read_recording(tmp_path / "out" / "teach.mcap")  # every tick's TCP, to 0.5 nm
+    t, p = teach.time_s, teach.tcp_position
     window = (t > session.settle_s + 0.5) & (t < session.settle_s + 0.95)
     velocity = np.polyfit(t[window], p[window], 1)[0]
     # the sensor's x axis is the world's -x at home: the threshold of that component applies
