@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp.control.admittance import AdmittanceParams
-from wtp.config import (check_keys, read_array, read_header, read_string, read_table, read_toml, require,
+from wtp.config import (check_keys, is_number, read_array, read_header, read_string, read_table, read_toml, require,
                         resolve_named_file)
 from wtp.errors import ConfigError
 from wtp.names import COMPENSATION_MODES, MOTION_SOURCES, TIMING_METHODS
