@@ -134,6 +134,101 @@ class Command:
         self.min_singular_value = 1.0
 
 
+class ContactEstimator:
+    """The operator's wrench from each reading, with the tares: the compensation stage of a tick.
+
+    Holds the sensor `Compensator` (eq. 10-12) and the readings its tares average: those of the
+    last TARE_WINDOW_S of the settling time (the initial tare, at the first tick after `settle_s`,
+    before that tick's update) and the last TARE_WINDOW_S up to the latest tick (a re-tare).
+    The controller runs it every step; the report re-runs it offline on a recording, one per
+    compensation mode, with the re-tares where the session made them.
+
+    Args:
+        compensator: the mode's compensator (mode none needs no tare).
+        dt: the tick period [s]. settle_s: the settling time [s] before the initial tare.
+    """
+
+    def __init__(self, compensator: Compensator, dt: float, settle_s: float):
+        self.compensator = compensator
+        self.settle_s = settle_s
+        window = int(round(TARE_WINDOW_S / dt))
+        # the settling time's readings for the initial tare, in order (a few rows to spare for rounding)
+        self._settle_readings, self._settle_gravity = np.zeros((window + 4, 6)), np.zeros((window + 4, 3))
+        # the last TARE_WINDOW_S of readings and gravity (ring buffers)
+        self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
+        self.reset()
+
+    def reset(self) -> None:
+        """Before the settling time, untared (but mode none)."""
+        self._settle_count = 0
+        self._recent_index = 0
+        self._recent_count = 0
+        self.tared = self.compensator.mode is CompensationMode.NONE
+        self.settling = True
+
+    def step(self, t: float, reading: np.ndarray, motion, update: bool = True) -> Event | None:
+        """One tick at time t [s]: keep the reading, tare at the settling time's end, update the compensator.
+
+        `motion`: the sensor frame's motion (a `wtp.control.estimation.MotionSource`: a_S, alpha_S,
+        omega_S, g_S). With `update` False (the arm holds) the compensator keeps its last estimate.
+        Returns the initial tare's event at the tick it happens.
+        """
+        event = None
+        self.settling = t < self.settle_s
+        if self.settling:
+            if t >= self.settle_s - TARE_WINDOW_S:
+                self._keep_for_initial_tare(reading, motion.g_S)
+        else:
+            if not self.tared:
+                n = self._settle_count
+                event = self._tare(self._settle_readings[:n], self._settle_gravity[:n], t,
+                                   "initial tare, tool on, at rest")
+                self.tared = True
+            if update:
+                self.compensator.update(reading, motion.a_S, motion.alpha_S, motion.omega_S, motion.g_S)
+        self._remember(reading, motion.g_S)
+        return event
+
+    def retare(self, t: float) -> Event | None:
+        """Re-tare on the mean of the last TARE_WINDOW_S of readings (the caller decides that the arm rested).
+
+        Returns the tare's event, or an `info` event when a sample of the window was not finite
+        (nothing is changed then), or None in mode none.
+        """
+        if self.compensator.mode is CompensationMode.NONE:
+            return None
+        n = self._recent_count
+        readings, gravity = self._recent_readings[:n], self._recent_gravity[:n]
+        if not np.all(np.isfinite(readings)):
+            return Event(t, "info", None, f"re-tare refused: a sensor sample of the last {TARE_WINDOW_S} s "
+                                          f"was not finite")
+        return self._tare(readings, gravity, t, "re-tare at rest (drift)")
+
+    def _tare(self, readings: np.ndarray, gravity: np.ndarray, t: float, why: str) -> Event | None:
+        """Zero the compensator on the mean reading and gravity; the tare's event (None in mode none)."""
+        if self.compensator.mode is CompensationMode.NONE:
+            return None
+        self.compensator.zero(np.mean(readings, axis=0), np.mean(gravity, axis=0))
+        return Event(t, "tare", None, why)
+
+    def _keep_for_initial_tare(self, reading: np.ndarray, g_S: np.ndarray) -> None:
+        i = self._settle_count
+        if i == self._settle_readings.shape[0]:  # more ticks than the window holds (a rounding of the clock)
+            self._settle_readings[:-1] = self._settle_readings[1:]
+            self._settle_gravity[:-1] = self._settle_gravity[1:]
+            i -= 1
+        self._settle_readings[i] = reading
+        self._settle_gravity[i] = g_S
+        self._settle_count = i + 1
+
+    def _remember(self, reading: np.ndarray, g_S: np.ndarray) -> None:
+        i = self._recent_index
+        self._recent_readings[i] = reading
+        self._recent_gravity[i] = g_S
+        self._recent_index = (i + 1) % self._recent_readings.shape[0]
+        self._recent_count = min(self._recent_count + 1, self._recent_readings.shape[0])
+
+
 class Controller:
     """Admittance hand-guiding with tool compensation and safety limits, one `step` per control tick.
 
@@ -165,17 +260,17 @@ class Controller:
         self.safety = SafetyMonitor(safety, self.dt)
         self.command = Command(self.ik.q, self.ik.qd, self.compensator.F_c, self.compensator.F_c_unthresholded,
                                self.compensator.F_nc, self.estimator.qd)
+        self.contact = ContactEstimator(self.compensator, self.dt, self.settle_s)
         self.motion_source = self.estimator if self.motion == "kalman" else self.reference
-        self._sensor_frame, self._tcp_frame = self.kinematics.frame_ids["ft_sensor"], self.kinematics.frame_ids["tcp"]
+        data = self.kinematics.data
+        # Pinocchio's placements of the two frames (views into its memory, refreshed by each `update`)
+        self._sensor_placement = data.oMf[self.kinematics.frame_ids["ft_sensor"]]
+        self._tcp_placement = data.oMf[self.kinematics.frame_ids["tcp"]]
         self._hold_twist = np.zeros(6)
         self._qd_ref_previous = np.zeros(7)
         self._qdd_ref = np.zeros(7)
-        window = int(round(TARE_WINDOW_S / self.dt))
-        # the settling time's readings for the initial tare, in order (a few rows to spare for rounding)
-        self._settle_readings, self._settle_gravity = np.zeros((window + 4, 6)), np.zeros((window + 4, 3))
-        # the last TARE_WINDOW_S of readings, gravity and TCP speed (ring buffers) for a re-tare
-        self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
-        self._recent_speed = np.full(window, np.inf)
+        # the TCP reference speed over the last TARE_WINDOW_S (a ring buffer): a re-tare needs a rest
+        self._recent_speed = np.full(int(round(TARE_WINDOW_S / self.dt)), np.inf)
         self.reset(self.kinematics.home if start_q is None else start_q)
 
     def reset(self, q: np.ndarray) -> None:
@@ -189,12 +284,10 @@ class Controller:
         self.admittance.reset()
         self._qd_ref_previous.fill(0.0)
         self._qdd_ref.fill(0.0)
-        self._settle_count = 0
+        self.contact.reset()
         self._recent_speed.fill(np.inf)
         self._recent_index = 0
-        self._tared = self.mode is CompensationMode.NONE
         self._hold_requested = False
-        self._settling = True
         self._time_s = -math.inf
         self.fault_time_s: float | None = None
         self.command.events.clear()
@@ -207,7 +300,7 @@ class Controller:
 
     def step(self, measurement: Measurement) -> Command:
         """One control tick: the reference for the end of the next tick, and the tick's events."""
-        command, safety = self.command, self.safety
+        command, safety, contact = self.command, self.safety, self.contact
         events = command.events
         events.clear()
         t = measurement.time_s
@@ -217,28 +310,19 @@ class Controller:
         sensor_ok = safety.check_sensor(t, reading, measurement.wrench_time_s, measurement.saturated)
         if not sensor_ok and self.fault_time_s is None:
             self.fault_time_s = t
-        self._settling = t < self.settle_s
-        if self._settling:
-            if t >= self.settle_s - TARE_WINDOW_S:
-                self._keep_for_initial_tare(reading, source.g_S)
-            twist = self._hold_twist
-        else:
-            if not self._tared:
-                n = self._settle_count
-                tare = self._tare(self._settle_readings[:n], self._settle_gravity[:n], t,
-                                  "initial tare, tool on, at rest")
-                if tare is not None:
-                    events.append(tare)
-                self._tared = True
-            twist = self._control(source, reading, hold=not sensor_ok or self._hold_requested)
+        hold = not sensor_ok or self._hold_requested  # a sensor fault, or a re-tare under way
+        tare = contact.step(t, reading, source, update=not hold)
+        if tare is not None:
+            events.append(tare)
+        twist = self._hold_twist if contact.settling else self._control(source, hold)
         ik = self.ik
         ik.step(twist)
         self.admittance.accept(ik.achieved_twist)
         safety.report_joint_margin(ik.at_margin, JOINT_NAMES)
-        self._remember(reading, source.g_S)
+        self._remember_speed()
         for kind, code, message in safety.take_events():
             events.append(Event(t, kind, code, message))
-        command.controlling = not self._settling and self.fault_time_s is None
+        command.controlling = not contact.settling and self.fault_time_s is None
         command.min_singular_value = ik.min_singular_value
         return command
 
@@ -252,14 +336,14 @@ class Controller:
         Returns the event that says what was done (a tare, or why it was refused); nothing while
         the arm is still settling before its initial tare.
         """
-        if self._settling:
+        if self.contact.settling:
             return ()
         t = self._time_s
         fastest = float(self._recent_speed.max())
         if fastest > REST_SPEED_M_S:
             return (Event(t, "info", None, f"re-tare refused: the arm was moving ({fastest:.3f} m/s) in the "
                                           f"last {TARE_WINDOW_S} s"),)
-        event = self._tare(self._recent_readings, self._recent_gravity, t, "re-tare at rest (drift)")
+        event = self.contact.retare(t)
         return () if event is None else (event,)
 
     def _estimate_motion(self, q_measured: np.ndarray):
@@ -273,42 +357,21 @@ class Controller:
         self.reference.update(self.ik.q, self.ik.qd, self._qdd_ref)
         return self.reference
 
-    def _control(self, source, reading: np.ndarray, hold: bool) -> np.ndarray:
-        """Compensation -> admittance -> safety caps: the TCP twist for the inversion."""
-        kin = self.kinematics
-        kin.update(self.ik.q)
-        _, p_sensor = kin.pose("ft_sensor")
-        _, p_tcp = kin.pose("tcp")
-        if hold:  # a sensor fault, or a re-tare under way
+    def _control(self, source, hold: bool) -> np.ndarray:
+        """Admittance -> safety caps on the compensator's F_c: the TCP twist for the inversion."""
+        self.kinematics.update(self.ik.q)
+        if hold:
             self.admittance.reset()
             return self.admittance.twist
-        F_c = self.compensator.update(reading, source.a_S, source.alpha_S, source.omega_S, source.g_S)
-        twist = self.admittance.update(F_c, source.R_world_sensor, p_sensor, p_tcp)
+        F_c = self.compensator.F_c
+        p_tcp = self._tcp_placement.translation
+        twist = self.admittance.update(F_c, source.R_world_sensor, self._sensor_placement.translation, p_tcp)
         self.safety.limit_twist(twist, F_c, p_tcp)
         return twist
 
-    def _tare(self, readings: np.ndarray, gravity: np.ndarray, t: float, why: str) -> Event | None:
-        """Zero the compensator on the mean reading and gravity; the tare's event (None in mode none)."""
-        if self.mode is CompensationMode.NONE:
-            return None
-        self.compensator.zero(np.mean(readings, axis=0), np.mean(gravity, axis=0))
-        return Event(t, "tare", None, why)
-
-    def _keep_for_initial_tare(self, reading: np.ndarray, g_S: np.ndarray) -> None:
-        i = self._settle_count
-        if i == self._settle_readings.shape[0]:  # more ticks than the window holds (a rounding of the clock)
-            self._settle_readings[:-1] = self._settle_readings[1:]
-            self._settle_gravity[:-1] = self._settle_gravity[1:]
-            i -= 1
-        self._settle_readings[i] = reading
-        self._settle_gravity[i] = g_S
-        self._settle_count = i + 1
-
-    def _remember(self, reading: np.ndarray, g_S: np.ndarray) -> None:
-        """Keep the last TARE_WINDOW_S of readings, gravity and TCP speed (ring buffers) for a re-tare."""
+    def _remember_speed(self) -> None:
+        """Keep the TCP reference speed of the last TARE_WINDOW_S (a ring buffer) for a re-tare."""
         i = self._recent_index
-        self._recent_readings[i] = reading
-        self._recent_gravity[i] = g_S
         v = self.ik.achieved_twist
         self._recent_speed[i] = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         self._recent_index = (i + 1) % self._recent_speed.shape[0]

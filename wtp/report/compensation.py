@@ -1,8 +1,10 @@
 """The report's compensation section (paper Figs. 3-5): the estimated contact wrench against the truth,
 and the offline re-run of every compensation mode on the same recorded motion.
 
-The offline recomputation re-runs the Kalman motion estimate on the recorded joint positions and a
-`Compensator` per mode on the recorded raw wrench (`offline_compensation`).
+The offline recomputation re-runs the controller's own stages on the recording: the Kalman motion
+estimate (wtp.control.estimation) on the recorded joint positions, and the controller's
+compensation stage with its tares (wtp.control.controller.ContactEstimator) per mode on the
+recorded raw wrench, re-taring where the session did (`offline_compensation`).
 """
 
 from __future__ import annotations
@@ -60,58 +62,58 @@ def _sensor_motion(recording, kinematics, dt: float, encoder) -> dict:
     return out
 
 
-def _tare_plan(t: np.ndarray, tare_times: list[float], start_s: float,
-               window_s: float) -> list[tuple[int, np.ndarray, bool]]:
-    """(tick, reading indices, before_update) per tare: the initial one on the window before it, re-tares up to it."""
-    eps = 1e-6
-    plan = []
-    first = tare_times[0] if tare_times else start_s
-    k0 = int(np.searchsorted(t, first - eps))
-    window = np.nonzero((t >= first - window_s - eps) & (t < first - eps))[0]
-    plan.append((min(k0, t.shape[0] - 1), window if window.size else np.arange(min(k0, t.shape[0] - 1) + 1), True))
-    for when in tare_times[1:]:
-        k = min(int(np.searchsorted(t, when - eps)), t.shape[0] - 1)
-        plan.append((k, np.nonzero((t > when - window_s + eps) & (t <= when + eps))[0], False))
-    return plan
+class _RecordedMotion:
+    """The sensor frame's motion of one recorded tick, as a `MotionSource` (rows of the recomputed arrays)."""
+
+    __slots__ = ("a_S", "alpha_S", "omega_S", "g_S")
+
+
+def _settle_s(tare_times: list[float], first_pose_s: float, scenario, dt: float) -> float:
+    """When the session's settling time ended: the program's `settle_s` if the first tare agrees with it,
+    else just before the first tare (or the first pose, in mode none)."""
+    first = tare_times[0] if tare_times else first_pose_s
+    if scenario is not None:
+        settle = float(scenario.teach.settle_s)
+        if not tare_times or settle - 1e-9 <= first < settle + dt + 1e-9:
+            return settle
+    return first - 1e-6
 
 
 def offline_compensation(recording, motion: dict, phi: np.ndarray, delta_phi: np.ndarray, f_min: np.ndarray,
-                         plan: list, modes: dict[str, np.ndarray | None]) -> dict[str, np.ndarray]:
+                         settle_s: float, retare_times: list[float],
+                         modes: dict[str, np.ndarray | None]) -> dict[str, np.ndarray]:
     """mode -> (N, 6) unthresholded contact estimate on the recorded motion (NaN before the first tare).
 
-    `modes`: mode name -> sensor bias (mode none; None for the others).
+    Each mode runs the controller's compensation stage (`ContactEstimator`) over the recorded raw
+    wrench and the recomputed motion: the initial tare at the end of `settle_s` [s], a re-tare at
+    each of `retare_times` [s] (the session's accepted re-tares). `modes`: mode name -> sensor bias
+    (mode none; None for the others).
     """
     from wtp.control.compensation import CompensationMode, Compensator, CompensatorParams
+    from wtp.control.controller import ContactEstimator
 
-    raw = recording.wrenches["raw"]
+    raw, t = recording.wrenches["raw"], recording.time_s
     n = raw.shape[0]
     a, alpha, omega, g = motion["a"], motion["alpha"], motion["omega"], motion["g"]
-    tares = {k: (window, before) for k, window, before in plan}
-    start = plan[0][0]
+    dt = float(np.median(np.diff(t))) if n > 1 else 0.002
+    retare_ticks = {min(int(np.searchsorted(t, when - 1e-6)), n - 1) for when in retare_times}
     finite = np.all(np.isfinite(raw), axis=1)
+    tick = _RecordedMotion()
     results = {}
     for name, bias in modes.items():
         compensator = Compensator(CompensatorParams(mode=CompensationMode(name), phi=phi, delta_phi=delta_phi,
                                                     f_min=f_min, sensor_bias=np.zeros(6) if bias is None else bias))
+        contact = ContactEstimator(compensator, dt, settle_s)
         estimate = np.full((n, 6), np.nan)
-        for k in range(start, n):
-            tare = tares.get(k)
-            if tare is not None and tare[1]:
-                _zero(compensator, raw, g, tare[0])
-            if finite[k] and compensator.is_zeroed:
-                compensator.update(raw[k], a[k], alpha[k], omega[k], g[k])
+        for k in range(n):
+            tick.a_S, tick.alpha_S, tick.omega_S, tick.g_S = a[k], alpha[k], omega[k], g[k]
+            contact.step(float(t[k]), raw[k], tick, update=bool(finite[k]))
+            if finite[k] and not contact.settling:
                 estimate[k] = compensator.F_c_unthresholded
-            if tare is not None and not tare[1]:
-                _zero(compensator, raw, g, tare[0])
+            if k in retare_ticks:
+                contact.retare(float(t[k]))
         results[name] = estimate
     return results
-
-
-def _zero(compensator, raw: np.ndarray, g: np.ndarray, window: np.ndarray) -> None:
-    readings = raw[window]
-    readings = readings[np.all(np.isfinite(readings), axis=1)]
-    if readings.shape[0]:
-        compensator.zero(readings.mean(axis=0), g[window].mean(axis=0))
 
 
 def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
@@ -120,7 +122,6 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     from wtp.model.robot import Kinematics
     from wtp.teach.scenario import TeachSettings
     from wtp.cell.sensor import EncoderParams
-    from wtp.teach.session import TARE_WINDOW_S
 
     rec, program = inputs.teach, inputs.program
     missing = [name for name in ("raw", "contact", "contact_unthresholded", "noncontact", "operator_truth")
@@ -154,8 +155,9 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
         modes["none"] = np.asarray(scenario.sensor.offset, dtype=float).copy()  # bias_at(0) of the sensor model
     else:
         del modes["none"]
-    plan = _tare_plan(t, tare_times, first_pose_s, TARE_WINDOW_S)
-    estimates = offline_compensation(rec, motion, phi, delta_phi, np.asarray(teach_settings.f_min, float), plan, modes)
+    settle_s = _settle_s(tare_times, first_pose_s, scenario, dt)
+    estimates = offline_compensation(rec, motion, phi, delta_phi, np.asarray(teach_settings.f_min, float), settle_s,
+                                     tare_times[1:], modes)
 
     mode = str(inputs.teach_summary.get("compensation") or program.settings.get("compensation"))
     headline = error_figures(recorded - truth, guided, R)
