@@ -50,10 +50,10 @@ def test_planned_trajectory_holds_the_limits_and_passes_the_poses(taught, timing
             np.testing.assert_allclose(curve(trajectory.pose_times_s[k]), pose.q, atol=1e-5)
 
 
-def test_pick_and_place_replay_reproduces_the_taught_path(taught):
-    """toppra replay: stops reached within 0.5 mm; distance to the taught TCP path RMS <= 2 mm, max <= 5 mm."""
+def replayed(taught, timing):
+    """Replay the taught folder: (result, path deviation RMS [mm], max [mm], largest stop reach [mm])."""
     folder, taught_position, taught_quaternion = taught
-    result = run_replay(folder, timing="toppra", record=False)
+    result = run_replay(folder, timing=timing, record=False)
     program = load_program(folder / "program.json")
     moving = result.time_s >= result.program_start_s
     distance, _ = path_errors(result.tcp_position[moving], result.tcp_quaternion_xyzw[moving],
@@ -61,10 +61,15 @@ def test_pick_and_place_replay_reproduces_the_taught_path(taught):
     positions = np.array([pose.tcp_position_m for pose in program.poses])
     reach = keyframe_reach_m(result.time_s, result.tcp_position, result.pose_times_s, positions)
     stops = [k for k, pose in enumerate(program.poses) if pose.kind == "stop"]
-    rms, worst = 1e3 * np.sqrt(np.mean(distance**2)), 1e3 * distance.max()
-    print(f"replay toppra: path deviation RMS {rms:.3f} mm, max {worst:.3f} mm; "
-          f"stop reach max {1e3 * np.max(reach[stops]):.3f} mm")
-    assert np.max(reach[stops]) <= 0.5e-3
+    rms, worst, stop_reach = 1e3 * np.sqrt(np.mean(distance**2)), 1e3 * distance.max(), 1e3 * np.max(reach[stops])
+    print(f"replay {timing}: path deviation RMS {rms:.3f} mm, max {worst:.3f} mm; stop reach max {stop_reach:.3f} mm")
+    return result, rms, worst, stop_reach
+
+
+def test_pick_and_place_replay_reproduces_the_taught_path(taught):
+    """toppra replay: stops reached within 0.5 mm; distance to the taught TCP path RMS <= 2 mm, max <= 5 mm."""
+    _, rms, worst, stop_reach = replayed(taught, "toppra")
+    assert stop_reach <= 0.5
     assert rms <= 2.0 and worst <= 5.0
 
 
@@ -72,24 +77,14 @@ def test_ruckig_and_jerk_limited_toppra_follow_the_taught_path_at_little_cost(ta
     """The issue's acceptance on pick_and_place: ruckig's replay strays <= 1 mm RMS and <= 3 mm
     from the taught TCP path, reaches the stops within 0.5 mm, lasts <= 1.25x toppra; toppra
     --jerk-limited lasts <= 1.15x toppra (both hold the jerk limits: the test above)."""
-    folder, taught_position, taught_quaternion = taught
-    program = load_program(folder / "program.json")
+    program = load_program(taught[0] / "program.json")
     kinematics = Kinematics(None)
     optimal = plan(program, kinematics, "toppra", 1.0).duration_s
     jerk_limited = plan(program, kinematics, "toppra", 1.0, jerk_limited=True).duration_s
-    result = run_replay(folder, timing="ruckig", record=False)
-    moving = result.time_s >= result.program_start_s
-    distance, _ = path_errors(result.tcp_position[moving], result.tcp_quaternion_xyzw[moving],
-                              taught_position, taught_quaternion)
-    positions = np.array([pose.tcp_position_m for pose in program.poses])
-    reach = keyframe_reach_m(result.time_s, result.tcp_position, result.pose_times_s, positions)
-    stops = [k for k, pose in enumerate(program.poses) if pose.kind == "stop"]
-    rms, worst = 1e3 * np.sqrt(np.mean(distance**2)), 1e3 * distance.max()
-    print(f"replay ruckig: path deviation RMS {rms:.3f} mm, max {worst:.3f} mm; stop reach max "
-          f"{1e3 * np.max(reach[stops]):.3f} mm; duration {result.duration_s:.3f} s = "
-          f"{result.duration_s / optimal:.3f}x toppra's {optimal:.3f} s; toppra --jerk-limited "
-          f"{jerk_limited:.3f} s = {jerk_limited / optimal:.3f}x")
-    assert np.max(reach[stops]) <= 0.5e-3
+    result, rms, worst, stop_reach = replayed(taught, "ruckig")
+    print(f"ruckig {result.duration_s:.3f} s = {result.duration_s / optimal:.3f}x toppra's {optimal:.3f} s; "
+          f"toppra --jerk-limited {jerk_limited:.3f} s = {jerk_limited / optimal:.3f}x")
+    assert stop_reach <= 0.5
     assert rms <= 1.0 and worst <= 3.0
     assert result.duration_s <= 1.25 * optimal
     assert jerk_limited <= 1.15 * optimal

@@ -208,9 +208,9 @@ def _time_segment_jerk_limited(seg: PathSegment, grid: np.ndarray, knot_grid_ind
             for i in np.flatnonzero(ratio > RETIME_TARGET):
                 _lower_cap(cap, grid, s[i], sd[i] * width, sd[i] * (0.999 / ratio[i]) ** power)
         if rj > RETIME_TARGET:
-            # Where the path's shape makes the jerk (q3 sd^3 + 3 q2 sd sdd, q3 and q2 the path's
-            # third and second derivatives), slow down there; where the time law's switching does
-            # (q1 sddd), widen the filter.
+            # Where the path's shape makes much of the jerk (q3 sd^3 + 3 q2 sd sdd, q3 and q2 the
+            # path's third and second derivatives; 30 % or more), slow down there; where the time
+            # law's switching makes nearly all of it (q1 sddd), widen the filter.
             mid = 0.5 * (s[1:] + s[:-1])
             sd_mid, sdd_mid = 0.5 * (sd[1:] + sd[:-1]), 0.5 * (sdd[1:] + sdd[:-1])
             shape = third(mid) * (sd_mid ** 3)[:, None] + 3 * seg(mid, 2) * (sd_mid * sdd_mid)[:, None]
@@ -218,7 +218,7 @@ def _time_segment_jerk_limited(seg: PathSegment, grid: np.ndarray, knot_grid_ind
             widen = 1.0
             for i in np.flatnonzero(np.max(ratio_j, axis=1) > RETIME_TARGET):
                 j = int(np.argmax(ratio_j[i]))
-                if abs(shape[i, j]) >= 0.5 * abs(jerk[i, j]):
+                if abs(shape[i, j]) >= 0.3 * abs(jerk[i, j]):
                     _lower_cap(cap, grid, mid[i], sd_mid[i] * width, sd_mid[i] * (0.999 / ratio_j[i, j]) ** (1 / 3))
                 else:
                     widen = max(widen, ratio_j[i, j])
@@ -231,10 +231,11 @@ def _time_segment_jerk_limited(seg: PathSegment, grid: np.ndarray, knot_grid_ind
 
 
 def _lower_cap(cap: np.ndarray, grid: np.ndarray, s: float, radius: float, value: float) -> None:
-    """Caps the path speed at `value` [rad/s] on the grid points within `radius` (at least 2
-    grid steps) of path parameter `s` [rad]."""
+    """Caps the path speed at `value` [rad/s] on the grid points within half of `radius` (at least
+    2 grid steps) of path parameter `s` [rad]: narrower than the filter's reach, which smears a
+    cap, so that a cap too narrow is deepened next round rather than one too wide costing time."""
     step = float(np.max(np.diff(grid))) if len(grid) > 1 else 0.0
-    near = np.abs(grid - s) <= max(radius, 2.0 * step)
+    near = np.abs(grid - s) <= max(0.5 * radius, 2.0 * step)
     cap[near] = np.minimum(cap[near], max(value, 1e-3))
 
 
