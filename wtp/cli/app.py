@@ -95,13 +95,15 @@ def report(
                                                       "exit 1 listing each that falls short."),
     program: Path = typer.Option(None, "--program", help="--check against this program's [expect] instead of the "
                                                          "one named in program.json."),
+    video: bool = typer.Option(False, "--video", help="Also render the replay headless (MuJoCo, MUJOCO_GL=egl) as a "
+                                                      "short animation embedded in report.html."),
 ) -> None:
     """Write DIR/report.json, DIR/report.html and DIR/plots/*.png: tracking, compensation, replay timing, performance."""
     from wtp.errors import WtpError
     from wtp.cli.report import run_report_cli
 
     try:
-        code = run_report_cli(directory, check=check, program=program)
+        code = run_report_cli(directory, check=check, program=program, video=video)
     except WtpError as error:
         _fail(str(error))
     if code:

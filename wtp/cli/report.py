@@ -16,11 +16,17 @@ from wtp.teach.scenario import load_scenario
 __all__ = ["run_report_cli"]
 
 
-def run_report_cli(directory: Path, check: bool = False, program: Path | None = None, console=None) -> int:
-    """`wtp report`: write, print; with `check`, compare with the program's [expect] (or PROGRAM's). Exit code."""
+def run_report_cli(directory: Path, check: bool = False, program: Path | None = None, console=None,
+                   video: bool = False) -> int:
+    """`wtp report`: write, print; with `check`, compare with the program's [expect] (or PROGRAM's). Exit code.
+    `video`: the replay's animation too (wtp.report.video)."""
+    from wtp.report.video import VideoSettings
+
     console = console or Console()
     directory = Path(directory)
-    report = write_report(directory)
+    report = write_report(directory, video=VideoSettings() if video else None)
+    if video and not report["video"]["rendered"]:
+        console.print(escape(f"video: not rendered: {report['video']['note']}"), highlight=False)
     print_summary(report, console)
     console.print(escape(f"wrote {directory / 'report.json'}, {directory / 'report.html'} and "
                          f"{len(report['plots'])} plots in {directory / 'plots'}"), highlight=False)

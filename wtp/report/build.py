@@ -142,10 +142,15 @@ def build_report(directory: Path) -> Report:
     return Report(figures=figures, series=series)
 
 
-def write_report(directory: Path) -> dict:
-    """Builds the report, renders the plots and the page, writes them (report.json last); returns its content."""
+def write_report(directory: Path, video=None) -> dict:
+    """Builds the report, renders the plots and the page, writes them (report.json last); returns its content.
+
+    `video` (a wtp.report.video.VideoSettings): also the replay's animation, embedded in the page and written as
+    plots/replay.gif; report.json's `video` says whether it was rendered and, if not, why (the rest is the same).
+    """
     from wtp.report.plots import render_plots
     from wtp.report.html import render_html
+    from wtp.report.video import GIF_NAME, render_video
 
     directory = Path(directory)
     start = time.perf_counter()
@@ -153,8 +158,14 @@ def write_report(directory: Path) -> dict:
     plots = render_plots(report.figures, report.series)
     report.figures["plots"] = [f"plots/{name}.png" for name in plots]
     report.figures["performance"]["report_s"] = time.perf_counter() - start
+    gif = None
+    if video is not None:
+        gif, note = render_video(directory, video)
+        report.figures["video"] = {"rendered": gif is not None, "file": f"plots/{GIF_NAME}" if gif else None,
+                                   "frames": video.frames, "width": video.width, "height": video.height,
+                                   "fps": video.fps, "note": note or None}
     figures = clean(report.figures)
-    html = render_html(figures, plots, report.series.get("expect"))
+    html = render_html(figures, plots, report.series.get("expect"), gif)
     json.dumps(figures, allow_nan=False)  # fails here, before anything is written, if something slipped through
     plot_dir = directory / "plots"
     plot_dir.mkdir(exist_ok=True)
@@ -163,6 +174,10 @@ def write_report(directory: Path) -> dict:
     for name in PLOT_NAMES:  # a plot of an earlier report that this one has not drawn (e.g. no replay now)
         if name not in plots:
             (plot_dir / f"{name}.png").unlink(missing_ok=True)
+    if gif is not None:
+        write_bytes_atomic(plot_dir / GIF_NAME, gif)
+    else:  # an animation of an earlier run is not left beside this report
+        (plot_dir / GIF_NAME).unlink(missing_ok=True)
     write_text_atomic(directory / "report.html", html)
     write_json_atomic(directory / "report.json", figures)
     return figures

@@ -71,8 +71,9 @@ def _img(plots: dict, name: str, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="{data_uri(plots[name])}">'
 
 
-def render_html(report: dict, plots: dict[str, bytes], expect: dict | None) -> str:
-    """The page for report.json's content `report`, the rendered `plots` and the program's [expect] (or None)."""
+def render_html(report: dict, plots: dict[str, bytes], expect: dict | None, gif: bytes | None = None) -> str:
+    """The page for report.json's content `report`, the rendered `plots`, the program's [expect] (or None) and the
+    replay's animation (`wtp report --video`; report["video"] says why there is none)."""
     title = f"wtp report: {report.get('program_name') or report['directory']}"
     parts = ["<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">",
              f"<title>{html.escape(title)}</title>",
@@ -164,6 +165,17 @@ def render_html(report: dict, plots: dict[str, bytes], expect: dict | None) -> s
                             header=("joint", "peak |qd| [rad/s]", "limit [rad/s]", "ratio", "peak |qdd| [rad/s2]",
                                     "limit [rad/s2]", "ratio")))
         parts.append(_img(plots, "replay_timing", "joint velocity and acceleration against the limits"))
+
+    if "video" in report:
+        parts.append("<h2>Replay animation</h2>")
+        if gif is not None:
+            v = report["video"]
+            parts.append(f"<p>{v['frames']} frames at {v['fps']:g} frames/s, MuJoCo's renderer (headless); the "
+                         "program's path in green, stops red, vias blue.</p>")
+            parts.append('<img alt="the replay, animated" src="data:image/gif;base64,'
+                         + base64.b64encode(gif).decode("ascii") + '">')
+        else:
+            parts.append(f'<div class="note">video not rendered: {html.escape(str(report["video"]["note"]))}</div>')
 
     perf = report["performance"]
     parts.append("<h2>Performance</h2>")
