@@ -8,6 +8,8 @@ import time
 
 import numpy as np
 import pytest
+
+from wtp.files import OutputError
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
@@ -397,10 +399,10 @@ def test_failed_replace_keeps_the_old_file(tmp_path, extracted, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", failing_replace)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(OutputError, match="program.json: disk full"):
         write_program(path, dataclasses.replace(program, teach_duration_s=1.0))
     assert path.read_bytes() == before
-    assert not path.with_suffix(".json.part").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["program.json"]  # no temporary file left
 
 
 def test_single_sample_session_is_one_stop(teach, fk):

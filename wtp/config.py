@@ -101,7 +101,7 @@ def read_header(data: dict, valid: tuple[str, ...], source: str, version: int) -
     """Checks a format-versioned file's top-level keys and `format`; returns its `name`."""
     check_keys(data, valid, source, "")
     found = require(data, "format", source, "")
-    if not (is_number(found) and found == version):
+    if not (type(found) is int and found == version):  # 1.0 and true are not the integer 1
         raise ConfigError(source, "format", f"unsupported format version {found!r}; this wtp reads {version}")
     return read_string(require(data, "name", source, ""), source, "name")
 

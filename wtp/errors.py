@@ -53,4 +53,15 @@ class CalibrationError(WtpError):
 
 
 class Interrupted(WtpError):
-    """A session was interrupted (Ctrl-C); its outputs are complete. The CLI exits with 130."""
+    """A run was ended by a signal (Ctrl-C, SIGTERM, SIGHUP: wtp.signals); what it wrote is complete.
+
+    The CLI exits with 128 + the signal's number: 130 for Ctrl-C (SIGINT, 2), 143 for SIGTERM, 129 for SIGHUP.
+    """
+
+    def __init__(self, message: str, signum: int = 2):
+        super().__init__(message)
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum

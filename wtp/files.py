@@ -1,29 +1,76 @@
-"""Output files are written whole or not at all: a NAME.part beside the target, renamed into place."""
+"""Output files and folders: written whole or not at all, inside the folder the user chose, one run at a time.
+
+- `write_bytes_atomic` (and the text/JSON forms) writes a new temporary file beside the target,
+  created exclusively (`O_EXCL`: never through a planted link, never onto another writer's
+  file), and renames it into place; on any failure (a full disk, a read-only folder) the
+  temporary file is removed and an `OutputError` names the file.
+- `output_folder` makes the folder a run writes into (one line if it cannot: a file in the way,
+  no permission).
+- `FolderLock` is an advisory lock (`fcntl.flock`) on `DIR/.wtp.lock`, held while a command
+  writes into DIR: a second teach, replay or report into the same folder refuses at once. The
+  operating system releases it when the process ends, however it ends.
+- `new_run_id` is the identity of one teach session, written into each of its outputs so that a
+  set of files from two different runs is recognised and refused.
+"""
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import tempfile
+import uuid
 from pathlib import Path
+from typing import Callable
+
+from wtp.errors import WtpError
+
+LOCK_NAME = ".wtp.lock"
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write bytes to path atomically (no half-written file under the final name, ever)."""
+class OutputError(WtpError):
+    """An output file or folder cannot be written (full disk, no permission, a file in the way)."""
+
+
+def os_problem(error: OSError) -> str:
+    """The human part of an OSError ("No space left on device")."""
+    return error.strerror or str(error)
+
+
+def write_bytes_atomic(path: Path, data: bytes, check: Callable[[Path], None] | None = None) -> None:
+    """Write bytes to path atomically (no half-written file under the final name, ever).
+
+    The bytes go to a fresh temporary file in the same folder (created exclusively), `check(temp)`
+    may inspect it before it is renamed onto `path` (an exception keeps `path` as it was).
+    """
     path = Path(path)
-    part = path.with_name(path.name + ".part")
     try:
-        with open(part, "wb") as f:
+        fd, temp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    except OSError as e:
+        raise OutputError(f"cannot write {path}: {os_problem(e)}") from None
+    temp = Path(temp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(part, path)
+        os.chmod(temp, 0o644)  # mkstemp's 0600 is for the temporary name only
+        if check is not None:
+            check(temp)
+        os.replace(temp, path)
+    except OSError as e:
+        raise OutputError(f"cannot write {path}: {os_problem(e)}") from None
     finally:
-        part.unlink(missing_ok=True)
+        try:
+            temp.unlink(missing_ok=True)
+        except OSError:
+            pass  # nothing was created, or the folder turned read-only: the original error says more
 
 
-def write_text_atomic(path: Path, text: str) -> None:
+def write_text_atomic(path: Path, text: str, check: Callable[[Path], None] | None = None) -> None:
     """Write UTF-8 text to path atomically."""
-    write_bytes_atomic(path, text.encode())
+    write_bytes_atomic(path, text.encode(), check)
 
 
 def write_json_atomic(path: Path, data: object) -> None:
@@ -31,16 +78,103 @@ def write_json_atomic(path: Path, data: object) -> None:
     write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
-def prepare_output_file(path: Path) -> Path:
-    """The path of a single output file the user named: its folder created if missing; a WtpError
-    (one line) when it names a folder or cannot be created. Nothing is written beside it but NAME.part."""
-    from wtp.errors import WtpError
+def output_folder(path: Path, what: str = "--out") -> Path:
+    """The folder `path`, created with its parents if needed; an OutputError in one line if it cannot be."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{what} {path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"{what} {path}: a file is in the way of the folder") from None
+    except OSError as e:
+        raise OutputError(f"{what} {path}: cannot create the folder: {os_problem(e)}") from None
+    return path
 
+
+def check_writable_file(path: Path, what: str) -> None:
+    """Refuse early a file that could not be written later: its folder missing, or a folder in its place."""
     path = Path(path)
     if path.is_dir():
-        raise WtpError(f"{path}: is a folder; name the file to write")
+        raise OutputError(f"{what} {path}: is a folder")
+    if not path.parent.is_dir():
+        raise OutputError(f"{what} {path}: the folder {path.parent} does not exist")
+
+
+class FolderLocked(WtpError):
+    """Another wtp process is writing into the folder."""
+
+
+class FolderLock:
+    """An exclusive advisory lock on DIR (the file DIR/.wtp.lock), released by `release` or the process's end.
+
+    Args:
+        folder: an existing folder.
+        command: what takes the lock ("teach"), recorded in the lock file for the refusal message.
+    """
+
+    def __init__(self, folder: Path, command: str):
+        self.folder = Path(folder)
+        path = self.folder / LOCK_NAME
+        try:
+            self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise OutputError(f"{path}: is a symbolic link; remove it") from None
+            raise OutputError(f"cannot lock {self.folder}: {os_problem(e)}") from None
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            holder = _read_holder(self._fd)
+            os.close(self._fd)
+            if e.errno in (errno.EWOULDBLOCK, errno.EACCES):
+                raise FolderLocked(f"{self.folder} is in use by another wtp run ({holder}); wait for it to end "
+                                   f"or choose another folder") from None
+            raise OutputError(f"cannot lock {self.folder}: {os_problem(e)}") from None
+        try:
+            os.ftruncate(self._fd, 0)
+            os.write(self._fd, f"wtp {command}, pid {os.getpid()}\n".encode())
+        except OSError:
+            pass  # the lock holds without its note (a full disk)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _read_holder(fd: int) -> str:
+    try:
+        text = os.pread(fd, 200, 0).decode(errors="replace").strip()
+    except OSError:
+        text = ""
+    return text or "pid unknown"
+
+
+def locked_output_folder(path: Path, command: str, what: str = "--out") -> FolderLock:
+    """`output_folder` then its lock, for a command that writes there."""
+    return FolderLock(output_folder(path, what), command)
+
+
+def new_run_id() -> str:
+    """A fresh identity for one teach session (32 hex digits)."""
+    return uuid.uuid4().hex
+
+
+def prepare_output_file(path: Path) -> Path:
+    """The path of a single output file the user named: its folder created if missing; a WtpError
+    (one line) when it names a folder or cannot be created."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder; name the file to write")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise WtpError(f"{path.parent}: cannot create the folder: {error.strerror or error}") from None
+        raise OutputError(f"{path.parent}: cannot create the folder: {os_problem(error)}") from None
     return path

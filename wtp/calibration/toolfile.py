@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +10,8 @@ import tomli_w
 
 from wtp.calibration.session import CalibrationResult
 from wtp.calibration.summary import summary_lines
-from wtp.errors import CalibrationError, WtpError
+from wtp.errors import CalibrationError
+from wtp.files import write_text_atomic
 
 __all__ = ["tool_file_dict", "write_tool_file"]
 
@@ -71,21 +71,11 @@ def _toml_text(data: dict, header: list[str]) -> str:
 
 
 def write_tool_file(result: CalibrationResult, out: str | Path) -> Path:
-    """Writes the identified tool file atomically (OUT.part, checked by `load_tool`, renamed to OUT)."""
+    """Writes the identified tool file atomically (a temporary file, checked by `load_tool`, renamed to OUT)."""
     from wtp.model.tool import load_tool
 
     out = Path(out)
-    part = out.with_name(out.name + ".part")
     header = [f"Identified by `wtp calibrate` from {result.source}.",
               *(f"{line}" for line in summary_lines(result))]
-    try:
-        part.write_text(_toml_text(tool_file_dict(result), header), encoding="utf-8")
-        load_tool(part)  # physically consistent and readable, or a ConfigError
-        os.replace(part, out)
-    except OSError as e:
-        part.unlink(missing_ok=True)
-        raise CalibrationError(f"cannot write {out}: {e.strerror or e}") from e
-    except WtpError:
-        part.unlink(missing_ok=True)
-        raise
+    write_text_atomic(out, _toml_text(tool_file_dict(result), header), check=load_tool)
     return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
 from typing import NoReturn
@@ -17,12 +18,40 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help text is shown as written: "[expect]" and "[s]" are not markup
 )
+
+MAX_SEED = 2**63 - 1
 
 
 def _fail(message: str, code: int = 2) -> NoReturn:
-    typer.secho(f"wtp: {message}", err=True, fg=typer.colors.RED)
+    typer.secho(f"wtp: {' '.join(str(message).split())}", err=True, fg=typer.colors.RED)
     raise typer.Exit(code)
+
+
+@contextmanager
+def _one_line_errors():
+    """A command's failures as one line on stderr: exit 2 for bad input or an unwritable output, 128 + the
+    signal's number when a signal ended the run (130 for Ctrl-C)."""
+    from wtp.errors import Interrupted, WtpError
+
+    try:
+        yield
+    except Interrupted as interrupted:
+        _fail(str(interrupted), code=interrupted.exit_code)
+    except WtpError as error:
+        _fail(str(error))
+    except OSError as error:  # a file wtp did not expect to fail (a full disk, a read-only folder)
+        where = f"{error.filename}: " if error.filename else ""
+        _fail(f"{where}{error.strerror or error}")
+    except MemoryError:
+        _fail("out of memory")
+
+
+def _seed(value: int | None) -> int | None:
+    if value is not None and not 0 <= value <= MAX_SEED:
+        _fail(f"--seed must be between 0 and {MAX_SEED}, got {value}")
+    return value
 
 
 def _choices(name: str, values: tuple[str, ...]) -> type[Enum]:
@@ -50,19 +79,15 @@ def teach(
     live: bool = typer.Option(False, "--live", help="Serve the session to the Foxglove app while it runs (Foxglove "
                                                    "WebSocket on 127.0.0.1, ~50 Hz, with the 3D scene)."),
     port: int = typer.Option(8765, "--port", help="--live: TCP port on 127.0.0.1 (0: any free port)."),
+    force: bool = typer.Option(False, "--force", help="OUT holds an earlier session: remove it (its teach, replay "
+                                                      "and report) and teach anew. Without it wtp refuses."),
 ) -> None:
     """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
-    from wtp.errors import WtpError
     from wtp.cli.teach import run_teach
-    from wtp.errors import Interrupted
 
-    try:
+    with _one_line_errors():
         run_teach(program, out, operator.value, compensation.value if compensation else None,
-                  motion.value if motion else None, seed, live_port=port if live else None)
-    except Interrupted as interrupted:
-        _fail(str(interrupted), code=130)
-    except WtpError as error:
-        _fail(str(error))
+                  motion.value if motion else None, _seed(seed), live_port=port if live else None, replace=force)
 
 
 @app.command()
@@ -71,20 +96,17 @@ def replay(
     timing: Timing = typer.Option(Timing.toppra, "--timing",
                                   help="toppra: time-optimal along the taught path; ruckig: jerk-limited "
                                        "through every pose, within 0.3 mm of that path; recorded: the taught pace."),
-    speed: float = typer.Option(1.0, "--speed", help="Fraction of the joint limits to use, in (0, 1]."),
+    speed: float = typer.Option(1.0, "--speed", help="Fraction of the joint limits to use, 0.01 to 1."),
     torque: bool = typer.Option(False, "--torque-limits", help="toppra: also respect the joint torque limits."),
     jerk_limited: bool = typer.Option(False, "--jerk-limited",
                                       help="toppra: also hold the joint jerk limits (ruckig always does)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
 ) -> None:
     """Re-time the taught poses and replay them on the arm; write DIR/replay.mcap and DIR/trajectory.json."""
-    from wtp.errors import WtpError
     from wtp.cli.replay import run_replay_cli
 
-    try:
-        run_replay_cli(directory, timing.value, speed, torque, seed, jerk_limited=jerk_limited)
-    except WtpError as error:
-        _fail(str(error))
+    with _one_line_errors():
+        run_replay_cli(directory, timing.value, speed, torque, _seed(seed), jerk_limited=jerk_limited)
 
 
 @app.command()
@@ -99,13 +121,10 @@ def report(
                                                       "short animation embedded in report.html."),
 ) -> None:
     """Write DIR/report.json, DIR/report.html and DIR/plots/*.png: tracking, compensation, replay timing, performance."""
-    from wtp.errors import WtpError
     from wtp.cli.report import run_report_cli
 
-    try:
+    with _one_line_errors():
         code = run_report_cli(directory, check=check, program=program, video=video)
-    except WtpError as error:
-        _fail(str(error))
     if code:
         raise typer.Exit(code)
 
@@ -119,12 +138,9 @@ def batch(
 ) -> None:
     """Run teach -> replay -> report --check for each scenario; exit 1 if any falls short."""
     from wtp.cli.batch import run_batch_cli
-    from wtp.errors import WtpError
 
-    try:
+    with _one_line_errors():
         ok = run_batch_cli(programs or None, out, jobs, junit)
-    except WtpError as error:
-        _fail(str(error))
     if not ok:
         raise typer.Exit(1)
 
@@ -176,14 +192,12 @@ def demo(
     out: Path = typer.Option(Path("runs/demo"), "--out", help="Output folder."),
     seed: int = typer.Option(None, "--seed", help="Seed of the sensor and encoder noise (default: the program's)."),
 ) -> None:
-    """The paper's pick-and-place: teach -> replay -> report, then the summary and the path of report.html."""
+    """The paper's pick-and-place: teach -> replay -> report, then the summary and the path of report.html.
+    OUT is the demo's own: an earlier demo there is replaced."""
     from wtp.cli.demo import run_demo
-    from wtp.errors import WtpError
 
-    try:
-        run_demo(out, seed)
-    except WtpError as error:
-        _fail(str(error))
+    with _one_line_errors():
+        run_demo(out, _seed(seed))
 
 
 @app.command()
@@ -194,22 +208,22 @@ def calibrate(
     static: bool = typer.Option(False, "--static", help="Mass, centre of mass and offset from static poses only; "
                                                         "the inertia is kept from TOOL."),
     seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
-    duration: float = typer.Option(10.0, "--duration", help="Length of the dynamic excitation \\[s], whole periods "
+    duration: float = typer.Option(10.0, "--duration", help="Length of the dynamic excitation [s], whole periods "
                                                             "of ~0.1 Hz."),
     method: str = typer.Option("ls", "--method", help="Estimate written: ls (least squares) or tls (total least "
                                                       "squares); both are printed."),
     true_mass_scale: float = typer.Option(1.0, "--true-mass-scale",
                                           help="Simulate a true tool whose mass and inertia are this many times "
                                                "TOOL's."),
+    force: bool = typer.Option(False, "--force", help="OUT exists: replace it. Without it wtp refuses (OUT may be "
+                                                      "the input tool file)."),
 ) -> None:
     """Identify the tool's mass, centre of mass, inertia and the sensor offset in the simulated cell; write OUT."""
     from wtp.cli.calibrate import run_calibration_cli
-    from wtp.errors import WtpError
 
-    try:
-        run_calibration_cli(tool, out, static, seed, duration, method, true_mass_scale, echo=typer.echo)
-    except WtpError as error:
-        _fail(str(error))
+    with _one_line_errors():
+        run_calibration_cli(tool, out, static, _seed(seed), duration, method, true_mass_scale, echo=typer.echo,
+                            replace=force)
 
 
 @app.command()
@@ -221,13 +235,25 @@ def urdf(
     """Write the cell as a URDF: links named like the recordings' /tf frames, joints with limits, inertials,
     visual and collision primitives, the sensor and the tool as fixed links (flange, ft_sensor, tcp)."""
     from wtp.cli.urdf import run_urdf
-    from wtp.errors import WtpError
 
-    try:
+    with _one_line_errors():
         path = run_urdf(out, tool)
-    except WtpError as error:
-        _fail(str(error))
     typer.echo(f"wrote {path}")
+
+
+@app.command()
+def recover(
+    directory: Path = typer.Argument(..., help="A teach output folder holding teach.mcap.part (a session that was "
+                                               "killed before it could finish)."),
+) -> None:
+    """Turn an interrupted session's DIR/teach.mcap.part into DIR/teach.mcap, DIR/program.json and DIR/teach.json
+    (the poses taught until then), ready for replay and report."""
+    from wtp.cli.recover import recover_session
+
+    with _one_line_errors():
+        result = recover_session(directory)
+    typer.echo(f"recovered {result.duration_s:.2f} s of teaching: {result.recording}, {result.program} "
+               f"({result.poses} significant poses)")
 
 
 class ExportFormat(str, Enum):
@@ -250,12 +276,9 @@ def export(
 ) -> None:
     """Export the replayed program: the re-timed trajectory (and the significant poses with their labels)."""
     from wtp.cli.export import run_export
-    from wtp.errors import WtpError
 
-    try:
+    with _one_line_errors():
         written = run_export(directory, fmt.value, out)
-    except WtpError as error:
-        _fail(str(error))
     for path in written:
         typer.echo(f"wrote {path}")
 

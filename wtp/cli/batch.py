@@ -1,4 +1,10 @@
-"""`wtp batch` on the terminal: live progress (plain lines when not a terminal), then a summary table."""
+"""`wtp batch` on the terminal: live progress (plain lines when not a terminal), then a summary table.
+
+Everything that could stop the batch late is checked before it starts: `--jobs` at least 1, the
+`--junit` file's folder, the `--out` folder, the programs and their names. Ctrl-C, SIGTERM or
+SIGHUP stop the scenarios (wtp.batch.runner); the table and the JUnit file are still written,
+the stopped scenarios marked interrupted, and the command exits 128 + the signal's number.
+"""
 
 from __future__ import annotations
 
@@ -10,44 +16,60 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from wtp.batch.runner import ScenarioResult, default_jobs, default_programs, run_batch, write_junit
+from wtp.console import PipeSafeConsole, escape
+from wtp.errors import WtpError
+from wtp.files import check_writable_file
+from wtp.signals import Interrupted, deferred_interrupts, signal_name
+
+_VERDICT = {"passed": "[green]passed[/green]", "FAILED": "[red]FAILED[/red]", "interrupted": "[yellow]interrupted[/yellow]"}
 
 
 def run_batch_cli(programs: list[Path] | None, out: Path, jobs: int | None, junit: Path | None,
                   console: Console | None = None) -> bool:
-    """Run the batch; True when every scenario passed."""
-    console = console or Console()
+    """Run the batch; True when every scenario passed (Interrupted when a signal stopped it)."""
+    console = console or PipeSafeConsole()
+    if jobs is not None and jobs < 1:
+        raise WtpError(f"--jobs must be at least 1, got {jobs}")
+    if junit is not None:
+        check_writable_file(junit, "--junit")
     programs = programs or default_programs()
     jobs = jobs or default_jobs()
     start = time.perf_counter()
 
     def line(result: ScenarioResult) -> str:
-        verdict = "[green]passed[/green]" if result.passed else "[red]FAILED[/red]"
-        return f"{result.name}: {verdict} in {result.seconds:.1f} s"
+        return f"{escape(result.name)}: {_VERDICT[result.status]} in {result.seconds:.1f} s"
 
-    if console.is_terminal:
-        with Progress(TextColumn("[bold]batch[/bold]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                      console=console) as progress:
-            task = progress.add_task("scenarios", total=len(programs))
+    with deferred_interrupts() as stop:
+        if console.is_terminal:
+            with Progress(TextColumn("[bold]batch[/bold]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                          console=console) as progress:
+                task = progress.add_task("scenarios", total=len(programs))
 
-            def on_result(result: ScenarioResult) -> None:
-                progress.console.print(line(result))
-                progress.advance(task)
+                def on_result(result: ScenarioResult) -> None:
+                    progress.console.print(line(result))
+                    progress.advance(task)
 
-            results = run_batch(programs, out, jobs, on_result)
-    else:
-        console.print(f"batch: {len(programs)} scenarios, {jobs} at a time, outputs in {out}")
-        results = run_batch(programs, out, jobs, lambda r: console.print(line(r)))
-    elapsed = time.perf_counter() - start
-    table = Table(title=f"wtp batch: {sum(r.passed for r in results)}/{len(results)} passed in {elapsed:.1f} s")
-    table.add_column("scenario")
-    table.add_column("result")
-    table.add_column("time", justify="right")
-    table.add_column("figures that fell short / error")
-    for r in results:
-        problem = r.error.splitlines()[0] if r.error else "; ".join(r.failures)
-        table.add_row(r.name, "passed" if r.passed else "FAILED", f"{r.seconds:.1f} s", problem)
-    console.print(table)
-    if junit is not None:
-        write_junit(junit, results)
-        console.print(f"JUnit XML: {junit}")
+                results = run_batch(programs, out, jobs, on_result, stop)
+        else:
+            console.print(f"batch: {len(programs)} scenarios, {jobs} at a time, outputs in {escape(str(out))}")
+            results = run_batch(programs, out, jobs, lambda r: console.print(line(r)), stop)
+        elapsed = time.perf_counter() - start
+        passed = sum(r.passed for r in results)
+        stopped = f", stopped by {signal_name(stop[0])}" if stop else ""
+        table = Table(title=f"wtp batch: {passed}/{len(results)} passed in {elapsed:.1f} s{stopped}")
+        table.add_column("scenario")
+        table.add_column("result")
+        table.add_column("time", justify="right")
+        table.add_column("figures that fell short / error")
+        for r in results:
+            problem = r.error.splitlines()[0] if r.error else "; ".join(r.failures)
+            table.add_row(escape(r.name), r.status, f"{r.seconds:.1f} s", escape(problem))
+        console.print(table)
+        if junit is not None:
+            write_junit(junit, results)
+            console.print(f"JUnit XML: {escape(str(junit))}")
+    if stop:
+        raise Interrupted(f"batch stopped ({signal_name(stop[0])}): {passed} passed, "
+                          f"{sum(r.interrupted for r in results)} interrupted; the table and JUnit show what finished",
+                          stop[0])
     return all(r.passed for r in results)

@@ -13,14 +13,18 @@ from wtp.errors import CalibrationError
 
 
 def run_calibration_cli(tool_file: Path, out: Path, static: bool, seed: int, duration_s: float, method: str,
-                        true_mass_scale: float, echo=print) -> CalibrationResult:
-    """`wtp calibrate`: calibrate, print the report, write OUT atomically."""
+                        true_mass_scale: float, echo=print, replace: bool = False) -> CalibrationResult:
+    """`wtp calibrate`: calibrate, print the report, write OUT atomically (an existing OUT only if `replace`)."""
     if not (math.isfinite(true_mass_scale) and true_mass_scale > 0):
         raise CalibrationError(f"--true-mass-scale must be a positive number, got {true_mass_scale!r}")
     if not (math.isfinite(duration_s) and MIN_DURATION_S <= duration_s <= 600):
         raise CalibrationError(f"--duration must be between {MIN_DURATION_S:g} and 600 s, got {duration_s!r}")
     if not Path(out).parent.is_dir():
         raise CalibrationError(f"cannot write {out}: the folder {Path(out).parent} does not exist")
+    if Path(out).is_dir():
+        raise CalibrationError(f"--out {out}: is a folder; name the tool file to write")
+    if (Path(out).exists() or Path(out).is_symlink()) and not replace:
+        raise CalibrationError(f"--out {out}: exists; give --force to replace it")
     result = calibrate(tool_file, static=static, seed=seed, duration_s=duration_s, method=method,
                        true_mass_scale=true_mass_scale)
     for line in report_lines(result):

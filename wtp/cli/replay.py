@@ -7,20 +7,22 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 
+from wtp.console import PipeSafeConsole, escape
 from wtp.replay.session import ReplayResult, run_replay
 
 
 def run_replay_cli(directory: Path, timing: str, speed: float, torque: bool, seed: int,
                    console: Console | None = None, jerk_limited: bool = False) -> ReplayResult:
-    console = console or Console()
+    console = console or PipeSafeConsole()
     with Progress(TextColumn("[bold]replay[/bold] {task.description}"), BarColumn(),
                   TextColumn("{task.completed:.1f} s simulated"), console=console, transient=True,
                   disable=not console.is_terminal) as progress:
-        task = progress.add_task(f"{directory} ({timing})", total=None)
+        task = progress.add_task(f"{escape(str(directory))} ({timing})", total=None)
         result = run_replay(directory, timing=timing, speed=speed, torque=torque, seed=seed,
                             jerk_limited=jerk_limited,
                             on_tick=lambda t: progress.update(task, completed=t))
-    console.print(f"replayed {directory} with {timing} timing: program {result.duration_s:.2f} s "
+    console.print(f"replayed {escape(str(directory))} with {timing} timing: program {result.duration_s:.2f} s "
                   f"(+ soft start {result.soft_start_s:.2f} s), {result.realtime_factor:.1f}x real time")
-    console.print(f"recording: {directory / 'replay.mcap'}   trajectory: {directory / 'trajectory.json'}")
+    console.print(f"recording: {escape(str(directory / 'replay.mcap'))}   "
+                  f"trajectory: {escape(str(directory / 'trajectory.json'))}")
     return result

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rich.console import Console
 from rich.markup import escape
 
+from wtp.console import PipeSafeConsole
 from wtp.errors import WtpError
 from wtp.report.build import write_report
-from wtp.report.checks import check_report
+from wtp.report.checks import check_expect_keys, check_report
 from wtp.report.summary import print_summary
 from wtp.teach.scenario import load_scenario
 
@@ -22,8 +22,12 @@ def run_report_cli(directory: Path, check: bool = False, program: Path | None = 
     `video`: the replay's animation too (wtp.report.video)."""
     from wtp.report.video import VideoSettings
 
-    console = console or Console()
+    console = console or PipeSafeConsole()
     directory = Path(directory)
+    scenario = None
+    if check and program is not None:  # a bad --program is refused before anything is written
+        scenario = load_scenario(program)
+        check_expect_keys(scenario.expect, scenario.source)
     report = write_report(directory, video=VideoSettings() if video else None)
     if video and not report["video"]["rendered"]:
         console.print(escape(f"video: not rendered: {report['video']['note']}"), highlight=False)
@@ -32,10 +36,12 @@ def run_report_cli(directory: Path, check: bool = False, program: Path | None = 
                          f"{len(report['plots'])} plots in {directory / 'plots'}"), highlight=False)
     if not check:
         return 0
-    source = program or report.get("program")
-    if not source:
+    source = report.get("program")
+    if scenario is None and not source:
         raise WtpError(f"{directory / 'program.json'} names no teach program: give --program PATH for --check")
-    scenario = load_scenario(source)
+    if scenario is None:
+        scenario = load_scenario(source)
+        check_expect_keys(scenario.expect, scenario.source)
     if not scenario.expect:
         console.print(escape(f"check: {scenario.source} has no [expect] thresholds; nothing to check"))
         return 0

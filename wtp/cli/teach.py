@@ -8,7 +8,10 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from wtp.console import PipeSafeConsole, escape
 from wtp.errors import Interrupted, WtpError
+from wtp.report.checks import check_expect_keys
+from wtp.signals import signal_name
 from wtp.teach.scenario import load_scenario
 from wtp.teach.session import TeachResult, TeachSession
 
@@ -16,10 +19,15 @@ MAX_INTERACTIVE_S = 3600.0  # an interactive session ends by itself after an hou
 
 
 def run_teach(program: Path, out: Path | None, operator: str, compensation: str | None, motion: str | None,
-              seed: int | None, console: Console | None = None, live_port: int | None = None) -> TeachResult:
-    """Load the program, teach, write the outputs, print the summary; `live_port`: serve it live (wtp.recording.live)."""
-    console = console or Console()
+              seed: int | None, console: Console | None = None, live_port: int | None = None,
+              replace: bool = False) -> TeachResult:
+    """Load the program, teach, write the outputs, print the summary; `live_port`: serve it live (wtp.recording.live).
+
+    `replace`: OUT may hold an earlier session, which is removed first (wtp.teach.outputs);
+    otherwise that is refused. A signal ends the session cleanly and raises Interrupted."""
+    console = console or PipeSafeConsole()
     scenario = load_scenario(program)
+    check_expect_keys(scenario.expect, scenario.source)
     out = out or Path("runs") / scenario.name
     factory = None
     if operator == "keyboard":
@@ -30,41 +38,41 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
         factory = viewer_operator_factory()
     session = TeachSession(scenario, compensation=compensation, motion=motion, seed=seed, operator_factory=factory)
     if live_port is None:
-        return _teach(session, out, operator, console)
+        return _teach(session, out, operator, console, replace)
     from wtp.recording.live import live_view
 
     session.live = live_view(session.cell.model, live_port)
     console.print(f"live view: {session.live.url} (in Foxglove: Open connection, Foxglove WebSocket)", markup=False)
     try:
-        return _teach(session, out, operator, console)
+        return _teach(session, out, operator, console, replace)
     finally:
         session.live.close()
 
 
-def _teach(session: TeachSession, out: Path, operator: str, console: Console) -> TeachResult:
+def _teach(session: TeachSession, out: Path, operator: str, console: Console, replace: bool) -> TeachResult:
     scenario = session.scenario
     try:
         if operator == "scripted":
             with Progress(TextColumn("[bold]teach[/bold] {task.description}"), BarColumn(),
                           TextColumn("{task.completed:.1f}/{task.total:.1f} s simulated"), TimeRemainingColumn(),
                           console=console, transient=True, disable=not console.is_terminal) as progress:
-                task = progress.add_task(scenario.name, total=session.expected_duration_s())
-                result = session.run(out, on_tick=lambda t: progress.update(task, completed=t))
+                task = progress.add_task(escape(scenario.name), total=session.expected_duration_s())
+                result = session.run(out, on_tick=lambda t: progress.update(task, completed=t), replace=replace)
         else:
-            result = session.run(out, max_duration_s=MAX_INTERACTIVE_S)
+            result = session.run(out, max_duration_s=MAX_INTERACTIVE_S, replace=replace)
         print_summary(console, session, result)
     except KeyboardInterrupt:  # a second Ctrl-C after the session ended: its outputs are complete
         raise Interrupted(f"interrupted; what was taught is in {out}") from None
     if result.ended_by == "fault":
         raise WtpError(f"the session ended on a sensor fault; what was taught is in {out}")
     if result.ended_by == "interrupt":
-        raise Interrupted(f"interrupted; what was taught is in {out}")
+        raise Interrupted(f"interrupted ({signal_name(result.signum)}); what was taught is in {out}", result.signum)
     return result
 
 
 def print_summary(console: Console, session: TeachSession, result: TeachResult) -> None:
     s = result.summary
-    table = Table(title=f"wtp teach {session.scenario.name}: {s['ended_by']}", show_header=False)
+    table = Table(title=f"wtp teach {escape(session.scenario.name)}: {s['ended_by']}", show_header=False)
     table.add_column("figure")
     table.add_column("value", justify="right")
 
@@ -83,8 +91,8 @@ def print_summary(console: Console, session: TeachSession, result: TeachResult) 
     console.print(table)
     for event in s["events"]:
         if event["kind"] in ("fault", "limit"):
-            console.print(f"  [yellow]{event['time_s']:7.3f} s {event['kind']}:[/yellow] {event['message']}")
+            console.print(f"  [yellow]{event['time_s']:7.3f} s {event['kind']}:[/yellow] {escape(event['message'])}")
     if result.program_path:
-        console.print(f"program: {result.program_path}")
+        console.print(f"program: {escape(str(result.program_path))}")
     if result.mcap_path:
-        console.print(f"recording: {result.mcap_path}")
+        console.print(f"recording: {escape(str(result.mcap_path))}")

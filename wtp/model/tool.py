@@ -34,6 +34,7 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
+MIN_MASS_KG = 0.01
 
 DEFAULT_MASS_UNCERTAINTY = 0.05
 """Default |dm| as a fraction of the mass."""
@@ -121,8 +122,8 @@ class Tool:
     def __post_init__(self) -> None:
         src = self.source
         mass = _as_array(self.mass_kg, (), src, "mass_kg")
-        if mass <= 0.0:
-            raise ConfigError(src, "mass_kg", f"must be positive, got {float(mass)}")
+        if not mass >= MIN_MASS_KG:
+            raise ConfigError(src, "mass_kg", f"must be at least {MIN_MASS_KG:g} kg, got {float(mass):g}")
         object.__setattr__(self, "mass_kg", float(mass))
         for name in ("com_m", "mount_position_m", "tcp_position_m", "grasp_position_m"):
             _set(self, name, _as_array(getattr(self, name), (3,), src, name))
@@ -150,7 +151,7 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     """Builds a Tool from the parsed TOML structure, validating as `load_tool` does."""
     check_keys(data, _TOP_KEYS, source, "")
     version = require(data, "format", source, "")
-    if not (is_number(version) and version == FORMAT_VERSION):
+    if not (type(version) is int and version == FORMAT_VERSION):  # 1.0 and true are not the integer 1
         raise ConfigError(source, "format",
                           f"unsupported format version {version!r}; this wtp reads format {FORMAT_VERSION}")
     name = read_string(require(data, "name", source, ""), source, "name")
@@ -159,8 +160,9 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     description = read_string(data.get("description", ""), source, "description")
 
     mass = float(read_array(require(data, "mass_kg", source, ""), (), source, "mass_kg"))
-    if mass <= 0.0:
-        raise ConfigError(source, "mass_kg", f"must be positive, got {mass}")
+    if not mass >= MIN_MASS_KG:
+        raise ConfigError(source, "mass_kg", f"must be at least {MIN_MASS_KG:g} kg (lighter is below what the "
+                                             f"sensor resolves), got {mass:g}")
     com = read_array(require(data, "com_m", source, ""), (3,), source, "com_m")
 
     has_inertia, has_geometry = "inertia" in data, "geometry" in data

@@ -1,6 +1,6 @@
 """The keyboard operator: a person at the terminal pushes the tool, in real time.
 
-Keys (a press pushes for `PRESS_S`; the terminal's key repeat keeps a held key pushing):
+The keys (`key_help()` prints this table, built from the key maps below, when the session starts):
 
     w / s   +x / -x        i / k   about +x / -x
     a / d   +y / -y        j / l   about +y / -y
@@ -9,6 +9,7 @@ Keys (a press pushes for `PRESS_S`; the terminal's key repeat keeps a held key p
     t            re-tare the sensor (hands off, arm at rest)
     q or Esc     end the session (what was taught is kept)
 
+A press pushes for PRESS_S; the terminal's key repeat keeps a held key pushing.
 Forces act at the TCP (the admittance's control point), along and about WORLD axes, so a key
 translates or turns the tool without the other. The session runs at wall-clock pace; a status
 line shows the TCP position, the contact wrench and the mode.
@@ -35,6 +36,21 @@ FORCE_KEYS = {"w": (0, 1), "s": (0, -1), "a": (1, 1), "d": (1, -1), "r": (2, 1),
 TORQUE_KEYS = {"i": (0, 1), "k": (0, -1), "j": (1, 1), "l": (1, -1), "u": (2, 1), "o": (2, -1)}
 QUIT_KEYS = ("q", "\x1b")
 MARK_KEYS = ("m", " ")
+
+
+def key_help() -> str:
+    """What a person at the terminal needs to know, from the key maps themselves."""
+    def pair(keys: dict, axis: int, about: str) -> str:
+        plus, minus = (k for sign in (1, -1) for k, v in keys.items() if v == (axis, sign))
+        return f"{plus} / {minus}   {about}+{'xyz'[axis]} / -{'xyz'[axis]}"
+
+    rows = [f"    {pair(FORCE_KEYS, axis, ''):<22}{pair(TORQUE_KEYS, axis, 'about ')}" for axis in range(3)]
+    return "\n".join([
+        f"Keys (a press pushes {PUSH_N:g} N along, or {TWIST_NM:g} N m about, a world axis for {PRESS_S:g} s; "
+        f"hold a key to keep pushing):", *rows,
+        "    m or space   mark this pose as significant",
+        "    t            re-tare the sensor (hands off, arm at rest)",
+        "    q or Esc     end the session (what was taught is kept)", ""])
 
 
 class KeyboardOperator:
@@ -65,7 +81,7 @@ class KeyboardOperator:
         self._torque = np.zeros(3)
         self._pacer = WallClockPacer()
         self._next_status = 0.0
-        self.status.write(__doc__.split("\n\n")[1] + "\n\n")
+        self.status.write(key_help() + "\n")
 
     def close(self) -> None:
         """Give the terminal back as it was."""

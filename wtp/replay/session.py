@@ -9,6 +9,12 @@ had one that differed from its file). Writes DIR/replay.mcap (/tf, /tcp, /joint_
 simulator's joint velocities (no estimator runs in a replay), /wrench/raw, /tcp_reference,
 /joint_reference) and DIR/trajectory.json. Everything is checked
 before anything is written: a bad program leaves no output behind.
+
+The folder is locked while replaying (wtp.files.FolderLock); program.json, teach.json and
+teach.mcap must be of one teach session (their run ids); both outputs carry that run id and a
+replay id of their own. Ctrl-C, SIGTERM or SIGHUP end the replay at a tick's end: its partial
+recording is kept as DIR/replay.interrupted.mcap, and replay.mcap and trajectory.json stay as
+they were (an earlier complete replay, or none).
 """
 
 from __future__ import annotations
@@ -19,8 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from wtp.files import write_json_atomic
+from wtp.files import FolderLock, new_run_id, write_json_atomic
 from wtp.errors import WtpError
+from wtp.signals import Interrupted, deferred_interrupts, signal_name
+from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
@@ -30,6 +38,8 @@ from wtp.names import TIMING_METHODS
 
 SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
 SOFT_START_SPEED = 0.25  # fraction of the joint limits for the move to the first pose
+MIN_SPEED = 0.01        # --speed: below 1 % of the joint limits a program would last for ever
+INTERRUPTED_NAME = "replay.interrupted.mcap"
 PROGRESS_EVERY_TICKS = 25  # progress callbacks every 50 ms of simulation
 
 
@@ -71,8 +81,8 @@ def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: flo
 
     if timing not in TIMING_METHODS:
         raise WtpError(f"unknown timing {timing!r}; choose one of {', '.join(TIMING_METHODS)}")
-    if not 0 < speed <= 1:
-        raise WtpError(f"--speed must be in (0, 1], got {speed}")
+    if not MIN_SPEED <= speed <= 1:
+        raise WtpError(f"--speed must be between {MIN_SPEED:g} and 1 (a fraction of the joint limits), got {speed:g}")
     Q = np.array([pose.q for pose in program.poses])
     kinds = [pose.kind for pose in program.poses]
     limits = kinematics.limits
@@ -95,11 +105,23 @@ def tcp_positions(kinematics: Kinematics):
 def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torque: bool = False,
                seed: int = 0, record: bool = True, on_tick=None, jerk_limited: bool = False) -> ReplayResult:
     """Plan, replay and record; see the module docstring."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` first)")
+    with FolderLock(directory, "replay"), deferred_interrupts() as interrupts:
+        return _replay(directory, timing, speed, torque, seed, record, on_tick, interrupts, jerk_limited)
+
+
+def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int, record: bool, on_tick,
+            interrupts: list[int], jerk_limited: bool) -> ReplayResult:
     import wtp.replay.timing as timing_module
 
-    directory = Path(directory)
     source = directory / "program.json"
+    hint = interrupted_teach_hint(directory)
+    if hint is not None:
+        raise WtpError(hint)
     program = load_program(source)
+    run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
     tool, true_tool = tools_of(program, source)
     kinematics = Kinematics(tool)
     trajectory = plan(program, kinematics, timing, speed, torque, jerk_limited)
@@ -117,7 +139,8 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
     n = q_ref.shape[0] + n_settle
     log_q, log_ref = np.zeros((n, 7)), np.zeros((n, 7))
     log_p, log_quat, log_t = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros(n)
-    recorder = _open_recorder(directory, program, timing) if record else None
+    identity = {"run_id": run_id or "", "replay_id": new_run_id()}
+    recorder = _open_recorder(directory, program, timing, identity) if record else None
     if recorder is not None:
         recorder.scene(cell, kinematics, trajectory.q, program.poses)
     wall_start, compiled_before = time.perf_counter(), compile_seconds()
@@ -136,11 +159,17 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
             cell.step()
             if on_tick is not None and k % PROGRESS_EVERY_TICKS == 0:
                 on_tick(cell.time)
+            if interrupts:
+                break
     finally:
         if recorder is not None:
-            recorder.close()
+            recorder.close(interrupted=bool(interrupts))
+    if interrupts:
+        kept = f"its partial recording is {directory / INTERRUPTED_NAME}" if record else "nothing was written"
+        raise Interrupted(f"replay interrupted ({signal_name(interrupts[0])}) at {cell.time:.2f} s: {kept}; "
+                          f"replay.mcap and trajectory.json are as before", interrupts[0])
     wall = time.perf_counter() - wall_start - (compile_seconds() - compiled_before)  # a first run's compile left out
-    summary = trajectory.to_dict()
+    summary = {**identity, **trajectory.to_dict()}
     summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": SOFT_START_SPEED,
                              "from_q": cell.home.tolist()}
     summary["speed"] = speed
@@ -157,14 +186,16 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
 class ReplayRecorder:
     """DIR/replay.mcap: the teach channels (the raw wrench only: no compensation runs) plus the references."""
 
-    def __init__(self, path: Path, program: TaughtProgram, timing: str, control_dt: float):
+    def __init__(self, path: Path, program: TaughtProgram, timing: str, control_dt: float, identity: dict):
         from wtp.names import TF_FRAMES
-        from wtp.recording.channels import RecordingParams, replay_channels
+        from wtp.recording.channels import PART_SUFFIX, RecordingParams, replay_channels
         from wtp.recording.writer import Recorder
 
         channels = tuple(c for c in replay_channels() if not c.topic.startswith("/wrench/") or c.topic == "/wrench/raw")
+        path.with_name(path.name + PART_SUFFIX).unlink(missing_ok=True)  # a killed replay's (or a planted link)
         self.recorder = Recorder(path, channels, RecordingParams(tick_rate_hz=1.0 / control_dt),
-                                 metadata={"program": str(program.settings.get("program", "")), "timing": timing})
+                                 metadata={"program": str(program.settings.get("program", "")), "timing": timing,
+                                           **identity})
         self.frames = TF_FRAMES
         self.frame_ids: list[int] | None = None
         self.link_poses = np.zeros((len(TF_FRAMES), 7))
@@ -195,9 +226,12 @@ class ReplayRecorder:
                    self.wrench, link_poses, q_reference=q_ref, qd_reference=qd_ref, qdd_reference=qdd_ref,
                    tcp_reference=(p_ref, quaternion_xyzw(R_ref, np.empty(4))))
 
-    def close(self) -> None:
+    def close(self, interrupted: bool = False) -> None:
+        """Finish the recording as replay.mcap, or, when interrupted, as replay.interrupted.mcap."""
+        if interrupted:
+            self.recorder.path = self.recorder.path.with_name(INTERRUPTED_NAME)
         self.recorder.close()
 
 
-def _open_recorder(directory: Path, program: TaughtProgram, timing: str) -> ReplayRecorder:
-    return ReplayRecorder(directory / "replay.mcap", program, timing, SimParams().control_dt)
+def _open_recorder(directory: Path, program: TaughtProgram, timing: str, identity: dict) -> ReplayRecorder:
+    return ReplayRecorder(directory / "replay.mcap", program, timing, SimParams().control_dt, identity)

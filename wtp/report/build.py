@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from wtp import __version__
-from wtp.files import write_bytes_atomic, write_json_atomic, write_text_atomic
+from wtp.files import FolderLock, output_folder, write_bytes_atomic, write_json_atomic, write_text_atomic
 from wtp.names import JOINT_NAMES
 from wtp.report.checks import DEFINITIONS, PLOT_NAMES, REPORT_FORMAT, REPORT_VERSION
 from wtp.report.compensation import compensation_section
 from wtp.report.figures import clean
-from wtp.report.inputs import Inputs, load_inputs
+from wtp.report.inputs import Inputs, load_inputs, teach_program_file
 from wtp.report.tracking import tracking_section
 
 __all__ = ["Report", "build_report", "performance_section", "replay_section", "teach_section", "write_report"]
@@ -102,7 +102,7 @@ def teach_section(inputs: Inputs) -> dict:
     section["hold_drift_mm"] = summary.get("hold_drift_mm")
     section.update(keyframes=len(program.poses), stops=kinds.count("stop"), vias=kinds.count("via"),
                    program_duration_s=float(program.poses[-1].time_s - program.poses[0].time_s),
-                   program=program.settings.get("program"), program_name=program.settings.get("program_name"),
+                   program=teach_program_file(program), program_name=program.settings.get("program_name"),
                    tool=program.tool.get("name"))
     return section
 
@@ -124,8 +124,9 @@ def build_report(directory: Path) -> Report:
         "format": REPORT_FORMAT,
         "version": REPORT_VERSION,
         "wtp_version": __version__,
+        "run_id": inputs.run_id,
         "directory": str(inputs.directory),
-        "program": inputs.program.settings.get("program"),
+        "program": teach_program_file(inputs.program),
         "program_name": inputs.program.settings.get("program_name"),
         "notes": list(inputs.notes),
         "tracking": tracking,
@@ -148,11 +149,18 @@ def write_report(directory: Path, video=None) -> dict:
     `video` (a wtp.report.video.VideoSettings): also the replay's animation, embedded in the page and written as
     plots/replay.gif; report.json's `video` says whether it was rendered and, if not, why (the rest is the same).
     """
+    directory = Path(directory)
+    if not directory.is_dir():
+        return build_report(directory)  # says what is missing
+    with FolderLock(directory, "report"):
+        return _write_report(directory, video)
+
+
+def _write_report(directory: Path, video) -> dict:
     from wtp.report.plots import render_plots
     from wtp.report.html import render_html
     from wtp.report.video import GIF_NAME, render_video
 
-    directory = Path(directory)
     start = time.perf_counter()
     report = build_report(directory)
     plots = render_plots(report.figures, report.series)
@@ -167,8 +175,7 @@ def write_report(directory: Path, video=None) -> dict:
     figures = clean(report.figures)
     html = render_html(figures, plots, report.series.get("expect"), gif)
     json.dumps(figures, allow_nan=False)  # fails here, before anything is written, if something slipped through
-    plot_dir = directory / "plots"
-    plot_dir.mkdir(exist_ok=True)
+    plot_dir = output_folder(directory / "plots", "the plots folder")
     for name, png in plots.items():
         write_bytes_atomic(plot_dir / f"{name}.png", png)
     for name in PLOT_NAMES:  # a plot of an earlier report that this one has not drawn (e.g. no replay now)

@@ -6,9 +6,10 @@ dotted key, `check_report` lists the thresholds a report falls short of.
 
 from __future__ import annotations
 
+import difflib
 from typing import Any
 
-from wtp.errors import WtpError
+from wtp.errors import ConfigError, WtpError
 from wtp.names import COMPENSATION_MODES
 
 REPORT_FORMAT = "wtp.report"
@@ -31,6 +32,32 @@ REPLAY_KEYS = ("timing", "speed", "duration_s", "taught_duration_s", "duration_r
                "path_deviation_max_mm", "path_deviation_joint_max_rad")
 NULL_SECTIONS = {"tracking": TRACKING_KEYS, "replay": REPLAY_KEYS}
 """Sections that are null before a replay, with the keys they hold once there is one."""
+
+_ERRORS = ("force_error_rms_N", "force_error_max_N", "torque_error_rms_Nm", "torque_error_max_Nm")
+NUMERIC_KEYS = frozenset((
+    *(f"tracking.{k}" for k in ("samples", "position_rms_mm", "position_max_mm", "orientation_rms_deg",
+                                "orientation_max_deg", "keyframe_error_max_mm", "keyframe_error_rms_mm",
+                                "via_error_max_mm")),
+    *(f"compensation.{k}" for k in ("guided_samples", "guided_fraction", "guided_force_threshold_N", "active_from_s",
+                                    *_ERRORS, *(f"thresholded.{e}" for e in _ERRORS), "hands_off.samples",
+                                    *(f"hands_off.{e}" for e in _ERRORS), "hands_off.thresholded_force_error_rms_N",
+                                    "hands_off.thresholded_torque_error_rms_Nm", "offline_none_omitted",
+                                    "offline_reproduces_recorded_max", "full_vs_static_ratio")),
+    *(f"compensation.offline.{mode}.{k}" for mode in OFFLINE_MODES
+      for k in ("samples", *_ERRORS, *(f"hands_off.{e}" for e in _ERRORS))),
+    *(f"teach.{k}" for k in ("duration_s", "marks", "force_error_rms_N", "torque_error_rms_Nm", "hold_drift_mm",
+                             "peak_tcp_speed_m_s", "peak_tcp_acceleration_m_s2", "min_singular_value",
+                             "max_joint_speed_ratio", "joint_limit_distance_min_deg", "limit_events",
+                             "joint_margin_stops", "speed_cap_events", "fault_events", "tare_events", "ended_by_fault",
+                             "motion_after_fault_mm", "realtime_factor", "tick_median_us", "tick_p99_us", "compile_s",
+                             "poses", "keyframes", "stops", "vias", "program_duration_s")),
+    *(f"replay.{k}" for k in ("speed", "duration_s", "taught_duration_s", "duration_ratio", "soft_start_s",
+                              "max_velocity_ratio", "max_acceleration_ratio", "measured_max_velocity_ratio")),
+    *(f"performance.{k}" for k in ("teach_realtime_factor", "tick_median_us", "tick_p99_us", "report_s")),
+))
+"""Every number of report.json that an `[expect]` threshold may name (tests keep it equal to a real report's)."""
+MIN_SAMPLES = 50
+"""A figure measured over fewer samples than this (0.1 s at 500 Hz) cannot pass a check: it proves nothing."""
 
 DEFINITIONS = {
     "tracking.alignment": (
@@ -160,11 +187,37 @@ def _timing_note(report: dict, key: str) -> str:
     return ""
 
 
+def check_expect_keys(expect: dict, source: str) -> None:
+    """A ConfigError for an `[expect]` key that names no number of the report (checked when the program loads)."""
+    for key in expect:
+        if key not in NUMERIC_KEYS:
+            close = difflib.get_close_matches(key, sorted(NUMERIC_KEYS), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ConfigError(source, f"expect.{key}", f"not a figure of the report; {hint}(the figures are "
+                                                       f"wtp.report.checks.NUMERIC_KEYS)")
+
+
+def _samples_behind(report: dict, key: str) -> tuple[str, Any] | None:
+    """The sample count a figure was measured over: the nearest `samples` beside it or above it (compensation's
+    own figures: guided_samples), or None for a figure that is not a statistic over samples."""
+    parts = key.split(".")
+    for depth in range(len(parts) - 1, 0, -1):
+        for name in ("samples", "guided_samples"):
+            candidate = ".".join((*parts[:depth], name))
+            if candidate != key and candidate in NUMERIC_KEYS:
+                try:
+                    return candidate, lookup(report, candidate)
+                except KeyError:
+                    return None
+    return None
+
+
 def check_report(report: dict, expect: dict) -> list[str]:
     """One line per [expect] threshold that the report falls short of ("key = value, bound"); [] when all hold.
 
     A threshold naming a key the report does not have, or one whose value is not a number, is a WtpError.
-    A null value (e.g. tracking before a replay) falls short.
+    A null value (e.g. tracking before a replay) falls short, and so does a figure measured over
+    fewer than MIN_SAMPLES samples.
     """
     failures = []
     for key, bound in expect.items():
@@ -174,6 +227,11 @@ def check_report(report: dict, expect: dict) -> list[str]:
             raise WtpError(f"[expect] names {key!r}, which the report does not have") from None
         if value is not None and (isinstance(value, (dict, list, str)) or isinstance(value, bool)):
             raise WtpError(f"[expect] {key!r}: the report's value is not a number ({value!r})")
+        samples = _samples_behind(report, key)
+        if samples is not None and samples[1] is not None and samples[1] < MIN_SAMPLES:
+            failures.append(f"{key}: measured over {samples[0]} = {samples[1]}, too few to check "
+                            f"(at least {MIN_SAMPLES})")
+            continue
         for side in ("max", "min"):
             if side not in bound:
                 continue

@@ -29,6 +29,7 @@ class Inputs:
     scenario: Any | None = None  # wtp.teach.scenario.Scenario of the teach program, if it could be read
     scenario_problem: str | None = None
     notes: list[str] = field(default_factory=list)
+    run_id: str | None = None    # the teach session's, shared by every input
 
 
 def load_inputs(directory: Path) -> Inputs:
@@ -37,13 +38,19 @@ def load_inputs(directory: Path) -> Inputs:
     from wtp.recording.reader import read_recording
     from wtp.teach.scenario import load_scenario
 
+    from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint
+
     directory = Path(directory)
     if not directory.is_dir():
         raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` first)")
+    hint = interrupted_teach_hint(directory)
+    if hint is not None:
+        raise WtpError(hint)
     for name in ("program.json", "teach.json", "teach.mcap"):
         if not (directory / name).is_file():
             raise WtpError(f"{directory / name}: missing (run `wtp teach PROGRAM --out {directory}` first)")
     program = load_program(directory / "program.json")
+    run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
     try:
         teach_summary = json.loads((directory / "teach.json").read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
@@ -54,7 +61,8 @@ def load_inputs(directory: Path) -> Inputs:
                     teach=read_recording(directory / "teach.mcap"))
     if inputs.teach.n_ticks < 2:
         raise WtpError(f"{directory / 'teach.mcap'}: fewer than two ticks recorded")
-    program_file = program.settings.get("program")
+    inputs.run_id = run_id
+    program_file = teach_program_file(program)
     try:
         if not program_file:
             raise WtpError("program.json has no settings.program")
@@ -70,6 +78,9 @@ def load_inputs(directory: Path) -> Inputs:
     if not trajectory_path.is_file():
         raise WtpError(f"{trajectory_path}: missing beside replay.mcap (an interrupted replay?); run "
                        f"`wtp replay {directory}` again")
+    again = f"run `wtp replay {directory}` again"
+    check_same_run(directory, (*TEACH_FILES, "replay.mcap", "trajectory.json"), advice=again)
+    check_same_run(directory, ("replay.mcap", "trajectory.json"), key="replay_id", advice=again)
     try:
         inputs.trajectory = json.loads(trajectory_path.read_text(encoding="utf-8"))
         samples = inputs.trajectory["samples"]
@@ -88,6 +99,15 @@ def load_inputs(directory: Path) -> Inputs:
         raise WtpError(f"{replay_path} was replayed with {timing} timing but {trajectory_path} says "
                        f"{inputs.trajectory['method']}: run `wtp replay {directory}` again")
     return inputs
+
+
+def teach_program_file(program) -> str | None:
+    """The teach program a program.json came from: its absolute path, or the path as given if that one is gone
+    (older files stored only the path as given, relative to where teach ran)."""
+    stored, given = program.settings.get("program"), program.settings.get("program_as_given")
+    if stored and Path(stored).is_absolute() and not Path(stored).is_file() and given and Path(given).is_file():
+        return given
+    return stored
 
 
 def _check_same_program(trajectory: dict, program, path: Path) -> None:

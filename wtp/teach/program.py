@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from wtp.errors import ConfigError, ProgramError
+from wtp.files import write_text_atomic
 from wtp.names import JOINT_NAMES, N_JOINTS, POSE_KINDS
 
 __all__ = ["FORMAT", "KINDS", "VERSION", "SignificantPose", "TaughtProgram", "load_program", "pose_kinds_array",
@@ -28,7 +28,9 @@ FORMAT = "wtp.program"
 VERSION = 1
 KINDS = POSE_KINDS
 
-_TOP_KEYS = ("format", "version", "joint_names", "teach_duration_s", "tool", "settings", "extraction", "poses")
+_TOP_KEYS = ("format", "version", "run_id", "joint_names", "teach_duration_s", "tool", "settings", "extraction",
+             "poses")
+_OPTIONAL_TOP_KEYS = ("run_id",)
 _POSE_KEYS = ("index", "kind", "time_s", "q", "tcp_position_m", "tcp_quaternion_xyzw", "label")
 _OPTIONAL_POSE_KEYS = ("label",)
 _QUATERNION_NORM_TOLERANCE = 1e-6
@@ -102,6 +104,8 @@ class TaughtProgram:
         settings: how the session ran (compensation mode, motion source, seed, program file,
             admittance parameters, ...): free-form JSON.
         extraction: the rule's parameters and result figures (see `extract_significant_poses`).
+        run_id: the identity of the teach session (also in teach.mcap, teach.json and what replay
+            and report write); None in a file written before run ids.
     """
 
     poses: tuple[SignificantPose, ...]
@@ -110,6 +114,7 @@ class TaughtProgram:
     tool: dict
     settings: dict
     extraction: dict
+    run_id: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "poses", tuple(self.poses))
@@ -129,6 +134,7 @@ def program_to_dict(program: TaughtProgram) -> dict:
     return {
         "format": FORMAT,
         "version": VERSION,
+        **({"run_id": program.run_id} if program.run_id is not None else {}),
         "joint_names": list(program.joint_names),
         "teach_duration_s": float(program.teach_duration_s),
         "tool": program.tool,
@@ -153,22 +159,13 @@ def write_program(path: str | Path, program: TaughtProgram) -> None:
     """Writes program.json atomically: all or nothing, an existing file stays intact on failure.
 
     The text is serialised first (a non-JSON or non-finite value in tool/settings/extraction
-    raises TypeError/ValueError before anything is written), then written to
-    `path.with_suffix(".json.part")` and moved onto `path` with `os.replace`.
+    raises TypeError/ValueError before anything is written), then written with
+    `wtp.files.write_text_atomic` (an OutputError when the disk is full or the folder read-only).
     """
     path = Path(path)
     text = json.dumps(program_to_dict(program), indent=2, allow_nan=False) + "\n"
-    part = path.with_suffix(".json.part")
     path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with open(part, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(part, path)
-    except BaseException:
-        part.unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)
 
 
 def load_program(path: str | Path) -> TaughtProgram:
@@ -191,7 +188,10 @@ def program_from_dict(data: object, source: str) -> TaughtProgram:
     """Validates the layout of program.json (format, version, keys, shapes, numbers, kinds) into a TaughtProgram."""
     if not isinstance(data, dict):
         raise ConfigError(source, "", f"expected a JSON object, got {type(data).__name__}")
-    _check_keys(data, _TOP_KEYS, (), source, "")
+    _check_keys(data, _TOP_KEYS, _OPTIONAL_TOP_KEYS, source, "")
+    run_id = data.get("run_id")
+    if run_id is not None and not (isinstance(run_id, str) and run_id):
+        raise ConfigError(source, "run_id", f"expected a non-empty string, got {run_id!r}")
     if data["format"] != FORMAT:
         raise ConfigError(source, "format", f"expected {FORMAT!r}, got {data['format']!r}")
     version = data["version"]
@@ -206,8 +206,12 @@ def program_from_dict(data: object, source: str) -> TaughtProgram:
     for key in ("tool", "settings", "extraction"):
         if not isinstance(data[key], dict):
             raise ConfigError(source, key, f"expected a JSON object, got {type(data[key]).__name__}")
-    if not isinstance(data["tool"].get("name"), str):
-        raise ConfigError(source, "tool.name", "missing or not a string")
+    for key in ("name", "file"):
+        if not isinstance(data["tool"].get(key), str) or not data["tool"][key]:
+            raise ConfigError(source, f"tool.{key}", "missing or not a string")
+    for key in ("mass_kg", "true_mass_kg"):
+        if key in data["tool"] and _number(data["tool"][key], source, f"tool.{key}") <= 0:
+            raise ConfigError(source, f"tool.{key}", f"must be positive, got {data['tool'][key]!r}")
     raw_poses = data["poses"]
     if not isinstance(raw_poses, list):
         raise ConfigError(source, "poses", f"expected a list, got {type(raw_poses).__name__}")
@@ -243,7 +247,7 @@ def program_from_dict(data: object, source: str) -> TaughtProgram:
         if poses[n].kind != "stop":
             raise ConfigError(source, f"poses[{n}].kind", "the first and the last pose must be stops")
     return TaughtProgram(poses=tuple(poses), joint_names=tuple(names), teach_duration_s=duration,
-                         tool=data["tool"], settings=data["settings"], extraction=data["extraction"])
+                         tool=data["tool"], settings=data["settings"], extraction=data["extraction"], run_id=run_id)
 
 
 def _check_keys(table: dict, allowed: tuple[str, ...], optional: tuple[str, ...], source: str, where: str) -> None:

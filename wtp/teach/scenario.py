@@ -2,7 +2,7 @@
 
 ```toml
 format = 1
-name = "pick_and_place"
+name = "pick_and_place"           # a plain name (letters, digits, _ and -): it names the output folder
 description = "..."
 tool = "hollow_cylinder"          # the tool FILE the controller uses (bare name: tools/NAME.toml)
 seed = 0
@@ -32,6 +32,7 @@ settle_s = 0.3                    # hands off at rest before the tare and the sc
   {action = "push", force_N = [3], torque_Nm = [3], duration_s, at = "grasp"|"tcp"}   a steady push
   {action = "mark", label = "pick"}    mark this pose as significant
   {action = "tare", duration_s = 0.5}  hands off; at its end, with the arm at rest, re-tare the sensor
+  (a step, and the whole script, lasts at most MAX_SCRIPT_S = 3600 s)
 
 [replay]      how `wtp batch` replays it (optional): timing = "toppra"|"ruckig"|"recorded" (default
               toppra), jerk_limited = true|false (toppra: also hold the jerk limits), speed (0, 1]
@@ -41,6 +42,7 @@ settle_s = 0.3                    # hands off at rest before the tare and the sc
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,6 +59,9 @@ from wtp.control.safety import SafetyParams
 from wtp.cell.sensor import EncoderParams, FTSensorParams, SensorFault
 
 FORMAT_VERSION = 1
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,63}")
+MAX_SCRIPT_S = 3600.0  # a script (and each step) lasts at most an hour of simulated time
+MAX_SETTLE_S = 60.0
 ACTIONS = {
     "move": ("duration_s",),
     "hold": ("duration_s",),
@@ -91,8 +96,8 @@ def _read_replay(table: dict, src: str) -> ReplaySettings:
     if not isinstance(jerk_limited, bool):
         raise ConfigError(src, "replay.jerk_limited", f"expected true or false, got {jerk_limited!r}")
     speed = table.get("speed", 1.0)
-    if not (is_number(speed) and 0.0 < speed <= 1.0):
-        raise ConfigError(src, "replay.speed", f"expected a number in (0, 1], got {speed!r}")
+    if not (is_number(speed) and 0.01 <= speed <= 1.0):  # wtp.replay.session.MIN_SPEED
+        raise ConfigError(src, "replay.speed", f"expected a number in [0.01, 1], got {speed!r}")
     return ReplaySettings(str(timing), jerk_limited, float(speed))
 
 
@@ -156,6 +161,9 @@ def load_scenario(path: str | Path) -> Scenario:
 def scenario_from_dict(data: dict, path: Path) -> Scenario:
     src = str(path)
     name = read_header(data, _TOP_KEYS, src, FORMAT_VERSION)
+    if not NAME_PATTERN.fullmatch(name):
+        raise ConfigError(src, "name", f"{name!r} is not a plain name (letters, digits, _ and -, at most 64; it names "
+                                       f"the output folder)")
     tool_name = read_string(require(data, "tool", src, ""), src, "tool")
     tool_path = Path(tool_name)
     if tool_path.suffix and not tool_path.is_absolute():
@@ -171,6 +179,9 @@ def scenario_from_dict(data: dict, path: Path) -> Scenario:
     steps = tuple(_read_step(s, src, i) for i, s in enumerate(_list_of_tables(require(data, "steps", src, ""), src, "steps")))
     if not steps:
         raise ConfigError(src, "steps", "the script is empty")
+    script_s = sum(step.duration_s for step in steps)
+    if script_s > MAX_SCRIPT_S:
+        raise ConfigError(src, "steps", f"the script lasts {script_s:g} s; at most {MAX_SCRIPT_S:g} s")
     expect = read_table(data.get("expect", {}), src, "expect")
     for key, bound in expect.items():
         bound = read_table(bound, src, f"expect.{key}")
@@ -213,8 +224,8 @@ def _read_step(table: dict, src: str, index: int) -> Step:
     fields = {"action": action}
     if "duration_s" in table:
         fields["duration_s"] = float(read_array(table["duration_s"], (), src, f"{key}.duration_s"))
-        if fields["duration_s"] <= 0:
-            raise ConfigError(src, f"{key}.duration_s", f"must be positive, got {fields['duration_s']}")
+        if not 0 < fields["duration_s"] <= MAX_SCRIPT_S:
+            raise ConfigError(src, f"{key}.duration_s", f"must be in (0, {MAX_SCRIPT_S:g}] s, got {fields['duration_s']:g}")
     for vector in ("position_m", "offset_m", "rpy_deg", "force_N", "torque_Nm"):
         if vector in table:
             fields[vector] = read_array(table[vector], (3,), src, f"{key}.{vector}")
@@ -256,6 +267,8 @@ def _read_teach(table: dict, src: str) -> TeachSettings:
         fields["settle_s"] = float(read_array(table["settle_s"], (), src, "teach.settle_s"))
         if fields["settle_s"] < 0.05:
             raise ConfigError(src, "teach.settle_s", "must be at least 0.05 s (the tare needs a rest)")
+        if fields["settle_s"] > MAX_SETTLE_S:
+            raise ConfigError(src, "teach.settle_s", f"at most {MAX_SETTLE_S:g} s, got {fields['settle_s']:g}")
     return TeachSettings(**fields)
 
 
@@ -271,10 +284,14 @@ def _read_sensor(table: dict, src: str) -> FTSensorParams:
     for i, fault in enumerate(_list_of_tables(table.get("faults", []), src, "sensor.faults")):
         key = f"sensor.faults[{i}]"
         check_keys(fault, ("kind", "start_s", "duration_s"), src, key)
-        faults.append(_wrap(lambda: SensorFault(
-            read_string(require(fault, "kind", src, key), src, f"{key}.kind"),
-            float(read_array(require(fault, "start_s", src, key), (), src, f"{key}.start_s")),
-            float(read_array(require(fault, "duration_s", src, key), (), src, f"{key}.duration_s"))), src, key))
+        kind = read_string(require(fault, "kind", src, key), src, f"{key}.kind")
+        start_s = float(read_array(require(fault, "start_s", src, key), (), src, f"{key}.start_s"))
+        duration_s = float(read_array(require(fault, "duration_s", src, key), (), src, f"{key}.duration_s"))
+        try:
+            faults.append(SensorFault(kind, start_s, duration_s))
+        except ConfigError as error:  # its keys are "faults" and "faults.kind": this one is faults[i]
+            field_name = error.key.removeprefix("faults").lstrip(".")
+            raise ConfigError(src, f"{key}.{field_name}" if field_name else key, error.problem) from None
     fields["faults"] = tuple(faults)
     return _wrap(lambda: FTSensorParams(**fields), src, "sensor")
 

@@ -16,10 +16,7 @@ from __future__ import annotations
 
 import gc
 import math
-import signal
-import threading
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -30,7 +27,7 @@ import pinocchio as pin
 
 from wtp.control.compensation import CompensationMode
 from wtp.control.controller import REST_SPEED_M_S, TARE_WINDOW_S, Command, Controller, ControllerParams, Event
-from wtp.files import write_json_atomic
+from wtp.files import FolderLock, new_run_id, output_folder, write_json_atomic
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.keyframes import extract_significant_poses
 from wtp.teach.program import TaughtProgram, write_program
@@ -41,7 +38,9 @@ from wtp.recording.writer import Recorder
 from wtp.model.robot import Kinematics
 from wtp.names import JOINT_NAMES, TF_FRAMES, WRENCH_NAMES
 from wtp.recording.scene import cell_scene, program_scene
+from wtp.teach.outputs import claim_teach_folder
 from wtp.teach.scenario import Scenario
+from wtp.signals import deferred_interrupts
 from wtp.cell.sim import Cell, SimParams
 from wtp.model.tool import Tool, load_tool, with_mass_scaled
 
@@ -49,6 +48,7 @@ __all__ = ["HOLD_AFTER_FAULT_S", "REST_SPEED_M_S", "TARE_WINDOW_S", "SessionLog"
 
 HOLD_AFTER_FAULT_S = 0.5
 PROGRESS_EVERY_TICKS = 25  # progress callbacks (a terminal display) every 50 ms of simulation
+LOG_ROWS_AT_START = 60 * 500  # the in-memory log starts with a minute of ticks and doubles as needed
 
 
 class SessionLog:
@@ -89,6 +89,8 @@ class TeachResult:
     mcap_path: Path | None
     summary: dict
     ended_by: str  # "script", "fault", "interrupt", "operator"
+    signum: int | None = None  # the signal that ended an interrupted session
+    run_id: str | None = None  # the identity written into every output
 
 
 class TeachSession:
@@ -153,21 +155,29 @@ class TeachSession:
         return self.settle_s + self.scenario.script_duration_s
 
     def run(self, out_dir: Path | None = None, on_tick: Callable[[float], None] | None = None,
-            max_duration_s: float | None = None) -> TeachResult:
-        """Teach until the script ends (or a fault, or Ctrl-C); write OUT/program.json and the recording."""
+            max_duration_s: float | None = None, replace: bool = False) -> TeachResult:
+        """Teach until the script ends (or a fault, Ctrl-C, SIGTERM, SIGHUP); write OUT/program.json and the recording.
+
+        OUT is locked for the session; if it holds an earlier session, `replace` says whether to
+        remove it first or refuse (wtp.teach.outputs).
+        """
         duration = max_duration_s or self.expected_duration_s() + 1.0
-        log = SessionLog(int(duration / self.dt) + 2)
+        log = SessionLog(min(int(duration / self.dt) + 2, LOG_ROWS_AT_START))
         marks: list[tuple[float, str | None]] = []
         events: list[dict] = []
         mcap_path = None
-        with deferred_interrupts() as interrupts:  # Ctrl-C ends the session at a tick's end, never inside one
-            if out_dir is not None:
-                out_dir.mkdir(parents=True, exist_ok=True)
-                mcap_path = out_dir / "teach.mcap"
-                self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
-                                         metadata=self._metadata())
-                self.recorder.scene(cell_scene(self.cell.model), t=0.0)
+        lock = None
+        self.run_id = new_run_id()
+        self._signum = None
+        with deferred_interrupts() as interrupts:  # a signal ends the session at a tick's end, never inside one
             try:
+                if out_dir is not None:
+                    lock = FolderLock(output_folder(out_dir), "teach")
+                    claim_teach_folder(out_dir, replace)
+                    mcap_path = out_dir / "teach.mcap"
+                    self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
+                                             metadata=self._metadata())
+                    self.recorder.scene(cell_scene(self.cell.model), t=0.0)
                 gc.collect()
                 gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
                 wall_start = time.perf_counter()
@@ -176,9 +186,13 @@ class TeachSession:
                                    interrupts)
             finally:
                 gc.unfreeze()
-                if self.recorder is not None:
-                    self.recorder.close()
-                    self.recorder = None
+                try:
+                    if self.recorder is not None:
+                        self.recorder.close()
+                        self.recorder = None
+                finally:
+                    if lock is not None:
+                        lock.release()
 
     def _teach(self, out_dir, mcap_path, log, marks, events, duration, wall_start, on_tick,
                interrupts: list) -> TeachResult:
@@ -223,6 +237,7 @@ class TeachSession:
                     break
                 if interrupts:
                     ended_by = "interrupt"
+                    self._signum = interrupts[0]
                     break
         except KeyboardInterrupt:  # only where SIGINT could not be deferred (a session outside the main thread)
             ended_by = "interrupt"
@@ -253,9 +268,9 @@ class TeachSession:
             if self.live is not None:
                 self.live.add_scene_entities(taught["entities"])
             write_program(program_path, program)
-            write_json_atomic(out_dir / "teach.json", summary)
+            write_json_atomic(out_dir / "teach.json", {"run_id": self.run_id, **summary})
         return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=mcap_path, ended_by=ended_by,
-                           summary=summary)
+                           summary=summary, signum=self._signum, run_id=self.run_id)
 
     def _taught_program(self, log: SessionLog, marks, summary: dict) -> TaughtProgram:
         """The significant poses of what was taught (from the end of the settling time on)."""
@@ -272,11 +287,12 @@ class TeachSession:
             poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[0]),
             tool={"name": self.tool.name, "file": str(self.tool.source), "mass_kg": self.tool.mass_kg,
                   "true_mass_kg": self.true_tool.mass_kg},
-            settings={"program": sc.source, "program_name": sc.name, "compensation": self.mode.value,
+            settings={"program": str(Path(sc.source).resolve()), "program_as_given": sc.source,
+                      "program_name": sc.name, "compensation": self.mode.value,
                       "motion": self.motion, "seed": self.seed, "control_dt_s": self.dt,
                       "admittance": {"mass": sc.admittance.mass.tolist(), "damping": sc.admittance.damping.tolist()},
                       "ended_by": summary["ended_by"]},
-            extraction=extraction)
+            extraction=extraction, run_id=self.run_id)
 
     def _event(self, events: list[dict], t: float, kind: str, message: str, code: str | None = None) -> None:
         """Keep an event for the summary and write it to /events."""
@@ -348,8 +364,8 @@ class TeachSession:
 
     def _metadata(self) -> dict:
         sc = self.scenario
-        return {"program": sc.source, "name": sc.name, "tool": self.tool.source, "compensation": self.mode.value,
-                "motion": self.motion, "seed": str(self.seed), "control_dt_s": str(self.dt)}
+        return {"run_id": self.run_id, "program": str(Path(sc.source).resolve()), "name": sc.name,
+                "tool": self.tool.source, "compensation": self.mode.value, "motion": self.motion, "seed": str(self.seed), "control_dt_s": str(self.dt)}
 
     def hold_drift_mm(self, log: SessionLog) -> float | None:
         """Largest TCP drift [mm] over the program's hands-off (`release`) steps of 1 s or more.
@@ -439,20 +455,3 @@ def _motion_after_first_fault_mm(log: SessionLog, events: list[dict]) -> float |
     after = p[t >= faults[0]]
     return 1e3 * float(np.max(np.linalg.norm(after - after[0], axis=1))) if after.shape[0] else 0.0
 
-
-@contextmanager
-def deferred_interrupts():
-    """SIGINT inside the block only appends to the yielded list (in the main thread; elsewhere the list stays empty).
-
-    The block decides what an interrupt means; nothing is raised after it, so a second Ctrl-C
-    while the outputs are written cannot cut them short.
-    """
-    received: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield received
-        return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
-    try:
-        yield received
-    finally:
-        signal.signal(signal.SIGINT, previous)

@@ -1,0 +1,225 @@
+"""Run integrity through the command line: bad input and unwritable outputs are one line and exit 2, never a
+traceback; a folder holds one session at a time (locks, the re-teach rule, run ids); paths stay where the user
+chose; the small contracts (plain names, format 1, bounded durations and speeds, [expect] keys)."""
+
+import errno
+import json
+import os
+import shutil
+import tempfile
+
+import pytest
+from typer.testing import CliRunner
+
+from wtp.cli.app import app
+
+runner = CliRunner()
+
+TINY = """format = 1
+name = "{name}"
+tool = "hollow_cylinder"
+{extra}
+[[steps]]
+action = "release"
+duration_s = {duration}
+"""
+
+
+def program(tmp_path, name="tiny", extra="", duration=0.4, file=None):
+    path = tmp_path / (file or f"{name}.toml")
+    path.write_text(TINY.format(name=name, extra=extra, duration=duration))
+    return path
+
+
+def one_line_refusal(result, *words):
+    """Exit 2, one line on stderr naming `words`, no traceback anywhere."""
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr, result.exception)
+    assert "Traceback" not in result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def taught(tmp_path_factory):
+    """A tiny program, taught and replayed once; tests copy the folder."""
+    root = tmp_path_factory.mktemp("taught")
+    source = program(root)
+    out = root / "session"
+    assert runner.invoke(app, ["teach", str(source), "--out", str(out)]).exit_code == 0
+    assert runner.invoke(app, ["replay", str(out)]).exit_code == 0
+    return out
+
+
+@pytest.fixture
+def session(taught, tmp_path):
+    copy = tmp_path / "session"
+    shutil.copytree(taught, copy)
+    (copy / ".wtp.lock").unlink(missing_ok=True)
+    return copy
+
+
+# --------------------------------------------------------------------------------------------
+# Errors, not tracebacks
+
+
+def _edit_program(session, edit):
+    data = json.loads((session / "program.json").read_text())
+    edit(data)
+    (session / "program.json").write_text(json.dumps(data))
+
+
+ERROR_CASES = {
+    "teach --out a file": (lambda tmp, s: ["teach", str(program(tmp)), "--out", str(_file(tmp))], ("--out", "not a folder")),
+    "teach --out under a file": (lambda tmp, s: ["teach", str(program(tmp)), "--out", str(_file(tmp) / "sub")],
+                                 ("--out",)),
+    "demo --out a file": (lambda tmp, s: ["demo", "--out", str(_file(tmp))], ("--out",)),
+    "batch --out a file": (lambda tmp, s: ["batch", str(program(tmp)), "--out", str(_file(tmp))], ("--out",)),
+    "teach --seed -1": (lambda tmp, s: ["teach", str(program(tmp)), "--seed", "-1", "--out", str(tmp / "o")], ("--seed",)),
+    "replay --seed -1": (lambda tmp, s: ["replay", str(s), "--seed", "-1"], ("--seed",)),
+    "demo --seed -1": (lambda tmp, s: ["demo", "--seed", "-1", "--out", str(tmp / "o")], ("--seed",)),
+    "calibrate --seed -1": (lambda tmp, s: ["calibrate", "gripper", "--out", str(tmp / "t.toml"), "--seed", "-1"],
+                            ("--seed",)),
+    "batch --junit in a missing folder": (lambda tmp, s: ["batch", str(program(tmp)), "--out", str(tmp / "runs"),
+                                                          "--junit", str(tmp / "missing" / "j.xml")], ("--junit",)),
+    "batch --jobs 0": (lambda tmp, s: ["batch", str(program(tmp)), "--jobs", "0", "--out", str(tmp / "runs")],
+                       ("--jobs",)),
+    "batch --jobs -3": (lambda tmp, s: ["batch", str(program(tmp)), "--jobs", "-3", "--out", str(tmp / "runs")],
+                        ("--jobs",)),
+    "program.json without tool.file": (
+        lambda tmp, s: (_edit_program(s, lambda d: d["tool"].pop("file")), ["replay", str(s)])[1], ("tool.file",)),
+    "program.json with a string true_mass_kg": (
+        lambda tmp, s: (_edit_program(s, lambda d: d["tool"].update(true_mass_kg="heavy")), ["replay", str(s)])[1],
+        ("tool.true_mass_kg",)),
+    "a hold of 1e9 s": (lambda tmp, s: ["teach", str(program(tmp, duration="1e9")), "--out", str(tmp / "o")],
+                        ("steps[0].duration_s",)),
+    "replay --speed 1e-6 recorded": (lambda tmp, s: ["replay", str(s), "--timing", "recorded", "--speed", "1e-6"],
+                                     ("--speed",)),
+    "replay --speed 1e-6 ruckig": (lambda tmp, s: ["replay", str(s), "--timing", "ruckig", "--speed", "1e-6"],
+                                   ("--speed",)),
+    "replay --speed 1e-6 toppra": (lambda tmp, s: ["replay", str(s), "--timing", "toppra", "--speed", "1e-6"],
+                                   ("--speed",)),
+    "replay --speed nan": (lambda tmp, s: ["replay", str(s), "--speed", "nan"], ("--speed",)),
+    "a name with markup": (lambda tmp, s: ["teach", str(program(tmp, name="[/x]", file="m.toml")), "--out",
+                                           str(tmp / "o")], ("name",)),
+    "format = 1.0": (lambda tmp, s: ["teach", str(_format_float(tmp)), "--out", str(tmp / "o")], ("format",)),
+    "an unknown [expect] key": (
+        lambda tmp, s: ["teach", str(program(tmp, extra='[expect]\n"tracking.rms_mm" = { max = 1.0 }')),
+                        "--out", str(tmp / "o")], ("expect.tracking.rms_mm", "tracking.position_rms_mm")),
+    "a fault kind misspelt": (
+        lambda tmp, s: ["teach", str(program(tmp, extra='[sensor]\nfaults = [{kind = "spike", start_s = 0.1, '
+                                                        'duration_s = 0.1}]')), "--out", str(tmp / "o")],
+        ("sensor.faults[0].kind:",)),
+    "calibrate --out an existing file": (lambda tmp, s: ["calibrate", "gripper", "--out", str(_file(tmp))],
+                                         ("exists", "--force")),
+    "teach into a folder that holds a session": (lambda tmp, s: ["teach", str(program(tmp)), "--out", str(s)],
+                                                 ("already holds", "--force")),
+}
+
+
+def _file(tmp):
+    path = tmp / "a_file"
+    path.write_text("precious\n")
+    return path
+
+
+def _format_float(tmp):
+    path = program(tmp)
+    path.write_text(path.read_text().replace("format = 1", "format = 1.0"))
+    return path
+
+
+@pytest.mark.parametrize("case", ERROR_CASES)
+def test_bad_input_is_one_line_and_exit_2(case, tmp_path, session):
+    """Each careless or hostile input of the issue: exit 2, one line on stderr naming what is wrong, no traceback,
+    and nothing outside the folders given (a file named as --out is left as it was)."""
+    make_args, words = ERROR_CASES[case]
+    args = make_args(tmp_path, session)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    line = one_line_refusal(runner.invoke(app, args), *words)
+    assert "faults.faults" not in line
+    if (tmp_path / "a_file").exists():
+        assert (tmp_path / "a_file").read_text() == "precious\n"
+    for path, content in before.items():
+        if path.name not in ("program.json",):
+            assert path.read_bytes() == content, path
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_a_tool_of_1e_300_kg_is_refused(tmp_path):
+    """A tool whose mass is 1e-300 kg: one line naming mass_kg, exit 2."""
+    tool = tmp_path / "feather.toml"
+    text = (shutil.os.path.dirname(__file__) + "/../tools/hollow_cylinder.toml")
+    content = open(text).read()
+    import re
+    tool.write_text(re.sub(r"(?m)^mass_kg\s*=.*$", "mass_kg = 1e-300", content))
+    source = program(tmp_path, extra="")
+    source.write_text(source.read_text().replace('tool = "hollow_cylinder"', f'tool = "{tool}"'))
+    one_line_refusal(runner.invoke(app, ["teach", str(source), "--out", str(tmp_path / "o")]), "mass")
+
+
+def _fail_to_write(monkeypatch, errno_code, strerror):
+    def refuse(*args, **kwargs):
+        raise OSError(errno_code, strerror)
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+
+
+@pytest.mark.parametrize("code, words", [(errno.ENOSPC, "No space left on device"),
+                                         (errno.EROFS, "Read-only file system")])
+def test_report_into_a_full_or_read_only_folder(session, monkeypatch, code, words):
+    """`wtp report` where no file can be created (simulated: root ignores permissions here): one line, exit 2,
+    no temporary file left, report.json absent."""
+    _fail_to_write(monkeypatch, code, words)
+    one_line_refusal(runner.invoke(app, ["report", str(session)]), "report", words)
+    assert not list(session.rglob("*.part"))
+    assert not (session / "report.json").exists()
+
+
+def test_a_disk_that_fills_as_files_are_written_leaves_no_part_file(session, monkeypatch):
+    """The disk fills while report.json's bytes go out (fsync fails): exit 2, one line, no .part left."""
+    real_fsync = os.fsync
+
+    def full(fd):
+        real_fsync(fd)
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(os, "fsync", full)
+    one_line_refusal(runner.invoke(app, ["report", str(session)]), "No space left on device")
+    assert not [p for p in session.rglob("*") if p.name.endswith(".part")]
+
+
+def test_the_disk_filling_when_the_recording_closes(tmp_path, monkeypatch):
+    """Teach with a disk that fills exactly when teach.mcap's summary is written: one line, exit 2, no traceback."""
+    from wtp.recording import writer as recorder
+
+    real = recorder.Recorder._summary
+
+    def full(self, start):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(recorder.Recorder, "_summary", full)
+    one_line_refusal(runner.invoke(app, ["teach", str(program(tmp_path)), "--out", str(tmp_path / "o")]),
+                     "No space left on device")
+    monkeypatch.setattr(recorder.Recorder, "_summary", real)
+
+
+def test_calibrate_into_a_read_only_folder(tmp_path, monkeypatch):
+    """`wtp calibrate --static` whose tool file cannot be created: the write's own message, one line, exit 2."""
+    _fail_to_write(monkeypatch, errno.EACCES, "Permission denied")
+    one_line_refusal(runner.invoke(app, ["calibrate", "gripper", "--static", "--out", str(tmp_path / "id.toml")]),
+                     "id.toml", "Permission denied")
+
+
+def test_markup_in_a_folder_name_is_printed_not_parsed(tmp_path):
+    """A folder named with rich markup ("[/x]", "[bold]"): teach, replay and report print it as it is, exit 0."""
+    out = tmp_path / "a[/x]b[bold]"
+    for args in (["teach", str(program(tmp_path)), "--out", str(out)], ["replay", str(out)], ["report", str(out)]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, (args, result.stdout, result.stderr, result.exception)
+    assert "a[/x]b[bold]" in result.stdout.replace("\n", "")
+
+
+def test_report_help_shows_expect():
+    """`wtp report --help` says "[expect]" (help text is not rich markup)."""
+    result = runner.invoke(app, ["report", "--help"], terminal_width=200)
+    assert "[expect]" in result.stdout

@@ -1,0 +1,116 @@
+"""The files of one taught session in its folder, and the rule for teaching into a folder that holds one.
+
+A session's folder holds what `wtp teach` writes (teach.mcap, program.json, teach.json), what
+`wtp replay` adds (replay.mcap, trajectory.json) and what `wtp report` adds (report.json,
+report.html, plots/). Every one of them carries the session's run id; replay and report refuse
+a set whose ids differ.
+
+Re-teach rule: teaching into a folder that already holds a session (or the `.part` recording of
+an interrupted one) is refused, unless the caller replaces it (`wtp teach --force`; `wtp batch`
+and `wtp demo` own their folders and always do): then every file of the old session is removed
+first, so no old replay, trajectory or report is left beside the new teach.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from wtp.errors import WtpError
+from wtp.files import OutputError, os_problem
+
+TEACH_FILES = ("teach.mcap", "program.json", "teach.json")
+REPLAY_FILES = ("replay.mcap", "trajectory.json", "replay.interrupted.mcap")
+REPORT_FILES = ("report.json", "report.html")
+PART_FILES = ("teach.mcap.part", "replay.mcap.part")
+SESSION_FILES = TEACH_FILES + REPLAY_FILES + REPORT_FILES + PART_FILES
+INTERRUPTED_TEACH = "teach.mcap.part"
+
+
+class FolderHoldsSession(WtpError):
+    """The output folder already holds a taught session and the caller did not ask to replace it."""
+
+
+def existing_session_files(folder: Path) -> list[str]:
+    """The names of the session files present in `folder` (plots/ counts as one)."""
+    folder = Path(folder)
+    found = [name for name in SESSION_FILES if (folder / name).exists() or (folder / name).is_symlink()]
+    if (folder / "plots").is_dir() and any((folder / "plots").glob("*.png")):
+        found.append("plots/")
+    return found
+
+
+def claim_teach_folder(folder: Path, replace: bool) -> None:
+    """Apply the re-teach rule to an existing, locked folder: refuse, or remove the old session's files."""
+    folder = Path(folder)
+    found = existing_session_files(folder)
+    if not found:
+        return
+    if not replace:
+        if INTERRUPTED_TEACH in found:
+            raise FolderHoldsSession(f"{folder} holds an interrupted teach session ({INTERRUPTED_TEACH}): run "
+                                     f"`wtp recover {folder}` to keep it, or teach again with --force to replace it")
+        raise FolderHoldsSession(f"{folder} already holds a taught session ({', '.join(found)}): give --force to "
+                                 f"replace it, or choose another --out")
+    try:
+        for name in found:
+            if name == "plots/":
+                for png in (folder / "plots").glob("*.png"):
+                    png.unlink()
+            else:
+                (folder / name).unlink()  # a planted link is removed, not followed
+    except OSError as e:
+        raise OutputError(f"cannot replace the session in {folder}: {os_problem(e)}") from None
+
+
+def interrupted_teach_hint(folder: Path) -> str | None:
+    """A sentence for replay/report when the folder holds an interrupted teach recording, else None."""
+    folder = Path(folder)
+    if (folder / INTERRUPTED_TEACH).exists():
+        return (f"{folder / INTERRUPTED_TEACH}: a teach session here was interrupted before it finished; run "
+                f"`wtp recover {folder}` to turn it into a recording and a program")
+    return None
+
+
+def run_id_of(path: Path, key: str = "run_id") -> str | None:
+    """The run id (or another identity `key`) a session file carries: a JSON file's top-level key, or an MCAP
+    recording's "wtp.recording" metadata; None when it has none. Unreadable files are a WtpError naming them."""
+    path = Path(path)
+    if path.suffix == ".mcap":
+        from mcap.exceptions import McapError
+        from mcap.reader import make_reader
+
+        try:
+            with open(path, "rb") as f:
+                for record in make_reader(f).iter_metadata():
+                    if record.name == "wtp.recording":
+                        return record.metadata.get(key)
+        except (OSError, McapError, ValueError, EOFError) as e:
+            raise WtpError(f"{path}: cannot read its metadata ({e})") from None
+        return None
+    import json
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise WtpError(f"{path}: cannot read ({e})") from None
+    value = data.get(key) if isinstance(data, dict) else None
+    return value if isinstance(value, str) else None
+
+
+def check_same_run(folder: Path, names: tuple[str, ...], key: str = "run_id", advice: str = "") -> str | None:
+    """The run id shared by the files `names` present in `folder`, or a WtpError naming two that differ.
+
+    Files written before run ids carry none: a set where no file has one passes; a file without
+    one among files with one does not."""
+    folder = Path(folder)
+    ids = [(name, run_id_of(folder / name, key)) for name in names if (folder / name).is_file()]
+    known = [(name, value) for name, value in ids if value is not None]
+    if not known:
+        return None
+    first_name, first = known[0]
+    for name, value in ids:
+        if value != first:
+            shown = "none" if value is None else value[:12]
+            raise WtpError(f"{folder / first_name} ({key} {first[:12]}) and {folder / name} ({key} {shown}) are "
+                           f"from different runs{': ' + advice if advice else ''}")
+    return first
