@@ -7,8 +7,8 @@ the top. Stages, in the order of the data:
     model < cell < control < operators < teach < recording < replay < report < export < calibration < batch < sweep
     < cli < bench
 
-and below all of them the foundations (errors, names, config, files, paths, jit, the package
-itself), which import no stage.
+and below all of them the foundations (errors, names, config, files, paths, signals, console, jit,
+the package itself), which import no stage.
 """
 
 import ast
@@ -21,9 +21,10 @@ import wtp
 PACKAGE = Path(wtp.__file__).parent
 STAGES = ("model", "cell", "control", "operators", "teach", "recording", "replay", "report", "export", "calibration",
           "batch", "sweep", "cli", "bench")
-FOUNDATIONS = ("wtp", "wtp.errors", "wtp.names", "wtp.config", "wtp.files", "wtp.paths", "wtp.jit")
+FOUNDATIONS = ("wtp", "wtp.errors", "wtp.names", "wtp.config", "wtp.files", "wtp.paths", "wtp.jit", "wtp.signals",
+               "wtp.console")
 FOUNDATION_ORDER = {name: i for i, name in enumerate(("wtp", "wtp.errors", "wtp.names", "wtp.paths", "wtp.files",
-                                                      "wtp.config", "wtp.jit"))}
+                                                      "wtp.signals", "wtp.console", "wtp.config", "wtp.jit"))}
 MAX_LINES = 600
 LARGER: dict[str, str] = {
     # module: why it stays above MAX_LINES (none today)
