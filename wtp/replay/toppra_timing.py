@@ -6,18 +6,34 @@ pair of poses (closely spaced poses bend the path sharply: with 4 intervals a de
 overshot by 19 %); the acceleration and torque constraints use toppra's `Interpolation`
 discretisation (the constraint of a grid interval holds at both of its ends; `Collocation`
 overshot by up to 3x next to stops); the time law between grid points is toppra's constant path
-acceleration (`ParametrizeConstAccel`), evaluated vectorised. The trajectory sampled at `dt`
-(warp included) is then measured, and a stop-to-stop segment whose samples exceed a limit by more
-than `RETIME_TARGET` (0.1 %) is solved again with that limit scaled down by the measured
-overshoot, at most `RETIME_ITERATIONS` times; the best round is kept if it is within
-`CHECK_TOLERANCE` (100.5 %), else a WtpError. What was used is in `limits["retime"]`. Measured on
-programs around `home`: overshoot before re-timing <= 0.05 % typically, up to ~4 % for dense vias
-a few tens of ms apart (there the sample alignment adds most); durations within 0.3 % of
-toppra's own at four times the grid density (up to ~2.5 % for dense-via programs, mostly the <=
-one `dt` per pose of the alignment).
+acceleration (`wtp.replay.time_law.ConstantAccelerationLaw`). The trajectory sampled at `dt` is
+then measured, and a stop-to-stop segment whose samples exceed a limit by more than
+`RETIME_TARGET` (0.1 %) is solved again with that limit scaled down by the measured overshoot, at
+most `RETIME_ITERATIONS` times; the best round is kept if it is within `CHECK_TOLERANCE`
+(100.5 %), else a WtpError. What was used is in `limits["retime"]`. Measured on the ten shipped
+programs with vias (taught by `wtp batch`): overshoot before re-timing <= 0.8 % (acceleration
+factors 0.992-1.0, at most one round); durations within 2 % of toppra's own at four times the
+grid density (a test).
 
-Grid alignment. TOPP-RA's time law is warped by a monotone C1 map t -> tau, per segment, that
-delays each via to the next sample (at most one `dt` per pose; never faster than the optimum).
+Grid alignment. Each stop-to-stop segment is stretched uniformly so that it lasts a whole
+number of samples (`TimedSegment`: at most one dt slower per segment, velocities scaled by the
+stretch, accelerations by its square): every stop lands on a sample, the vias are passed between
+samples at their exact `pose_times_s`. (Until this was changed, a per-pose warp delayed every
+via to the next sample; with vias ~20 ms apart, as taught programs have, its curvature added up
+to 40 % of the acceleration limit, which the re-timing paid for with acceleration factors of
+0.55-0.77 and durations up to 23 % longer, pick_and_place 2.45 s instead of 2.00 s: the "0.05 %
+typical overshoot" stated then held only for vias far apart.)
+
+Jerk bound (`jerk_limited`). The time law is box-filtered (`BoxFilteredLaw`, the window from the
+largest acceleration swing over the jerk limit: ~22 ms with the LWR's limits), still exactly on
+the path. The filter smooths the switching points but not the path's own shape: at path speed
+sd the joint jerk also holds q3 sd^3 + 3 q2 sd sdd (q3, q2 the path's third and second
+derivatives), which a spline through closely spaced taught poses makes large. So where a sample
+exceeds the velocity, acceleration or jerk limit, the path speed is capped around it (a toppra
+constraint sd <= cap, by the overshoot's inverse, square root or cube root), or the window is
+widened where the switching makes the jerk; a feasible round's caps are then raised by the slack
+its samples leave (`RELAX_ROUNDS`). Measured on the ten shipped programs with vias: 1.06-1.17x
+the unbounded duration.
 """
 
 from __future__ import annotations
@@ -27,6 +43,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
+from scipy.ndimage import minimum_filter1d
 
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
@@ -57,6 +74,8 @@ RETIME_ITERATIONS = 6
 """Re-timing rounds per segment at most (each a full TOPP-RA solve of the segment); then the best
 round is kept if its samples are within `CHECK_TOLERANCE`, else a WtpError."""
 JERK_RETIME_ITERATIONS = 16
+RELAX_ROUNDS = 2
+"""Times the jerk-limited re-timing raises its speed caps by the slack a feasible round leaves."""
 """The same with the jerk bound (a round that only widens the jerk filter solves nothing again)."""
 
 
@@ -178,6 +197,7 @@ def _time_segment_jerk_limited(seg: PathSegment, grid: np.ndarray, knot_grid_ind
     cap = np.full(len(grid), np.inf)
     ft, width, law = 1.0, None, None
     best: _Round | None = None
+    relaxed = 0
     third = seg.spline.derivative(3)
     for rounds in range(JERK_RETIME_ITERATIONS + 1):
         if law is None:
@@ -194,10 +214,33 @@ def _time_segment_jerk_limited(seg: PathSegment, grid: np.ndarray, knot_grid_ind
         jerk = np.diff(sampled[2], axis=0) / dt
         rj = float(np.max(np.abs(jerk) / jlim)) if len(jerk) else 0.0
         worst = max(rv, ra, rt, rj)
-        if best is None or worst < best.worst:
-            best = _Round(worst, timed, sampled, (1.0, 1.0, ft, width), rounds)
         if worst <= RETIME_TARGET:
-            break
+            # Feasible: the caps may have overshot (each is set from one round's samples); raise them
+            # once by the slack the samples leave, kept if that still holds.
+            if best is None or best.worst > RETIME_TARGET or timed.duration < best.timed.duration:
+                best = _Round(worst, timed, sampled, (1.0, 1.0, ft, width), rounds)
+            if relaxed >= RELAX_ROUNDS or not np.any(np.isfinite(cap)):
+                break
+            s_t = timed.law.state(timed.rate * np.arange(timed.n_samples + 1) * dt)[0]
+            jerk_t = np.abs(np.diff(sampled[2], axis=0)) / jlim
+            local = np.minimum.reduce([0.999 / np.maximum(np.max(np.abs(sampled[1]) / vlim, axis=1), 1e-9),
+                                       (0.999 / np.maximum(np.max(np.abs(sampled[2]) / alim, axis=1), 1e-9)) ** 0.5,
+                                       (0.999 / np.maximum(np.max(np.r_[jerk_t, jerk_t[-1:]], axis=1), 1e-9)) ** (1 / 3)])
+            order = np.argsort(s_t)
+            slack = np.interp(grid, s_t[order], local[order])
+            # The smallest slack within a few grid points (a raised cap also speeds its neighbourhood).
+            slack = np.clip(minimum_filter1d(slack, size=2 * max(1, int(round(width / dt))) + 1, mode="nearest"),
+                            1.0, 1.2)
+            if np.max(slack[np.isfinite(cap)], initial=1.0) < 1.005:
+                break
+            relaxed += 1
+            cap = cap * slack
+            law = None
+            continue
+        if best is None or (best.worst > RETIME_TARGET and worst < best.worst):
+            best = _Round(worst, timed, sampled, (1.0, 1.0, ft, width), rounds)
+        if best.worst <= RETIME_TARGET and relaxed:
+            break  # the relaxed caps fail: keep the feasible round
         t = np.arange(timed.n_samples + 1) * dt
         s, sd, sdd = timed.law.state(timed.rate * t)
         sd, sdd = timed.rate * sd, timed.rate ** 2 * sdd
