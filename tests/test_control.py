@@ -60,12 +60,15 @@ def test_admittance_moves_the_sensor_wrench_to_the_tcp_in_world_axes(rng):
 
 def test_an_excessive_contact_wrench_holds_the_arm_and_is_reported_once():
     safety = SafetyMonitor(SafetyParams(contact_force_max_N=80.0), DT)
-    for _ in range(3):
+    events = []
+    for k in range(3):
         twist = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
         safety.limit_twist(twist, np.array([90.0, 0, 0, 0, 0, 0]), np.array([0.5, 0.0, 0.5]))
         assert not twist.any()
-    events = safety.take_events()
-    assert [code for _, code, _ in events] == ["wrench"] and "90.0 N" in events[0][2]
+        events += safety.take_events(k * DT)
+    events += safety.take_events(3 * DT, final=True)
+    assert [code for _, code, _, _ in events] == ["wrench"] and "90.0 N" in events[0][2]
+    assert events[0][3]["ticks"] == 3 and events[0][3]["peak"]["force_N"] == 90.0
 
 
 def test_speed_caps_keep_the_direction():
@@ -74,17 +77,21 @@ def test_speed_caps_keep_the_direction():
     safety.limit_twist(twist, np.zeros(6), np.array([0.5, 0.0, 0.5]))
     np.testing.assert_allclose(twist[:3], np.array([0.6, 0.8, 0.0]) * 0.25, atol=1e-15)
     np.testing.assert_allclose(twist[3:], np.array([0.0, 1.0, 1.0]) / math.sqrt(2) * 1.5, atol=1e-15)
-    assert [code for _, code, _ in safety.take_events()] == ["speed"]
+    assert [code for _, code, _, _ in safety.take_events(0.0, final=True)] == ["speed"]
 
 
 def test_the_workspace_wall_stops_outward_motion_only():
+    """The twist is cut at the wall; the event comes with the inversion's report (which may add its own stop)."""
     params = SafetyParams()
     safety = SafetyMonitor(params, DT)
     at_wall = np.array([0.5, 0.0, params.workspace_min_m[2] + 1e-5])
     outward = np.array([0.1, 0.0, -0.1, 0.0, 0.0, 0.0])
     safety.limit_twist(outward, np.zeros(6), at_wall)
     np.testing.assert_array_equal(outward, [0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
-    assert [code for _, code, _ in safety.take_events()] == ["workspace"]
+    assert safety.take_events(0.0, final=True) == []
+    safety.limit_twist(np.array([0.1, 0.0, -0.1, 0.0, 0.0, 0.0]), np.zeros(6), at_wall)
+    safety.report_wall(False, at_wall)
+    assert [code for _, code, _, _ in safety.take_events(0.0, final=True)] == ["workspace"]
     inward = np.array([0.0, 0.0, 0.1, 0.0, 0.0, 0.0])
     safety.limit_twist(inward, np.zeros(6), at_wall)
     np.testing.assert_array_equal(inward, [0.0, 0.0, 0.1, 0.0, 0.0, 0.0])

@@ -230,7 +230,10 @@ def test_a_wrench_above_the_maximum_holds_and_reports_a_limit():
     plant.push_W[:] = (0.0, 0.0, controller.params.safety.contact_force_max_N + 20.0)
     events = []
     run(controller, plant, 0.1, events)
+    assert events == []  # a limit is reported once its episode has ended: here, at the session's end
+    events += controller.finish(plant.read().time_s)
     assert [(e.kind, e.code) for e in events] == [("limit", "wrench")]
+    assert events[0].data["duration_s"] == pytest.approx(0.1, abs=0.005)
     moved, turned = pose_change(start, plant.tcp_pose())
     assert moved < 1e-6 and turned < 1e-5
 

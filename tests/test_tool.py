@@ -84,6 +84,20 @@ BAD = {
     "format_version": (BASE.replace("format = 1", "format = 2"), "format", "unsupported format version 2"),
     "format_missing": (BASE.replace("format = 1\n", ""), "format", "missing key"),
     "syntax_error": (BASE.replace("mass_kg = 1.0", "mass_kg = = 1.0"), "", "TOML syntax error"),
+    # implausible set-ups: beyond the arm's payload, or no physical tool on a wrist sensor
+    "above_payload": (BASE.replace("mass_kg = 1.0", "mass_kg = 500.0"), "mass_kg", "above the LWR 4+'s rated payload of 7 kg"),
+    "next_to_nothing": (BASE.replace("mass_kg = 1.0", "mass_kg = 1e-300"), "mass_kg", "must be at least 0.01 kg"),
+    "com_10_m_away": (BASE.replace("com_m = [0.0, 0.0, 0.05]", "com_m = [10.0, 0.0, 0.05]"), "com_m",
+                      "10.0001 m from the sensor origin; at most 0.3 m"),
+    "inertia_1e12": (_inertia("[[1e12, 0.0, 0.0], [0.0, 1e12, 0.0], [0.0, 0.0, 1e12]]"), "inertia.about_com_kgm2",
+                     "principal moment 1e+12 kg m^2 is above mass * (1 m)^2"),
+    "inertia_components_1e300": (BASE.replace(INERTIA, "[inertia]\nixx = 1e300\niyy = 1e300\nizz = 1e300\n"),
+                                 "inertia", "is above mass"),
+    "huge_geometry": (_geometry('shape = "box"\nsize_m = [3.0, 3.0, 3.0]'), "geometry", "is above mass"),
+    "mount_5_m_out": (BASE.replace("[mount]\nposition_m = [0.0, 0.0, 0.0]", "[mount]\nposition_m = [0.0, 5.0, 0.0]"),
+                      "mount.position_m", "at most 0.3 m"),
+    "tcp_far_out": (BASE.replace("[tcp]\nposition_m = [0.0, 0.0, 0.1]", "[tcp]\nposition_m = [0.0, 0.0, 2.5]"),
+                    "tcp.position_m", "2.5 m from the sensor origin; at most 1 m"),
 }
 
 

@@ -65,3 +65,7 @@ class Interrupted(WtpError):
     @property
     def exit_code(self) -> int:
         return 128 + self.signum
+
+
+class SimulationDiverged(WtpError):
+    """The physics blew up (MuJoCo reset its state: time ran backwards, or a bad-state warning was raised)."""

@@ -20,6 +20,12 @@ MuJoCo integrates with explicit (semi-implicit) Euler and no joint damping, so t
 that it reports, and that its force sensors are computed from, are exactly the ones it integrates.
 
 The operator's hand acts at the tool's `grasp` site with a force and torque in world axes.
+
+When the physics blows up (NaN or huge accelerations), MuJoCo resets its state to the model's
+defaults (time back to 0) and carries on: `step` checks after every tick that time advanced by
+exactly one tick and that no bad-state warning was counted, and raises `SimulationDiverged`
+otherwise. MuJoCo's warnings go to `last_mujoco_warning()` instead of stderr (a diverging model
+prints one per physics step).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from wtp.errors import SimulationDiverged
 from wtp.jit import kernel, matvec, rmatvec
 from wtp.model.robot import FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
 from wtp.names import JOINT_NAMES
@@ -37,6 +44,22 @@ from wtp.cell.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams
 from wtp.model.tool import Tool
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
+BAD_STATE_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                             mujoco.mjtWarning.mjWARN_BADQACC))
+_mujoco_warnings: list[str] = []
+
+
+def _keep_mujoco_warning(message: str) -> None:
+    """MuJoCo's warning handler: keep the latest message (and a count) rather than print it."""
+    if _mujoco_warnings:
+        _mujoco_warnings[0] = message
+    else:
+        _mujoco_warnings.append(message)
+
+
+def last_mujoco_warning() -> str | None:
+    """The latest warning MuJoCo raised in this process (None if none)."""
+    return _mujoco_warnings[0] if _mujoco_warnings else None
 
 
 @dataclass(frozen=True)
@@ -97,6 +120,7 @@ class Cell:
     def __init__(self, tool: Tool, params: SimParams | None = None):
         self.tool = tool
         self.params = params or SimParams()
+        mujoco.set_mju_user_warning(_keep_mujoco_warning)
         self.model = compile_cell(tool)
         self.model.opt.timestep = self.params.physics_dt
         self.data = mujoco.MjData(self.model)
@@ -125,6 +149,7 @@ class Cell:
         self._adr_gyro = sensor_adr[int(mujoco.mjtSensor.mjSENS_GYRO)]
         self._adr_angacc = sensor_adr[int(mujoco.mjtSensor.mjSENS_FRAMEANGACC)]
         self._bind_views()
+        self._warning_counts = self.data.warning.number  # a view: MuJoCo's counters per warning kind
 
         # The tick's Hermite knots: reference (q, qd) at its start and at its end (= q_ref, qd_ref).
         self._reference_knots = np.zeros((4, 7))
@@ -228,6 +253,7 @@ class Cell:
     def step(self) -> None:
         """Advance one control tick; afterwards the measurements and `truth` describe the tick's end."""
         m, d = self.model, self.data
+        t_end = d.time + self.n_substeps * m.opt.timestep
         # The first substep starts from the state that the last tick's end evaluated, with the
         # same servo torque (the Hermite curve is continuous): only the operator may have changed.
         self._apply_operator()
@@ -239,6 +265,10 @@ class Cell:
         self._forward_with_servo(operator_changed=False)
         self._q_start[:] = self.q_ref
         self._qd_start[:] = self.qd_ref
+        counts, (bad_q, bad_qd, bad_qdd) = self._warning_counts, BAD_STATE_WARNINGS
+        if abs(d.time - t_end) > 0.5 * m.opt.timestep or counts[bad_q] or counts[bad_qd] or counts[bad_qdd]:
+            raise SimulationDiverged(f"the simulation diverged in the tick ending at t = {t_end:.3f} s "
+                                     f"(MuJoCo: {(last_mujoco_warning() or 'its state was reset').strip()})")
 
     def _forward_with_servo(self, operator_changed: bool = True) -> None:
         """Position and velocity stages, the servo's torque at the tick's end, then accelerations and sensors.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from rich.console import Console
@@ -9,7 +10,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from wtp.console import PipeSafeConsole, escape
-from wtp.errors import Interrupted, WtpError
+from wtp.errors import Interrupted, SimulationDiverged, WtpError
 from wtp.report.checks import check_expect_keys
 from wtp.signals import signal_name
 from wtp.teach.scenario import load_scenario
@@ -37,6 +38,8 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
         from wtp.operators.viewer import viewer_operator_factory
         factory = viewer_operator_factory()
     session = TeachSession(scenario, compensation=compensation, motion=motion, seed=seed, operator_factory=factory)
+    for warning in session.warnings:  # before the session: the operator may stop and fix the program
+        print(f"wtp: warning: {warning}", file=sys.stderr, flush=True)
     if live_port is None:
         return _teach(session, out, operator, console, replace)
     from wtp.recording.live import live_view
@@ -63,6 +66,8 @@ def _teach(session: TeachSession, out: Path, operator: str, console: Console, re
         print_summary(console, session, result)
     except KeyboardInterrupt:  # a second Ctrl-C after the session ended: its outputs are complete
         raise Interrupted(f"interrupted; what was taught is in {out}") from None
+    if result.ended_by == "diverged":
+        raise SimulationDiverged(f"{result.diverged}: the session stopped; what was taught before it is in {out}")
     if result.ended_by == "fault":
         raise WtpError(f"the session ended on a sensor fault; what was taught is in {out}")
     if result.ended_by == "interrupt":

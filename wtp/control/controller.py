@@ -11,7 +11,8 @@ One step, in the order of the data flow:
   wtp.control.estimation) -> sensor checks (NaN, stale, saturated: a latched fault, stop and
   hold; wtp.control.safety) -> compensation F_c (eq. 10) and threshold (eq. 11-12,
   wtp.control.compensation) -> admittance (eq. 2) at the TCP (wtp.control.admittance) -> safety
-  caps -> kinematic inversion under the joint limits (wtp.control.ik).
+  caps -> kinematic inversion under the joint limits, then the workspace box and the TCP caps on
+  the motion the joints will make (wtp.control.ik).
 
 Tare: for `settle_s` after the start the arm holds, hands off, and at the first step after it
 the sensor is tared with the tool on (eq. 8-10) on the mean of the readings of the last
@@ -56,12 +57,15 @@ class Event(NamedTuple):
     """Something that happened in a step: kind "tare" | "info" | "limit" | "fault", a code, a one-line message.
 
     Codes: wrench, speed, workspace, joints (limits); nan, stale, saturated (faults); None otherwise.
+    A limit is one episode (wtp.control.safety): reported when it has ended, at its start, with
+    data {start_s, duration_s, bites, ticks, peak}.
     """
 
     time_s: float
     kind: str
     code: str | None
     message: str
+    data: dict | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,7 +260,8 @@ class Controller:
         safety = params.safety
         self.ik = DifferentialIK(self.kinematics, IKParams(
             joint_margin_rad=math.radians(safety.joint_margin_deg), tcp_speed_max_m_s=safety.tcp_speed_max_m_s,
-            tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s), self.dt)
+            tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s, workspace_min_m=safety.workspace_min_m,
+            workspace_max_m=safety.workspace_max_m), self.dt)
         self.safety = SafetyMonitor(safety, self.dt)
         self.command = Command(self.ik.q, self.ik.qd, self.compensator.F_c, self.compensator.F_c_unthresholded,
                                self.compensator.F_nc, self.estimator.qd)
@@ -319,12 +324,18 @@ class Controller:
         ik.step(twist)
         self.admittance.accept(ik.achieved_twist)
         safety.report_joint_margin(ik.at_margin, JOINT_NAMES)
+        safety.report_wall(ik.at_wall, ik.p_tcp)
         self._remember_speed()
-        for kind, code, message in safety.take_events():
-            events.append(Event(t, kind, code, message))
+        for kind, code, message, data in safety.take_events(t):
+            events.append(Event(data["start_s"] if data else t, kind, code, message, data))
         command.controlling = not contact.settling and self.fault_time_s is None
         command.min_singular_value = ik.min_singular_value
         return command
+
+    def finish(self, t: float) -> tuple[Event, ...]:
+        """At the session's end (time t [s]): the limit episodes still open, as events."""
+        return tuple(Event(data["start_s"] if data else t, kind, code, message, data)
+                     for kind, code, message, data in self.safety.take_events(t, final=True))
 
     def request_hold(self, hold: bool) -> None:
         """From the next step on, hold the arm still (True, e.g. while the operator's hands are off for a re-tare)."""

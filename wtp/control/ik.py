@@ -19,10 +19,21 @@ Limits, in this order:
    joint accelerates beyond its limit (the arm's motion stays smooth when a margin or a limit
    takes joints out of the solution, and the tool's inertial wrench stays within what the
    motion estimate can follow);
-4. last, the two limits that take precedence over the acceleration limit: the margin brake
-   again (the acceleration limit must not carry a joint past its margin) and the TCP speed
-   caps (the limits above can bend the motion away from the twist asked for). Both only slow
-   joints down, possibly faster than the acceleration limit.
+4. the limits that take precedence over the acceleration limit: the margin brake again (the
+   acceleration limit must not carry a joint past its margin) and the TCP speed caps (the
+   limits above can bend the motion away from the twist asked for);
+5. last, the workspace box, on the motion the joints will actually make (a joint held at its
+   margin, damping or a brake can turn the achieved TCP motion into a wall the commanded twist
+   kept clear of). Where the reference TCP reaches this tick if the joints stop at its end,
+   c = p + J qd_prev dt / 2 (trapezoidal rule), plus a full tick at the new speed, c + J qd dt,
+   must stay inside the box. Keeping that every tick keeps the reference TCP inside at every tick
+   (by induction: qd = 0 always satisfies it), and the servo, critically damped, approaches its
+   reference without overshoot, so the arm's TCP stays inside up to its deflection under the
+   operator's push. When the box bites, the achieved twist with its into-wall components cut to
+   what the box allows is solved again with the same joints held (the TCP slides along the wall),
+   limited as above, and scaled down uniformly until every limit and cap holds (a uniform
+   scale towards zero keeps every joint, margin and cap limit that already held).
+   Steps 4 and 5 only slow joints down, possibly faster than the acceleration limit.
 q_ref is integrated with the trapezoidal rule, q += (qd_prev + qd) dt / 2, which makes the
 servo's Hermite interpolation a constant acceleration over each tick. (With q += qd dt the
 interpolated reference overshoots mid-tick and decelerates at the tick's end, so the arm's
@@ -55,8 +66,18 @@ class IKParams:
     speed_fraction: float = 0.95
     tcp_speed_max_m_s: float = math.inf
     tcp_angular_speed_max_rad_s: float = math.inf
+    workspace_min_m: tuple[float, float, float] = (-math.inf, -math.inf, -math.inf)
+    workspace_max_m: tuple[float, float, float] = (math.inf, math.inf, math.inf)
 
     def __post_init__(self):
+        for name in ("workspace_min_m", "workspace_max_m"):
+            box = np.array(getattr(self, name), dtype=float).reshape(-1)
+            if box.shape != (3,) or np.any(np.isnan(box)):
+                raise ConfigError("ik", name, f"expected 3 numbers, got {getattr(self, name)!r}")
+            box.setflags(write=False)
+            object.__setattr__(self, name, box)
+        if np.any(self.workspace_min_m >= self.workspace_max_m):
+            raise ConfigError("ik", "workspace_min_m", "must be below workspace_max_m on every axis")
         if not (self.damping_max > 0 and self.singular_threshold > 0 and self.nullspace_gain >= 0):
             raise ConfigError("ik", "damping_max/singular_threshold/nullspace_gain", "must be positive")
         if not (0 <= self.joint_margin_rad < 0.5 and 0 < self.speed_fraction <= 1):
@@ -69,6 +90,8 @@ class DifferentialIK:
     Attributes after `step`:
         q: the new joint reference [rad]; qd: its velocity [rad/s]; achieved_twist: J qd.
         at_margin: per joint, True where the margin stopped it this tick.
+        at_wall: the workspace box slowed the achieved motion this tick.
+        p_tcp: the reference TCP position at the tick's start [m] (world).
         speed_scale: the common factor applied for the speed limits (1 when none bit).
     """
 
@@ -90,6 +113,8 @@ class DifferentialIK:
         self.qd = np.zeros(n)
         self.achieved_twist = np.zeros(6)
         self.at_margin = np.zeros(n, dtype=bool)
+        self.at_wall = False
+        self.p_tcp = np.zeros(3)
         self.speed_scale = 1.0
         self.min_singular_value = 1.0
         self.J = np.zeros((6, n))
@@ -99,22 +124,24 @@ class DifferentialIK:
         self.qd.fill(0.0)
         self.achieved_twist.fill(0.0)
         self.at_margin.fill(False)
+        self.at_wall = False
 
     def jacobian(self) -> np.ndarray:
         """The frame's world-aligned Jacobian at the current q_ref (kinematics must be updated at q)."""
         model, data = self.kinematics.model, self.kinematics.data
         pin.computeJointJacobians(model, data, self.q)
         self.J[:] = pin.getFrameJacobian(model, data, self.frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        self.p_tcp[:] = pin.updateFramePlacement(model, data, self.frame_id).translation
         return self.J
 
     def step(self, twist: np.ndarray) -> np.ndarray:
         """One tick: solve for qd under the limits, integrate q, return qd."""
         p = self.params
-        self.min_singular_value, self.speed_scale, solved = _inversion_step(
+        self.min_singular_value, self.speed_scale, solved, self.at_wall = _inversion_step(
             self.jacobian(), checked(twist, (6,), "twist"), self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
             self._two_brake, self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max,
-            p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s,
-            self.achieved_twist, self.at_margin)
+            p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp,
+            p.workspace_min_m, p.workspace_max_m, self.achieved_twist, self.at_margin)
         if not solved:
             raise NumericalError("IK: the damped normal matrix is not positive definite")
         return self.qd
@@ -122,12 +149,12 @@ class DifferentialIK:
 
 @kernel
 def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
-                    nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max,
-                    achieved_twist, at_margin):
+                    nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
+                    workspace_min, workspace_max, achieved_twist, at_margin):
     """The module docstring's step, in place on q, qd, achieved_twist, at_margin.
 
-    Returns (smallest singular value of J, common speed scale, solved); solved is False when
-    the damped normal matrix was not positive definite.
+    Returns (smallest singular value of J, common speed scale, solved, stopped at the box);
+    solved is False when the damped normal matrix was not positive definite.
     """
     n = q.shape[0]
     m = J.shape[0]
@@ -156,7 +183,7 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
         at_margin[i] = False
     new_qd = np.empty(n)
     if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
-        return sigma_min, 1.0, False
+        return sigma_min, 1.0, False, False
     speed_scale = 1.0
     while True:
         # 1. speed limits: all joints scaled by one factor (held joints only slow down)
@@ -178,40 +205,111 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
         if not over:
             break
         if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
-            return sigma_min, 1.0, False
+            return sigma_min, 1.0, False, False
 
-    # 3. acceleration limits: the change over the tick scaled down uniformly
-    ratio = 0.0
-    for i in range(n):
-        ratio = max(ratio, abs(new_qd[i] - qd[i]) / velocity_step_max[i])
-    if ratio > 1.0:
-        for i in range(n):
-            new_qd[i] = qd[i] + (new_qd[i] - qd[i]) / ratio
-    # the acceleration limit must not carry a joint past its margin: a last per-joint brake
-    for i in range(n):
-        if new_qd[i] > fastest_up[i] or new_qd[i] < -fastest_down[i]:
-            new_qd[i] = min(max(new_qd[i], -fastest_down[i]), fastest_up[i])
-            at_margin[i] = True
-
-    # the limits can bend the motion away from the twist asked for: the TCP speed caps must still hold
+    # 3. acceleration limits, 4. the margin brake again and the TCP speed caps
+    _limit_acceleration(qd, velocity_step_max, new_qd)
+    _brake_at_margins(fastest_up, fastest_down, new_qd, at_margin)
     matvec(J, new_qd, achieved_twist)
-    speed = math.sqrt(achieved_twist[0] ** 2 + achieved_twist[1] ** 2 + achieved_twist[2] ** 2)
-    angular = math.sqrt(achieved_twist[3] ** 2 + achieved_twist[4] ** 2 + achieved_twist[5] ** 2)
-    scale = 1.0
-    if speed > 0.0:
-        scale = min(scale, tcp_speed_max / speed)
-    if angular > 0.0:
-        scale = min(scale, tcp_angular_speed_max / angular)
-    if scale < 1.0:
+    _scale(_cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), new_qd, achieved_twist)
+
+    # 5. the workspace box on the motion the joints will make
+    carried = np.empty(m)  # the TCP's motion over this tick if the joints stop at its end, / (dt / 2)
+    matvec(J, qd, carried)
+    stop = np.empty(3)  # where the reference TCP reaches this tick if the joints stop at its end
+    for i in range(3):
+        stop[i] = p_tcp[i] + carried[i] * (0.5 * dt)
+    at_wall = False
+    if _box_scale(stop, achieved_twist, dt, workspace_min, workspace_max) < 1.0:
+        at_wall = True
+        # slide along the wall: the into-wall components cut to what the box allows, solved again with
+        # the same joints held (those the margins stopped)
+        target = achieved_twist.copy()
+        for i in range(3):
+            target[i] = min(max(target[i], (workspace_min[i] - stop[i]) / dt), (workspace_max[i] - stop[i]) / dt)
         for i in range(n):
-            new_qd[i] *= scale
-        for i in range(achieved_twist.shape[0]):
-            achieved_twist[i] *= scale
+            free[i] = not at_margin[i]
+            fixed_qd[i] = new_qd[i]
+        slide = np.empty(n)
+        if _damped_solve(J, target, z, free, fixed_qd, lam2, slide):
+            _limit_acceleration(qd, velocity_step_max, slide)
+            for i in range(n):
+                new_qd[i] = slide[i]
+        # a uniform scale towards zero keeps every limit that holds and reaches the others (qd = 0 holds all)
+        scale = 1.0
+        for i in range(n):
+            scale = min(scale, speed_max[i] / max(abs(new_qd[i]), 1e-300))
+            if new_qd[i] > fastest_up[i]:
+                scale = min(scale, fastest_up[i] / new_qd[i])
+            elif new_qd[i] < -fastest_down[i]:
+                scale = min(scale, fastest_down[i] / -new_qd[i])
+        matvec(J, new_qd, achieved_twist)
+        scale = min(scale, _cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max))
+        scale = min(scale, _box_scale(stop, achieved_twist, dt, workspace_min, workspace_max))
+        _scale(scale, new_qd, achieved_twist)
 
     for i in range(n):
         q[i] = min(max(q[i] + (qd[i] + new_qd[i]) * (0.5 * dt), lower[i]), upper[i])
         qd[i] = new_qd[i]
-    return sigma_min, speed_scale, True
+    return sigma_min, speed_scale, True, at_wall
+
+
+@kernel
+def _limit_acceleration(qd, velocity_step_max, new_qd):
+    """The change from qd to new_qd over the tick scaled down uniformly to the joints' acceleration limits."""
+    ratio = 0.0
+    for i in range(qd.shape[0]):
+        ratio = max(ratio, abs(new_qd[i] - qd[i]) / velocity_step_max[i])
+    if ratio > 1.0:
+        for i in range(qd.shape[0]):
+            new_qd[i] = qd[i] + (new_qd[i] - qd[i]) / ratio
+
+
+@kernel
+def _brake_at_margins(fastest_up, fastest_down, new_qd, at_margin):
+    """Per joint, no faster towards a margin than it can brake to a stop there (marks the joints it slows)."""
+    for i in range(new_qd.shape[0]):
+        if new_qd[i] > fastest_up[i] or new_qd[i] < -fastest_down[i]:
+            new_qd[i] = min(max(new_qd[i], -fastest_down[i]), fastest_up[i])
+            at_margin[i] = True
+
+
+@kernel
+def _cap_scale(twist, speed_max, angular_speed_max):
+    """The largest factor <= 1 that keeps the twist's linear and angular speeds within their caps."""
+    speed = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
+    angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+    scale = 1.0
+    if speed > speed_max:
+        scale = speed_max / speed
+    if angular > angular_speed_max:
+        scale = min(scale, angular_speed_max / angular)
+    return scale
+
+
+@kernel
+def _box_scale(stop, twist, dt, workspace_min, workspace_max):
+    """The largest factor s <= 1 with stop + s v dt inside the box on every axis it moves towards.
+
+    Axes where `stop` is already outside allow motion back inside only (s = 0 otherwise).
+    """
+    scale = 1.0
+    for i in range(3):
+        step = twist[i] * dt
+        if step < 0.0:
+            scale = min(scale, max(stop[i] - workspace_min[i], 0.0) / -step)
+        elif step > 0.0:
+            scale = min(scale, max(workspace_max[i] - stop[i], 0.0) / step)
+    return max(scale, 0.0)
+
+
+@kernel
+def _scale(scale, qd, twist):
+    if scale < 1.0:
+        for i in range(qd.shape[0]):
+            qd[i] *= scale
+        for i in range(twist.shape[0]):
+            twist[i] *= scale
 
 
 @kernel

@@ -2,9 +2,14 @@
 wrench, and a latched stop-and-hold on a sensor fault (NaN, stale or saturated sample).
 
 The caps are checked at the TCP (the control point; ISO 10218-1's reduced speed is 250 mm/s
-there). Joint-limit margins and joint speed limits are enforced by the kinematic inversion.
-Each check reports an event the first time it bites (and again after it has cleared), so the
-recording says what happened without flooding.
+there). They shape the admittance's twist here, and hold on the motion the joints actually make
+in the kinematic inversion, after every other limit (`wtp.control.ik`, step 5), which also
+enforces the joint-limit margins and joint speed limits.
+A limit that bites, lets go and bites again within `EPISODE_GAP_S` is one episode (a speed cap
+flickers for as long as the operator pushes too fast), reported once when it ends: its start, its
+duration, how many separate bites and ticks it held, and its peak (the speed asked for, the
+contact wrench, the closest approach to a wall, the joints held at once). Faults are reported at
+once, once per kind.
 """
 
 from __future__ import annotations
@@ -18,6 +23,41 @@ import numpy as np
 from wtp.config import param_vector
 from wtp.errors import ConfigError
 from wtp.jit import checked, kernel
+
+
+EPISODE_GAP_S = 0.5
+"""A limit that bites again within this time [s] after it let go continues its episode."""
+
+
+@dataclass
+class Episode:
+    """One stretch of a limit biting: from `start_s` to `last_s` (the last tick it bit) [s]."""
+
+    kind: str
+    code: str
+    message: str  # as at its first bite
+    start_s: float
+    last_s: float
+    bites: int = 1  # separate times it bit (an event each before episodes)
+    ticks: int = 0  # ticks it bit
+    peak: dict = field(default_factory=dict)  # name -> the largest value (smallest for *_min_* names)
+
+    def add(self, t: float, values: dict) -> None:
+        self.ticks += 1
+        self.last_s = t
+        for name, value in values.items():
+            old = self.peak.get(name)
+            if old is None or (value < old if "_min_" in name else value > old):
+                self.peak[name] = value
+
+    def summary(self, dt: float) -> tuple[str, dict]:
+        """(the message with duration and peak, the event's data) once the episode has ended."""
+        duration = self.last_s - self.start_s + dt
+        peaks = ", ".join(f"{name} {value:.4g}" for name, value in self.peak.items())
+        message = (f"{self.message} ({self.bites} time{'s' if self.bites > 1 else ''} over {1e3 * duration:.0f} ms"
+                   + (f"; peak {peaks})" if peaks else ")"))
+        return message, {"start_s": self.start_s, "duration_s": duration, "bites": self.bites, "ticks": self.ticks,
+                         "peak": dict(self.peak)}
 
 
 @dataclass(frozen=True)
@@ -47,23 +87,23 @@ class SafetyParams:
 
 
 class SafetyMonitor:
-    """Applies the caps to the admittance twist and watches the sensor; collects events as (kind, message)."""
+    """Applies the caps to the admittance twist and watches the sensor; collects events (see `take_events`)."""
 
     def __init__(self, params: SafetyParams, dt: float):
         self.params = params
         self.dt = dt
         self.fault: str | None = None  # latched: once set, the arm holds until the session ends
-        self.events: list[tuple[str, str]] = []
-        self._active: set[str] = set()
+        self.events: list[tuple[str, str, str, dict | None]] = []
+        self._biting: dict[str, tuple[str, Callable[[], str], dict]] = {}  # this tick's: code -> kind, message, values
+        self._bit_last_tick: set[str] = set()
+        self._episodes: dict[str, Episode] = {}  # open episodes by code
         self._fault_kinds: set[str] = set()
+        self._wall_commanded = False  # the twist was cut at a wall this tick (reported with the inversion's)
 
-    def _report(self, key: str, active: bool, kind: str, message: Callable[[], str]) -> None:
-        """Record an event when `key` becomes active (the message is only formatted then)."""
-        if active and key not in self._active:
-            self._active.add(key)
-            self.events.append((kind, key, message()))
-        elif not active:
-            self._active.discard(key)
+    def _report(self, key: str, active: bool, kind: str, message: Callable[[], str], values: dict | None = None) -> None:
+        """Note that limit `key` bites this tick (the message is formatted only when an episode opens)."""
+        if active:
+            self._biting[key] = (kind, message, values or {})
 
     def check_sensor(self, t: float, wrench: np.ndarray, sample_time_s: float, saturated: bool) -> bool:
         """True if the sample can be used; otherwise latch a fault (stop-and-hold) with its reason.
@@ -83,7 +123,7 @@ class SafetyMonitor:
                 "nan": "the F/T sample is NaN",
                 "stale": f"no new F/T sample for {1e3 * (t - sample_time_s):.0f} ms (stale)",
                 "saturated": "the F/T sensor is saturated"}[kind]
-            self.events.append(("fault", kind, reason + ("; stop and hold" if self.fault is None else "; holding")))
+            self.events.append(("fault", kind, reason + ("; stop and hold" if self.fault is None else "; holding"), None))
             if self.fault is None:
                 self.fault = reason
         return self.fault is None
@@ -91,31 +131,64 @@ class SafetyMonitor:
     def limit_twist(self, twist: np.ndarray, F_c_S: np.ndarray, p_tcp_W: np.ndarray) -> None:
         """Cap the TCP twist in place: hold on excessive contact wrench, speed caps, workspace walls."""
         p = self.params
-        force, torque, excessive, capped, at_wall = _cap_twist(
+        force, torque, speed, excessive, capped, at_wall = _cap_twist(
             checked(twist, (6,), "twist", in_place=True), checked(F_c_S, (6,), "F_c_S"),
             checked(p_tcp_W, (3,), "p_tcp_W"), self.dt, p.contact_force_max_N, p.contact_torque_max_Nm, p.tcp_speed_max_m_s,
             p.tcp_angular_speed_max_rad_s, p.workspace_min_m, p.workspace_max_m)
         self._report("wrench", excessive, "limit", lambda:
                      f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "
-                     f"({p.contact_force_max_N} N / {p.contact_torque_max_Nm} N m): hold")
+                     f"({p.contact_force_max_N} N / {p.contact_torque_max_Nm} N m): hold",
+                     {"force_N": force, "torque_Nm": torque} if excessive else None)
         if excessive:
             return
-        self._report("speed", capped, "limit", lambda: f"TCP speed capped at {p.tcp_speed_max_m_s} m/s")
-        self._report("workspace", at_wall, "limit", lambda:
-                     f"TCP at the workspace box {np.round(p_tcp_W, 3).tolist()} m: stopped at the wall")
+        self._report("speed", capped, "limit", lambda: f"TCP speed capped at {p.tcp_speed_max_m_s} m/s",
+                     {"speed_asked_m_s": speed} if capped else None)
+        self._wall_commanded = at_wall
+
+    def report_wall(self, at_wall: bool, p_tcp_W: np.ndarray) -> None:
+        """After the inversion: report the wall when the twist was cut at it or the achieved motion was."""
+        active, self._wall_commanded = at_wall or self._wall_commanded, False
+        if not active:
+            return
+        p = self.params
+        distance = min(min(p_tcp_W[i] - p.workspace_min_m[i], p.workspace_max_m[i] - p_tcp_W[i]) for i in range(3))
+        self._report("workspace", True, "limit", lambda:
+                     f"TCP at the workspace box {np.round(p_tcp_W, 3).tolist()} m: stopped at the wall",
+                     {"wall_distance_min_mm": 1e3 * distance})
 
     def report_joint_margin(self, at_margin: np.ndarray, joint_names) -> None:
-        if not np.count_nonzero(at_margin) and "joints" not in self._active:
+        held = int(np.count_nonzero(at_margin))
+        if not held:
             return
         names = [n for n, hit in zip(joint_names, at_margin) if hit]
-        self._report("joints", bool(names), "limit", lambda:
-                     f"{', '.join(names)} held back at its joint-limit margin ({self.params.joint_margin_deg} deg)")
+        self._report("joints", True, "limit", lambda:
+                     f"{', '.join(names)} held back at its joint-limit margin ({self.params.joint_margin_deg} deg)",
+                     {"joints_held": held})
 
-    def take_events(self) -> list[tuple[str, str, str]]:
-        """The events since the last call: (kind "limit" | "fault", code, message).
+    def take_events(self, t: float, final: bool = False) -> list[tuple[str, str, str, dict | None]]:
+        """At a tick's end (time t [s]): the events since the last call, (kind, code, message, data).
 
-        Codes: wrench, speed, workspace, joints (limits); nan, stale, saturated (faults).
+        Faults ("fault": nan, stale, saturated) come at once, data None. Limits ("limit": wrench,
+        speed, workspace, joints) come once per episode, when it has ended (clear for
+        EPISODE_GAP_S, or `final`: the session's end), with data {start_s, duration_s, bites,
+        ticks, peak}; the event belongs at start_s.
         """
+        if not (self._biting or self._episodes or self.events or self._bit_last_tick):
+            return []
+        for code, (kind, message, values) in self._biting.items():
+            episode = self._episodes.get(code)
+            if episode is None:
+                episode = self._episodes[code] = Episode(kind, code, message(), start_s=t, last_s=t)
+            elif code not in self._bit_last_tick:
+                episode.bites += 1
+            episode.add(t, values)
+        for code in [c for c, e in self._episodes.items()
+                     if final or (c not in self._biting and t - e.last_s >= EPISODE_GAP_S)]:
+            episode = self._episodes.pop(code)
+            message, data = episode.summary(self.dt)
+            self.events.append((episode.kind, code, message, data))
+        self._bit_last_tick = set(self._biting)
+        self._biting.clear()
         events, self.events = self.events, []
         return events
 
@@ -125,15 +198,15 @@ def _cap_twist(twist, F_c_S, p_tcp_W, dt, force_max, torque_max, speed_max, angu
                workspace_max):
     """`SafetyMonitor.limit_twist`'s arithmetic, in place on twist.
 
-    Returns (contact force [N], torque [N m], too large (twist zeroed), linear speed capped,
-    stopped at a workspace wall).
+    Returns (contact force [N], torque [N m], linear speed asked [m/s], too large (twist zeroed),
+    linear speed capped, stopped at a workspace wall).
     """
     force = math.sqrt(F_c_S[0] ** 2 + F_c_S[1] ** 2 + F_c_S[2] ** 2)
     torque = math.sqrt(F_c_S[3] ** 2 + F_c_S[4] ** 2 + F_c_S[5] ** 2)
     if force > force_max or torque > torque_max:
         for i in range(6):
             twist[i] = 0.0
-        return force, torque, True, False, False
+        return force, torque, 0.0, True, False, False
     speed = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
     capped = speed > speed_max
     if capped:
@@ -149,4 +222,4 @@ def _cap_twist(twist, F_c_S, p_tcp_W, dt, force_max, torque_max, speed_max, angu
         if (next_p > workspace_max[i] and twist[i] > 0) or (next_p < workspace_min[i] and twist[i] < 0):
             twist[i] = 0.0
             at_wall = True
-    return force, torque, False, capped, at_wall
+    return force, torque, speed, False, capped, at_wall

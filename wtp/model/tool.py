@@ -28,6 +28,8 @@ __all__ = [
     "FORMAT_VERSION",
     "ParameterUncertainty",
     "Tool",
+    "check_mass",
+    "check_plausible",
     "load_tool",
     "tool_from_dict",
     "with_mass_scaled",
@@ -35,6 +37,17 @@ __all__ = [
 
 FORMAT_VERSION = 1
 MIN_MASS_KG = 0.01
+
+RATED_PAYLOAD_KG = 7.0
+"""The LWR 4+'s rated payload (robots/lwr4plus/README.md): the heaviest tool a file may describe."""
+COM_DISTANCE_MAX_M = 0.3
+"""The tool's centre of mass at most this far from the sensor origin (the LWR's load diagram ends
+well inside it: 7 kg at 0.3 m already loads the wrist with 21 N m)."""
+MOUNT_DISTANCE_MAX_M = 0.3
+"""The tool frame's origin (`[mount] position_m`) at most this far from the sensor origin."""
+REACH_MAX_M = 1.0
+"""TCP and grasp at most this far from the sensor origin; every part of a tool within this radius,
+so no principal moment about the centre of mass can exceed mass * REACH_MAX_M^2."""
 
 DEFAULT_MASS_UNCERTAINTY = 0.05
 """Default |dm| as a fraction of the mass."""
@@ -160,9 +173,7 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     description = read_string(data.get("description", ""), source, "description")
 
     mass = float(read_array(require(data, "mass_kg", source, ""), (), source, "mass_kg"))
-    if not mass >= MIN_MASS_KG:
-        raise ConfigError(source, "mass_kg", f"must be at least {MIN_MASS_KG:g} kg (lighter is below what the "
-                                             f"sensor resolves), got {mass:g}")
+    check_mass(mass, source)
     com = read_array(require(data, "com_m", source, ""), (3,), source, "com_m")
 
     has_inertia, has_geometry = "inertia" in data, "geometry" in data
@@ -182,10 +193,49 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     grasp_p = read_array(require(grasp, "position_m", source, "grasp"), (3,), source, "grasp.position_m")
 
     uncertainty = _read_uncertainty(data.get("uncertainty", {}), mass, com, inertia, mount_p, mount_R, source)
-    return Tool(name=name, source=source, mass_kg=mass, com_m=com, inertia_com_kgm2=inertia,
+    tool = Tool(name=name, source=source, mass_kg=mass, com_m=com, inertia_com_kgm2=inertia,
                 mount_position_m=mount_p, mount_rotation=mount_R, tcp_position_m=tcp_p,
                 tcp_rotation=tcp_R, grasp_position_m=grasp_p, uncertainty=uncertainty,
                 description=description)
+    inertia_key = "geometry"
+    if has_inertia:
+        inertia_key = "inertia.about_com_kgm2" if "about_com_kgm2" in data["inertia"] else "inertia"
+    check_plausible(tool, inertia_key=inertia_key)
+    return tool
+
+
+def check_mass(mass_kg: float, source: str, key: str = "mass_kg") -> None:
+    """A ConfigError unless MIN_MASS_KG <= mass_kg <= RATED_PAYLOAD_KG."""
+    if not mass_kg >= MIN_MASS_KG:
+        raise ConfigError(source, key, f"must be at least {MIN_MASS_KG:g} kg (lighter is below what the sensor "
+                                       f"resolves), got {mass_kg:g}")
+    if mass_kg > RATED_PAYLOAD_KG:
+        raise ConfigError(source, key, f"{mass_kg:.6g} kg is above the LWR 4+'s rated payload of "
+                                       f"{RATED_PAYLOAD_KG:g} kg (robots/lwr4plus/README.md)")
+
+
+def check_plausible(tool: Tool, mass_key: str = "mass_kg", inertia_key: str = "inertia") -> None:
+    """A ConfigError (file, key, the limit) unless the tool is one the arm can carry and the simulator integrate.
+
+    Mass within [MIN_MASS_KG, RATED_PAYLOAD_KG]; centre of mass, mount, TCP and grasp within their
+    distances from the sensor origin; the largest principal moment about the centre of mass at
+    most mass * REACH_MAX_M^2 (symmetry, positive definiteness and the triangle inequality are the
+    Tool's own checks). `mass_key` names where the mass came from (e.g. a program's scale).
+    """
+    src, m = tool.source, tool.mass_kg
+    check_mass(m, src, mass_key)
+    for key, point, limit in (("mount.position_m", tool.mount_position_m, MOUNT_DISTANCE_MAX_M),
+                              ("com_m", tool.com_sensor_m, COM_DISTANCE_MAX_M),
+                              ("tcp.position_m", tool.tcp_sensor_position_m, REACH_MAX_M),
+                              ("grasp.position_m", tool.grasp_sensor_position_m, REACH_MAX_M)):
+        distance = float(np.linalg.norm(point))
+        if distance > limit:
+            raise ConfigError(src, key, f"{distance:.6g} m from the sensor origin; at most {limit:g} m")
+    largest = float(np.max(np.linalg.eigvalsh(tool.inertia_com_kgm2)))
+    bound = m * REACH_MAX_M ** 2
+    if largest > bound:
+        raise ConfigError(src, inertia_key, f"principal moment {largest:.6g} kg m^2 is above mass * ({REACH_MAX_M:g} m)^2 "
+                          f"= {bound:.6g} kg m^2 (no {m:.6g} kg tool within {REACH_MAX_M:g} m of the sensor has it)")
 
 
 def with_mass_scaled(tool: Tool, factor: float) -> Tool:

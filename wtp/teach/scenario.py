@@ -42,17 +42,21 @@ settle_s = 0.3                    # hands off at rest before the tare and the sc
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 from wtp.control.admittance import AdmittanceParams
 from wtp.config import (check_keys, is_number, read_array, read_header, read_string, read_table, read_toml, require,
                         resolve_named_file)
 from wtp.errors import ConfigError
-from wtp.names import COMPENSATION_MODES, MOTION_SOURCES, TIMING_METHODS
+from wtp.model.robot import Kinematics
+from wtp.model.tool import Tool, check_mass, load_tool, with_mass_scaled
+from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MOTION_SOURCES, TIMING_METHODS
 from wtp.operators.hand import HandParams
 from wtp.paths import PROGRAMS_DIR
 from wtp.control.safety import SafetyParams
@@ -205,6 +209,77 @@ def scenario_from_dict(data: dict, path: Path) -> Scenario:
                     tuple(HandParams.__dataclass_fields__)),
         steps=steps, expect=expect, replay=_read_replay(read_table(data.get("replay", {}), src, "replay"), src),
     )
+
+
+def load_program_tools(scenario: Scenario) -> tuple[Tool, Tool]:
+    """(the tool file the program names, the tool physically mounted: `[true_tool]` applied).
+
+    A fault in the tool file names the program too ("programs/x.toml: tool: tools/y.toml: mass_kg: ...").
+    """
+    try:
+        tool = load_tool(scenario.tool_file)
+    except ConfigError as error:
+        raise ConfigError(scenario.source, "tool", str(error)) from None
+    if scenario.true_mass_scale == 1.0:
+        return tool, tool
+    true_tool = with_mass_scaled(tool, scenario.true_mass_scale)
+    check_mass(true_tool.mass_kg, scenario.source, "true_tool.mass_scale")
+    return tool, true_tool
+
+
+def check_setup(scenario: Scenario, kinematics: Kinematics) -> list[str]:
+    """The program against the arm carrying its tool, before a session: a ConfigError or warnings.
+
+    Errors: `start_q` outside the joint limits less the `[safety]` margin, or a start with the TCP
+    outside the workspace box. Warnings (one line each, naming the file and the step's key): move
+    targets outside the workspace box (the arm stops at the wall) or beyond the arm's reach (the
+    shoulder-to-wrist length plus the wrist-to-TCP distance: certainly out of reach).
+    """
+    src, safety = scenario.source, scenario.safety
+    limits = kinematics.limits
+    margin = math.radians(safety.joint_margin_deg)
+    start_q = kinematics.home if scenario.teach.start_q is None else np.asarray(scenario.teach.start_q, dtype=float)
+    key = "teach.start_q" if scenario.teach.start_q is not None else "the home keyframe"
+    for name, q, lower, upper in zip(JOINT_NAMES, start_q, limits.position_lower + margin,
+                                     limits.position_upper - margin):
+        if not lower <= q <= upper:
+            raise ConfigError(src, "teach.start_q", f"{name} = {math.degrees(q):.2f} deg is outside its limits less "
+                              f"the {safety.joint_margin_deg:g} deg margin [{math.degrees(lower):.1f}, "
+                              f"{math.degrees(upper):.1f}] deg")
+    low, high = safety.workspace_min_m, safety.workspace_max_m
+    p_start = kinematics.frame_pose(start_q, "tcp")[1]
+    if np.any(p_start < low) or np.any(p_start > high):
+        raise ConfigError(src, "teach.start_q" if scenario.teach.start_q is not None else "safety",
+                          f"the TCP starts ({key}) at {_metres(p_start)} m, outside the workspace box "
+                          f"{_metres(low)} .. {_metres(high)} m")
+    shoulder, wrist = _joint_origins(kinematics, np.zeros(kinematics.nq), ("joint2", "joint6"))
+    reach = float(np.linalg.norm(wrist - shoulder))
+    shoulder, wrist = _joint_origins(kinematics, start_q, ("joint2", "joint6"))
+    reach += float(np.linalg.norm(p_start - wrist))  # the same at every pose: joints 6 and 7 turn about the wrist
+    warnings, target = [], p_start
+    for i, step in enumerate(scenario.steps):
+        if step.action != "move" or (step.position_m is None and step.offset_m is None):
+            continue
+        target = np.array(step.position_m, dtype=float) if step.position_m is not None else target + step.offset_m
+        where = f"{src}: steps[{i}].{'position_m' if step.position_m is not None else 'offset_m'}"
+        if np.any(target < low) or np.any(target > high):
+            warnings.append(f"{where}: the target {_metres(target)} m is outside the workspace box "
+                            f"{_metres(low)} .. {_metres(high)} m: the arm stops at the wall")
+        distance = float(np.linalg.norm(target - shoulder))
+        if distance > reach:
+            warnings.append(f"{where}: the target {_metres(target)} m is out of reach ({distance:.3f} m from the "
+                            f"shoulder; the arm with this tool reaches {reach:.3f} m)")
+    return warnings
+
+
+def _joint_origins(kinematics: Kinematics, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]:
+    model, data = kinematics.model, kinematics.data
+    pin.forwardKinematics(model, data, q)
+    return [data.oMi[model.getJointId(name)].translation.copy() for name in names]
+
+
+def _metres(p: np.ndarray) -> str:
+    return "[" + ", ".join(f"{v:.3f}" for v in p) + "]"
 
 
 def _list_of_tables(value, src: str, key: str) -> list[dict]:

@@ -9,7 +9,9 @@ controller (wtp.control.controller.Controller: one `step` per 500 Hz tick) and t
 Before the script the arm rests `settle_s` hands off and the controller tares the sensor with the
 tool on (eq. 8-10; in mode `none` it was zeroed before the tool was mounted). On a sensor fault
 the arm stops and holds, and the session ends after `HOLD_AFTER_FAULT_S`, keeping what was taught.
-On Ctrl-C the session also ends cleanly: the recording is closed and program.json written.
+On Ctrl-C the session also ends cleanly: the recording is closed and program.json written. If the
+simulation diverges (wtp.cell.sim), the session stops at that tick and keeps what was recorded
+before it (ended_by "diverged", a "diverged" fault event).
 """
 
 from __future__ import annotations
@@ -38,11 +40,11 @@ from wtp.recording.writer import Recorder
 from wtp.model.robot import Kinematics
 from wtp.names import JOINT_NAMES, TF_FRAMES, WRENCH_NAMES
 from wtp.recording.scene import cell_scene, program_scene
+from wtp.errors import SimulationDiverged
 from wtp.teach.outputs import claim_teach_folder
-from wtp.teach.scenario import Scenario
+from wtp.teach.scenario import Scenario, check_setup, load_program_tools
 from wtp.signals import deferred_interrupts
 from wtp.cell.sim import Cell, SimParams
-from wtp.model.tool import Tool, load_tool, with_mass_scaled
 
 __all__ = ["HOLD_AFTER_FAULT_S", "REST_SPEED_M_S", "TARE_WINDOW_S", "SessionLog", "TeachResult", "TeachSession"]
 
@@ -55,7 +57,7 @@ class SessionLog:
     """Per-tick arrays kept in memory for the summary and the significant-pose extraction (grows as needed)."""
 
     COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
-               "contact_error": (6,), "tick_us": (), "hands_on": (), "q_true": (7,), "qd_true": (7,),
+               "contact_error": (6,), "tick_us": (), "hands_on": (), "q_true": (7,), "qd_true": (7,), "tcp_true": (3,),
                "controlling": (), "min_singular_value": ()}
 
     def __init__(self, capacity: int):
@@ -88,9 +90,10 @@ class TeachResult:
     program_path: Path | None
     mcap_path: Path | None
     summary: dict
-    ended_by: str  # "script", "fault", "interrupt", "operator"
+    ended_by: str  # "script", "fault", "interrupt", "operator", "diverged"
     signum: int | None = None  # the signal that ended an interrupted session
     run_id: str | None = None  # the identity written into every output
+    diverged: str | None = None  # what the simulator said when it diverged
 
 
 class TeachSession:
@@ -108,13 +111,12 @@ class TeachSession:
         self.mode = CompensationMode(compensation or scenario.teach.compensation)
         self.motion = motion or scenario.teach.motion
         self.seed = scenario.seed if seed is None else seed
-        self.tool = load_tool(scenario.tool_file)
-        self.true_tool: Tool = (with_mass_scaled(self.tool, scenario.true_mass_scale)
-                                if scenario.true_mass_scale != 1.0 else self.tool)
+        self.tool, self.true_tool = load_program_tools(scenario)
         self.params = SimParams(sensor=scenario.sensor, encoder=scenario.encoder, seed=self.seed)
         self.dt = self.params.control_dt
         self.cell = Cell(self.true_tool, self.params)  # the plant (wtp.cell.plant.Plant)
         self.kin_meas = Kinematics(self.tool)  # at the measured joints (recording)
+        self.warnings = check_setup(scenario, self.kin_meas)  # for the operator, before the session
         start_q = scenario.teach.start_q if scenario.teach.start_q is not None else self.kin_meas.home
         self.start_q = np.array(start_q, dtype=float)
         self.cell.reset(self.start_q)
@@ -137,6 +139,7 @@ class TeachSession:
         self._grasp_velocity = np.zeros(6)  # [angular; linear], world axes
         self._command: Command = self.controller.command
         self.recorder: Recorder | None = None
+        self.diverged: str | None = None
         self.live = None  # a wtp.recording.live.LiveView, set by `wtp teach --live`
         self._wrenches = np.zeros((len(WRENCH_NAMES), 6))
         self._link_poses = np.zeros((len(TF_FRAMES), 7))
@@ -226,7 +229,12 @@ class TeachSession:
                 controller.request_hold(hand.taring)
                 if hand.tare:
                     self._events(events, controller.request_retare())
-                plant.advance()
+                try:
+                    plant.advance()
+                except SimulationDiverged as diverged:
+                    self._event(events, t, "fault", str(diverged), "diverged")
+                    ended_by, self.diverged = "diverged", str(diverged)
+                    break
                 if on_tick is not None and log.n % PROGRESS_EVERY_TICKS == 0:
                     on_tick(plant.time)
                 if hand.done:
@@ -249,6 +257,9 @@ class TeachSession:
 
     def _finish(self, out_dir, mcap_path, log, marks, events, wall_start, ended_by) -> TeachResult:
         """Summary, significant poses, program.json and teach.json, keyframes into the recording."""
+        # the limit episodes still open; an episode is reported when it ends, at its start
+        self._events(events, self.controller.finish(float(log.time_s[log.n - 1]) if log.n else 0.0))
+        events.sort(key=lambda e: e["time_s"])
         compiling = compile_seconds() - self._compile_seconds_at_start  # a first run after an install
         wall = time.perf_counter() - wall_start - compiling
         summary = self._summary(log, events, marks, wall, ended_by)
@@ -270,7 +281,7 @@ class TeachSession:
             write_program(program_path, program)
             write_json_atomic(out_dir / "teach.json", {"run_id": self.run_id, **summary})
         return TeachResult(out_dir=out_dir, program_path=program_path, mcap_path=mcap_path, ended_by=ended_by,
-                           summary=summary, signum=self._signum, run_id=self.run_id)
+                           summary=summary, signum=self._signum, run_id=self.run_id, diverged=self.diverged)
 
     def _taught_program(self, log: SessionLog, marks, summary: dict) -> TaughtProgram:
         """The significant poses of what was taught (from the end of the settling time on)."""
@@ -294,19 +305,22 @@ class TeachSession:
                       "ended_by": summary["ended_by"]},
             extraction=extraction, run_id=self.run_id)
 
-    def _event(self, events: list[dict], t: float, kind: str, message: str, code: str | None = None) -> None:
-        """Keep an event for the summary and write it to /events."""
+    def _event(self, events: list[dict], t: float, kind: str, message: str, code: str | None = None,
+               data: dict | None = None) -> None:
+        """Keep an event for the summary and write it to /events (data: a limit episode's duration, peak...)."""
         event = {"time_s": t, "kind": kind, "message": message}
         if code is not None:
             event["code"] = code
+        if data:
+            event.update(data)
         events.append(event)
         if self.recorder is not None:
-            self.recorder.event(kind, message, {"code": code} if code else None, t=t)
+            self.recorder.event(kind, message, {"code": code, **(data or {})} if code else None, t=t)
 
     def _events(self, events: list[dict], new: tuple[Event, ...] | list[Event]) -> None:
         """The controller's events (`Event`) into the summary's list and /events."""
         for event in new:
-            self._event(events, event.time_s, event.kind, event.message, event.code)
+            self._event(events, event.time_s, event.kind, event.message, event.code, event.data)
 
     def _operate(self, t: float) -> HandCommand:
         """The operator's hand feels the real tool (simulator truth) and acts on it."""
@@ -333,6 +347,7 @@ class TeachSession:
         log.tick_us[i] = tick_us
         log.q_true[i] = truth.q
         log.qd_true[i] = truth.qd
+        log.tcp_true[i] = self._hand_views[1]
         log.n += 1
         if self.recorder is not None:
             self._record_tick(t, R, p, log.tcp_quaternion_xyzw[i])
@@ -413,7 +428,11 @@ class TeachSession:
             "min_singular_value": float(np.min(log.view("min_singular_value"))) if n else None,
             "max_joint_speed_ratio": float(np.max(np.abs(log.view("qd_true")) / limits.velocity)) if n else None,
             "joint_limit_distance_min_deg": float(np.degrees(np.min(limit_distance))) if n else None,
+            "workspace_margin_min_mm": _workspace_margin_min_mm(log.view("tcp_true"), self.scenario.safety),
+            # limit counts are episodes (a limit biting again within EPISODE_GAP_S is one); limit_bites counts
+            # every separate bite (what limit_events counted before episodes)
             "limit_events": sum(1 for e in events if e["kind"] == "limit"),
+            "limit_bites": sum(e.get("bites", 1) for e in events if e["kind"] == "limit"),
             "joint_margin_stops": sum(1 for e in events if e.get("code") == "joints"),
             "speed_cap_events": sum(1 for e in events if e.get("code") == "speed"),
             "fault_events": sum(1 for e in events if e["kind"] == "fault"),
@@ -444,6 +463,14 @@ def _peak_tcp_motion(t: np.ndarray, p: np.ndarray, window_s: float = 0.02) -> tu
     velocity = smooth(np.diff(smooth(p), axis=0) / dt)
     acceleration = smooth(np.diff(velocity, axis=0) / dt)
     return float(np.max(np.linalg.norm(velocity, axis=1))), float(np.max(np.linalg.norm(acceleration, axis=1)))
+
+
+def _workspace_margin_min_mm(p_tcp_true: np.ndarray, safety) -> float | None:
+    """The true TCP's closest approach to the workspace box's walls [mm] (negative: that far outside)."""
+    if not p_tcp_true.shape[0]:
+        return None
+    inside = np.minimum(p_tcp_true - safety.workspace_min_m, safety.workspace_max_m - p_tcp_true)
+    return 1e3 * float(np.min(inside))
 
 
 def _motion_after_first_fault_mm(log: SessionLog, events: list[dict]) -> float | None:

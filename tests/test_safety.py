@@ -1,0 +1,252 @@
+"""Safety on the motion the arm makes: the workspace box, joint margins and TCP caps under random pushes."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from randomized import random_start, random_tool, random_tool_toml
+from wtp.cell.sim import Cell, SimParams
+from wtp.control.admittance import Admittance, AdmittanceParams
+from wtp.control.ik import DifferentialIK, IKParams
+from wtp.control.safety import SafetyMonitor, SafetyParams
+from wtp.errors import SimulationDiverged
+from wtp.model.robot import Kinematics
+from wtp.model.tool import load_tool
+from wtp.operators.hand import HandCommand
+from wtp.recording.reader import read_recording
+from wtp.teach.program import load_program
+from wtp.teach.scenario import scenario_from_dict
+from wtp.teach.session import TeachSession
+
+DT = 0.002
+SPEED_MAX, ANGULAR_MAX = 0.25, 1.5
+MODES = ("none", "tare", "static", "full")
+
+
+def box_near(rng, *points, gap_max=0.005):
+    """A workspace box with the points inside and 1-3 of its walls within gap_max of them (the others 0.5-1 m away)."""
+    lowest, highest = np.min(points, axis=0), np.max(points, axis=0)
+    low, high = lowest - rng.uniform(0.5, 1.0, size=3), highest + rng.uniform(0.5, 1.0, size=3)
+    for axis in rng.choice(3, size=int(rng.integers(1, 4)), replace=False):
+        gap = rng.uniform(0.0, gap_max)
+        if rng.random() < 0.5:
+            low[axis] = lowest[axis] - gap
+        else:
+            high[axis] = highest[axis] + gap
+    return low, high
+
+
+def random_wrench(rng):
+    """A contact wrench of up to ten times a person's push (40 N, 2 N m), log-uniform in size, random direction."""
+    f, t = rng.normal(size=3), rng.normal(size=3)
+    return np.concatenate([f / np.linalg.norm(f) * np.exp(rng.uniform(np.log(1.0), np.log(400.0))),
+                           t / np.linalg.norm(t) * np.exp(rng.uniform(np.log(0.01), np.log(20.0)))])
+
+
+@pytest.fixture(scope="module")
+def arms():
+    rng = np.random.default_rng(7)
+    return [Kinematics(tool) for tool in (load_tool("hollow_cylinder"), load_tool("gripper"),
+                                          random_tool(rng), random_tool(rng))]
+
+
+def test_the_controller_stages_keep_the_box_the_margins_and_the_caps_on_the_achieved_motion(arms):
+    """3000 random set-ups (tool, start pose with joints at their margins, box walls within 5 mm, an operator
+    wrench up to 400 N / 20 N m, held 12 ticks) through admittance -> safety caps -> inversion: the reference TCP
+    never passes a wall (by more than 1e-5 m, the linearisation), no joint passes its margin, and neither the end
+    of tick speed nor the mean speed over the tick exceeds a TCP cap."""
+    rng = np.random.default_rng(2024)
+    worst_wall = worst_speed = worst_angular = 0.0
+    walls_hit = held = 0
+    for case in range(3000):
+        kin = arms[case % len(arms)]
+        probe = DifferentialIK(kin, IKParams(joint_margin_rad=np.radians(5.0)), DT)
+        q0 = random_start(rng, probe.lower, probe.upper, kin.home)
+        qd0 = rng.normal(scale=0.05, size=7) * (rng.random() < 0.5)  # sometimes already moving
+        p0 = kin.frame_pose(q0, "tcp")[1]
+        # a state the loop can be in: where the TCP is, and where it stops if the joints stop now, inside
+        low, high = box_near(rng, p0, p0 + kin.jacobian(q0, "tcp")[:3] @ qd0 * DT / 2)
+        ik = DifferentialIK(kin, IKParams(joint_margin_rad=np.radians(5.0), tcp_speed_max_m_s=SPEED_MAX,
+                                          tcp_angular_speed_max_rad_s=ANGULAR_MAX, workspace_min_m=low,
+                                          workspace_max_m=high), DT)
+        ik.reset(q0)
+        ik.qd[:] = qd0
+        safety = SafetyMonitor(SafetyParams(workspace_min_m=low, workspace_max_m=high, tcp_speed_max_m_s=SPEED_MAX,
+                                            tcp_angular_speed_max_rad_s=ANGULAR_MAX), DT)
+        admittance = Admittance(AdmittanceParams(), DT)
+        wrench = random_wrench(rng)
+        p_before = p0
+        for _ in range(12):
+            kin.update(ik.q)
+            R_S, p_S = kin.pose("ft_sensor")
+            p_tcp = kin.pose("tcp")[1]
+            twist = admittance.update(wrench, R_S, p_S, p_tcp)
+            safety.limit_twist(twist, wrench, p_tcp)
+            ik.step(twist)
+            admittance.accept(ik.achieved_twist)
+            p_after = kin.frame_pose(ik.q, "tcp")[1]
+            pen = max(float(np.max(low - p_after)), float(np.max(p_after - high)))
+            worst_wall = max(worst_wall, pen)
+            assert np.all(ik.q >= ik.lower) and np.all(ik.q <= ik.upper)
+            worst_speed = max(worst_speed, np.linalg.norm(ik.achieved_twist[:3]), np.linalg.norm(p_after - p_before) / DT)
+            worst_angular = max(worst_angular, np.linalg.norm(ik.achieved_twist[3:]))
+            walls_hit += ik.at_wall
+            held += bool(ik.at_margin.any())
+            p_before = p_after
+    print(f"worst wall penetration {1e3 * worst_wall:.4f} mm, speed {worst_speed:.4f} m/s, "
+          f"angular {worst_angular:.4f} rad/s; {walls_hit} ticks at a wall, {held} with a joint held")
+    assert worst_wall <= 1e-5
+    assert worst_speed <= SPEED_MAX * (1 + 1e-3) and worst_angular <= ANGULAR_MAX * (1 + 1e-9)
+    assert walls_hit > 300 and held > 3000  # the walls and the margins were exercised
+
+
+class SteadyPush:
+    """An operator who pushes the tool's grasp with one wrench (world axes) from `start_s` until `end_s`."""
+
+    end_reason = "script"
+
+    def __init__(self, wrench, start_s, end_s):
+        self.wrench, self.start_s, self.end_s = wrench, start_s, end_s
+
+    def update(self, t, R_tcp, p_tcp, p_grasp, omega, v):
+        on = t >= self.start_s
+        return HandCommand(force_W=self.wrench[:3] * on, torque_W=self.wrench[3:] * on, hands_on=on, done=t >= self.end_s)
+
+
+def test_pushing_hard_in_the_closed_loop_keeps_the_true_tcp_inside_the_box(tmp_path):
+    """24 short teach sessions (every compensation mode; random tools up to 7 kg; start poses with joints at their
+    margins; box walls 0-20 mm away; a steady push up to 400 N / 20 N m): the simulator's true TCP never passes a
+    wall by more than 1 mm and its speed stays within the cap; no joint passes its margin by more than 0.05 deg,
+    or 0.25 deg where the push overpowers the servo (a joint torque at its limit deflects the arm)."""
+    rng = np.random.default_rng(99)
+    margin_deg, worst_wall, worst_speed, overpowered = 5.0, np.inf, 0.0, 0
+    worst_joint = {False: np.inf, True: np.inf}
+    for run in range(24):
+        tool_file = tmp_path / f"tool{run}.toml"
+        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
+        kin = Kinematics(load_tool(tool_file))
+        margin = np.radians(margin_deg)
+        start_q = random_start(rng, kin.limits.position_lower + margin, kin.limits.position_upper - margin, kin.home)
+        p0 = kin.frame_pose(start_q, "tcp")[1]
+        low, high = box_near(rng, p0, gap_max=0.02)
+        wrench = random_wrench(rng) * rng.choice([0.25, 1.0])  # a quarter of the cases within what the arm resists
+        scenario = scenario_from_dict({
+            "format": 1, "name": f"push{run}", "tool": str(tool_file), "seed": run,
+            "teach": {"compensation": MODES[run % 4], "start_q": start_q.tolist(), "settle_s": 0.1},
+            "safety": {"workspace_min_m": low.tolist(), "workspace_max_m": high.tolist(),
+                       "joint_margin_deg": margin_deg},
+            "steps": [{"action": "release", "duration_s": 0.4}]}, tmp_path / f"push{run}.toml")
+        session = TeachSession(scenario, operator_factory=lambda s: SteadyPush(wrench, 0.1, 0.5))
+        torque_peak = np.zeros(7)
+        step = session.cell.step
+
+        def step_and_watch():
+            step()
+            np.maximum(torque_peak, np.abs(session.cell.actuator_torques()), out=torque_peak)
+
+        session.cell.step = step_and_watch
+        summary = session.run(None).summary
+        saturated = bool(np.any(torque_peak >= session.cell.limits.torque * (1 - 1e-9)))
+        overpowered += saturated
+        worst_wall = min(worst_wall, summary["workspace_margin_min_mm"])
+        worst_joint[saturated] = min(worst_joint[saturated], summary["joint_limit_distance_min_deg"])
+        worst_speed = max(worst_speed, summary["peak_tcp_speed_m_s"])
+    print(f"closest approach {worst_wall:.3f} mm, joint limit distance {worst_joint} deg (True: overpowered), "
+          f"peak speed {worst_speed:.3f} m/s, {overpowered} of 24 overpowered")
+    assert worst_wall >= -1.0 and worst_speed <= SPEED_MAX * 1.02
+    assert worst_joint[False] >= margin_deg - 0.05 and worst_joint[True] >= margin_deg - 0.25
+    assert 0 < overpowered <= 12  # both kinds of run were exercised
+
+
+# --- a diverging simulation ------------------------------------------------------------
+
+
+def test_a_push_that_blows_up_the_physics_stops_teach_with_exit_2_and_keeps_what_came_before(tmp_path):
+    """10 kN m on the tool (sensor range and wrench caps lifted so nothing else stops it first): MuJoCo resets its
+    state mid-session; teach stops at that tick, exits 2 with one line saying so, and keeps a recording whose time
+    only runs forward, program.json, and teach.json ending "diverged"."""
+    program = tmp_path / "blow_up.toml"
+    program.write_text('format = 1\nname = "blow_up"\ntool = "hollow_cylinder"\n'
+                       "[sensor]\nrange = [1e6, 1e6, 1e6, 1e6, 1e6, 1e6]\n"
+                       "[safety]\ncontact_force_max_N = 1e6\ncontact_torque_max_Nm = 1e6\n"
+                       '[[steps]]\naction = "push"\ntorque_Nm = [10000.0, 0.0, 0.0]\nduration_s = 1.0\n')
+    out = tmp_path / "out"
+    # a subprocess with a time limit: before the check, the reset simulation ran on for ever
+    result = subprocess.run([sys.executable, "-m", "wtp.cli", "teach", str(program), "--out", str(out)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = [line for line in result.stderr.splitlines() if not line.startswith("wtp: compiling")]
+    assert len(lines) == 1 and "simulation diverged" in lines[0] and str(out) in lines[0], result.stderr
+    summary = json.loads((out / "teach.json").read_text())
+    assert summary["ended_by"] == "diverged" and summary["duration_s"] < 1.3
+    assert [e["code"] for e in summary["events"] if e["kind"] == "fault"][-1] == "diverged"
+    recording = read_recording(out / "teach.mcap")
+    assert recording.n_ticks > 100 and np.all(np.diff(recording.time_s) > 0)
+    assert load_program(out / "program.json").poses
+    assert not list(out.glob("*.part"))
+
+
+def test_a_tool_the_physics_cannot_integrate_raises_at_the_first_tick_without_flooding_stderr(capfd):
+    """A tool of inertia 1e300 kg m^2 (which no tool file may hold any more): the cell raises SimulationDiverged at
+    its first tick, naming MuJoCo's complaint, and MuJoCo prints nothing."""
+    base = load_tool("hollow_cylinder")
+    tool = dataclasses.replace(base, inertia_com_kgm2=np.eye(3) * 1e300)
+    cell = Cell(tool, SimParams())
+    with pytest.raises(SimulationDiverged, match="diverged.*MuJoCo"):
+        for _ in range(10):
+            cell.step()
+    assert cell.time < 0.002 + 1e-9
+    assert capfd.readouterr().err == ""
+
+
+# --- limit episodes --------------------------------------------------------------------
+
+
+def test_a_flickering_speed_cap_is_one_episode_with_its_start_duration_bites_and_peak():
+    """9 bites of the speed cap within 150 ms (asked 0.3-0.6 m/s), then 0.6 s clear: one event, at the first bite,
+    lasting to the last, 9 bites, the peak asked speed; a bite after the gap opens a new episode."""
+    safety = SafetyMonitor(SafetyParams(), DT)
+    events, asked = [], [0.3, 0.35, 0.6, 0.4, 0.3, 0.5, 0.45, 0.3, 0.31]
+    for k in range(400):
+        t = k * DT
+        bite = k < 72 and k % 8 == 0
+        twist = np.array([asked[k // 8] if bite else 0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+        safety.limit_twist(twist, np.zeros(6), np.array([0.5, 0.0, 0.5]))
+        events += safety.take_events(t)
+    assert len(events) == 1
+    kind, code, message, data = events[0]
+    assert (kind, code) == ("limit", "speed") and data["start_s"] == 0.0
+    assert data["bites"] == 9 and data["ticks"] == 9
+    assert data["duration_s"] == pytest.approx(64 * DT + DT)
+    assert data["peak"] == {"speed_asked_m_s": pytest.approx(0.6)}
+    assert "9 times over 130 ms" in message
+    twist = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    safety.limit_twist(twist, np.zeros(6), np.array([0.5, 0.0, 0.5]))
+    assert safety.take_events(1.0) == []  # a new episode, still open
+    assert [e[3]["start_s"] for e in safety.take_events(1.002, final=True)] == [1.0]  # closed at the session's end
+
+
+def test_teach_reports_a_speed_cap_flood_once_in_teach_json_and_on_events(tmp_path):
+    """A push just above the speed cap (16.2 N along y, 1 s): the cap bites dozens of times; teach.json and
+    /events hold one speed-cap event with its duration and peak; speed_cap_events counts episodes, limit_bites
+    the bites."""
+    program = tmp_path / "flood.toml"
+    program.write_text('format = 1\nname = "flood"\ntool = "hollow_cylinder"\n'
+                       '[[steps]]\naction = "push"\nforce_N = [0.0, 16.2, 0.0]\nduration_s = 1.0\n'
+                       '[[steps]]\naction = "release"\nduration_s = 0.6\n')
+    result = subprocess.run([sys.executable, "-m", "wtp.cli", "teach", str(program), "--out", str(tmp_path / "out")],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "out" / "teach.json").read_text())
+    speed = [e for e in summary["events"] if e.get("code") == "speed"]
+    assert summary["speed_cap_events"] == len(speed) == 1
+    assert speed[0]["bites"] >= 9 and summary["limit_bites"] >= speed[0]["bites"]
+    assert 0.5 < speed[0]["duration_s"] < 1.0 and speed[0]["peak"]["speed_asked_m_s"] > 0.25
+    on_events = [e for e in read_recording(tmp_path / "out" / "teach.mcap").events
+                 if (e.get("data") or {}).get("code") == "speed"]
+    assert len(on_events) == 1 and on_events[0]["time_s"] == pytest.approx(speed[0]["time_s"])
+    assert on_events[0]["data"]["bites"] == speed[0]["bites"]
