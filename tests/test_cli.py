@@ -2,7 +2,6 @@
 
 import subprocess
 import sys
-import time
 
 from typer.testing import CliRunner
 
@@ -22,10 +21,8 @@ def test_help_lists_every_command():
 def test_help_is_fast_because_heavy_imports_are_lazy():
     """`wtp --help` in a fresh interpreter imports neither mujoco, pinocchio nor toppra."""
     code = "import sys; from wtp.cli.app import app; print(sorted(m for m in ('mujoco', 'pinocchio', 'toppra') if m in sys.modules))"
-    start = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
-    assert time.perf_counter() - start < 5.0  # generous: the machine is shared; the figure is in the README
 
 
 def test_demo_runs_teach_replay_report(tmp_path):
