@@ -297,7 +297,8 @@ RECORDING_TARGET_US = 15.0
 """Budget of the recorder per 2 ms tick, its flushes amortised."""
 
 
-TEACH_TARGETS = {"realtime_factor": 10.0, "tick_median_us": 100.0, "tick_p99_us": 200.0}
+TEACH_TARGETS = {"realtime_factor": 30.0, "tick_median_us": 25.0, "tick_p99_us": 60.0}
+"""Issue 11's aims: full-rate recording at >= 30x real time, the tick (one Controller.step) <= 25 us median, <= 60 us p99."""
 
 
 def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
@@ -305,11 +306,14 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
 
     The process (the recorder's writer thread too) is pinned to one CPU, as the targets ask.
     Prints the median over the runs of each session's figures (its RTF = simulated / wall time
-    of the tick loop, and its tick median and p99 over every tick), against the issue's targets.
+    of the tick loop, and its tick median and p99 over every tick: the tick is one
+    `Controller.step`), against the issue's targets; then, from one more session, where a
+    tick's wall time goes (wtp.bench.breakdown).
     """
     import os
     import tempfile
 
+    from wtp.bench.breakdown import PARTS, tick_breakdown
     from wtp.teach.scenario import load_scenario
     from wtp.teach.session import TeachSession
 
@@ -325,6 +329,8 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
                 figures[name].append(summary[name])
             print(f"run {run + 1}/{runs}: {summary['realtime_factor']:.1f}x real time, tick median "
                   f"{summary['tick_median_us']:.0f} us, p99 {summary['tick_p99_us']:.0f} us")
+        with tempfile.TemporaryDirectory() as out:
+            parts, per_tick_us = tick_breakdown(scenario, Path(out))
     finally:
         os.sched_setaffinity(0, cpus)
     result = {name: float(np.median(values)) for name, values in figures.items()}
@@ -333,6 +339,11 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
     print(f"  real-time factor {result['realtime_factor']:.1f}x (target >= {TEACH_TARGETS['realtime_factor']:.0f}x)")
     print(f"  control tick median {result['tick_median_us']:.0f} us (target <= {TEACH_TARGETS['tick_median_us']:.0f}), "
           f"p99 {result['tick_p99_us']:.0f} us (target <= {TEACH_TARGETS['tick_p99_us']:.0f})")
+    print(f"  where a tick's wall time goes (one more session, each part timed; {per_tick_us:.0f} us per tick in all):")
+    for name, _, _, what in PARTS:
+        print(f"    {name:8s} median {parts[name]:6.1f} us   {what}")
+    print(f"    {'rest':8s}        {per_tick_us - sum(parts.values()):6.1f} us   all minus the medians: the loop's "
+          f"glue, the recorder's flushes, the timers, and on a shared machine the other processes")
     return result
 
 
