@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+import tomli_w
 
 from wtp.cell.plant import Measurement
 from wtp.control.compensation import inertial_vector, regressor
@@ -245,3 +246,31 @@ def test_bad_settings_are_config_errors():
     for bad in ({"compensation": "magic"}, {"motion": "oracle"}, {"dt_s": 0.0}, {"settle_s": 0.0}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             ControllerParams(**{"dt_s": DT, **bad})
+
+
+RETARE_PROGRAM = {
+    "format": 1, "name": "retare_offline", "tool": "hollow_cylinder", "seed": 7,
+    "sensor": {"drift_per_s": [0.4, -0.3, 0.5, 0.004, -0.003, 0.002]},
+    "steps": [{"action": "push", "force_N": [6.0, 0.0, 0.0], "at": "tcp", "duration_s": 0.4},
+              {"action": "release", "duration_s": 0.3},
+              {"action": "tare", "duration_s": 0.3},
+              {"action": "push", "force_N": [0.0, 5.0, 0.0], "at": "tcp", "duration_s": 0.4}],
+}
+
+
+@pytest.mark.parametrize("mode", ["full", "static"])
+def test_the_reports_offline_rerun_reproduces_the_session_through_a_retare(tmp_path, mode):
+    """The report re-runs the controller's ContactEstimator on the recording: with a re-tare in the session
+    (drift 0.4 N/s), its estimate of the session's mode equals the recorded one (1e-8)."""
+    from wtp.report.build import build_report
+    from wtp.teach.scenario import scenario_from_dict
+    from wtp.teach.session import TeachSession
+
+    program_file = tmp_path / "retare_offline.toml"
+    program_file.write_text(tomli_w.dumps(RETARE_PROGRAM))
+    scenario = scenario_from_dict(RETARE_PROGRAM, program_file)
+    summary = TeachSession(scenario, compensation=mode).run(tmp_path / "out").summary
+    assert summary["tare_events"] == 2  # the initial tare and the re-tare
+    compensation = build_report(tmp_path / "out").figures["compensation"]
+    assert len(compensation["tare_times_s"]) == 2
+    assert compensation["offline_reproduces_recorded_max"] < 1e-8
