@@ -97,8 +97,8 @@ class _Mover:
 
     def move(self, start: Sequence[np.ndarray], target: Sequence[np.ndarray], what: str, *,
              minimum_duration: float | None = None, discrete: bool = False):
-        """Ruckig's trajectory from state `start` to state `target` (each (q, qd, qdd)), lasting at
-        least `minimum_duration` [s], or a whole number of dt if `discrete`."""
+        """Ruckig's trajectory (`_Sampled`) from state `start` to state `target` (each (q, qd, qdd)),
+        lasting at least `minimum_duration` [s], or a whole number of dt if `discrete`."""
         from ruckig import DurationDiscretization, InputParameter, Result, RuckigError, Trajectory
 
         inp = InputParameter(_NDOF)
@@ -116,7 +116,7 @@ class _Mover:
             raise WtpError(f"Ruckig {what}: {str(e).strip()}") from e
         if result not in (Result.Working, Result.Finished):
             raise WtpError(f"Ruckig {what}: no trajectory ({result})")
-        return trajectory
+        return _Sampled(trajectory)
 
     def inside(self, state: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The state with its velocity and acceleration clipped to 99.9 % of the limits (a reference
@@ -126,33 +126,41 @@ class _Mover:
         return q, np.clip(qd, -0.999 * v, 0.999 * v), np.clip(qdd, -0.999 * a, 0.999 * a)
 
 
-def _sample(trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(q, qd, qdd) of a Ruckig trajectory at times [s] (clipped to it), each (len(times), 7):
-    its per-joint jerk profiles evaluated vectorised (Ruckig's `at_time` one by one where a joint
-    has a braking or accelerating pre-phase)."""
-    times = np.clip(np.asarray(times, float), 0.0, trajectory.duration)
-    profiles = trajectory.profiles
-    if len(profiles) != 1 or any(p.brake.duration > 0 or p.accel.duration > 0 for p in profiles[0]):
-        states = np.array([trajectory.at_time(float(t)) for t in times]).reshape(len(times), 3, _NDOF)
-        return states[:, 0].copy(), states[:, 1].copy(), states[:, 2].copy()
-    phase_times = np.array([p.t for p in profiles[0]], dtype=float)  # (7 joints, 7 phases)
-    j, a, v, p = (np.array([getattr(x, name) for x in profiles[0]], dtype=float)[:, :7] for name in "javp")
-    ends = np.cumsum(phase_times, axis=1)
-    phase = np.minimum(np.sum(times[:, None, None] >= ends[None, :, :-1], axis=2), 6)  # (N, 7)
-    dof = np.arange(_NDOF)[None, :]
-    h = times[:, None] - (ends - phase_times)[dof, phase]
-    j, a, v, p = j[dof, phase], a[dof, phase], v[dof, phase], p[dof, phase]
-    q = p + h * (v + h * (a / 2 + h * j / 6))
-    qd = v + h * (a + h * j / 2)
-    qdd = a + h * j
-    return q, qd, qdd
+class _Sampled:
+    """A Ruckig trajectory and its per-joint jerk profiles as arrays, read once (the bindings copy
+    them on every access), evaluated vectorised; Ruckig's `at_time`, one time after another,
+    where a joint has a braking or accelerating pre-phase."""
+
+    def __init__(self, trajectory):
+        self.trajectory, self.duration = trajectory, trajectory.duration
+        profiles = trajectory.profiles
+        self.vectorised = len(profiles) == 1 and not any(x.brake.duration > 0 or x.accel.duration > 0
+                                                          for x in profiles[0])
+        if self.vectorised:
+            phase_times = np.array([x.t for x in profiles[0]], dtype=float)  # (7 joints, 7 phases)
+            self.j, self.a, self.v, self.p = (np.array([getattr(x, name) for x in profiles[0]], dtype=float)[:, :7]
+                                              for name in "javp")
+            self.ends = np.cumsum(phase_times, axis=1)
+            self.starts = self.ends - phase_times
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qd, qdd) at times [s] (clipped to the trajectory), each (len(times), 7)."""
+        times = np.clip(np.asarray(times, float), 0.0, self.duration)
+        if not self.vectorised:
+            states = np.array([self.trajectory.at_time(float(t)) for t in times]).reshape(len(times), 3, _NDOF)
+            return states[:, 0].copy(), states[:, 1].copy(), states[:, 2].copy()
+        phase = np.minimum(np.sum(times[:, None, None] >= self.ends[None, :, :-1], axis=2), 6)  # (N, 7)
+        dof = np.arange(_NDOF)[None, :]
+        h = times[:, None] - self.starts[dof, phase]
+        j, a, v, p = self.j[dof, phase], self.a[dof, phase], self.v[dof, phase], self.p[dof, phase]
+        return p + h * (v + h * (a / 2 + h * j / 6)), v + h * (a + h * j / 2), a + h * j
 
 
 def _ruckig_move(q0: np.ndarray, q1: np.ndarray, scaled: JointLimits, dt: float, what: str):
     """A jerk-limited time-optimal move from rest at q0 to rest at q1, duration a multiple of dt."""
     rest = np.zeros(_NDOF)
     trajectory = _Mover(scaled, dt).move((q0, rest, rest), (q1, rest, rest), what, discrete=True)
-    q, qd, qdd = _sample(trajectory, np.arange(max(1, int(round(trajectory.duration / dt))) + 1) * dt)
+    q, qd, qdd = trajectory.sample(np.arange(max(1, int(round(trajectory.duration / dt))) + 1) * dt)
     q[0], q[-1] = q0, q1  # exact ends (Ruckig's are within ~1e-15)
     qd[0] = qd[-1] = qdd[0] = qdd[-1] = 0.0
     return q, qd, qdd
@@ -248,7 +256,7 @@ class _SegmentFollower:
                  for m in moves]
         q_ref = self.reference.state(np.concatenate([m.ta + (m.tb - m.ta) * t / m.trajectory.duration
                                                      for m, t in zip(moves, local)]))[0]
-        q = np.concatenate([_sample(m.trajectory, t)[0] for m, t in zip(moves, local)])
+        q = np.concatenate([m.trajectory.sample(t)[0] for m, t in zip(moves, local)])
         bounds = np.cumsum([0] + [len(t) for t in local])
         gap = np.max(np.abs(q - q_ref), axis=1)
         joint = np.maximum.reduceat(gap, bounds[:-1])
@@ -276,8 +284,7 @@ class _SegmentFollower:
         for i, move in enumerate(self.moves):
             rows = np.flatnonzero(which == i)
             if len(rows):
-                q[rows], qd[rows], qdd[rows] = _sample(move.trajectory,
-                                                       np.minimum(t[rows] - starts[i], move.trajectory.duration))
+                q[rows], qd[rows], qdd[rows] = move.trajectory.sample(t[rows] - starts[i])
         q[0], q[-1] = self.poses[0], self.poses[-1]
         qd[0] = qd[-1] = qdd[0] = qdd[-1] = 0.0
         return q, qd, qdd
