@@ -2,13 +2,17 @@
 
 Reads DIR/program.json (the significant poses), builds the joint trajectory with the chosen
 timing (`toppra` time-optimal along the C2 path through the poses, optionally jerk-limited,
-`ruckig` jerk-limited through every pose close to that path, or `recorded`, the taught pace), prepends a soft start (a reduced-speed Ruckig move from
-where the arm rests to the first pose), and plays it on the same simulated cell and joint
-position servo as teaching, without admittance, the tool attached (the true tool, if teaching
-had one that differed from its file). Writes DIR/replay.mcap (/tf, /tcp, /joint_states with the
-simulator's joint velocities (no estimator runs in a replay), /wrench/raw, /tcp_reference,
-/joint_reference) and DIR/trajectory.json. Everything is checked
-before anything is written: a bad program leaves no output behind.
+`ruckig` jerk-limited through every pose close to that path, or `recorded`, the taught pace),
+prepends a soft start (a reduced-speed Ruckig move from where the arm rests to the first pose),
+and plays it on the same simulated cell and joint position servo as teaching, without
+admittance, the tool attached (the true tool, if teaching had one that differed from its file).
+Writes DIR/replay.mcap (/tf, /tcp, /joint_states with the simulator's joint velocities (no
+estimator runs in a replay), /wrench/raw, /tcp_reference, /joint_reference) and
+DIR/trajectory.json (`JointTrajectory.to_dict`, plus "soft_start", "speed",
+"time_optimal_duration_s": TOPP-RA's duration on the same path under the same velocity and
+acceleration limits, and "jerk_limits_rad_s3": the robot's jerk limits times speed^3, what the
+report measures every timing against). Everything is checked before anything is written: a
+bad program leaves no output behind.
 
 The folder is locked while replaying (wtp.files.FolderLock); program.json, teach.json and
 teach.mcap must be of one teach session (their run ids); both outputs carry that run id and a
