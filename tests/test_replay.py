@@ -104,6 +104,12 @@ def test_replay_writes_the_trajectory_file(taught, tmp_path):
     assert trajectory["limits"]["path_deviation"]["tcp_max_m"] <= 0.3e-3
     assert trajectory["time_optimal_duration_s"] < trajectory["duration_s"]
     np.testing.assert_allclose(trajectory["jerk_limits_rad_s3"], 0.125 * Kinematics(None).limits.jerk)
+    result = runner.invoke(app, ["replay", str(folder), "--jerk-limited"])
+    assert result.exit_code == 0, result.output
+    assert "toppra --jerk-limited timing" in result.output
+    trajectory = json.loads((folder / "trajectory.json").read_text())
+    assert trajectory["method"] == "toppra" and trajectory["limits"]["jerk_limited"] is True
+    np.testing.assert_allclose(trajectory["limits"]["jerk"], Kinematics(None).limits.jerk)
 
 
 def _break(folder, edit):

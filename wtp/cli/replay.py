@@ -21,7 +21,8 @@ def run_replay_cli(directory: Path, timing: str, speed: float, torque: bool, see
         result = run_replay(directory, timing=timing, speed=speed, torque=torque, seed=seed,
                             jerk_limited=jerk_limited,
                             on_tick=lambda t: progress.update(task, completed=t))
-    console.print(f"replayed {escape(str(directory))} with {timing} timing: program {result.duration_s:.2f} s "
+    method = f"{timing} --jerk-limited" if jerk_limited and timing == "toppra" else timing
+    console.print(f"replayed {escape(str(directory))} with {method} timing: program {result.duration_s:.2f} s "
                   f"(+ soft start {result.soft_start_s:.2f} s), {result.realtime_factor:.1f}x real time")
     console.print(f"recording: {escape(str(directory / 'replay.mcap'))}   "
                   f"trajectory: {escape(str(directory / 'trajectory.json'))}")
