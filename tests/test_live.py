@@ -129,3 +129,40 @@ def test_server_listens_on_loopback_only():
         assert _listening_addresses(live.port) == {"0100007F"}
     finally:
         live.close()
+
+
+def test_published_messages_follow_the_recordings_schemas_and_write_null_for_nan():
+    """Each live message validates against the JSON Schema of its channel; a non-finite number arrives as null."""
+    import jsonschema
+    import numpy as np
+
+    from wtp.model.robot import compile_cell
+    from wtp.recording.channels import SCHEMAS, TEACH_CHANNELS
+
+    live = live_view(compile_cell(None), port=0)
+    client = FoxgloveClient(live.url)
+    try:
+        assert client.subscribed.wait(10)
+        time.sleep(0.3)
+        rng = np.random.default_rng(0)
+        q = rng.normal(size=7)
+        poses = rng.normal(size=(9, 7))
+        for k in range(3):
+            if k == 2:
+                q[2] = np.nan  # the last tick: a non-finite joint position
+            live.publish(1.5 + k, q, rng.normal(size=7), rng.normal(size=7), rng.normal(size=3), [0, 0, 0, 1.0],
+                         rng.normal(size=(5, 6)), poses)
+        deadline = time.time() + 10
+        while time.time() < deadline and client.counts.get("/joint_states", 0) < 3:
+            time.sleep(0.1)
+    finally:
+        client.close()
+        live.close()
+    schema_of = {spec.topic: SCHEMAS[spec.schema] for spec in TEACH_CHANNELS}
+    for topic, message in client.first.items():
+        if topic != "/scene":
+            jsonschema.validate(message, schema_of[topic])
+    assert client.last["/joint_states"]["position"][2] is None
+    assert client.last["/joint_states"]["position"][1] == q[1]
+    assert client.first["/tf"]["transforms"][4]["translation"]["y"] == poses[4, 1]
+    assert client.first["/tf"]["transforms"][0]["timestamp"] == {"sec": 1, "nsec": 500_000_000}

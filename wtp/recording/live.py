@@ -18,6 +18,7 @@ neither no client nor a slow client can hold the loop.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import numpy as np
@@ -28,20 +29,18 @@ DEFAULT_PORT = 8765
 HOST = "127.0.0.1"
 
 
-def _ts(time_ns: int) -> dict:
-    return {"sec": time_ns // 1_000_000_000, "nsec": time_ns % 1_000_000_000}
+_SLOT = "\u0000number"
+"""Placeholder of a number in a message's JSON skeleton (json.dumps writes it escaped; no name contains it)."""
 
 
-def _xyz(v) -> dict:
-    return {"x": v[0], "y": v[1], "z": v[2]}
+class _Null:
+    """A non-finite number in a message: `%r` writes JSON's null, as the recordings do."""
+
+    def __repr__(self) -> str:
+        return "null"
 
 
-def _finite(values: np.ndarray) -> list:
-    """Numbers as JSON-able floats, non-finite as None (null), like the recordings."""
-    out = values.tolist()
-    if not np.all(np.isfinite(values)):
-        out = [v if np.isfinite(v) else None for v in np.ravel(values).tolist()]
-    return out
+_NULL = _Null()
 
 
 class LiveView:
@@ -78,14 +77,47 @@ class LiveView:
         self._next_scene_s = 0.0
         self._scene_update = scene_update
         self._tf_frames, self._joint_names, self._wrench_names = tuple(tf_frames), list(joint_names), tuple(wrench_names)
-        self._channels = {topic: foxglove.Channel(topic, schema=schemas[schema], context=self._context)
-                          for topic, schema, _ in channels}
-        self._frame_ids = {topic: frame for topic, _, frame in channels}
+        # One buffer for every number of a tick; a channel's numbers are a slice of it, in its template's order.
+        n_tf, n_wrenches = 7 * len(self._tf_frames), 6 * len(self._wrench_names)
+        self._flat = np.zeros(n_tf + 7 + 21 + n_wrenches)
+        flat = self._flat
+        self._views = {"/tf": flat[:n_tf].reshape(-1, 7), "tcp_position": flat[n_tf:n_tf + 3],
+                       "tcp_quaternion": flat[n_tf + 3:n_tf + 7], "/joint_states": flat[n_tf + 7:n_tf + 28].reshape(3, 7),
+                       "wrenches": flat[n_tf + 28:].reshape(-1, 6)}
+        spans = {"/tf": (0, n_tf), "/tcp": (n_tf, n_tf + 7), "/joint_states": (n_tf + 7, n_tf + 28),
+                 **{f"/wrench/{name}": (n_tf + 28 + 6 * i, n_tf + 34 + 6 * i) for i, name in enumerate(wrench_names)}}
+        self._templates = {}
+        for topic, schema, frame in channels:
+            channel = foxglove.Channel(topic, schema=schemas[schema], context=self._context)
+            skeleton, rows = self._skeleton(topic, frame)
+            template = json.dumps(skeleton).replace("%", "%%").replace(json.dumps(_SLOT), "%r")
+            self._templates[topic] = (channel, template, rows, *spans[topic])
         self._scene_channel = foxglove.Channel(SCENE_TOPIC, schema=SCENE_UPDATE_SCHEMA, context=self._context)
         self._scene_entities = list(scene)
         self._scene_bytes = b""
         self._time_ns = 0
         self.published = 0
+
+    def _skeleton(self, topic: str, frame_id: str) -> tuple[dict, int]:
+        """The JSON layout of a channel's message (the recordings' layout) with a slot for every number, in the
+        order publish() fills them, and how many rows (timestamp + numbers) it holds."""
+        n = _SLOT
+        stamp = {"sec": n, "nsec": n}
+        xyz = {"x": n, "y": n, "z": n}
+        xyzw = {"x": n, "y": n, "z": n, "w": n}
+        if topic == "/tf":
+            return {"transforms": [{"timestamp": stamp, "parent_frame_id": "world", "child_frame_id": child,
+                                    "translation": xyz, "rotation": xyzw} for child in self._tf_frames]}, \
+                len(self._tf_frames)
+        if topic == "/tcp":
+            return {"timestamp": stamp, "frame_id": frame_id, "pose": {"position": xyz, "orientation": xyzw}}, 1
+        if topic == "/joint_states":
+            joints = [n] * len(self._joint_names)
+            return {"timestamp": stamp, "name": self._joint_names, "position": joints, "velocity": joints,
+                    "effort": joints}, 1
+        if topic.startswith("/wrench/"):
+            return {"timestamp": stamp, "frame_id": frame_id, "force": xyz, "torque": xyz}, 1
+        raise ValueError(f"{topic}: the live view has no layout for this channel")
 
     @property
     def url(self) -> str:
@@ -103,38 +135,29 @@ class LiveView:
         self._next_s = now + self._period_s
         time_ns = int(round(t * 1e9))
         self._time_ns = time_ns
-        stamp = _ts(time_ns)
         if now >= self._next_scene_s:
             self._next_scene_s = now + self._scene_every_s
             self._send_scene()
-        channels = self._channels
-        log = self._log
-        if "/tf" in channels and channels["/tf"].has_sinks():
-            rows = np.asarray(link_poses, dtype=float)
-            log("/tf", {"transforms": [
-                {"timestamp": stamp, "parent_frame_id": "world", "child_frame_id": frame,
-                 "translation": _xyz(_finite(row[:3])),
-                 "rotation": dict(zip("xyzw", _finite(row[3:])))} for frame, row in zip(self._tf_frames, rows)]},
-                time_ns)
-        if "/tcp" in channels and channels["/tcp"].has_sinks():
-            log("/tcp", {"timestamp": stamp, "frame_id": self._frame_ids["/tcp"],
-                         "pose": {"position": _xyz(_finite(np.asarray(tcp_position, float))),
-                                  "orientation": dict(zip("xyzw", _finite(np.asarray(tcp_quaternion_xyzw, float))))}},
-                time_ns)
-        if "/joint_states" in channels and channels["/joint_states"].has_sinks():
-            log("/joint_states", {"timestamp": stamp, "name": self._joint_names,
-                                  "position": _finite(np.asarray(q, float)), "velocity": _finite(np.asarray(qd, float)),
-                                  "effort": _finite(np.asarray(tau, float))}, time_ns)
-        for name, wrench in zip(self._wrench_names, wrenches):
-            topic = f"/wrench/{name}"
-            if topic in channels and channels[topic].has_sinks():
-                values = _finite(np.asarray(wrench, float))
-                log(topic, {"timestamp": stamp, "frame_id": "ft_sensor", "force": dict(zip("xyz", values[:3])),
-                            "torque": dict(zip("xyz", values[3:]))}, time_ns)
+        sec, nsec = divmod(time_ns, 1_000_000_000)
+        v = self._views
+        v["/tf"][:] = link_poses
+        v["tcp_position"][:] = tcp_position
+        v["tcp_quaternion"][:] = tcp_quaternion_xyzw
+        v["/joint_states"][:] = (q, qd, tau)
+        v["wrenches"][:] = wrenches
+        flat = self._flat
+        values = flat.tolist()
+        if not np.isfinite(flat).all():
+            values = [x if math.isfinite(x) else _NULL for x in values]
+        for channel, template, rows, start, stop in self._templates.values():
+            if not channel.has_sinks():
+                continue  # nothing is encoded for a channel nobody watches
+            per_row = (stop - start) // rows
+            args = []
+            for row in range(rows):  # each row (a /tf transform, or the whole message) starts with its timestamp
+                args += (sec, nsec, *values[start + row * per_row:start + (row + 1) * per_row])
+            channel.log((template % tuple(args)).encode(), log_time=time_ns)
         self.published += 1
-
-    def _log(self, topic: str, message: dict, time_ns: int) -> None:
-        self._channels[topic].log(json.dumps(message, allow_nan=False).encode(), log_time=time_ns)
 
     def _send_scene(self) -> None:
         if not self._scene_channel.has_sinks():
