@@ -92,9 +92,10 @@ def test_sigint_keeps_a_readable_recording_and_a_valid_program(tmp_path):
     assert not list(out.glob("*.part"))
 
 
-def _read_until(master: int, seconds: float) -> bytes:
+def _read_until(master: int, seconds: float, until: bytes | None = None) -> bytes:
+    """What the terminal shows within `seconds` (or until `until` appears)."""
     out, end = b"", time.time() + seconds
-    while time.time() < end:
+    while time.time() < end and (until is None or until not in out):
         if select.select([master], [], [], 0.05)[0]:
             try:
                 out += os.read(master, 4096)
@@ -104,13 +105,16 @@ def _read_until(master: int, seconds: float) -> bytes:
 
 
 def test_keyboard_operator_through_a_pty_moves_the_arm_and_marks_a_pose(tmp_path):
-    """Keys sent through a pseudo-terminal push the tool along +x, mark a pose, and end the session."""
+    """Keys sent through a pseudo-terminal push the tool along +x, mark a pose, and end the session.
+
+    The keys go in once the status line says the arm is guided (pushes while it settles are ignored)."""
     master, slave = pty.openpty()
     process = subprocess.Popen(WTP + ["teach", "hold_still", "--operator", "keyboard", "--out", str(tmp_path)],
                                stdin=slave, stdout=slave, stderr=slave, close_fds=True)
     os.close(slave)
     try:
-        screen = _read_until(master, 4.0)
+        screen = _read_until(master, 180.0, until=b"guiding")  # a first run compiles for ~10 s, longer under load
+        assert b"guiding" in screen, screen.decode(errors="replace")[-2000:]
         for _ in range(30):
             os.write(master, b"w")
             screen += _read_until(master, 0.05)

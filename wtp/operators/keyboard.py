@@ -9,7 +9,9 @@ The keys (`key_help()` prints this table, built from the key maps below, when th
     t            re-tare the sensor (hands off, arm at rest)
     q or Esc     end the session (what was taught is kept)
 
-A press pushes for PRESS_S; the terminal's key repeat keeps a held key pushing.
+A press pushes for PRESS_S; the terminal's key repeat keeps a held key pushing. While the arm
+settles and the sensor is tared (the status line says "settling, hands off"), pushes are ignored:
+a push then would be tared away as if it were the tool's weight.
 Forces act at the TCP (the admittance's control point), along and about WORLD axes, so a key
 translates or turns the tool without the other. The session runs at wall-clock pace; a status
 line shows the TCP position, the contact wrench and the mode.
@@ -102,7 +104,10 @@ class KeyboardOperator:
         """Keep wall-clock pace, read the keys, return the hand's wrench at the grasp (world axes)."""
         self._pacer.wait_until(t)
         mark, tare, done = None, False, False
+        settling = t < self.session.settle_s
         for key in self._keys().lower():
+            if settling and (key in FORCE_KEYS or key in TORQUE_KEYS):
+                continue
             if key in FORCE_KEYS:
                 axis, sign = FORCE_KEYS[key]
                 self._force_until[axis], self._force_sign[axis] = t + PRESS_S, sign
@@ -121,16 +126,16 @@ class KeyboardOperator:
         torque_at_grasp = self._torque + np.cross(p_tcp - p_grasp, self._force)
         if t >= self._next_status:
             self._next_status = t + STATUS_EVERY_S
-            self._print_status(t, p_tcp)
+            self._print_status(t, p_tcp, settling)
         hands_on = bool(self._force.any() or self._torque.any())
         return HandCommand(self._force, torque_at_grasp, hands_on=hands_on, mark=mark, tare=tare, done=done)
 
-    def _print_status(self, t: float, p_tcp) -> None:
+    def _print_status(self, t: float, p_tcp, settling: bool) -> None:
         F_c = self.session.compensator.F_c
         self.status.write(
             f"\r t {t:6.1f} s | TCP {p_tcp[0]:+.3f} {p_tcp[1]:+.3f} {p_tcp[2]:+.3f} m | "
             f"contact {np.linalg.norm(F_c[:3]):5.1f} N {np.linalg.norm(F_c[3:]):4.2f} N m | "
-            f"{self.session.mode.value}/{self.session.motion} ")
+            f"{self.session.mode.value}/{self.session.motion} | {'settling, hands off' if settling else 'guiding'} ")
         self.status.flush()
 
 
