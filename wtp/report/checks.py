@@ -52,7 +52,9 @@ NUMERIC_KEYS = frozenset((
                              "motion_after_fault_mm", "realtime_factor", "tick_median_us", "tick_p99_us", "compile_s",
                              "poses", "keyframes", "stops", "vias", "program_duration_s")),
     *(f"replay.{k}" for k in ("speed", "duration_s", "taught_duration_s", "duration_ratio", "soft_start_s",
-                              "max_velocity_ratio", "max_acceleration_ratio", "measured_max_velocity_ratio")),
+                              "max_velocity_ratio", "max_acceleration_ratio", "measured_max_velocity_ratio",
+                              "time_optimal_duration_s", "duration_vs_time_optimal", "max_jerk_ratio",
+                              "path_deviation_max_mm", "path_deviation_joint_max_rad")),
     *(f"performance.{k}" for k in ("teach_realtime_factor", "tick_median_us", "tick_p99_us", "report_s")),
 ))
 """Every number of report.json that an `[expect]` threshold may name (tests keep it equal to a real report's)."""
