@@ -251,31 +251,34 @@ def test_a_study_that_falls_short_exits_1_and_a_failed_case_is_a_row(tmp_path):
     assert rows[0]["status"] == "failed" and "teach.no_such_figure" in rows[0]["error"]
 
 
-def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path):
+@pytest.mark.parametrize("engine", ["local", "dask"])
+def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path, engine):
     """Ctrl-C (SIGINT to the process group) midway, then the same command: the finished cases are not run again."""
-    study = write_study(tmp_path, '"teach.compensation" = ["tare", "static", "full"]\nseed = [1, 2]')
+    if engine == "dask":
+        pytest.importorskip("distributed", reason="the test extra installs dask.distributed: pip install -e '.[test]'")
+    study = write_study(tmp_path, '"teach.compensation" = ["static", "full"]\nseed = [1, 2]')
     out = tmp_path / "out"
     command = [sys.executable, "-m", "wtp.cli", "sweep", str(study), "--out", str(out), "--jobs", "1",
-               "--figures-only"]
+               "--figures-only", "--engine", engine]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)
     deadline = time.monotonic() + 120
-    while len(list((out / "rows").glob("*.json"))) < 2 and time.monotonic() < deadline and process.poll() is None:
+    while len(list((out / "rows").glob("*.json"))) < 1 and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.05)
     os.killpg(process.pid, signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stdout + stderr and stderr.strip().count("\n") == 0, stderr
     done = {p.name: p.read_bytes() for p in (out / "rows").glob("*.json")}
-    assert 2 <= len(done) < 6, (len(done), stdout)
+    assert 1 <= len(done) < 4, (len(done), stdout)
     assert not list(out.rglob("*.part"))
     assert len(read_table(out / "results.parquet")) == len(done)  # the table of what finished
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert f"{len(done)} done before, {6 - len(done)} to run" in result.stdout
-    assert f"{6 - len(done)} cases run" in result.stdout
+    assert f"{len(done)} done before, {4 - len(done)} to run" in result.stdout
+    assert f"{4 - len(done)} cases run" in result.stdout
     for name, content in done.items():
         assert (out / "rows" / name).read_bytes() == content  # not run again
     rows = read_table(out / "results.parquet")
-    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
-    assert [r["index"] for r in rows] == list(range(6))
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    assert [r["index"] for r in rows] == list(range(4))

@@ -112,8 +112,15 @@ class DaskEngine:
         logging.getLogger("distributed").setLevel(logging.ERROR)
         try:
             if address is None:
-                self.cluster = distributed.LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True,
-                                                        dashboard_address=None, silence_logs=logging.ERROR)
+                # the worker processes inherit an ignored SIGINT: Ctrl-C at the terminal reaches the whole
+                # process group, and the workers' own handlers would print tracebacks; the client stops them
+                previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+                try:
+                    self.cluster = distributed.LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
+                                                            processes=True, dashboard_address=None,
+                                                            silence_logs=logging.ERROR)
+                finally:
+                    signal.signal(signal.SIGINT, previous)
                 self.client = distributed.Client(self.cluster, timeout=f"{WORKERS_TIMEOUT_S}s")
             else:
                 self.client = distributed.Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")

@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 
@@ -84,6 +85,9 @@ def figure_by_axis(study: Study, rows: list[dict], figure: str, axis: str) -> by
             ax.plot(*zip(*medians), "-", color=colour, label=None if group else "median")
     if numeric and len(positions) > 2 and positions[0] > 0 and positions[-1] / positions[0] > 20:
         ax.set_xscale("log")
+    if numeric and len(positions) <= 12:  # ticks at the values studied
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+        ax.set_xticks(positions, [f"{p:.3g}" for p in positions])
     ax.set_xlabel(axis)
     ax.set_ylabel(figure if len(figure) < 36 else "..." + figure[-33:])
     ax.grid(True, alpha=0.3)
