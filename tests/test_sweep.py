@@ -181,6 +181,23 @@ def test_shipped_studies_load_and_stay_out_of_the_batch():
     assert not any("studies" in p.parts for p in default_programs())
 
 
+def test_an_output_folder_holds_one_study_written_by_one_sweep_at_a_time(tmp_path):
+    """A second sweep into a folder being written is refused; so is another study's folder (nothing mixed)."""
+    from wtp.errors import WtpError
+    from wtp.sweep.results import ResultStore
+
+    study = load_study(write_study(tmp_path, SIX))
+    other = load_study(write_study(tmp_path, SIX, name="other"))
+    out = tmp_path / "out"
+    first = ResultStore(out, study)
+    with pytest.raises(WtpError, match="another wtp sweep is writing"):
+        ResultStore(out, study)
+    first.close()
+    ResultStore(out, study).close()  # free again
+    with pytest.raises(WtpError, match="holds the results of study 'small'"):
+        ResultStore(out, other)
+
+
 # --------------------------------------------------------------------------------------------
 # Running studies
 # --------------------------------------------------------------------------------------------

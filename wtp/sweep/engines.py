@@ -142,7 +142,8 @@ class DaskEngine:
 
     def describe(self) -> str:
         where = f"scheduler {self.address}" if self.address else "a local cluster"
-        return f"dask engine, {where}, {self.workers} workers (wtp {', '.join(self.versions)})"
+        other = "" if self.versions == [__version__] else f"; NOT the wtp {__version__} here: results may differ"
+        return f"dask engine, {where}, {self.workers} workers (wtp {', '.join(self.versions)}{other})"
 
     def run(self, tasks: list[Task], figures: tuple[str, ...], figures_only: bool) -> Iterator[tuple[str, dict]]:
         import distributed

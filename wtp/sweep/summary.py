@@ -3,7 +3,7 @@
 Per figure: for each axis, the figure of every case that ran against the axis's value (numbers on a
 numeric axis, one column per value otherwise), coloured by another varied axis, with the median per
 value joined; where the study has two
-numeric axes, a map of the median over the first two (e.g. Lambda_d x D_d). Then the study's [expect]
+numeric axes in a grid, a map of the median over the first two (e.g. Lambda_d x D_d). Then the study's [expect]
 verdicts and every case's row. Numeric figures only are plotted; list figures show in the table.
 """
 
@@ -147,7 +147,7 @@ def render_summary(study: Study, rows: list[dict], shortfalls: list[str]) -> str
         if not any(_number(r.get(figure)) is not None for r in rows):
             continue
         parts.append(f"<h2>{e(figure)}</h2>")
-        if len(numeric) >= 2:
+        if len(numeric) >= 2 and study.sample == "grid":
             parts.append(f'<img alt="{e(figure)} map" src="{data_uri(figure_map(study, rows, figure, *numeric[:2]))}">')
         for axis in varied:
             png = figure_by_axis(study, rows, figure, axis)
