@@ -2,7 +2,8 @@
 
 The study (default: the shipped zoo_compensation) is cut to `cases` cases spread evenly over it and run
 `--figures-only` into a temporary folder, once per engine and run. Printed per engine (median over runs):
-start-up (pool or cluster ready), cases per minute once running, and the overhead per case: the wall time
+start-up (pool or cluster ready, a cluster's workers with wtp imported), cases per minute once running, the
+time inside a case (mean, median), and the overhead per case: the wall time
 of the running phase times the workers, minus the time the cases spent inside `run_case`, per case (what
 the engine costs beyond the work: shipping, scheduling, a fresh worker's imports).
 """
@@ -48,13 +49,16 @@ def sweep(study_name: str = "zoo_compensation", cases: int = 8, jobs: int = 2, r
             inside = sum(r["seconds"] for r in result.rows)
             samples.append({"startup_s": ready["t"] - start, "cases_per_min": 60 * len(result.rows) / running,
                             "case_s": inside / len(result.rows),
+                            "case_median_s": statistics.median(r["seconds"] for r in result.rows),
                             "overhead_s": (running * min(jobs, len(result.rows)) - inside) / len(result.rows)})
             print(f"  {engine} run {run + 1}: start-up {samples[-1]['startup_s']:.1f} s, "
-                  f"{samples[-1]['cases_per_min']:.1f} cases/min, {samples[-1]['case_s']:.1f} s inside a case, "
+                  f"{samples[-1]['cases_per_min']:.1f} cases/min, {samples[-1]['case_s']:.1f} s inside a case "
+                  f"(median {samples[-1]['case_median_s']:.1f} s), "
                   f"overhead {samples[-1]['overhead_s']:.2f} s per case")
         results[engine] = {key: statistics.median(s[key] for s in samples) for key in samples[0]}
-    print(f"{'engine':<8} {'start-up [s]':>13} {'cases/min':>10} {'case [s]':>9} {'overhead/case [s]':>18}")
+    print(f"{'engine':<8} {'start-up [s]':>13} {'cases/min':>10} {'case mean [s]':>14} {'case median [s]':>16} "
+          f"{'overhead/case [s]':>18}")
     for engine, r in results.items():
-        print(f"{engine:<8} {r['startup_s']:>13.1f} {r['cases_per_min']:>10.1f} {r['case_s']:>9.1f} "
-              f"{r['overhead_s']:>18.2f}")
+        print(f"{engine:<8} {r['startup_s']:>13.1f} {r['cases_per_min']:>10.1f} {r['case_s']:>14.1f} "
+              f"{r['case_median_s']:>16.1f} {r['overhead_s']:>18.2f}")
     return results

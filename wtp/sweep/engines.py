@@ -132,7 +132,7 @@ class DaskEngine:
             raise WtpError(f"{where} ({type(error).__name__}: {first})") from None
         try:
             self.client.wait_for_workers(1, timeout=WORKERS_TIMEOUT_S)
-            versions = self.client.run(worker_wtp_version)
+            versions = self.client.run(worker_warm_up)
         except Exception as error:
             self.close()
             raise WtpError(f"the dask cluster{f' at {address}' if address else ''} has no worker that runs wtp "
@@ -184,8 +184,12 @@ class DaskEngine:
         self.cluster = None
 
 
-def worker_wtp_version() -> str:
-    """Run on each worker: the wtp version it imports (fails there if it has none)."""
+def worker_warm_up() -> str:
+    """Run on each worker before the cases: import what a case needs (fails there without wtp); its wtp version."""
+    import wtp.replay.session  # noqa: F401
+    import wtp.report.build  # noqa: F401
+    import wtp.teach.session  # noqa: F401
+
     return __version__
 
 
