@@ -121,7 +121,7 @@ def test_a_random_sample_is_drawn_from_its_seed(tmp_path):
     ('"hand.force_max_N" = [500.0]', "axes.hand.force_max_N", "(0, 200]"),   # the program refuses the value
     ('"tool.mass_scale" = [-1.0]', "axes.tool.mass_scale[0]", "positive"),
     ('tool = ["no_such_tool"]', "axes.tool", "no_such_tool"),
-    ('"replay.timing" = ["fast"]', "axes.replay.timing[0]", "toppra"),
+    ('"replay.timing" = ["fast"]', "axes.replay.timing", "toppra"),
     ('seed = []', "axes.seed", "non-empty"),
     ('"teach.compensation" = [1979-05-27]', "axes.teach.compensation[0]", "finite numbers"),
     ('"sensor.noise_scale" = [nan]', "axes.sensor.noise_scale[0]", "finite numbers"),

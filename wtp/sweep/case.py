@@ -100,7 +100,8 @@ def _teach_replay_report(spec: dict, directory: Path, figures_only: bool) -> tup
     result = TeachSession(scenario).run(directory)
     if result.ended_by == "interrupt":
         raise CaseInterrupted("interrupted while teaching")
-    run_replay(directory, timing=spec["timing"], speed=spec["speed"], seed=spec["seed"])
+    replay = scenario.replay
+    run_replay(directory, timing=replay.timing, speed=replay.speed, jerk_limited=replay.jerk_limited, seed=spec["seed"])
     report = clean(build_report(directory).figures) if figures_only else write_report(directory)
     return report, result.ended_by
 

@@ -13,6 +13,7 @@ needs and checks it before any case is submitted, so an unreachable `--address` 
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import signal
@@ -26,6 +27,7 @@ from wtp.sweep.case import CaseInterrupted, run_case
 
 ENGINES = ("local", "dask", "ray")
 CONNECT_TIMEOUT_S = 5.0
+STOP_GRACE_S = 5.0
 WORKERS_TIMEOUT_S = 60.0
 Task = tuple[str, dict, Path]  # case id, spec, the case's folder in the study's output
 
@@ -91,8 +93,11 @@ class LocalEngine:
         for process in processes:
             if process.is_alive():
                 process.terminate()
-        for process in processes:
-            process.join(timeout=5)
+        for process in processes:  # a teach or replay ends cleanly on SIGTERM, at its next tick
+            process.join(timeout=STOP_GRACE_S)
+            if process.is_alive():
+                process.kill()
+                process.join()
         self._pool = None
 
 
@@ -186,9 +191,8 @@ class DaskEngine:
 
 def worker_warm_up() -> str:
     """Run on each worker before the cases: import what a case needs (fails there without wtp); its wtp version."""
-    import wtp.replay.session  # noqa: F401
-    import wtp.report.build  # noqa: F401
-    import wtp.teach.session  # noqa: F401
+    for module in ("wtp.teach.session", "wtp.replay.session", "wtp.report.build"):
+        importlib.import_module(module)
 
     return __version__
 

@@ -20,10 +20,6 @@ tool = ["gripper", "zoo/drill", "my_tools/x.toml"]        # tool files (bare: to
 "admittance.mass_scale" = { min = 0.5, max = 8.0, n = 5, log = true }   # grid: n values from min to max;
                                                                          # random: drawn in [min, max]
 
-[replay]                          # optional: how each case is replayed
-timing = "toppra"                 # toppra | ruckig | recorded
-speed = 1.0                       # fraction of the joint limits, (0, 1]
-
 [expect]                          # optional: thresholds over the study; `wtp sweep` exits 1 when one falls short
 "compensation.force_error_rms_N" = { max = 0.8, of = "every" }   # of: every (default) | median | mean | max | min
                                                                  #     of the cases that ran
@@ -41,15 +37,15 @@ The axes (every other name is an error):
 | `seed` | integer >= 0 | the program's seed (sensor and encoder noise), also the replay's |
 | `admittance.mass_scale`, `admittance.damping_scale` | number > 0 | Lambda_d, D_d (the program's, else the paper's) times this |
 | `sensor.noise_scale` | number >= 0 | the sensor's white noise (the program's, else the default) times this |
-| `replay.timing`, `replay.speed` | as in `[replay]` | how the case is replayed |
-| `SECTION.KEY` | as the program format takes it | any key of the program's `[teach]`, `[true_tool]`, `[admittance]`, `[safety]`, `[sensor]`, `[encoder]`, `[hand]` tables, e.g. `"teach.motion" = ["kalman", "reference"]`, `"sensor.offset" = [[...6...], [...6...]]` |
+| `SECTION.KEY` | as the program format takes it | any key of the program's `[teach]`, `[true_tool]`, `[admittance]`, `[safety]`, `[sensor]`, `[encoder]`, `[hand]`, `[replay]` tables, e.g. `"teach.motion" = ["kalman", "reference"]`, `"replay.timing" = ["toppra", "ruckig"]`, `"sensor.offset" = [[...6...], [...6...]]` |
 
 Ranges: `{min, max, n, log = false}` in a grid (n values, evenly or log-spaced; integers for `seed`);
 `{min, max, log = false}` in a random sample (uniform, or log-uniform; integers for `seed`). Each case is
 validated as a program before anything runs: a value the program format refuses names the axis.
 
 A case is shipped as text: the program with the case's values written in (tomli-w), and its tool file
-(also as text, edited when `tool.*` axes apply), plus the replay settings. Nothing in it names a path of
+(also as text, edited when `tool.*` axes apply). It is replayed as its program's `[replay]` says, with the
+program's seed. Nothing in it names a path of
 the submitting machine, so a worker elsewhere runs it as it is. The case's id is a digest of that text:
 a case whose program, tool or settings change is a new case.
 """
@@ -76,21 +72,20 @@ from wtp.cell.sensor import FTSensorParams
 from wtp.errors import ConfigError
 from wtp.model.tool import tool_from_dict
 from wtp.paths import PROGRAMS_DIR, TOOLS_DIR
-from wtp.names import TIMING_METHODS as TIMINGS
 from wtp.teach.scenario import scenario_from_dict
 
 FORMAT_VERSION = 1
 STUDIES_DIR = PROGRAMS_DIR / "studies"
 SAMPLE_KINDS = ("grid", "random")
 AGGREGATES = ("every", "median", "mean", "max", "min")
-PROGRAM_SECTIONS = ("teach", "true_tool", "admittance", "safety", "sensor", "encoder", "hand")
+PROGRAM_SECTIONS = ("teach", "true_tool", "admittance", "safety", "sensor", "encoder", "hand", "replay")
 DERIVED_AXES = ("program", "tool", "tool.mass_scale", "tool.com_offset_m", "seed", "admittance.mass_scale",
-                "admittance.damping_scale", "sensor.noise_scale", "replay.timing", "replay.speed")
+                "admittance.damping_scale", "sensor.noise_scale")
 CASE_FILE_PROGRAM = "program.toml"
 CASE_FILE_TOOL = "tool.toml"
 FAILED_CASES = "failed_cases"
 MAX_CASES = 20_000
-_TOP_KEYS = ("format", "name", "description", "program", "figures", "sample", "axes", "replay", "expect")
+_TOP_KEYS = ("format", "name", "description", "program", "figures", "sample", "axes", "expect")
 
 
 @dataclass(frozen=True)
@@ -139,11 +134,6 @@ def study_from_dict(data: dict, path: Path) -> Study:
     if kind == "grid" and ("n" in sample or "seed" in sample):
         raise ConfigError(src, "sample", "n and seed belong to a random sample (kind = \"random\")")
     axes_table = read_table(data.get("axes", {}), src, "axes")
-    replay = read_table(data.get("replay", {}), src, "replay")
-    check_keys(replay, ("timing", "speed"), src, "replay")
-    base_replay = {"timing": "toppra", "speed": 1.0}
-    for key, value in replay.items():
-        base_replay[key] = _check_value(f"replay.{key}", value, src, f"replay.{key}")
     base = _read_program_source(require(data, "program", src, ""), path, src, "program")
     if kind == "grid":
         axes = {axis: _grid_values(axis, spec, src) for axis, spec in axes_table.items()}
@@ -168,7 +158,7 @@ def study_from_dict(data: dict, path: Path) -> Study:
     for figure in figures:
         if figure in axes or figure in ("case", "seed", "status", "error"):
             raise ConfigError(src, "figures", f"{figure!r} is also the name of a column (an axis or case field)")
-    builder = _CaseBuilder(src, path, base, base_replay)
+    builder = _CaseBuilder(src, path, base)
     builder.spec({}, blame="program")  # the base program as it is, first
     for axis, values in axes.items():  # each value alone first, so that a refusal names its axis
         for value in values:
@@ -216,12 +206,6 @@ def _check_value(axis: str, value: object, src: str, key: str) -> Any:
             fail("a non-negative integer")
     elif axis == "tool.com_offset_m":
         read_array(value, (3,), src, key)
-    elif axis == "replay.timing":
-        if value not in TIMINGS:
-            fail(f"one of {', '.join(TIMINGS)}")
-    elif axis == "replay.speed":
-        if not (is_number(value) and 0 < value <= 1):
-            fail("a number in (0, 1]")
     elif axis in ("tool.mass_scale", "admittance.mass_scale", "admittance.damping_scale"):
         if not (is_number(value) and math.isfinite(value) and value > 0):
             fail("a positive number")
@@ -350,8 +334,8 @@ def _read_source(name: str, study_path: Path, folder: Path, what: str, src: str,
 class _CaseBuilder:
     """Turns a case's axis values into its spec; every program and tool it writes is validated."""
 
-    def __init__(self, src: str, study_path: Path, base: _Source, replay: dict):
-        self.src, self.study_path, self.base, self.replay = src, study_path, base, replay
+    def __init__(self, src: str, study_path: Path, base: _Source):
+        self.src, self.study_path, self.base = src, study_path, base
         self._sources: dict[tuple[str, str], _Source] = {}
         self._checked: set[str] = set()
 
@@ -367,13 +351,10 @@ class _CaseBuilder:
         data = copy.deepcopy(program.data)
         tool = self._program_tool(program, values.get("tool"), blame)
         tool_data = copy.deepcopy(tool.data)
-        replay = dict(self.replay)
         for axis, value in values.items():
             if axis in ("program", "tool"):
                 continue
-            if axis.startswith("replay."):
-                replay[axis.partition(".")[2]] = value
-            elif axis == "seed":
+            if axis == "seed":
                 data["seed"] = value
             elif axis == "tool.mass_scale":
                 _scale_tool_mass(tool_data, value)
@@ -402,7 +383,7 @@ class _CaseBuilder:
             self._checked.add(key)
         seed = data.get("seed", 0)
         return {"program_name": str(data.get("name", "")), "program_text": program_text, "tool_text": tool_text,
-                "timing": replay["timing"], "speed": float(replay["speed"]), "seed": int(seed)}
+                "seed": int(seed)}
 
     def _program_tool(self, program: _Source, tool_name: str | None, blame: str) -> _Source:
         if tool_name is not None:
