@@ -29,6 +29,9 @@ description = "A short move, a marked hold, back, and a hands-off rest"
 tool = "hollow_cylinder"
 seed = 3
 
+[teach]
+motion = "kalman"   # the report's offline re-run is the Kalman estimate: with it, it must reproduce the session
+
 [[steps]]
 action = "move"
 offset_m = [0.0, -0.08, -0.05]
@@ -132,6 +135,17 @@ def test_offline_full_is_the_sessions_own_estimate(reported):
     assert comp["offline"]["full"]["force_error_rms_N"] == pytest.approx(comp["force_error_rms_N"], rel=1e-6)
     # guided: the operator's true force above 0.5 N, controller on; close to teach.json's hands-on figure
     assert comp["force_error_rms_N"] == pytest.approx(report["teach"]["force_error_rms_N"], rel=0.1)
+
+
+def test_vibration_is_reported_and_plotted(reported):
+    """compensation.vibration_* (TCP motion in 8-40 Hz) are in report.json, close to teach.json's, and plotted."""
+    folder, report, _ = reported
+    comp, teach = report["compensation"], report["teach"]
+    for key in ("vibration_guided_um", "vibration_hands_off_um"):
+        assert 0.0 < comp[key] < 100.0
+        assert comp[key] == pytest.approx(teach[key], rel=0.35)  # guided by the true force, not the hand's flag
+    assert (folder / "plots" / "compensation_vibration.png").is_file()
+    assert report["script"]["moves"] >= 1 and report["script"]["missed"] == 0
 
 
 def test_world_axes_agree_with_the_recorded_tf(reported):

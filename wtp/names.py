@@ -25,7 +25,7 @@ WRENCH_NAMES = ("raw", "noncontact", "contact", "contact_unthresholded", "operat
 COMPENSATION_MODES = ("none", "tare", "static", "full")
 """How the tool's wrench is removed from the sensor reading (wtp.control.compensation.CompensationMode)."""
 
-MOTION_SOURCES = ("kalman", "reference")
+MOTION_SOURCES = ("command", "kalman", "reference")
 """Where the compensation's tool motion comes from: the Kalman estimate of the measured joints,
 or the admittance's own reference."""
 

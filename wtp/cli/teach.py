@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -14,6 +15,7 @@ from wtp.errors import Interrupted, SimulationDiverged, WtpError
 from wtp.report.checks import check_expect_keys
 from wtp.signals import signal_name
 from wtp.teach.scenario import load_scenario
+from wtp.teach.script_targets import missed_lines
 from wtp.teach.session import TeachResult, TeachSession
 
 MAX_INTERACTIVE_S = 3600.0  # an interactive session ends by itself after an hour
@@ -40,6 +42,9 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
     session = TeachSession(scenario, compensation=compensation, motion=motion, seed=seed, operator_factory=factory)
     for warning in session.warnings:  # before the session: the operator may stop and fix the program
         print(f"wtp: warning: {warning}", file=sys.stderr, flush=True)
+    advice = None if session.stability is None else session.stability.advice(session.tool.name, session.motion)
+    if advice is not None:
+        print(f"wtp: warning: {advice}", file=sys.stderr, flush=True)
     if live_port is None:
         return _teach(session, out, operator, console, replace)
     from wtp.recording.live import live_view
@@ -91,9 +96,22 @@ def print_summary(console: Console, session: TeachSession, result: TeachResult) 
     row("contact force error RMS (vs truth)", s["force_error_rms_N"], "N")
     row("contact torque error RMS (vs truth)", s["torque_error_rms_Nm"], "N m", "{:.4f}")
     row("hands-off drift", s["hold_drift_mm"], "mm")
+    row("TCP vibration 8-40 Hz guided / hands off",
+        None if s["vibration_guided_um"] is None else
+        f"{s['vibration_guided_um']:.1f} / " + ("-" if s["vibration_hands_off_um"] is None else f"{s['vibration_hands_off_um']:.1f}"),
+        "um", "{}")
+    if s["stability"] is not None:
+        row("loop stability (inertia margin)", f"{s['stability']['verdict']} ({s['stability']['inertia_margin']:.1f}x)",
+            fmt="{}")
     row("real-time factor", s["realtime_factor"], "x", "{:.1f}")
     row("control tick median / p99", f"{s['tick_median_us']:.0f} / {s['tick_p99_us']:.0f}", "us", "{}")
+    if s.get("script") and s["script"]["position_error_max_mm"] is not None:
+        row("script targets: worst position / orientation error",
+            f"{s['script']['position_error_max_mm']:.1f} mm / {s['script']['orientation_error_max_deg']:.1f} deg", fmt="{}")
     console.print(table)
+    if s.get("script"):
+        for line in missed_lines(s["script"]):
+            console.print(f"[yellow]warning:[/yellow] {escape(line)}")
     for event in s["events"]:
         if event["kind"] in ("fault", "limit"):
             console.print(f"  [yellow]{event['time_s']:7.3f} s {event['kind']}:[/yellow] {escape(event['message'])}")

@@ -35,7 +35,9 @@ from wtp.cell.sensor import EncoderParams
 from wtp.control.admittance import Admittance, AdmittanceParams
 from wtp.control.compensation import (CompensationMode, Compensator, CompensatorParams, inertial_vector,
                                       parameter_uncertainty)
-from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
+from wtp.control.estimation import CommandedMotionEstimator, KalmanMotionEstimator, ReferenceMotion
+from wtp.control.servo_model import ServoModel, load_servo_model
+from wtp.control.stability import loop_margin
 from wtp.control.ik import DifferentialIK, IKParams
 from wtp.control.safety import SafetyMonitor, SafetyParams
 from wtp.errors import ConfigError
@@ -75,19 +77,22 @@ class ControllerParams:
     Attributes:
         dt_s: the control period [s].
         compensation: none | tare | static | full (wtp.control.compensation.CompensationMode).
-        motion: the compensation's motion source, "kalman" (measured joints) or "reference" (x = x_ref).
+        motion: the compensation's motion source: "command" (the references sent, through the identified
+            servo model, plus a Kalman estimate of the rest), "kalman" (measured joints only) or
+            "reference" (x = x_ref).
         f_min: (6,) threshold floor F_min of eq. (11) [N, N m].
         adaptive_threshold: |V dphi| + F_min (eq. 11) with the tool file's uncertainty; False: F_min only.
         settle_s: hands-off rest before the initial tare [s].
         admittance: Lambda_d, D_d.
         safety: caps, workspace, sensor staleness, joint margins.
         encoder: the encoders' model (the Kalman filter's measurement variance).
+        servo: the joint servo's identified model (default: robots/lwr4plus/servo.toml), for motion "command".
         sensor_bias: (6,) mode none: the sensor's reading without the tool, zeroed before it was mounted [N, N m].
     """
 
     dt_s: float
     compensation: CompensationMode | str = CompensationMode.FULL
-    motion: str = "kalman"
+    motion: str = "command"
     f_min: np.ndarray = field(default_factory=lambda: np.array([0.75] * 3 + [0.015] * 3))
     adaptive_threshold: bool = True
     settle_s: float = 0.3
@@ -95,6 +100,7 @@ class ControllerParams:
     safety: SafetyParams = field(default_factory=SafetyParams)
     encoder: EncoderParams = field(default_factory=EncoderParams)
     sensor_bias: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    servo: ServoModel | None = None
 
     def __post_init__(self):
         if not (isinstance(self.dt_s, (int, float)) and math.isfinite(self.dt_s) and self.dt_s > 0):
@@ -252,6 +258,11 @@ class Controller:
         self.kinematics = Kinematics(tool)  # at the reference joints (x = x_ref)
         self.estimator = KalmanMotionEstimator(Kinematics(tool), self.dt, params.encoder)
         self.reference = ReferenceMotion(self.kinematics)
+        servo = params.servo or load_servo_model()
+        self.commanded = (CommandedMotionEstimator(Kinematics(tool), self.dt, servo, params.encoder)
+                          if self.motion == "command" else None)
+        self.stability = loop_margin(tool, params.admittance, self.motion, self.mode.value, self.dt, servo,
+                                     params.encoder)
         delta_phi = parameter_uncertainty(tool) if params.adaptive_threshold else np.zeros(10)
         self.compensator = Compensator(CompensatorParams(
             mode=self.mode, phi=inertial_vector(tool), delta_phi=delta_phi, f_min=params.f_min,
@@ -266,7 +277,7 @@ class Controller:
         self.command = Command(self.ik.q, self.ik.qd, self.compensator.F_c, self.compensator.F_c_unthresholded,
                                self.compensator.F_nc, self.estimator.qd)
         self.contact = ContactEstimator(self.compensator, self.dt, self.settle_s)
-        self.motion_source = self.estimator if self.motion == "kalman" else self.reference
+        self.motion_source = {"kalman": self.estimator, "command": self.commanded}.get(self.motion, self.reference)
         data = self.kinematics.data
         # Pinocchio's placements of the two frames (views into its memory, refreshed by each `update`)
         self._sensor_placement = data.oMf[self.kinematics.frame_ids["ft_sensor"]]
@@ -285,6 +296,8 @@ class Controller:
             raise ConfigError("controller", "start_q", f"must be 7 finite joint positions [rad], got {q.tolist()}")
         self.estimator.reset(q)
         self.reference.reset(q)
+        if self.commanded is not None:
+            self.commanded.reset(q)
         self.ik.reset(q)
         self.admittance.reset()
         self._qd_ref_previous.fill(0.0)
@@ -358,9 +371,13 @@ class Controller:
         return () if event is None else (event,)
 
     def _estimate_motion(self, q_measured: np.ndarray):
+        if self.motion != "reference":
+            self.estimator.update(q_measured)  # its qd is the command's qd_estimate (recorded) in either mode
         if self.motion == "kalman":
-            self.estimator.update(q_measured)
             return self.estimator
+        if self.motion == "command":  # the reference sent last step is the one for this reading's instant
+            self.commanded.update(q_measured, self.ik.q, self.ik.qd)
+            return self.commanded
         # the reference commanded for this instant (the last step's): x = x_ref
         np.subtract(self.ik.qd, self._qd_ref_previous, out=self._qdd_ref)
         self._qdd_ref /= self.dt

@@ -17,6 +17,12 @@ buffers (the `MotionSource` protocol):
   integrators (state q, qd, qdd, qddd): its acceleration estimate has no lag below ~5 Hz,
   where the white-jerk (constant-acceleration) model's estimate lags ~2 ms, which triples the torque
   error of full compensation on brisk motions. Design, tuning sweep and lag: wtp/control/estimation.md.
+- `CommandedMotionEstimator` (the default in teach): the known command through an identified
+  model of the joint servo (`wtp.control.servo_model`) gives the commanded part of the motion
+  without noise and with a response of 1 in amplitude and phase over the admittance's band;
+  the same Kalman filter estimates only what the model misses (the servo's deflection under
+  the operator's wrench, model error). The order-4 filter alone overshoots above ~5 Hz
+  (+33 % at 20 Hz), which makes a heavy tool look like a negative mass to the admittance.
 - `ReferenceMotion`: the same kinematics from the commanded (q_ref, qd_ref, qdd_ref), the
   paper's x = x_ref assumption.
 
@@ -37,8 +43,10 @@ from scipy.linalg import solve_discrete_are
 from wtp.errors import EstimationError
 from wtp.model.robot import Kinematics
 from wtp.cell.sensor import EncoderParams
+from wtp.control.servo_model import ServoModel
 
 __all__ = [
+    "CommandedMotionEstimator",
     "DEFAULT_ORDER",
     "DEFAULT_PROCESS_PSD",
     "MIN_MEASUREMENT_VARIANCE",
@@ -63,6 +71,13 @@ Chosen with `python -m wtp.bench estimation` (wtp/control/estimation.md): with t
 it is within 6 % of the best order-4 PSD on brisk and gentle sinusoids and on jerk-limited
 moves (contact-wrench error of full compensation), the force error within 4 % of the sensor's
 noise floor."""
+
+RESIDUAL_PROCESS_PSD = 3e2
+"""PSD [rad^2/s^7] of the residual filter of `CommandedMotionEstimator`: what the servo model misses
+is small and slow (the servo's deflection under the operator's push), so a low-bandwidth filter
+keeps the encoders' quantisation out. Measured with the 2.35 kg zoo tool along sinusoids, with and
+without a push rising over 0.1 s: sensor-frame acceleration error 0.009-0.017 m/s^2 at 1e2,
+0.015-0.021 at 1e3, 0.028-0.031 at 1e4, 0.038-0.041 at 3e4 (the Kalman filter's own PSD)."""
 
 MIN_MEASUREMENT_VARIANCE = 1e-18
 """Floor of the measurement variance [rad^2] (1e-9 rad): keeps the Riccati equation
@@ -287,7 +302,81 @@ class KalmanMotionEstimator(SensorFrameKinematics):
 
     def update(self, q_measured: np.ndarray) -> None:
         """One tick: the encoders' joint positions [rad] -> joint state -> sensor-frame motion."""
+        self.update_joints(q_measured)
+        self.compute(self.q, self.qd, self.qdd)
+
+    def update_joints(self, q_measured: np.ndarray) -> None:
+        """One tick of the joint filters only (q, qd, qdd; the sensor-frame buffers are left alone)."""
         self._reading[:] = q_measured
         np.dot(self.transition, self._stacked, out=self._next_state)
         np.copyto(self._state, self._next_state)
+
+
+class CommandedMotionEstimator(SensorFrameKinematics):
+    """The sensor frame's motion from the references sent to the servo and the measured joints.
+
+    q = q_model + r: q_model is the identified servo model driven by the references (exact per
+    tick, no noise); r = q_measured - q_model, what the model misses, is estimated by the
+    steady-state Kalman filter of `KalmanMotionEstimator` (its overshoot then only touches r).
+    `update(q_measured, q_ref, qd_ref)` takes the reference that was sent for this reading's
+    instant (with wtp.cell.sim: the one passed to `set_reference` before the `step` that ended
+    there) and fills `q, qd, qdd` and the `MotionSource` buffers.
+
+    Args:
+        kinematics: the cell's Pinocchio model.
+        control_dt: the period [s] at which `update` is called.
+        servo: the identified servo model (`wtp.control.servo_model.load_servo_model()`).
+        encoder, process_psd: the residual filter's settings, as for `KalmanMotionEstimator`
+            (default PSD `RESIDUAL_PROCESS_PSD`).
+    """
+
+    def __init__(self, kinematics: Kinematics, control_dt: float, servo: ServoModel,
+                 encoder: EncoderParams | None = None, process_psd: float = RESIDUAL_PROCESS_PSD,
+                 frame: str = SENSOR_FRAME):
+        super().__init__(kinematics, frame)
+        self.control_dt = float(control_dt)
+        self.servo = servo
+        self._phi, self._gamma = servo.discrete(self.control_dt)
+        self.residual = KalmanMotionEstimator(kinematics, control_dt, encoder, process_psd, frame=frame)
+        self._knots = np.zeros((4, self.nq))  # reference (q, qd) at the tick's start, then at its end
+        self._model = np.zeros((2, self.nq))  # the model's q, qd
+        self._next = np.zeros((2, self.nq))
+        self._model_qdd = np.zeros(self.nq)
+        self._r = np.zeros(self.nq)
+        self.q = np.zeros(self.nq)
+        self.qd = np.zeros(self.nq)
+        self.qdd = np.zeros(self.nq)
+        self.reset(kinematics.home)
+
+    def reset(self, q: np.ndarray) -> None:
+        """At rest at q [rad], the reference holding q."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise EstimationError(f"reset: q must have shape ({self.nq},), got {q.shape}")
+        self._knots.fill(0.0)
+        self._knots[0] = self._knots[2] = q
+        self._model.fill(0.0)
+        self._model[0] = q
+        self.residual.reset(np.zeros(self.nq))
+        self.q[:] = q
+        self.qd.fill(0.0)
+        self.qdd.fill(0.0)
+        self.compute(self.q, self.qd, self.qdd)
+
+    def update(self, q_measured: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
+        """One tick: the reference sent for this instant [rad, rad/s] and the encoders [rad]."""
+        knots, model = self._knots, self._model
+        knots[0], knots[1] = knots[2], knots[3]
+        knots[2], knots[3] = q_ref, qd_ref
+        np.dot(self._phi, model, out=self._next)
+        self._next += self._gamma @ knots
+        model[:] = self._next
+        w = self.servo.omega
+        np.multiply(w * w, knots[2] - model[0], out=self._model_qdd)
+        self._model_qdd -= (2.0 * self.servo.damping_ratio * w) * model[1]
+        np.subtract(q_measured, model[0], out=self._r)
+        self.residual.update_joints(self._r)
+        np.add(model[0], self.residual.q, out=self.q)
+        np.add(model[1], self.residual.qd, out=self.qd)
+        np.add(self._model_qdd, self.residual.qdd, out=self.qdd)
         self.compute(self.q, self.qd, self.qdd)

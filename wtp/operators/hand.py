@@ -29,9 +29,9 @@ class HandParams:
     stiffness_N_m: float = 400.0
     damping_N_s_m: float = 20.0
     force_max_N: float = 40.0
-    stiffness_Nm_rad: float = 3.0
-    damping_Nm_s_rad: float = 0.05
-    torque_max_Nm: float = 2.0
+    stiffness_Nm_rad: float = 10.0
+    damping_Nm_s_rad: float = 0.2
+    torque_max_Nm: float = 6.0  # a wrist gives several N m
 
     def __post_init__(self):
         for name, value in self.__dict__.items():

@@ -43,6 +43,10 @@ class ScriptedOperator:
         self._rotation = np.zeros(3)
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
+        self.move_ends: list[dict] = []  # per finished move: its target, where the TCP was, the hand's saturation
+        self._saturated_ticks = 0
+        self._move_ticks = 0
+        self._holding_target = False  # the last move's target is still held (hold steps after it)
 
     def update(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, p_grasp: np.ndarray,
                v_grasp: np.ndarray, omega: np.ndarray) -> HandCommand:
@@ -82,6 +86,13 @@ class ScriptedOperator:
                     return tare
                 if step.action == "tare":
                     tare = True
+                if step.action == "move":
+                    self._end_move(self.index, t, R_tcp, p_tcp)
+                elif step.action == "hold" and self.move_ends and self._holding_target:
+                    self._reached(t, R_tcp, p_tcp)
+                    self.move_ends[-1]["hand_saturated_fraction"] = self._saturated_ticks / max(self._move_ticks, 1)
+                if step.action in TAKES_TIME and step.action not in ("move", "hold"):
+                    self._holding_target = False
                 self.step_start_s += step.duration_s if step.action in TAKES_TIME else 0.0
             elif t < self.start_time_s:
                 return tare
@@ -95,13 +106,30 @@ class ScriptedOperator:
         if step.action != "move":
             return
         self.from_p, self.from_R = self.to_p, self.to_R
+        self._saturated_ticks = self._move_ticks = 0
         if step.position_m is not None:
             self.to_p = np.array(step.position_m, dtype=float)
         elif step.offset_m is not None:
             self.to_p = self.from_p + step.offset_m
         if step.rpy_deg is not None:
             self.to_R = pin.rpy.rpyToMatrix(*np.radians(step.rpy_deg))
+        elif step.turn_deg is not None:
+            self.to_R = pin.exp3(np.radians(step.turn_deg)) @ self.from_R
         self._rotation = pin.log3(self.to_R @ self.from_R.T)  # the move's rotation vector (world)
+
+    def _end_move(self, index: int, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray) -> None:
+        """Keep how far the TCP ended from the move's target, and how often the hand was at its limit."""
+        self._holding_target = True
+        self.move_ends.append({"step": index, "start_s": self.step_start_s,
+                               "hand_saturated_fraction": self._saturated_ticks / max(self._move_ticks, 1)})
+        self._reached(t, R_tcp, p_tcp)
+
+    def _reached(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray) -> None:
+        """Where the last move ended: at the move's end, or at the end of the holds right after it (the
+        hand stays on its target until the next move or a release)."""
+        self.move_ends[-1].update({
+            "end_s": t, "position_error_mm": 1e3 * float(np.linalg.norm(p_tcp - self.to_p)),
+            "orientation_error_deg": float(np.degrees(np.linalg.norm(pin.log3(self.to_R @ R_tcp.T))))})
 
     def _spring(self, t, step, R_tcp, p_grasp, v_grasp, omega) -> None:
         """The hand's wrench towards the target of this instant: on the minimum-jerk move, or at the held pose."""
@@ -115,3 +143,8 @@ class ScriptedOperator:
         spring_wrench(shape, rate, from_p, self.to_p, from_R, rotation, self.grasp_T, R_tcp, p_grasp, v_grasp,
                       omega, h.stiffness_N_m, h.damping_N_s_m, h.force_max_N, h.stiffness_Nm_rad,
                       h.damping_Nm_s_rad, h.torque_max_Nm, self._force, self._torque)
+        if step.action == "move" or self._holding_target:
+            self._move_ticks += 1
+            f, m = self._force, self._torque
+            if (f @ f >= (0.999 * h.force_max_N) ** 2) or (m @ m >= (0.999 * h.torque_max_Nm) ** 2):
+                self._saturated_ticks += 1

@@ -132,6 +132,7 @@ def build_report(directory: Path) -> Report:
         "tracking": tracking,
         "compensation": compensation,
         "teach": teach_section(inputs),
+        "script": inputs.teach_summary.get("script"),
         "replay": replay,
         "performance": performance_section(inputs),
         "plots": [],

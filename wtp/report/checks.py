@@ -19,7 +19,7 @@ GUIDED_FORCE_N = 0.5
 OFFLINE_MODES = COMPENSATION_MODES
 """The modes the report re-runs offline on the recorded motion: every compensation mode."""
 PLOT_NAMES = ("tracking_position", "tracking_keyframes", "compensation_wrenches", "compensation_modes",
-              "compensation_errors", "replay_timing")
+              "compensation_errors", "compensation_vibration", "replay_timing")
 """Every plot `wtp report` may write as DIR/plots/NAME.png (the tracking and replay ones need a replay)."""
 PATH_CHUNK = 64  # replayed samples per distance_to_path call: bounds its (chunk, taught samples, 3) temporary
 
@@ -122,9 +122,15 @@ DEFINITIONS = {
         "/wrench/contact_unthresholded, over the ticks where the session's compensator ran (controller active, "
         "before a fault, the recorded estimate changed since the previous tick: it is not updated while the arm "
         "holds for a re-tare). About 1e-9 (the recording's rounding) when the session used the Kalman motion: the "
-        "offline figures are then those of the session's own code. With motion `reference` the session used the "
-        "commanded motion, the offline re-run the Kalman estimate."),
+        "offline figures are then those of the session's own code. With motion `reference` or `command` the "
+        "session used another motion estimate, the offline re-run the Kalman one."),
     "compensation.full_vs_static_ratio": "Offline static force error RMS / offline full force error RMS.",
+    "compensation.vibration": (
+        "TCP vibration [um]: RMS of the norm of the measured TCP position (/tcp, from the encoders) band-passed "
+        "to 8-40 Hz (4th-order Butterworth forwards and backwards, zero phase: scipy.signal.sosfiltfilt, over the "
+        "running controller's samples, wtp.teach.vibration), over the guided samples (vibration_guided_um) and "
+        "the hands-off ones (vibration_hands_off_um). The band holds the admittance loop's ringing and none of a "
+        "hand's guiding motion; the encoders' quantisation leaves a floor of about 0.3-1 um."),
     "replay.ratios": (
         "Peak |qd| and |qdd| of the planned program trajectory (trajectory.json samples, soft start "
         "excluded) per joint, divided by the limit it was planned with (trajectory.json limits: the robot's "

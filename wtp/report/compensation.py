@@ -17,6 +17,7 @@ from wtp.errors import WtpError
 from wtp.report.checks import GUIDED_FORCE_N, OFFLINE_MODES
 from wtp.report.figures import largest, rms
 from wtp.report.inputs import Inputs, event_times
+from wtp.teach.vibration import band_motion_m, vibration_rms_um
 
 __all__ = ["compensation_section", "error_figures", "offline_compensation", "to_world"]
 
@@ -190,6 +191,8 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
                  & np.all(np.isfinite(estimates[mode]), axis=1))
         if after.any():
             reproduced = float(np.max(np.abs(estimates[mode][after] - recorded[after])))
+    active = (t >= active_s - 1e-6) & (t < fault_s)
+    band = band_motion_m(t[active], rec.tcp_position[active])
     section = {
         "mode": mode,
         "motion": motion_source,
@@ -212,6 +215,8 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
         "offline_reproduces_recorded_max": reproduced,
         "tare_times_s": tare_times,
         "full_vs_static_ratio": ratio,
+        "vibration_guided_um": vibration_rms_um(band, guided[active]),
+        "vibration_hands_off_um": vibration_rms_um(band, resting[active]),
     }
     series = {
         "t": t, "guided": guided, "resting": resting, "active_from_s": active_s,
@@ -221,5 +226,7 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
         "truth": to_world(R, truth),
         "offline": {name: to_world(R, est) for name, est in estimates.items()},
         "mode": mode,
+        "vibration_t": t[active], "vibration_um": None if band is None else 1e6 * np.linalg.norm(band, axis=1),
+        "vibration_guided": guided[active],
     }
     return section, series

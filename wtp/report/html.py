@@ -141,6 +141,7 @@ def render_html(report: dict, plots: dict[str, bytes], expect: dict | None, gif:
                  f"{_v(comp['offline_reproduces_recorded_max'])} (N, N m).</p>")
     parts.append(_img(plots, "compensation_modes", "contact wrench without and with compensation"))
     parts.append(_img(plots, "compensation_errors", "error of each compensation mode"))
+    parts.append(_img(plots, "compensation_vibration", "TCP vibration, 8-40 Hz"))
 
     rep = report.get("replay")
     parts.append("<h2>Replay timing</h2>")

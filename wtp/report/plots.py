@@ -107,6 +107,8 @@ def render_plots(figures: dict, series: dict) -> dict[str, bytes]:
     plots["compensation_wrenches"] = compensation_wrenches(figures, compensation)
     plots["compensation_modes"] = compensation_modes(figures, compensation)
     plots["compensation_errors"] = compensation_errors(figures, compensation)
+    if compensation.get("vibration_um") is not None:
+        plots["compensation_vibration"] = compensation_vibration(figures, compensation)
     if figures.get("replay") is not None and series.get("replay"):
         plots["replay_timing"] = replay_timing(figures, series["replay"])
     return plots
@@ -287,6 +289,29 @@ def compensation_modes(figures: dict, s: dict) -> bytes:
     handles.append(plt.Line2D([], [], color="k", lw=1.0, ls="--"))
     labels.append("operator's true wrench")
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9, frameon=False)
+    return _png(fig)
+
+
+def compensation_vibration(figures: dict, s: dict) -> bytes:
+    """The TCP's motion in the 8-40 Hz band over the session, guided ticks marked."""
+    comp = figures["compensation"]
+    t, v, guided = s["vibration_t"], s["vibration_um"], s["vibration_guided"]
+    fig, ax = plt.subplots(figsize=(14, 4))
+    fig.subplots_adjust(left=0.07, right=0.99, top=0.85, bottom=0.14)
+
+    def fmt(x):
+        return "-" if x is None else f"{x:.1f} um"
+    fig.suptitle(f"TCP vibration (measured TCP position band-passed 8-40 Hz, zero phase): RMS guided "
+                 f"{fmt(comp.get('vibration_guided_um'))}, hands off {fmt(comp.get('vibration_hands_off_um'))}",
+                 fontsize=12)
+    step = _step(t.shape[0])
+    ax.plot(t[::step], v[::step], color="C0", lw=0.8, label="|band-passed TCP displacement|")
+    ax.fill_between(t[::step], 0, v.max() if v.size else 1.0, where=guided[::step], color="0.9", zorder=0,
+                    label="guided")
+    ax.set_xlabel("teach time [s]")
+    ax.set_ylabel("[um]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
     return _png(fig)
 
 

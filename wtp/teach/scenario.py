@@ -12,11 +12,13 @@ mass_scale = 1.10
 
 [teach]                           # all optional
 compensation = "full"             # none | tare | static | full
-motion = "kalman"                 # kalman | reference
+motion = "command"                # command (default) | kalman | reference (wtp/control/estimation.md)
 f_min = [0.75, 0.75, 0.75, 0.015, 0.015, 0.015]   # threshold floor F_min [N, N m]
 adaptive_threshold = true         # |V dphi| + F_min (eq. 11); false: F_min only
 start_q = [7 numbers]             # default: the robot's home keyframe [rad]
 settle_s = 0.3                    # hands off at rest before the tare and the script
+script_tolerance_mm = 10.0        # a move whose end is farther from its target is reported as missed
+script_tolerance_deg = 5.0        # (teach.json / report.json script.*)
 
 [admittance]  mass = [6], damping = [6]          # default: the paper's Lambda_d, D_d
 [safety]      see wtp.control.safety.SafetyParams (tcp_speed_max_m_s, workspace_min_m, ...)
@@ -26,7 +28,9 @@ settle_s = 0.3                    # hands off at rest before the tare and the sc
 [hand]        the operator's hand as a spring-damper with saturation (wtp.operators.hand.HandParams)
 
 [[steps]]     the script, in order; each is one of
-  {action = "move", position_m = [x,y,z] | offset_m = [dx,dy,dz], rpy_deg = [r,p,y] (TCP, world), duration_s}
+  {action = "move", position_m = [x,y,z] | offset_m = [dx,dy,dz], rpy_deg = [r,p,y] | turn_deg = [rx,ry,rz],
+   duration_s}                       TCP target, world; turn_deg: a rotation vector [deg] (world axes) from
+                                     the previous target's orientation
   {action = "hold", duration_s}        hand holds the tool still at the last target
   {action = "release", duration_s}     hands off
   {action = "push", force_N = [3], torque_Nm = [3], duration_s, at = "grasp"|"tcp"}   a steady push
@@ -74,11 +78,12 @@ ACTIONS = {
     "mark": (),
     "tare": (),
 }
-_STEP_KEYS = ("action", "duration_s", "position_m", "offset_m", "rpy_deg", "force_N", "torque_Nm", "label", "at")
+_STEP_KEYS = ("action", "duration_s", "position_m", "offset_m", "rpy_deg", "turn_deg", "force_N", "torque_Nm", "label", "at")
 PUSH_POINTS = ("grasp", "tcp")
 _TOP_KEYS = ("format", "name", "description", "tool", "seed", "true_tool", "teach", "admittance", "safety",
              "sensor", "encoder", "hand", "steps", "replay", "expect")
-_TEACH_KEYS = ("compensation", "motion", "f_min", "adaptive_threshold", "start_q", "settle_s")
+_TEACH_KEYS = ("compensation", "motion", "f_min", "adaptive_threshold", "start_q", "settle_s", "script_tolerance_mm",
+               "script_tolerance_deg")
 _SENSOR_VECTORS = ("noise_std", "offset", "drift_per_s", "quantum", "range")
 
 
@@ -114,6 +119,7 @@ class Step:
     position_m: np.ndarray | None = None
     offset_m: np.ndarray | None = None
     rpy_deg: np.ndarray | None = None
+    turn_deg: np.ndarray | None = None
     force_N: np.ndarray | None = None
     torque_Nm: np.ndarray | None = None
     label: str | None = None
@@ -123,11 +129,13 @@ class Step:
 @dataclass(frozen=True)
 class TeachSettings:
     compensation: str = "full"
-    motion: str = "kalman"
+    motion: str = "command"
     f_min: np.ndarray = field(default_factory=lambda: np.array([0.75] * 3 + [0.015] * 3))
     adaptive_threshold: bool = True
     start_q: np.ndarray | None = None
     settle_s: float = 0.3
+    script_tolerance_mm: float = 10.0
+    script_tolerance_deg: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -301,11 +309,14 @@ def _read_step(table: dict, src: str, index: int) -> Step:
         fields["duration_s"] = float(read_array(table["duration_s"], (), src, f"{key}.duration_s"))
         if not 0 < fields["duration_s"] <= MAX_SCRIPT_S:
             raise ConfigError(src, f"{key}.duration_s", f"must be in (0, {MAX_SCRIPT_S:g}] s, got {fields['duration_s']:g}")
-    for vector in ("position_m", "offset_m", "rpy_deg", "force_N", "torque_Nm"):
+    for vector in ("position_m", "offset_m", "rpy_deg", "turn_deg", "force_N", "torque_Nm"):
         if vector in table:
             fields[vector] = read_array(table[vector], (3,), src, f"{key}.{vector}")
-    if action == "move" and ("position_m" in table) == ("offset_m" in table) and "rpy_deg" not in table:
-        raise ConfigError(src, key, "a move needs exactly one of position_m and offset_m (or only rpy_deg)")
+    turns = "rpy_deg" in table or "turn_deg" in table
+    if action == "move" and ("position_m" in table) == ("offset_m" in table) and not turns:
+        raise ConfigError(src, key, "a move needs exactly one of position_m and offset_m (or only rpy_deg / turn_deg)")
+    if "rpy_deg" in table and "turn_deg" in table:
+        raise ConfigError(src, key, "give rpy_deg or turn_deg, not both")
     if "position_m" in table and "offset_m" in table:
         raise ConfigError(src, key, "give position_m or offset_m, not both")
     if action == "push" and "force_N" not in table and "torque_Nm" not in table:
@@ -338,6 +349,11 @@ def _read_teach(table: dict, src: str) -> TeachSettings:
         fields["adaptive_threshold"] = table["adaptive_threshold"]
     if "start_q" in table:
         fields["start_q"] = read_array(table["start_q"], (7,), src, "teach.start_q")
+    for name in ("script_tolerance_mm", "script_tolerance_deg"):
+        if name in table:
+            fields[name] = float(read_array(table[name], (), src, f"teach.{name}"))
+            if fields[name] <= 0:
+                raise ConfigError(src, f"teach.{name}", f"must be positive, got {fields[name]}")
     if "settle_s" in table:
         fields["settle_s"] = float(read_array(table["settle_s"], (), src, "teach.settle_s"))
         if fields["settle_s"] < 0.05:

@@ -35,6 +35,8 @@ from wtp.teach.keyframes import extract_significant_poses
 from wtp.teach.program import TaughtProgram, write_program
 from wtp.operators.hand import HandCommand
 from wtp.operators.scripted import ScriptedOperator
+from wtp.teach.script_targets import script_figures
+from wtp.teach.vibration import band_motion_m, vibration_rms_um
 from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
 from wtp.recording.writer import Recorder
 from wtp.model.robot import Kinematics
@@ -146,6 +148,11 @@ class TeachSession:
         self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
 
     @property
+    def stability(self):
+        """The controller's predicted loop margin (wtp.control.stability.LoopMargin, or None)."""
+        return self.controller.stability
+
+    @property
     def compensator(self):
         """The controller's compensator (its F_c, F_th buffers)."""
         return self.controller.compensator
@@ -166,6 +173,7 @@ class TeachSession:
         """
         duration = max_duration_s or self.expected_duration_s() + 1.0
         log = SessionLog(min(int(duration / self.dt) + 2, LOG_ROWS_AT_START))
+        self.log = log  # kept for inspection after the run (tests, studies)
         marks: list[tuple[float, str | None]] = []
         events: list[dict] = []
         mcap_path = None
@@ -412,6 +420,9 @@ class TeachSession:
         speed, acceleration = _peak_tcp_motion(log.view("time_s"), log.view("tcp_position"))
         limits, q_true = self.cell.limits, log.view("q_true")
         limit_distance = np.minimum(limits.position_upper - q_true, q_true - limits.position_lower)
+        controlling = log.view("controlling")
+        band = band_motion_m(log.view("time_s")[controlling], log.view("tcp_position")[controlling])
+        hands_on = log.view("hands_on")[controlling]
         return {
             "ended_by": ended_by,
             "duration_s": sim_s,
@@ -423,6 +434,12 @@ class TeachSession:
             "force_error_rms_N": float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))) if err.size else None,
             "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))) if err.size else None,
             "hold_drift_mm": drift,
+            "vibration_guided_um": vibration_rms_um(band, hands_on),
+            "vibration_hands_off_um": vibration_rms_um(band, ~hands_on),
+            "stability": None if self.stability is None else self.stability.as_dict(),
+            "script": (script_figures(self.operator.move_ends, events, self.scenario.teach.script_tolerance_mm,
+                                      self.scenario.teach.script_tolerance_deg)
+                       if isinstance(self.operator, ScriptedOperator) else None),
             "peak_tcp_speed_m_s": speed,
             "peak_tcp_acceleration_m_s2": acceleration,
             "min_singular_value": float(np.min(log.view("min_singular_value"))) if n else None,
