@@ -146,6 +146,9 @@ def test_vibration_is_reported_and_plotted(reported):
         assert comp[key] == pytest.approx(teach[key], rel=0.35)  # guided by the true force, not the hand's flag
     assert (folder / "plots" / "compensation_vibration.png").is_file()
     assert report["script"]["moves"] >= 1 and report["script"]["missed"] == 0
+    # the deadband swallows part of the push, never all of it, and the cylinder's threshold is small
+    assert 0.0 < comp["threshold_swallowed_fraction"] < 0.5
+    assert 0.0 < comp["threshold_swallowed_force_rms_N"] < 2.0
 
 
 def test_world_axes_agree_with_the_recorded_tf(reported):

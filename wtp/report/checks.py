@@ -125,6 +125,10 @@ DEFINITIONS = {
         "offline figures are then those of the session's own code. With motion `reference` or `command` the "
         "session used another motion estimate, the offline re-run the Kalman one."),
     "compensation.full_vs_static_ratio": "Offline static force error RMS / offline full force error RMS.",
+    "compensation.threshold_swallowed": (
+        "The adaptive threshold's price (eq. 11-12), over the guided samples: threshold_swallowed_force_rms_N, RMS "
+        "of |f_c before the deadband - f_c after it| [N]; threshold_swallowed_fraction, the sum of that over the "
+        "sum of |f_c before the deadband|: the share of the operator's push the admittance never saw."),
     "compensation.vibration": (
         "TCP vibration [um]: RMS of the norm of the measured TCP position (/tcp, from the encoders) band-passed "
         "to 8-40 Hz (4th-order Butterworth forwards and backwards, zero phase: scipy.signal.sosfiltfilt, over the "

@@ -192,6 +192,8 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
         if after.any():
             reproduced = float(np.max(np.abs(estimates[mode][after] - recorded[after])))
     active = (t >= active_s - 1e-6) & (t < fault_s)
+    swallowed = np.linalg.norm(recorded[:, :3] - rec.wrenches["contact"][:, :3], axis=1)
+    pushed = np.linalg.norm(recorded[:, :3], axis=1)
     band = band_motion_m(t[active], rec.tcp_position[active])
     section = {
         "mode": mode,
@@ -215,6 +217,10 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
         "offline_reproduces_recorded_max": reproduced,
         "tare_times_s": tare_times,
         "full_vs_static_ratio": ratio,
+        # the deadband's price (eq. 11-12): how much of the operator's push the admittance never saw
+        "threshold_swallowed_force_rms_N": rms(swallowed[guided]) if guided.any() else None,
+        "threshold_swallowed_fraction": (float(swallowed[guided].sum() / pushed[guided].sum())
+                                         if guided.any() and pushed[guided].sum() > 0 else None),
         "vibration_guided_um": vibration_rms_um(band, guided[active]),
         "vibration_hands_off_um": vibration_rms_um(band, resting[active]),
     }
