@@ -250,6 +250,7 @@ def test_bad_settings_are_config_errors():
 
 RETARE_PROGRAM = {
     "format": 1, "name": "retare_offline", "tool": "hollow_cylinder", "seed": 7,
+    "teach": {"motion": "kalman"},  # the report's offline re-run is the Kalman estimate: the session's own then
     "sensor": {"drift_per_s": [0.4, -0.3, 0.5, 0.004, -0.003, 0.002]},
     "steps": [{"action": "push", "force_N": [6.0, 0.0, 0.0], "at": "tcp", "duration_s": 0.4},
               {"action": "release", "duration_s": 0.3},
