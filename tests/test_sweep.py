@@ -135,6 +135,16 @@ def test_bad_axes_name_the_file_and_key(tmp_path, axes, key, words):
     assert error.value.path == str(path) and error.value.key == key and words in error.value.problem, str(error.value)
 
 
+def test_a_study_expectation_must_name_a_numeric_figure_it_collects(tmp_path):
+    """[expect] on teach.ended_by (a string) or on a figure not collected: ConfigError naming expect.KEY."""
+    for expect, words in (('"teach.ended_by" = { max = 1 }', "not a figure of the report"),
+                          ('"teach.hold_drift_mm" = { max = 1 }', "not one of the study's figures")):
+        path = write_study(tmp_path, SIX, f"[expect]\n{expect}\n")
+        with pytest.raises(ConfigError) as error:
+            load_study(path)
+        assert error.value.key.startswith("expect.") and words in error.value.problem, str(error.value)
+
+
 def test_the_cli_refuses_bad_input_in_one_line_before_any_case_runs(tmp_path):
     """Bad input on the command line: exit 2, one line with the file and the key, no output folder made."""
     cases = {

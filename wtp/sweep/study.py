@@ -72,6 +72,7 @@ from wtp.cell.sensor import FTSensorParams
 from wtp.errors import ConfigError
 from wtp.model.tool import tool_from_dict
 from wtp.paths import PROGRAMS_DIR, TOOLS_DIR
+from wtp.report.checks import check_expect_keys
 from wtp.teach.scenario import scenario_from_dict
 
 FORMAT_VERSION = 1
@@ -460,6 +461,7 @@ def _read_expect(value: object, figures: tuple[str, ...], src: str) -> dict[str,
         if of not in AGGREGATES:
             raise ConfigError(src, f"{where}.of", f"{short(of)} is not one of {', '.join(AGGREGATES)}")
         out[key] = {**checked, "of": of}
+    check_expect_keys({key: bound for key, bound in out.items() if key != FAILED_CASES}, src)
     return out
 
 
