@@ -62,7 +62,9 @@ def test_the_wheel_holds_the_shipped_data(installed):
     _, _, wheel = installed
     names = set(zipfile.ZipFile(wheel).namelist())
     for shipped in ("wtp/shipped/robots/lwr4plus/scene.xml", "wtp/shipped/tools/hollow_cylinder.toml",
-                    "wtp/shipped/programs/hold_still.toml", "wtp/shipped/programs/pick_and_place.toml"):
+                    "wtp/shipped/programs/hold_still.toml", "wtp/shipped/programs/pick_and_place.toml",
+                    "wtp/shipped/programs/studies/zoo_compensation.toml", "wtp/shipped/tools/zoo/spindle.toml",
+                    "wtp/sweep/study.py"):
         assert shipped in names, f"{shipped} is not in {wheel.name}"
 
 
