@@ -223,3 +223,172 @@ def test_report_help_shows_expect():
     """`wtp report --help` says "[expect]" (help text is not rich markup)."""
     result = runner.invoke(app, ["report", "--help"], terminal_width=200)
     assert "[expect]" in result.stdout
+
+
+# --------------------------------------------------------------------------------------------
+# One session per folder: names, the re-teach rule, run ids, paths
+
+
+@pytest.mark.parametrize("name", ["/some/absolute/path", "", "../../x", "a/b", ".hidden", "x" * 65])
+def test_a_program_name_must_be_a_plain_name(tmp_path, name):
+    """A name that is a path (absolute, empty, ../, with a slash) is refused at load: nothing is written anywhere."""
+    source = program(tmp_path, name=name, file="p.toml")
+    one_line_refusal(runner.invoke(app, ["teach", str(source)]), "name", "plain name")
+    assert not (tmp_path / "x").exists() and not os.path.exists("runs/" + name) or name == ""
+
+
+def test_batch_refuses_two_programs_of_one_name_before_running(tmp_path):
+    """Two program files both named "twin", and a bare shipped name given twice: refused before anything runs."""
+    a, b = program(tmp_path, name="twin", file="a.toml"), program(tmp_path, name="twin", file="b.toml")
+    out = tmp_path / "runs"
+    one_line_refusal(runner.invoke(app, ["batch", str(a), str(b), "--out", str(out)]), "a.toml", "b.toml", "twin")
+    one_line_refusal(runner.invoke(app, ["batch", "hold_still", "hold_still", "--out", str(out)]), "hold_still")
+    assert not out.exists()
+
+
+def test_reteach_with_force_replaces_the_whole_session(session, tmp_path):
+    """`teach --force` into a replayed and reported session removes its replay, trajectory and report; the new
+    session has a new run id, and report reads it (tracking: no replay yet)."""
+    assert runner.invoke(app, ["report", str(session)]).exit_code == 0
+    old = json.loads((session / "program.json").read_text())["run_id"]
+    result = runner.invoke(app, ["teach", str(program(tmp_path)), "--out", str(session), "--force"])
+    assert result.exit_code == 0, result.stderr
+    for name in ("replay.mcap", "trajectory.json", "report.json", "report.html"):
+        assert not (session / name).exists(), name
+    assert not list((session / "plots").glob("*.png"))
+    assert json.loads((session / "program.json").read_text())["run_id"] != old
+    assert runner.invoke(app, ["report", str(session)]).exit_code == 0
+
+
+@pytest.fixture(scope="module")
+def other_session(tmp_path_factory):
+    root = tmp_path_factory.mktemp("other")
+    out = root / "session"
+    assert runner.invoke(app, ["teach", str(program(root)), "--out", str(out)]).exit_code == 0
+    assert runner.invoke(app, ["replay", str(out)]).exit_code == 0
+    return out
+
+
+@pytest.mark.parametrize("mixed, commands, names", [
+    ("program.json", ("replay", "report"), ("teach.mcap", "program.json")),
+    ("teach.json", ("replay", "report"), ("teach.mcap", "teach.json")),
+    ("trajectory.json", ("report",), ("trajectory.json",)),
+    ("replay.mcap", ("report",), ("replay.mcap",)),
+])
+def test_a_set_of_files_from_two_runs_is_refused(session, other_session, mixed, commands, names):
+    """One file of another session (same program, same poses) among a session's files: replay and report refuse
+    in one line naming the two files whose run ids differ."""
+    shutil.copy(other_session / mixed, session / mixed)
+    for command in commands:
+        line = one_line_refusal(runner.invoke(app, [command, str(session)]), "different runs")
+        for name in names:
+            assert name in line
+
+
+def test_planted_links_on_the_part_names_are_not_followed(session, tmp_path):
+    """A symbolic link planted on replay.mcap.part and on teach.mcap.part: replay and teach --force write their
+    own files, the links' target is untouched."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    (session / "replay.mcap.part").symlink_to(victim)
+    assert runner.invoke(app, ["replay", str(session)]).exit_code == 0
+    (session / "teach.mcap.part").symlink_to(victim)
+    one_line_refusal(runner.invoke(app, ["teach", str(program(tmp_path)), "--out", str(session)]), "interrupted")
+    assert runner.invoke(app, ["teach", str(program(tmp_path)), "--out", str(session), "--force"]).exit_code == 0
+    assert victim.read_text() == "precious\n"
+    assert not (session / "teach.mcap").is_symlink() and not (session / "replay.mcap.part").exists()
+
+
+def test_the_recorder_creates_its_part_file_exclusively(tmp_path):
+    """Recorder refuses an existing NAME.part (a link or a file) instead of writing through it."""
+    from wtp.errors import RecordingError
+    from wtp.recording.writer import Recorder
+
+    victim = tmp_path / "victim"
+    victim.write_text("precious\n")
+    (tmp_path / "x.mcap.part").symlink_to(victim)
+    with pytest.raises(RecordingError, match="exists"):
+        Recorder(tmp_path / "x.mcap")
+    assert victim.read_text() == "precious\n"
+
+
+# --------------------------------------------------------------------------------------------
+# Smaller
+
+
+def test_a_check_over_too_few_samples_fails(session, tmp_path):
+    """program.json cut to one pose: a 0 s replay, one tracking sample; `report --check` on tracking bounds exits
+    1 saying the figure was measured over too few samples (it passed every threshold before)."""
+    data = json.loads((session / "program.json").read_text())
+    data["poses"] = data["poses"][:1]
+    (session / "program.json").write_text(json.dumps(data))
+    assert runner.invoke(app, ["replay", str(session)]).exit_code == 0
+    checks = program(tmp_path, name="checks", extra='[expect]\n"tracking.position_rms_mm" = { max = 2.0 }')
+    result = runner.invoke(app, ["report", str(session), "--check", "--program", str(checks)])
+    assert result.exit_code == 1, (result.stdout, result.stderr)
+    assert "too few" in result.stdout
+
+
+def test_report_check_works_from_another_folder(tmp_path, monkeypatch):
+    """Teach with a relative program path in one folder, `report --check` from another: the program is found."""
+    here, elsewhere = tmp_path / "here", tmp_path / "elsewhere"
+    here.mkdir(), elsewhere.mkdir()
+    program(here, extra='[expect]\n"teach.duration_s" = { min = 0.1 }')
+    monkeypatch.chdir(here)
+    assert runner.invoke(app, ["teach", "tiny.toml", "--out", "out"]).exit_code == 0
+    monkeypatch.chdir(elsewhere)
+    result = runner.invoke(app, ["report", "../here/out", "--check"])
+    assert result.exit_code == 0, (result.stdout, result.stderr)
+    assert "all 1 thresholds" in result.stdout
+
+
+def test_numeric_keys_are_the_reports_numbers(session):
+    """NUMERIC_KEYS (what [expect] may name) holds every number of a real report.json, and nothing else."""
+    from wtp.report.checks import NUMERIC_KEYS
+
+    assert runner.invoke(app, ["report", str(session)]).exit_code == 0
+    report = json.loads((session / "report.json").read_text())
+
+    def leaves(value, prefix=""):
+        if isinstance(value, dict):
+            for key, item in value.items():
+                yield from leaves(item, f"{prefix}.{key}" if prefix else key)
+        elif (isinstance(value, (int, float)) and not isinstance(value, bool)) or value is None:
+            yield prefix
+
+    found = {key for key in leaves(report) if "." in key and not key.startswith(("definitions", "video"))}
+    found |= {key for key in NUMERIC_KEYS if key.startswith("teach.") and key[6:] in report["teach"]}
+    assert found - NUMERIC_KEYS == set()
+    assert {k for k in NUMERIC_KEYS if not k.startswith(("tracking.", "replay."))} - found == set()
+
+
+def test_keyboard_operator_shows_its_key_table_in_a_terminal(tmp_path):
+    """What a person at the terminal sees (a pty): the key table itself, not a code constant's name."""
+    import pty
+    import select
+    import subprocess
+    import sys
+    import time
+
+    master, slave = pty.openpty()
+    process = subprocess.Popen([sys.executable, "-m", "wtp.cli", "teach", "hold_still", "--operator", "keyboard",
+                                "--out", str(tmp_path / "o")], stdin=slave, stdout=slave, stderr=slave, close_fds=True)
+    os.close(slave)
+    screen, deadline = b"", time.time() + 120
+    try:
+        while time.time() < deadline and b"TCP" not in screen:
+            if select.select([master], [], [], 0.1)[0]:
+                try:
+                    screen += os.read(master, 4096)
+                except OSError:
+                    break
+        os.write(master, b"q")
+        process.wait(timeout=30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        os.close(master)
+    text = screen.decode(errors="replace")
+    for line in ("w / s   +x / -x", "i / k   about +x / -x", "r / f   +z / -z", "mark this pose", "q or Esc"):
+        assert line in text, text[-1500:]
+    assert "PRESS_S" not in text

@@ -10,7 +10,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from wtp.console import PipeSafeConsole, escape
+from wtp.console import PipeSafeConsole
 from wtp.errors import Interrupted, SimulationDiverged, WtpError
 from wtp.report.checks import check_expect_keys
 from wtp.signals import signal_name

@@ -332,7 +332,12 @@ class Recorder:
     def _open(self) -> None:
         try:
             self.part_path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.part_path, "wb")
+            # created, never opened: an existing PATH.part (an interrupted recording, or a planted link) is refused
+            fd = os.open(self.part_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+            self._file = os.fdopen(fd, "wb")
+        except FileExistsError:
+            raise RecordingError(self.part_path, "exists (an interrupted recording, or not wtp's): recover it "
+                                                 "(`wtp recover`) or remove it") from None
         except OSError as e:
             raise RecordingError(self.part_path, f"cannot write: {e.strerror or e}") from e
         builder = RecordBuilder()

@@ -35,9 +35,8 @@ NULL_SECTIONS = {"tracking": TRACKING_KEYS, "replay": REPLAY_KEYS}
 
 _ERRORS = ("force_error_rms_N", "force_error_max_N", "torque_error_rms_Nm", "torque_error_max_Nm")
 NUMERIC_KEYS = frozenset((
-    *(f"tracking.{k}" for k in ("samples", "position_rms_mm", "position_max_mm", "orientation_rms_deg",
-                                "orientation_max_deg", "keyframe_error_max_mm", "keyframe_error_rms_mm",
-                                "via_error_max_mm")),
+    *(f"tracking.{k}" for k in TRACKING_KEYS if k not in ("alignment", "position_axis_rms_mm",
+                                                           "position_axis_max_mm", "keyframes")),
     *(f"compensation.{k}" for k in ("guided_samples", "guided_fraction", "guided_force_threshold_N", "active_from_s",
                                     *_ERRORS, *(f"thresholded.{e}" for e in _ERRORS), "hands_off.samples",
                                     *(f"hands_off.{e}" for e in _ERRORS), "hands_off.thresholded_force_error_rms_N",
@@ -51,10 +50,7 @@ NUMERIC_KEYS = frozenset((
                              "joint_margin_stops", "speed_cap_events", "fault_events", "tare_events", "ended_by_fault",
                              "motion_after_fault_mm", "realtime_factor", "tick_median_us", "tick_p99_us", "compile_s",
                              "poses", "keyframes", "stops", "vias", "program_duration_s")),
-    *(f"replay.{k}" for k in ("speed", "duration_s", "taught_duration_s", "duration_ratio", "soft_start_s",
-                              "max_velocity_ratio", "max_acceleration_ratio", "measured_max_velocity_ratio",
-                              "time_optimal_duration_s", "duration_vs_time_optimal", "max_jerk_ratio",
-                              "path_deviation_max_mm", "path_deviation_joint_max_rad")),
+    *(f"replay.{k}" for k in REPLAY_KEYS if k not in ("timing", "joints", "jerk_limited")),
     *(f"performance.{k}" for k in ("teach_realtime_factor", "tick_median_us", "tick_p99_us", "report_s")),
 ))
 """Every number of report.json that an `[expect]` threshold may name (tests keep it equal to a real report's)."""
