@@ -49,7 +49,8 @@ NUMERIC_KEYS = frozenset((
                              "max_joint_speed_ratio", "joint_limit_distance_min_deg", "limit_events",
                              "joint_margin_stops", "speed_cap_events", "fault_events", "tare_events", "ended_by_fault",
                              "motion_after_fault_mm", "realtime_factor", "tick_median_us", "tick_p99_us", "compile_s",
-                             "poses", "keyframes", "stops", "vias", "program_duration_s")),
+                             "poses", "keyframes", "stops", "vias", "program_duration_s", "limit_bites",
+                             "workspace_margin_min_mm")),
     *(f"replay.{k}" for k in REPLAY_KEYS if k not in ("timing", "joints", "jerk_limited")),
     *(f"performance.{k}" for k in ("teach_realtime_factor", "tick_median_us", "tick_p99_us", "report_s")),
 ))
