@@ -53,6 +53,13 @@ NUMERIC_KEYS = frozenset((
                              "workspace_margin_min_mm")),
     *(f"replay.{k}" for k in REPLAY_KEYS if k not in ("timing", "joints", "jerk_limited")),
     *(f"performance.{k}" for k in ("teach_realtime_factor", "tick_median_us", "tick_p99_us", "report_s")),
+    *(f"compensation.{k}" for k in ("threshold_swallowed_force_rms_N", "threshold_swallowed_fraction",
+                                    "vibration_guided_um", "vibration_hands_off_um")),
+    *(f"teach.{k}" for k in ("vibration_guided_um", "vibration_hands_off_um", "stability.damping_ratio",
+                             "stability.frequency_hz", "stability.inertia_margin", "stability.spectral_radius")),
+    *(f"{section}{k}" for section in ("script.", "teach.script.")
+      for k in ("missed", "moves", "orientation_error_max_deg", "position_error_max_mm", "tolerance_deg",
+                "tolerance_mm")),
 ))
 """Every number of report.json that an `[expect]` threshold may name (tests keep it equal to a real report's)."""
 MIN_SAMPLES = 50
