@@ -35,3 +35,21 @@ def ideal_cell(tool) -> Cell:
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+# pick_and_place's first move, then a hold far longer than any test waits: a signal always lands mid-session
+LONG_SESSION = """format = 1
+name = "long_session"
+tool = "hollow_cylinder"
+[[steps]]
+action = "move"
+position_m = [0.45, -0.22, 0.20]
+rpy_deg = [180.0, 15.0, 160.0]
+duration_s = 3.5
+[[steps]]
+action = "mark"
+label = "pick"
+[[steps]]
+action = "hold"
+duration_s = 600.0
+"""

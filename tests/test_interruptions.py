@@ -16,6 +16,7 @@ import xml.etree.ElementTree as ET
 import pytest
 from typer.testing import CliRunner
 
+from conftest import LONG_SESSION
 from wtp.cli.app import app
 from wtp.recording.reader import read_recording
 from wtp.teach.outputs import run_id_of
@@ -24,22 +25,6 @@ from wtp.teach.program import load_program
 runner = CliRunner()
 WTP = [sys.executable, "-m", "wtp.cli"]
 
-# pick_and_place's first move, then a hold far longer than any test waits: a signal always lands mid-session
-LONG_SESSION = """format = 1
-name = "long_session"
-tool = "hollow_cylinder"
-[[steps]]
-action = "move"
-position_m = [0.45, -0.22, 0.20]
-rpy_deg = [180.0, 15.0, 160.0]
-duration_s = 3.5
-[[steps]]
-action = "mark"
-label = "pick"
-[[steps]]
-action = "hold"
-duration_s = 600.0
-"""
 QUICK = """format = 1
 name = "quick"
 tool = "hollow_cylinder"

@@ -11,6 +11,7 @@ import time
 import numpy as np
 from typer.testing import CliRunner
 
+from conftest import LONG_SESSION
 from wtp.cli.app import app
 from wtp.teach.program import load_program
 from wtp.recording.reader import read_recording, summarize
@@ -50,22 +51,6 @@ def test_bad_program_file_gives_a_one_line_error(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-# pick_and_place's first move, then a hold far longer than the test waits: Ctrl-C always lands mid-session
-LONG_SESSION = """format = 1
-name = "long_session"
-tool = "hollow_cylinder"
-[[steps]]
-action = "move"
-position_m = [0.45, -0.22, 0.20]
-rpy_deg = [180.0, 15.0, 160.0]
-duration_s = 3.5
-[[steps]]
-action = "mark"
-label = "pick"
-[[steps]]
-action = "hold"
-duration_s = 600.0
-"""
 
 
 def test_sigint_keeps_a_readable_recording_and_a_valid_program(tmp_path):
