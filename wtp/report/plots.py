@@ -8,6 +8,9 @@ for the path (taught red, reproduced blue); per-axis plots use blue/orange/green
 from __future__ import annotations
 
 import io
+import multiprocessing
+import signal
+from concurrent.futures import ProcessPoolExecutor
 
 import matplotlib
 
@@ -28,9 +31,16 @@ MODE_STYLE = {"none": ("tab:red", "without compensation (none: raw - sensor offs
 TAUGHT, REPRODUCED = "tab:red", "tab:blue"
 
 
+# Drawing settings that save time without changing the picture: titles sit at the top of their axes
+# (the automatic placement measures every tick label of every axes to find that the top is free),
+# and PNGs are compressed less hard (zlib level 3 instead of 6: ~10 % larger files, encoded ~3x faster).
+RC = {"axes.titley": 1.0}
+PNG_OPTIONS = {"compress_level": 3}
+
+
 def _png(fig) -> bytes:
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI)
+    fig.savefig(buffer, format="png", dpi=DPI, pil_kwargs=PNG_OPTIONS)
     plt.close(fig)
     return buffer.getvalue()
 
@@ -98,20 +108,44 @@ def _shade(ax, spans, label: bool = False) -> None:
         ax.axvspan(a, b, color="0.88", zorder=0, lw=0, label="not guided (excluded)" if label and i == 0 else None)
 
 
-def render_plots(figures: dict, series: dict) -> dict[str, bytes]:
-    plots = {}
+def plot_jobs(figures: dict, series: dict) -> list[tuple[str, str]]:
+    """(plot name, key of its arrays in `series`) for every plot the data allow, in the page's order."""
+    jobs = []
     if figures.get("tracking") is not None and series.get("tracking"):
-        plots["tracking_position"] = tracking_position(figures, series["tracking"])
-        plots["tracking_keyframes"] = tracking_keyframes(figures, series["tracking"])
-    compensation = series["compensation"]
-    plots["compensation_wrenches"] = compensation_wrenches(figures, compensation)
-    plots["compensation_modes"] = compensation_modes(figures, compensation)
-    plots["compensation_errors"] = compensation_errors(figures, compensation)
-    if compensation.get("vibration_um") is not None:
-        plots["compensation_vibration"] = compensation_vibration(figures, compensation)
+        jobs += [("tracking_position", "tracking"), ("tracking_keyframes", "tracking")]
+    jobs += [("compensation_wrenches", "compensation"), ("compensation_modes", "compensation"),
+             ("compensation_errors", "compensation")]
+    if series["compensation"].get("vibration_um") is not None:
+        jobs.append(("compensation_vibration", "compensation"))
     if figures.get("replay") is not None and series.get("replay"):
-        plots["replay_timing"] = replay_timing(figures, series["replay"])
-    return plots
+        jobs.append(("replay_timing", "replay"))
+    return jobs
+
+
+def render_one(name: str, figures: dict, arrays: dict) -> bytes:
+    """One plot's PNG bytes."""
+    with matplotlib.rc_context(RC):
+        return RENDERERS[name](figures, arrays)
+
+
+def render_plots(figures: dict, series: dict, parallel: bool = True) -> dict[str, bytes]:
+    """{name: PNG bytes}; with `parallel` (and a fork-capable OS), about half of them drawn in a
+    child process while this one draws the rest (matplotlib holds the GIL: threads would not help)."""
+    jobs = plot_jobs(figures, series)
+    if not parallel or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return {name: render_one(name, figures, series[key]) for name, key in jobs}
+    child_jobs = jobs[1::2]  # alternate, so that both halves hold large and small plots
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"),
+                             initializer=_ignore_interrupts) as pool:
+        futures = {name: pool.submit(render_one, name, figures, series[key]) for name, key in child_jobs}
+        here = {name: render_one(name, figures, series[key]) for name, key in jobs if name not in futures}
+        there = {name: future.result() for name, future in futures.items()}
+    return {name: here[name] if name in here else there[name] for name, _ in jobs}
+
+
+def _ignore_interrupts() -> None:
+    """In the plot worker: Ctrl-C is the parent's to handle (it stops the pool); no second traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 # --------------------------------------------------------------------------------------------
@@ -400,3 +434,9 @@ def replay_timing(figures: dict, s: dict) -> bytes:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=7)
     return _png(fig)
+
+
+RENDERERS = {"tracking_position": tracking_position, "tracking_keyframes": tracking_keyframes,
+             "compensation_wrenches": compensation_wrenches, "compensation_modes": compensation_modes,
+             "compensation_errors": compensation_errors, "compensation_vibration": compensation_vibration,
+             "replay_timing": replay_timing}
