@@ -1,6 +1,7 @@
 """wtp report: the figures of a taught and replayed folder, its plots and page, --check against [expect]."""
 
 import base64
+import io
 import json
 import math
 import re
@@ -174,6 +175,22 @@ def test_plots_are_nonempty_pngs(reported):
         data = (folder / "plots" / f"{name}.png").read_bytes()
         assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 10_000, name
     assert not list(folder.rglob("*.part"))
+
+
+def test_plots_drawn_in_two_processes_are_the_ones_drawn_in_one(reported):
+    """render_plots draws half the plots in a forked worker: the same plots, same order, same pixels."""
+    from PIL import Image
+
+    from wtp.report.plots import render_plots
+
+    folder, _, _ = reported
+    built = build_report(folder)
+    serial = render_plots(built.figures, built.series, parallel=False)
+    parallel = render_plots(built.figures, built.series, parallel=True)
+    assert list(parallel) == list(serial) and len(serial) == len(PLOT_NAMES)
+    for name, png in serial.items():
+        a, b = (Image.open(io.BytesIO(data)).convert("RGB") for data in (png, parallel[name]))
+        assert a.size == b.size and a.tobytes() == b.tobytes(), name
 
 
 def test_html_is_self_contained(reported):

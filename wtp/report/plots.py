@@ -11,6 +11,7 @@ import io
 import multiprocessing
 import signal
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 import matplotlib
 
@@ -132,20 +133,28 @@ def render_plots(figures: dict, series: dict, parallel: bool = True) -> dict[str
     """{name: PNG bytes}; with `parallel` (and a fork-capable OS), about half of them drawn in a
     child process while this one draws the rest (matplotlib holds the GIL: threads would not help)."""
     jobs = plot_jobs(figures, series)
-    if not parallel or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    if (not parallel or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods()
+            or multiprocessing.current_process().daemon):  # a `wtp batch` worker: the batch is parallel already
         return {name: render_one(name, figures, series[key]) for name, key in jobs}
     child_jobs = jobs[1::2]  # alternate, so that both halves hold large and small plots
     with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"),
                              initializer=_ignore_interrupts) as pool:
         futures = {name: pool.submit(render_one, name, figures, series[key]) for name, key in child_jobs}
         here = {name: render_one(name, figures, series[key]) for name, key in jobs if name not in futures}
-        there = {name: future.result() for name, future in futures.items()}
+        there = {}
+        for name, future in futures.items():
+            try:
+                there[name] = future.result()
+            except BrokenProcessPool:  # the worker was killed: draw its plots here
+                there[name] = render_one(name, figures, series[dict(jobs)[name]])
     return {name: here[name] if name in here else there[name] for name, _ in jobs}
 
 
 def _ignore_interrupts() -> None:
-    """In the plot worker: Ctrl-C is the parent's to handle (it stops the pool); no second traceback."""
+    """In the plot worker: Ctrl-C and SIGTERM are the parent's to handle (it stops the pool and says
+    what happened); the worker inherits no handler of the parent's that would print a second message."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 # --------------------------------------------------------------------------------------------
