@@ -82,8 +82,9 @@ ERROR_CASES = {
     "demo --seed -1": (lambda tmp, s: ["demo", "--seed", "-1", "--out", str(tmp / "o")], ("--seed",)),
     "calibrate --seed -1": (lambda tmp, s: ["calibrate", "gripper", "--out", str(tmp / "t.toml"), "--seed", "-1"],
                             ("--seed",)),
-    "batch --junit in a missing folder": (lambda tmp, s: ["batch", str(program(tmp)), "--out", str(tmp / "runs"),
-                                                          "--junit", str(tmp / "missing" / "j.xml")], ("--junit",)),
+    "batch --junit where no folder can be made": (
+        lambda tmp, s: ["batch", str(program(tmp)), "--out", str(tmp / "runs"), "--junit", str(_file(tmp) / "j.xml")],
+        ("--junit",)),
     "batch --jobs 0": (lambda tmp, s: ["batch", str(program(tmp)), "--jobs", "0", "--out", str(tmp / "runs")],
                        ("--jobs",)),
     "batch --jobs -3": (lambda tmp, s: ["batch", str(program(tmp)), "--jobs", "-3", "--out", str(tmp / "runs")],

@@ -170,11 +170,13 @@ def test_a_signal_stops_the_batch_and_its_workers_and_writes_what_finished(tmp_p
 
 
 def test_a_batch_whose_stdout_is_closed_still_runs(tmp_path):
-    """`wtp batch ... | true`: standard output closes at once; the batch still runs, writes its outputs and JUnit,
-    exits 0, and says once on stderr that it could not print."""
+    """`wtp batch ... | true`: standard output closes at once; the batch still runs, writes its outputs and JUnit
+    (into --out, a folder that does not exist yet, as CI does), exits 0, and says once on stderr that it could not
+    print."""
     quick = tmp_path / "quick.toml"
     quick.write_text(QUICK)
-    out, junit = tmp_path / "runs", tmp_path / "batch.xml"
+    out = tmp_path / "runs"
+    junit = out / "junit.xml"
     read_end, write_end = os.pipe()
     os.close(read_end)  # the reader is gone before the batch prints anything
     try:

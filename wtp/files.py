@@ -92,15 +92,6 @@ def output_folder(path: Path, what: str = "--out") -> Path:
     return path
 
 
-def check_writable_file(path: Path, what: str) -> None:
-    """Refuse early a file that could not be written later: its folder missing, or a folder in its place."""
-    path = Path(path)
-    if path.is_dir():
-        raise OutputError(f"{what} {path}: is a folder")
-    if not path.parent.is_dir():
-        raise OutputError(f"{what} {path}: the folder {path.parent} does not exist")
-
-
 class FolderLocked(WtpError):
     """Another wtp process is writing into the folder."""
 
@@ -167,14 +158,15 @@ def new_run_id() -> str:
     return uuid.uuid4().hex
 
 
-def prepare_output_file(path: Path) -> Path:
+def prepare_output_file(path: Path, what: str = "") -> Path:
     """The path of a single output file the user named: its folder created if missing; a WtpError
     (one line) when it names a folder or cannot be created."""
     path = Path(path)
+    label = f"{what} {path}" if what else str(path)
     if path.is_dir():
-        raise OutputError(f"{path}: is a folder; name the file to write")
+        raise OutputError(f"{label}: is a folder; name the file to write")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise OutputError(f"{path.parent}: cannot create the folder: {os_problem(error)}") from None
+        raise OutputError(f"{label}: cannot create the folder {path.parent}: {os_problem(error)}") from None
     return path

@@ -1,7 +1,7 @@
 """`wtp batch` on the terminal: live progress (plain lines when not a terminal), then a summary table.
 
 Everything that could stop the batch late is checked before it starts: `--jobs` at least 1, the
-`--junit` file's folder, the `--out` folder, the programs and their names. Ctrl-C, SIGTERM or
+`--junit` file's folder (made if missing), the `--out` folder, the programs and their names. Ctrl-C, SIGTERM or
 SIGHUP stop the scenarios (wtp.batch.runner); the table and the JUnit file are still written,
 the stopped scenarios marked interrupted, and the command exits 128 + the signal's number.
 """
@@ -18,7 +18,7 @@ from rich.table import Table
 from wtp.batch.runner import ScenarioResult, default_jobs, default_programs, run_batch, write_junit
 from wtp.console import PipeSafeConsole, escape
 from wtp.errors import WtpError
-from wtp.files import check_writable_file
+from wtp.files import prepare_output_file
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
 
 _VERDICT = {"passed": "[green]passed[/green]", "FAILED": "[red]FAILED[/red]", "interrupted": "[yellow]interrupted[/yellow]"}
@@ -30,8 +30,8 @@ def run_batch_cli(programs: list[Path] | None, out: Path, jobs: int | None, juni
     console = console or PipeSafeConsole()
     if jobs is not None and jobs < 1:
         raise WtpError(f"--jobs must be at least 1, got {jobs}")
-    if junit is not None:
-        check_writable_file(junit, "--junit")
+    if junit is not None:  # its folder made now (CI writes it into --out): a bad path fails before the batch runs
+        prepare_output_file(junit, "--junit")
     programs = programs or default_programs()
     jobs = jobs or default_jobs()
     start = time.perf_counter()
