@@ -129,9 +129,13 @@ def render_one(name: str, figures: dict, arrays: dict) -> bytes:
         return RENDERERS[name](figures, arrays)
 
 
-def render_plots(figures: dict, series: dict, parallel: bool = True) -> dict[str, bytes]:
+def render_plots(figures: dict, series: dict, parallel: bool = False) -> dict[str, bytes]:
     """{name: PNG bytes}; with `parallel` (and a fork-capable OS), about half of them drawn in a
-    child process while this one draws the rest (matplotlib holds the GIL: threads would not help)."""
+    child process while this one draws the rest (matplotlib holds the GIL: threads would not help).
+
+    Serial by default: on this shared 2-core machine (load 5) the worker made the plots slower
+    (3.1-5.0 s against 2.5-2.7 s), since no core was free for it.
+    """
     jobs = plot_jobs(figures, series)
     if (not parallel or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods()
             or multiprocessing.current_process().daemon):  # a `wtp batch` worker: the batch is parallel already
