@@ -90,6 +90,17 @@ def test_ruckig_and_jerk_limited_toppra_follow_the_taught_path_at_little_cost(ta
     assert jerk_limited <= 1.15 * optimal
 
 
+@pytest.mark.parametrize("timing", ["ruckig", "recorded"])
+def test_torque_limits_with_a_timing_that_cannot_hold_them_is_refused(taught, tmp_path, timing):
+    """--torque-limits with ruckig or recorded: one line, exit 2, nothing replayed (it was silently ignored)."""
+    folder = tmp_path / "run"
+    shutil.copytree(taught[0], folder)
+    result = runner.invoke(app, ["replay", str(folder), "--timing", timing, "--torque-limits"])
+    assert result.exit_code == 2, result.output
+    assert "--torque-limits" in result.output and len(result.output.strip().splitlines()) == 1
+    assert not (folder / "replay.mcap").exists() and not (folder / "trajectory.json").exists()
+
+
 def test_replay_writes_the_trajectory_file(taught, tmp_path):
     """trajectory.json says the timing method, the duration, the limits used, and holds the samples."""
     folder = tmp_path / "copy"

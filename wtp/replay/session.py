@@ -87,6 +87,8 @@ def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: flo
         raise WtpError(f"unknown timing {timing!r}; choose one of {', '.join(TIMING_METHODS)}")
     if not MIN_SPEED <= speed <= 1:
         raise WtpError(f"--speed must be between {MIN_SPEED:g} and 1 (a fraction of the joint limits), got {speed:g}")
+    if torque and timing != "toppra":
+        raise WtpError(f"--torque-limits applies to the toppra timing only, not to {timing}")
     Q = np.array([pose.q for pose in program.poses])
     kinds = [pose.kind for pose in program.poses]
     limits = kinematics.limits
