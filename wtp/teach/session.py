@@ -17,7 +17,6 @@ before it (ended_by "diverged", a "diverged" fault event).
 from __future__ import annotations
 
 import gc
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
