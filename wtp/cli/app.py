@@ -160,7 +160,7 @@ def sweep(
                                                   "--address the cluster decides)."),
     engine: Engine = typer.Option(Engine.local, "--engine",
                                   help="local: processes on this machine; dask: a dask.distributed cluster "
-                                       "(pip install 'wtp\\[cluster]'); ray: not supported yet."),
+                                       "(pip install 'wtp[cluster]'); ray: not supported yet."),
     address: str = typer.Option(None, "--address", help="Scheduler of a running cluster to join (e.g. "
                                                         "tcp://host:8786); none: start a local one."),
     figures_only: bool = typer.Option(False, "--figures-only", help="Keep only each case's figures (the table), "
