@@ -115,6 +115,8 @@ def read_string(value: object, source: str, key: str) -> str:
 def short(value: object, limit: int = 60) -> str:
     text = repr(value).replace("\n", " ")
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def read_frame(value: object, source: str, key: str) -> tuple[np.ndarray, np.ndarray]:
     table = read_table(value, source, key)
     check_keys(table, FRAME_KEYS, source, key)
@@ -156,8 +158,24 @@ def frozen_array(values, dtype=float) -> np.ndarray:
 
 def param_vector(owner: str, name: str, values, n: int) -> np.ndarray:
     """A parameter of n finite numbers as a read-only array, or ConfigError(owner, name, ...)."""
-    out = np.array(values, dtype=float).reshape(-1)
-    if out.shape != (n,) or not np.all(np.isfinite(out)):
-        raise ConfigError(owner, name, f"expected {n} finite numbers, got {values!r}")
+    out = None
+    if isinstance(values, np.ndarray) or numeric_tree(values):
+        try:
+            out = np.array(values, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            out = None
+    if out is None or out.shape != (n,) or not np.all(np.isfinite(out)):
+        raise ConfigError(owner, name, f"expected {n} finite numbers, got {short(values)}")
     out.setflags(write=False)
     return out
+
+
+def param_number(owner: str, name: str, value, low: float = -np.inf, high: float = np.inf,
+                 low_open: bool = False) -> float:
+    """A parameter that is one finite number in [low, high] (or (low, high] with low_open), as a float."""
+    if not (is_number(value) or isinstance(value, (np.floating, np.integer))) or not np.isfinite(value):
+        raise ConfigError(owner, name, f"expected a finite number, got {short(value)}")
+    if value < low or value > high or (low_open and value == low):
+        bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+        raise ConfigError(owner, name, f"must be in {bounds}, got {value!r}")
+    return float(value)

@@ -18,13 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wtp.config import param_vector
+from wtp.config import param_number, param_vector
 from wtp.errors import ConfigError
 from wtp.jit import checked, kernel
 
 IIT_NOISE_STD = (0.25, 0.25, 0.25, 0.005, 0.005, 0.005)
 IIT_RANGE = (1500.0, 1500.0, 2000.0, 35.0, 35.0, 25.0)
 FAULT_KINDS = ("nan", "drop")
+MAX_ENCODER_ERROR_RAD = math.radians(1.0)  # resolution and noise of the joint encoders: at most a degree
 
 
 @dataclass(frozen=True)
@@ -38,8 +39,9 @@ class SensorFault:
     def __post_init__(self):
         if self.kind not in FAULT_KINDS:
             raise ConfigError("sensor", "faults.kind", f"{self.kind!r} is not one of {', '.join(FAULT_KINDS)}")
-        if not (self.duration_s > 0 and np.isfinite(self.start_s)):
-            raise ConfigError("sensor", "faults", "start_s must be finite and duration_s positive")
+        object.__setattr__(self, "start_s", param_number("sensor", "faults.start_s", self.start_s))
+        object.__setattr__(self, "duration_s", param_number("sensor", "faults.duration_s", self.duration_s, 0.0,
+                                                            low_open=True))
 
     def active(self, t: float) -> bool:
         return self.start_s <= t < self.start_s + self.duration_s
@@ -72,8 +74,8 @@ class FTSensorParams:
             object.__setattr__(self, name, param_vector("sensor", name, getattr(self, name), 6))
         if np.any(self.noise_std < 0) or np.any(self.quantum < 0) or np.any(self.range <= 0):
             raise ConfigError("sensor", "noise_std/quantum/range", "noise and quantum must be >= 0, range > 0")
-        if not self.sample_rate_hz > 0:
-            raise ConfigError("sensor", "sample_rate_hz", f"must be positive, got {self.sample_rate_hz}")
+        object.__setattr__(self, "sample_rate_hz", param_number("sensor", "sample_rate_hz", self.sample_rate_hz, 0.0,
+                                                                low_open=True))
         object.__setattr__(self, "faults", tuple(self.faults))
 
     @classmethod
@@ -91,8 +93,8 @@ class EncoderParams:
     noise_std_rad: float = 0.0
 
     def __post_init__(self):
-        if not (self.resolution_rad >= 0 and self.noise_std_rad >= 0):
-            raise ConfigError("encoder", "resolution_rad/noise_std_rad", "must be >= 0")
+        for name in ("resolution_rad", "noise_std_rad"):  # beyond a degree it is no encoder: the estimate is noise
+            object.__setattr__(self, name, param_number("encoder", name, getattr(self, name), 0.0, MAX_ENCODER_ERROR_RAD))
 
     @classmethod
     def ideal(cls) -> EncoderParams:

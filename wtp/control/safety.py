@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from wtp.config import param_vector
+from wtp.config import param_number, param_vector
 from wtp.errors import ConfigError
 from wtp.jit import checked, kernel
 
@@ -80,10 +80,11 @@ class SafetyParams:
             raise ConfigError("safety", "workspace_min_m", "must be below workspace_max_m on every axis")
         for name in ("tcp_speed_max_m_s", "tcp_angular_speed_max_rad_s", "contact_force_max_N",
                      "contact_torque_max_Nm", "sensor_stale_s"):
-            if not getattr(self, name) > 0:
-                raise ConfigError("safety", name, f"must be positive, got {getattr(self, name)!r}")
-        if not 0 <= self.joint_margin_deg < 30:
+            object.__setattr__(self, name, param_number("safety", name, getattr(self, name), 0.0, low_open=True))
+        margin = param_number("safety", "joint_margin_deg", self.joint_margin_deg, 0.0)
+        if not margin < 30:
             raise ConfigError("safety", "joint_margin_deg", f"must be in [0, 30), got {self.joint_margin_deg!r}")
+        object.__setattr__(self, "joint_margin_deg", margin)
 
 
 class SafetyMonitor:

@@ -192,6 +192,9 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     check_keys(grasp, ("position_m",), source, "grasp")
     grasp_p = read_array(require(grasp, "position_m", source, "grasp"), (3,), source, "grasp.position_m")
 
+    _check_distance(mount_p, MOUNT_DISTANCE_MAX_M, source, "mount.position_m")  # before any inertia is moved there
+    _check_distance(com, MOUNT_DISTANCE_MAX_M + COM_DISTANCE_MAX_M, source, "com_m")  # (the tool-frame distance)
+    _check_distance(mount_p + mount_R @ com, COM_DISTANCE_MAX_M, source, "com_m")
     uncertainty = _read_uncertainty(data.get("uncertainty", {}), mass, com, inertia, mount_p, mount_R, source)
     tool = Tool(name=name, source=source, mass_kg=mass, com_m=com, inertia_com_kgm2=inertia,
                 mount_position_m=mount_p, mount_rotation=mount_R, tcp_position_m=tcp_p,
@@ -228,14 +231,19 @@ def check_plausible(tool: Tool, mass_key: str = "mass_kg", inertia_key: str = "i
                               ("com_m", tool.com_sensor_m, COM_DISTANCE_MAX_M),
                               ("tcp.position_m", tool.tcp_sensor_position_m, REACH_MAX_M),
                               ("grasp.position_m", tool.grasp_sensor_position_m, REACH_MAX_M)):
-        distance = float(np.linalg.norm(point))
-        if distance > limit:
-            raise ConfigError(src, key, f"{distance:.6g} m from the sensor origin; at most {limit:g} m")
+        _check_distance(point, limit, src, key)
     largest = float(np.max(np.linalg.eigvalsh(tool.inertia_com_kgm2)))
     bound = m * REACH_MAX_M ** 2
     if largest > bound:
         raise ConfigError(src, inertia_key, f"principal moment {largest:.6g} kg m^2 is above mass * ({REACH_MAX_M:g} m)^2 "
                           f"= {bound:.6g} kg m^2 (no {m:.6g} kg tool within {REACH_MAX_M:g} m of the sensor has it)")
+
+
+def _check_distance(point: np.ndarray, limit: float, source: str, key: str) -> None:
+    scale = float(np.max(np.abs(point)))  # scaled: 1e308 is far, not an overflow
+    distance = scale * float(np.linalg.norm(point / scale)) if scale > 0 else 0.0
+    if distance > limit:
+        raise ConfigError(source, key, f"{distance:.6g} m from the sensor origin; at most {limit:g} m")
 
 
 def with_mass_scaled(tool: Tool, factor: float) -> Tool:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wtp.config import param_number
 from wtp.errors import ConfigError
 from wtp.jit import exp3, kernel, log3, matmul, matvec
 
@@ -34,9 +35,8 @@ class HandParams:
     torque_max_Nm: float = 6.0  # a wrist gives several N m
 
     def __post_init__(self):
-        for name, value in self.__dict__.items():
-            if not (isinstance(value, (int, float)) and value >= 0):
-                raise ConfigError("hand", name, f"must be a number >= 0, got {value!r}")
+        for name, value in list(self.__dict__.items()):
+            object.__setattr__(self, name, param_number("hand", name, value, 0.0))
         if not 0 < self.force_max_N <= 200:
             raise ConfigError("hand", "force_max_N", "must be in (0, 200] N")
 

@@ -39,6 +39,7 @@ from wtp.model.robot import Kinematics
 from wtp.cell.sim import Cell, SimParams
 from wtp.model.tool import Tool, load_tool, with_mass_scaled
 from wtp.names import TIMING_METHODS
+from wtp.replay.trajectory import check_taught_poses
 
 SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
 SOFT_START_SPEED = 0.25  # fraction of the joint limits for the move to the first pose
@@ -130,6 +131,7 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
     tool, true_tool = tools_of(program, source)
     kinematics = Kinematics(tool)
+    check_taught_poses(program.poses, kinematics.limits, source)
     trajectory = plan(program, kinematics, timing, speed, torque, jerk_limited)
     # What the timing costs: TOPP-RA's time-optimal duration on the same path under the same
     # (kinematic) limits (trajectory.json time_optimal_duration_s).

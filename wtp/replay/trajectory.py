@@ -186,8 +186,14 @@ def _check_row(q: np.ndarray, what: str, limits: JointLimits | None) -> None:
             raise WtpError(f"{what}: {name} is not finite ({q[j]})")
         if limits is not None and not (limits.position_lower[j] - POSITION_TOLERANCE_RAD <= q[j]
                                        <= limits.position_upper[j] + POSITION_TOLERANCE_RAD):
-            raise WtpError(f"{what}: {name} = {q[j]:.2f} rad is outside its limits "
+            raise WtpError(f"{what}: {name} = {q[j]:.4g} rad is outside its limits "
                            f"[{limits.position_lower[j]:.2f}, {limits.position_upper[j]:.2f}]")
+
+
+def check_taught_poses(poses: Any, limits: JointLimits, source: Any) -> None:
+    """A WtpError naming `source` (program.json) and the pose unless every pose's q is inside the limits."""
+    for i, pose in enumerate(poses):
+        check_joint_vector(pose.q, f"{source}: poses[{i}].q", limits)
 
 
 def check_poses(Q: Any, kinds: Any, limits: JointLimits | None) -> tuple[np.ndarray, tuple[str, ...]]:

@@ -1,0 +1,140 @@
+"""Hostile and careless input through the CLI: one line naming the file and the key, exit 2, no
+traceback, no warning, nothing written outside the chosen folder (programs, tools, trajectory.json,
+program.json). Each case was found by fuzzing the loaders with wrong types, NaN, inf, 1e308."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from wtp.cli.app import app
+from wtp.export.source import arm_limits
+from wtp.names import JOINT_NAMES
+from wtp.paths import TOOLS_DIR
+from wtp.replay.timing import time_toppra
+from wtp.teach.program import SignificantPose, TaughtProgram, write_program
+
+runner = CliRunner()
+PROGRAM = 'format = 1\nname = "hostile"\ntool = "hollow_cylinder"\n{extra}\n[[steps]]\naction = "release"\nduration_s = 0.2\n'
+
+
+def _one_line_refusal(result, *words):
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert len(lines) == 1, result.output  # no traceback, no RuntimeWarning
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+def _listing(folder):
+    """Every file under folder but the folder lock (wtp.files.FolderLock's, which stays by design)."""
+    return sorted(os.path.relpath(os.path.join(d, f), folder) for d, _, fs in os.walk(folder) for f in fs
+                  if f != ".wtp.lock")
+
+
+@pytest.mark.parametrize("table, key, value", [
+    ("encoder", "resolution_rad", "1e308"),   # overflowed in the estimator's variance: a traceback
+    ("encoder", "resolution_rad", "inf"),
+    ("encoder", "noise_std_rad", "1e308"),
+    ("encoder", "noise_std_rad", "inf"),
+    ("encoder", "noise_std_rad", '"x"'),      # was "encoder: '>=' not supported between ..."
+    ("safety", "tcp_speed_max_m_s", "inf"),   # a speed cap of inf was accepted: no cap
+    ("safety", "tcp_speed_max_m_s", '"fast"'),
+    ("safety", "contact_force_max_N", "[]"),
+    ("safety", "sensor_stale_s", "true"),     # a bool is no number of seconds
+    ("safety", "joint_margin_deg", '"x"'),
+    ("hand", "stiffness_N_m", "inf"),
+    ("hand", "damping_Nm_s_rad", "true"),
+])
+def test_program_scalar_parameters(tmp_path, table, key, value):
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(extra=f"[{table}]\n{key} = {value}\n"))
+    result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
+    _one_line_refusal(result, str(program), f"{table}.{key}")
+    assert _listing(tmp_path) == ["p.toml"]
+
+
+def _tool_with(tmp_path, key: str, value: str):
+    lines = (TOOLS_DIR / "gripper.toml").read_text().splitlines()
+    path = tmp_path / "t.toml"
+    path.write_text("\n".join(f"{key} = {value}" if line.startswith(f"{key} = ") else line for line in lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("value", ["[1e308, 1e308, 1e308]", "[-1e200, 1e200, 0.0]"])
+def test_tool_far_centre_of_mass_is_refused_without_warnings(tmp_path, value):
+    """com_m = 1e308 overflowed in the default inertia uncertainty: RuntimeWarnings before the one line
+    (a real process: pytest would capture the warnings)."""
+    tool = _tool_with(tmp_path, "com_m", value)
+    result = subprocess.run([sys.executable, "-m", "wtp.cli", "urdf", "--tool", str(tool), "--out",
+                             str(tmp_path / "c.urdf")], capture_output=True, text=True, timeout=120)
+    lines = (result.stdout + result.stderr).strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, lines
+    assert str(tool) in lines[0] and "com_m" in lines[0], lines[0]
+    assert not (tmp_path / "c.urdf").exists()
+
+
+def _replayed(folder, q_second=None):
+    """program.json + trajectory.json as teach + replay leave them (what export reads)."""
+    folder.mkdir()
+    home = np.array([0, -0.531, 0, 1.512, 0, -1.099, 0])
+    Q = np.array([home, home + 0.3])
+    poses = [SignificantPose(index=i, kind="stop", time_s=float(i), q=Q[i], tcp_position_m=np.zeros(3),
+                             tcp_quaternion_xyzw=np.array([0, 0, 0, 1.0])) for i in range(2)]
+    program = TaughtProgram(poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=2.0,
+                            tool={"name": "hollow_cylinder", "file": "hollow_cylinder"}, settings={}, extraction={})
+    write_program(folder / "program.json", program)
+    data = time_toppra(Q, ["stop", "stop"], arm_limits()).to_dict()
+    (folder / "trajectory.json").write_text(json.dumps(data))
+    return data
+
+
+def _edit(data: dict, path: tuple, value):
+    target = data
+    for k in path[:-1]:
+        target = target[k]
+    target[path[-1]] = value
+
+
+@pytest.mark.parametrize("path, value, key", [
+    (("joint_names",), None, "joint_names"),           # TypeError traceback
+    (("joint_names",), 3.5, "joint_names"),
+    (("dt_s",), 1e308, "dt_s"),                        # RuntimeWarning, then exported
+    (("samples", "q", 5, 0), 10.0, "samples.q"),       # outside joint1's limits: was exported to the cell
+    (("samples", "q", 5, 3), 1e308, "samples.q"),
+    (("samples", "qd", 5, 1), 1e3, "samples.qd"),      # far above the velocity limit
+    (("samples", "q", 5, 2), True, "samples.q"),       # a bool is no joint position
+])
+@pytest.mark.parametrize("fmt", ["csv", "krl"])
+def test_export_corrupted_trajectory(tmp_path, path, value, key, fmt):
+    folder = tmp_path / "run"
+    data = _replayed(folder)
+    _edit(data, path, value)
+    (folder / "trajectory.json").write_text(json.dumps(data))
+    before = _listing(tmp_path)
+    result = runner.invoke(app, ["export", str(folder), "--format", fmt])
+    _one_line_refusal(result, "trajectory.json", key)
+    assert _listing(tmp_path) == before
+
+
+@pytest.mark.parametrize("value", [10.0, -4.0, 1e308])
+@pytest.mark.parametrize("command", ["replay", "export"])
+def test_program_json_pose_outside_limits(tmp_path, value, command):
+    """A hand-edited pose outside the limits: the line names program.json and the pose (it named neither);
+    export refused nothing and wrote it into the KRL .dat."""
+    folder = tmp_path / "run"
+    _replayed(folder)
+    program = json.loads((folder / "program.json").read_text())
+    program["poses"][1]["q"][0] = value
+    (folder / "program.json").write_text(json.dumps(program))
+    before = _listing(tmp_path)
+    args = ["export", str(folder), "--format", "krl"] if command == "export" else ["replay", str(folder)]
+    line = _one_line_refusal(runner.invoke(app, args), str(folder / "program.json"), "poses[1].q", "joint1")
+    assert len(line) < 200
+    assert _listing(tmp_path) == before
