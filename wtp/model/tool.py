@@ -193,7 +193,6 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     grasp_p = read_array(require(grasp, "position_m", source, "grasp"), (3,), source, "grasp.position_m")
 
     _check_distance(mount_p, MOUNT_DISTANCE_MAX_M, source, "mount.position_m")  # before any inertia is moved there
-    _check_distance(com, MOUNT_DISTANCE_MAX_M + COM_DISTANCE_MAX_M, source, "com_m")  # (the tool-frame distance)
     _check_distance(mount_p + mount_R @ com, COM_DISTANCE_MAX_M, source, "com_m")
     uncertainty = _read_uncertainty(data.get("uncertainty", {}), mass, com, inertia, mount_p, mount_R, source)
     tool = Tool(name=name, source=source, mass_kg=mass, com_m=com, inertia_com_kgm2=inertia,
