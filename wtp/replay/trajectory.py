@@ -186,7 +186,8 @@ def _check_row(q: np.ndarray, what: str, limits: JointLimits | None) -> None:
             raise WtpError(f"{what}: {name} is not finite ({q[j]})")
         if limits is not None and not (limits.position_lower[j] - POSITION_TOLERANCE_RAD <= q[j]
                                        <= limits.position_upper[j] + POSITION_TOLERANCE_RAD):
-            raise WtpError(f"{what}: {name} = {q[j]:.4g} rad is outside its limits "
+            value = f"{q[j]:.2f}" if abs(q[j]) < 1e6 else f"{q[j]:.3g}"  # 1e308 is not 309 digits
+            raise WtpError(f"{what}: {name} = {value} rad is outside its limits "
                            f"[{limits.position_lower[j]:.2f}, {limits.position_upper[j]:.2f}]")
 
 
