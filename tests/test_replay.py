@@ -95,10 +95,12 @@ def test_torque_limits_with_a_timing_that_cannot_hold_them_is_refused(taught, tm
     """--torque-limits with ruckig or recorded: one line, exit 2, nothing replayed (it was silently ignored)."""
     folder = tmp_path / "run"
     shutil.copytree(taught[0], folder)
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     result = runner.invoke(app, ["replay", str(folder), "--timing", timing, "--torque-limits"])
     assert result.exit_code == 2, result.output
     assert "--torque-limits" in result.output and len(result.output.strip().splitlines()) == 1
-    assert not (folder / "replay.mcap").exists() and not (folder / "trajectory.json").exists()
+    after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    assert {k: v for k, v in after.items() if k != ".wtp.lock"} == {k: v for k, v in before.items() if k != ".wtp.lock"}
 
 
 def test_replay_writes_the_trajectory_file(taught, tmp_path):
