@@ -50,3 +50,9 @@ EVENT_KINDS = ("stop", "tare", "fault", "limit", "info", "mark")
 
 CALIBRATION_METHODS = ("ls", "tls")
 """Estimators of a dynamic tool calibration: least squares and total least squares."""
+
+SWEEP_ENGINES = ("local", "dask", "ray")
+"""Where `wtp sweep` runs its cases: this machine's processes, a Dask cluster, a Ray cluster (not supported yet)."""
+
+EXPORT_FORMATS = ("csv", "ros2", "ros2-yaml", "krl")
+"""What `wtp export` writes: CSV, a ROS 2 JointTrajectory as MCAP or YAML, a KUKA KRL program."""

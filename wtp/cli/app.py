@@ -9,7 +9,8 @@ from typing import NoReturn
 
 import typer
 
-from wtp.names import COMPENSATION_MODES, MOTION_SOURCES, OPERATORS, TIMING_METHODS
+from wtp.names import (COMPENSATION_MODES, EXPORT_FORMATS, MOTION_SOURCES, OPERATORS, SWEEP_ENGINES,
+                       TIMING_METHODS)
 
 app = typer.Typer(
     name="wtp",
@@ -145,10 +146,7 @@ def batch(
         raise typer.Exit(1)
 
 
-class Engine(str, Enum):
-    local = "local"
-    dask = "dask"
-    ray = "ray"
+Engine = _choices("Engine", SWEEP_ENGINES)
 
 
 @app.command()
@@ -256,11 +254,7 @@ def recover(
                f"({result.poses} significant poses)")
 
 
-class ExportFormat(str, Enum):
-    csv = "csv"
-    ros2 = "ros2"
-    ros2_yaml = "ros2-yaml"
-    krl = "krl"
+ExportFormat = _choices("ExportFormat", EXPORT_FORMATS)
 
 
 @app.command()

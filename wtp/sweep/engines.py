@@ -23,9 +23,9 @@ from typing import Iterator
 
 from wtp import __version__
 from wtp.errors import WtpError
+from wtp.names import SWEEP_ENGINES as ENGINES
 from wtp.sweep.case import CaseInterrupted, run_case
 
-ENGINES = ("local", "dask", "ray")
 CONNECT_TIMEOUT_S = 5.0
 STOP_GRACE_S = 5.0
 WORKERS_TIMEOUT_S = 60.0
