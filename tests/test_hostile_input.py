@@ -51,6 +51,13 @@ def _listing(folder):
     ("safety", "joint_margin_deg", '"x"'),
     ("hand", "stiffness_N_m", "inf"),
     ("hand", "damping_Nm_s_rad", "true"),
+    # finite but implausible: accepted before, then the arm never moved or rang (a typo, refused now)
+    ("hand", "stiffness_N_m", "1e9"),
+    ("hand", "torque_max_Nm", "1e4"),
+    ("admittance", "mass", "[1e300, 0.3, 0.3, 0.005, 0.005, 0.005]"),
+    ("admittance", "damping", "[60.0, 60.0, 60.0, 0.2, 0.2, 1e9]"),
+    ("teach", "f_min", "[1e300, 0.75, 0.75, 0.015, 0.015, 0.015]"),
+    ("teach", "script_tolerance_deg", "1e6"),
 ])
 def test_program_scalar_parameters(tmp_path, table, key, value):
     program = tmp_path / "p.toml"
@@ -58,6 +65,32 @@ def test_program_scalar_parameters(tmp_path, table, key, value):
     result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
     _one_line_refusal(result, str(program), f"{table}.{key}")
     assert _listing(tmp_path) == ["p.toml"]
+
+
+@pytest.mark.parametrize("vector, value", [("rpy_deg", "[1e308, 0.0, 0.0]"), ("turn_deg", "[0.0, 0.0, 3600.0]"),
+                                           ("position_m", "[0.5, 1e9, 0.3]"), ("offset_m", "[-40.0, 0.0, 0.0]")])
+def test_implausible_move_targets(tmp_path, vector, value):
+    """A target 1e9 m away or 1e308 degrees round was taught as whatever the arithmetic made of it."""
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(extra="") + f'[[steps]]\naction = "move"\n{vector} = {value}\nduration_s = 1.0\n')
+    result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
+    _one_line_refusal(result, str(program), f"steps[1].{vector}")
+    assert _listing(tmp_path) == ["p.toml"]
+
+
+@pytest.mark.parametrize("key, value", [("mass_kg", "50.0"), ("com_m", "[0.002, 0.5, 0.003]"),
+                                        ("inertia_kgm2", "[1e3, 0, 0, 0, 0, 0]")])
+def test_tool_uncertainty_beyond_the_tool_is_refused(tmp_path, key, value):
+    """An uncertainty larger than the tool itself makes the adaptive threshold swallow every push."""
+    head, tail = (TOOLS_DIR / "gripper.toml").read_text().split("[uncertainty]")
+    tail = "\n".join(f"{key} = {value}" if line.startswith(f"{key} = ") else line for line in tail.splitlines())
+    tool = tmp_path / "t.toml"
+    tool.write_text(head + "[uncertainty]" + tail + "\n")
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(extra="").replace('"hollow_cylinder"', f'"{tool}"'))
+    result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
+    _one_line_refusal(result, str(tool), f"uncertainty.{key}")
+    assert _listing(tmp_path) == ["p.toml", "t.toml"]
 
 
 def _tool_with(tmp_path, key: str, value: str):
@@ -138,3 +171,16 @@ def test_program_json_pose_outside_limits(tmp_path, value, command):
     line = _one_line_refusal(runner.invoke(app, args), str(folder / "program.json"), "poses[1].q", "joint1")
     assert len(line) < 200
     assert _listing(tmp_path) == before
+
+
+@pytest.mark.parametrize("command", ["teach", "batch"])
+def test_a_study_is_not_taken_for_a_program(tmp_path, command):
+    """programs/studies/ holds studies: named as a program they were read as one ("program: unknown key")."""
+    out = tmp_path / "out"
+    result = runner.invoke(app, [command, "studies/admittance_map", "--out", str(out)])
+    line = _one_line_refusal(result, "admittance_map", "wtp sweep")
+    assert "not a program but a study" in line
+    assert not out.exists()
+    listing = runner.invoke(app, ["teach", "no_such_program", "--out", str(out)])
+    line = _one_line_refusal(listing, "no program named", "pick_and_place")
+    assert "studies/" not in line

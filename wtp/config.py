@@ -32,17 +32,23 @@ def read_toml(path: Path) -> dict:
         raise ConfigError(path, "", f"cannot read: {e.strerror}") from None
 
 
-def resolve_named_file(path: str | Path, folder: Path, what: str) -> Path:
+def resolve_named_file(path: str | Path, folder: Path, what: str, elsewhere: dict[str, str] | None = None) -> Path:
     """A path as given, or a shipped name resolved to folder/NAME.toml.
 
     A name is a relative path without a suffix and without "..": "gripper" is folder/gripper.toml,
     "zoo/spindle" is folder/zoo/spindle.toml. Anything with a suffix is a path, as given.
+    `elsewhere`: sub-folders that hold something else ({"studies": "a study: run it with `wtp sweep`"}),
+    left out of the names and refused with that hint.
     """
+    elsewhere = elsewhere or {}
     p = Path(path)
     if p.suffix == "" and not p.is_absolute() and ".." not in p.parts and p.parts:
+        if p.parts[0] in elsewhere and (folder / f"{p}.toml").is_file():
+            raise ConfigError(folder / f"{p}.toml", "", f"not a {what} but {elsewhere[p.parts[0]]}")
         p = folder / f"{p}.toml"
         if not p.is_file():
-            names = sorted(f.relative_to(folder).with_suffix("").as_posix() for f in folder.rglob("*.toml"))
+            names = sorted(name for f in folder.rglob("*.toml")
+                           if (name := f.relative_to(folder).with_suffix("").as_posix()).split("/")[0] not in elsewhere)
             raise ConfigError(p, "", f"no {what} named {str(path)!r}; available: {', '.join(names) or 'none'}")
     return p
 

@@ -14,4 +14,6 @@ ROOT = _INSTALLED if (_INSTALLED / "robots").is_dir() else _PACKAGE.parent
 ROBOTS_DIR = ROOT / "robots"
 TOOLS_DIR = ROOT / "tools"
 PROGRAMS_DIR = ROOT / "programs"
+NOT_PROGRAMS = {"studies": "a study: run it with `wtp sweep`"}
+"""Folders of programs/ that hold something else than teach programs (left out of the program names)."""
 LWR_DIR = ROBOTS_DIR / "lwr4plus"

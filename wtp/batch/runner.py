@@ -33,7 +33,7 @@ from pathlib import Path
 from wtp.config import resolve_named_file
 from wtp.errors import ConfigError, WtpError
 from wtp.files import FolderLock, output_folder, write_text_atomic
-from wtp.paths import PROGRAMS_DIR
+from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
 from wtp.signals import Interrupted, signal_name
 
 STOP_GRACE_S = 15.0  # how long stopped workers may take to close their outputs before SIGKILL
@@ -112,7 +112,7 @@ def resolve_programs(programs: list[Path | str]) -> list[Path]:
         raise WtpError(f"no programs to run (none given, and none in {PROGRAMS_DIR})")
     paths = []
     for program in programs:
-        path = resolve_named_file(program, PROGRAMS_DIR, "program")
+        path = resolve_named_file(program, PROGRAMS_DIR, "program", NOT_PROGRAMS)
         if not path.is_file():
             raise WtpError(f"{program}: no such program file")
         paths.append(path)

@@ -15,7 +15,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from wtp.batch.runner import ScenarioResult, default_jobs, default_programs, run_batch, write_junit
+from wtp.batch.runner import ScenarioResult, default_jobs, default_programs, resolve_programs, run_batch, write_junit
 from wtp.console import PipeSafeConsole, escape
 from wtp.errors import WtpError
 from wtp.files import prepare_output_file
@@ -32,7 +32,7 @@ def run_batch_cli(programs: list[Path] | None, out: Path, jobs: int | None, juni
         raise WtpError(f"--jobs must be at least 1, got {jobs}")
     if junit is not None:  # its folder made now (CI writes it into --out): a bad path fails before the batch runs
         prepare_output_file(junit, "--junit")
-    programs = programs or default_programs()
+    programs = resolve_programs(programs or default_programs())  # a bad name is refused before the header
     jobs = jobs or default_jobs()
     start = time.perf_counter()
 

@@ -24,6 +24,10 @@ from wtp.jit import checked, kernel
 
 PAPER_MASS = (0.3, 0.3, 0.3, 0.005, 0.005, 0.005)
 PAPER_DAMPING = (60.0, 60.0, 60.0, 0.2, 0.2, 0.2)
+MASS_MAX = (1000.0,) * 3 + (100.0,) * 3
+"""Beyond these [kg, kg m^2] the arm would not move under a hand's push: a typo, refused."""
+DAMPING_MAX = (1e5,) * 3 + (1e4,) * 3
+"""Beyond these [N s/m, N m s/rad] a 40 N push moves the TCP less than half a millimetre a second: refused."""
 
 
 @dataclass(frozen=True)
@@ -34,10 +38,11 @@ class AdmittanceParams:
     damping: np.ndarray = field(default_factory=lambda: np.array(PAPER_DAMPING))
 
     def __post_init__(self):
-        for name in ("mass", "damping"):
+        for name, high, units in (("mass", MASS_MAX, "kg, kg m^2"), ("damping", DAMPING_MAX, "N s/m, N m s/rad")):
             value = param_vector("admittance", name, getattr(self, name), 6)
-            if np.any(value <= 0):
-                raise ConfigError("admittance", name, f"expected 6 positive numbers, got {value.tolist()}")
+            if np.any(value <= 0) or np.any(value > high):
+                raise ConfigError("admittance", name, f"expected 6 numbers in (0, {high[0]:g}] for x, y, z and "
+                                  f"(0, {high[3]:g}] for rx, ry, rz [{units}], got {value.tolist()}")
             object.__setattr__(self, name, value)
 
 
@@ -47,9 +52,9 @@ class Admittance:
     def __init__(self, params: AdmittanceParams, dt: float):
         self.params = params
         self.dt = dt
-        decay = np.exp(-dt * params.damping / params.mass)
-        self._decay = decay
-        self._gain = (1.0 - decay) / params.damping
+        rate = dt * params.damping / params.mass
+        self._decay = np.exp(-rate)
+        self._gain = -np.expm1(-rate) / params.damping  # 1 - e^-x without cancellation for small x
         self.twist = np.zeros(6)
         self.wrench_tcp_W = np.zeros(6)
 

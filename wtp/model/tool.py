@@ -86,7 +86,7 @@ class ParameterUncertainty:
     def __post_init__(self) -> None:
         where = "ParameterUncertainty"
         for name, shape in (("mass_kg", ()), ("com_m", (3,)), ("inertia_kgm2", (6,))):
-            _set(self, name, _non_negative(_as_array(getattr(self, name), shape, where, name), where, name))
+            _set(self, name, _bounded(_as_array(getattr(self, name), shape, where, name), (np.inf, ""), where, name))
         object.__setattr__(self, "mass_kg", float(self.mass_kg))
 
 
@@ -323,10 +323,13 @@ def _read_uncertainty(value: object, mass: float, com: np.ndarray, inertia: np.n
         "inertia_kgm2": np.full(6, DEFAULT_INERTIA_UNCERTAINTY * float(np.max(np.diag(I_origin)))),
     }
     shapes = {"mass_kg": (), "com_m": (3,), "inertia_kgm2": (6,)}
+    # an uncertainty beyond the value itself (or the plausibility bounds) is no tool model: calibrate instead
+    highs = {"mass_kg": (mass, "the tool's mass [kg]"), "com_m": (COM_DISTANCE_MAX_M, "the COM's bound [m]"),
+             "inertia_kgm2": (mass * REACH_MAX_M**2, "the mass times the reach squared [kg m^2]")}
     values = {}
     for k in _UNCERTAINTY_KEYS:
         key = f"uncertainty.{k}"
-        values[k] = (_non_negative(read_array(table[k], shapes[k], source, key), source, key)
+        values[k] = (_bounded(read_array(table[k], shapes[k], source, key), highs[k], source, key)
                      if k in table else defaults[k])
     return ParameterUncertainty(mass_kg=float(values["mass_kg"]), com_m=values["com_m"],
                                 inertia_kgm2=values["inertia_kgm2"])
@@ -367,9 +370,12 @@ def _as_array(value: object, shape: tuple[int, ...], source: str, key: str) -> n
     return arr
 
 
-def _non_negative(arr: np.ndarray, source: str, key: str) -> np.ndarray:
+def _bounded(arr: np.ndarray, high: tuple[float, str], source: str, key: str) -> np.ndarray:
     if np.any(arr < 0.0):
         raise ConfigError(source, key, f"uncertainty must be >= 0, got {arr.tolist()}")
+    if np.any(arr > high[0]):
+        raise ConfigError(source, key, f"uncertainty above {high[0]:g} ({high[1]}): the adaptive threshold would "
+                          f"swallow every push; identify the tool with `wtp calibrate`, got {arr.tolist()}")
     return arr
 
 

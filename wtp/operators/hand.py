@@ -17,10 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from wtp.config import param_number
-from wtp.errors import ConfigError
 from wtp.jit import exp3, kernel, log3, matmul, matvec
 
 __all__ = ["HandCommand", "HandParams", "WallClockPacer", "minimum_jerk", "spring_wrench"]
+
+
+HAND_MAX = {"stiffness_N_m": 2e4, "damping_N_s_m": 2e3, "force_max_N": 200.0, "stiffness_Nm_rad": 500.0,
+            "damping_Nm_s_rad": 50.0, "torque_max_Nm": 50.0}
+"""What a person's arm can be at most (well above a braced arm's ~5 kN/m, 200 N, 30 N m): beyond, a typo."""
 
 
 @dataclass(frozen=True)
@@ -36,9 +40,8 @@ class HandParams:
 
     def __post_init__(self):
         for name, value in list(self.__dict__.items()):
-            object.__setattr__(self, name, param_number("hand", name, value, 0.0))
-        if not 0 < self.force_max_N <= 200:
-            raise ConfigError("hand", "force_max_N", "must be in (0, 200] N")
+            object.__setattr__(self, name, param_number("hand", name, value, 0.0, HAND_MAX[name],
+                                                        low_open=name == "force_max_N"))
 
 
 @dataclass

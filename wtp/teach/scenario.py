@@ -62,13 +62,17 @@ from wtp.model.robot import Kinematics
 from wtp.model.tool import Tool, check_mass, load_tool, with_mass_scaled
 from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MOTION_SOURCES, TIMING_METHODS
 from wtp.operators.hand import HandParams
-from wtp.paths import PROGRAMS_DIR
+from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
 from wtp.control.safety import SafetyParams
 from wtp.cell.sensor import EncoderParams, FTSensorParams, SensorFault
 
 FORMAT_VERSION = 1
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,63}")
 MAX_SCRIPT_S = 3600.0  # a script (and each step) lasts at most an hour of simulated time
+F_MIN_MAX = (50.0,) * 3 + (5.0,) * 3  # [N, N m]: the threshold floor stays below a hand's push
+STEP_VECTOR_MAX = {"position_m": 3.0, "offset_m": 3.0, "rpy_deg": 360.0, "turn_deg": 360.0}
+"""[m, deg]: the arm reaches 1.2 m; beyond these a target is a typo (pushes are left free: tests push hard)."""
+SCRIPT_TOLERANCE_MAX = {"script_tolerance_mm": 1000.0, "script_tolerance_deg": 180.0}
 MAX_SETTLE_S = 60.0
 ACTIONS = {
     "move": ("duration_s",),
@@ -166,12 +170,14 @@ class Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """A teach program from its file (or a bare name resolved in programs/)."""
-    p = resolve_named_file(path, PROGRAMS_DIR, "program")
+    p = resolve_named_file(path, PROGRAMS_DIR, "program", NOT_PROGRAMS)
     return scenario_from_dict(read_toml(p), p)
 
 
 def scenario_from_dict(data: dict, path: Path) -> Scenario:
     src = str(path)
+    if "axes" in data and "program" in data:  # a study's shape (wtp.sweep.study)
+        raise ConfigError(src, "", f"not a program but {NOT_PROGRAMS['studies']}")
     name = read_header(data, _TOP_KEYS, src, FORMAT_VERSION)
     if not NAME_PATTERN.fullmatch(name):
         raise ConfigError(src, "name", f"{name!r} is not a plain name (letters, digits, _ and -, at most 64; it names "
@@ -312,6 +318,9 @@ def _read_step(table: dict, src: str, index: int) -> Step:
     for vector in ("position_m", "offset_m", "rpy_deg", "turn_deg", "force_N", "torque_Nm"):
         if vector in table:
             fields[vector] = read_array(table[vector], (3,), src, f"{key}.{vector}")
+            if vector in STEP_VECTOR_MAX and np.any(np.abs(fields[vector]) > STEP_VECTOR_MAX[vector]):
+                raise ConfigError(src, f"{key}.{vector}", f"expected 3 numbers within +-{STEP_VECTOR_MAX[vector]:g}, "
+                                  f"got {fields[vector].tolist()}")
     turns = "rpy_deg" in table or "turn_deg" in table
     if action == "move" and ("position_m" in table) == ("offset_m" in table) and not turns:
         raise ConfigError(src, key, "a move needs exactly one of position_m and offset_m (or only rpy_deg / turn_deg)")
@@ -341,8 +350,10 @@ def _read_teach(table: dict, src: str) -> TeachSettings:
             fields[name] = value
     if "f_min" in table:
         fields["f_min"] = read_array(table["f_min"], (6,), src, "teach.f_min")
-        if np.any(fields["f_min"] < 0):
-            raise ConfigError(src, "teach.f_min", "must be >= 0")
+        if np.any(fields["f_min"] < 0) or np.any(fields["f_min"] > F_MIN_MAX):
+            raise ConfigError(src, "teach.f_min", f"expected 6 numbers in [0, {F_MIN_MAX[0]:g}] N for forces and "
+                              f"[0, {F_MIN_MAX[3]:g}] N m for torques (a floor above a hand's push swallows it), "
+                              f"got {fields['f_min'].tolist()}")
     if "adaptive_threshold" in table:
         if not isinstance(table["adaptive_threshold"], bool):
             raise ConfigError(src, "teach.adaptive_threshold", "expected true or false")
@@ -352,8 +363,9 @@ def _read_teach(table: dict, src: str) -> TeachSettings:
     for name in ("script_tolerance_mm", "script_tolerance_deg"):
         if name in table:
             fields[name] = float(read_array(table[name], (), src, f"teach.{name}"))
-            if fields[name] <= 0:
-                raise ConfigError(src, f"teach.{name}", f"must be positive, got {fields[name]}")
+            if not 0 < fields[name] <= SCRIPT_TOLERANCE_MAX[name]:
+                raise ConfigError(src, f"teach.{name}", f"must be in (0, {SCRIPT_TOLERANCE_MAX[name]:g}], "
+                                  f"got {fields[name]:g}")
     if "settle_s" in table:
         fields["settle_s"] = float(read_array(table["settle_s"], (), src, "teach.settle_s"))
         if fields["settle_s"] < 0.05:
