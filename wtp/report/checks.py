@@ -21,7 +21,6 @@ OFFLINE_MODES = COMPENSATION_MODES
 PLOT_NAMES = ("tracking_position", "tracking_keyframes", "compensation_wrenches", "compensation_modes",
               "compensation_errors", "compensation_vibration", "replay_timing")
 """Every plot `wtp report` may write as DIR/plots/NAME.png (the tracking and replay ones need a replay)."""
-PATH_CHUNK = 64  # replayed samples per distance_to_path call: bounds its (chunk, taught samples, 3) temporary
 
 TRACKING_KEYS = ("alignment", "samples", "position_rms_mm", "position_max_mm", "position_axis_rms_mm",
                  "position_axis_max_mm", "orientation_rms_deg", "orientation_max_deg", "keyframe_error_max_mm",

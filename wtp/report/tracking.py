@@ -14,9 +14,9 @@ Orientation errors are the angle of R_taught^T R_replayed [deg].
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from wtp.report.checks import PATH_CHUNK
 from wtp.report.figures import largest, rms
 from wtp.report.inputs import Inputs
 
@@ -32,18 +32,13 @@ def quaternion_angle_deg(qa_xyzw: np.ndarray, qb_xyzw: np.ndarray) -> np.ndarray
 def distance_to_path(points: np.ndarray, path: np.ndarray, window: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Distance [m] of each point (N,3) to the polyline `path` (M,3), and the index of the nearest segment.
 
-    The nearest vertex is found for every point (in chunks that keep the temporary arrays near
-    16 MB), then the segments around it (`window` on each side) are searched exactly.
+    The nearest vertex of every point is found with a k-d tree (scipy's cKDTree: no (N, M)
+    temporary), then the segments around it (`window` on each side) are searched exactly.
     """
     points, path = np.asarray(points, float), np.asarray(path, float)
     if path.shape[0] == 1:
         return np.linalg.norm(points - path[0], axis=1), np.zeros(points.shape[0], dtype=int)
-    nearest = np.empty(points.shape[0], dtype=int)
-    chunk_size = max(1, int(16e6 / (24 * path.shape[0])))
-    for start in range(0, points.shape[0], chunk_size):
-        chunk = points[start:start + chunk_size]
-        d2 = ((chunk[:, None, :] - path[None, :, :]) ** 2).sum(axis=2)
-        nearest[start:start + chunk_size] = np.argmin(d2, axis=1)
+    nearest = cKDTree(path).query(points)[1].astype(int) if points.shape[0] else np.zeros(0, dtype=int)
     a, b = path[:-1], path[1:]
     ab = b - a
     length2 = np.maximum((ab * ab).sum(axis=1), 1e-30)
@@ -104,31 +99,21 @@ def slerp(qa_xyzw: np.ndarray, qb_xyzw: np.ndarray, s: np.ndarray) -> np.ndarray
 def closest_on_path(points: np.ndarray, path: np.ndarray, quaternions: np.ndarray, replay_quaternions: np.ndarray):
     """Per point: the nearest point of the polyline, its arc length along it, the distance and the orientation error.
 
-    The distance is wtp.report.tracking.distance_to_path's (in chunks of PATH_CHUNK points, which bounds its
-    temporary arrays); the orientation error is against the taught orientation interpolated (slerp)
-    at the nearest point, not the orientation of the segment's first sample as in
-    wtp.report.tracking.path_errors, which adds up to the taught rotation of one tick to the error.
+    The distance is wtp.report.tracking.distance_to_path's; the orientation error is against the taught
+    orientation interpolated (slerp) at the nearest point, not the orientation of the segment's first
+    sample as in wtp.report.tracking.path_errors, which adds up to the taught rotation of one tick to the error.
     """
-    n = points.shape[0]
-    closest, arc, distance, fraction = np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
-    nearest = np.zeros(n, dtype=int)
     cumulative = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-    for start in range(0, n, PATH_CHUNK):
-        chunk = slice(start, start + PATH_CHUNK)
-        distance[chunk], segment = distance_to_path(points[chunk], path)
-        nearest[chunk] = segment
-        if path.shape[0] == 1:
-            closest[chunk] = path[0]
-            continue
-        a, b = path[segment], path[segment + 1]
-        ab = b - a
-        s = np.clip(np.sum((points[chunk] - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-30), 0.0, 1.0)
-        closest[chunk] = a + s[:, None] * ab
-        arc[chunk] = cumulative[segment] + s * np.linalg.norm(ab, axis=1)
-        fraction[chunk] = s
+    distance, nearest = distance_to_path(points, path)
     if path.shape[0] == 1:
+        closest, arc = np.repeat(path[:1], points.shape[0], axis=0), np.zeros(points.shape[0])
         angle = quaternion_angle_deg(replay_quaternions, quaternions[nearest])
     else:
+        a, b = path[nearest], path[nearest + 1]
+        ab = b - a
+        fraction = np.clip(np.sum((points - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-30), 0.0, 1.0)
+        closest = a + fraction[:, None] * ab
+        arc = cumulative[nearest] + fraction * np.linalg.norm(ab, axis=1)
         angle = quaternion_angle_deg(replay_quaternions, slerp(quaternions[nearest], quaternions[nearest + 1], fraction))
     return closest, arc, distance, angle, cumulative
 

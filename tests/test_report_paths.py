@@ -1,0 +1,58 @@
+"""wtp.report.tracking's path distance (k-d tree for the nearest vertex, exact point-to-segment search around
+it) against the brute force: every segment of the polyline, over seeded random paths and points."""
+
+import numpy as np
+import pytest
+
+from wtp.report.tracking import closest_on_path, distance_to_path
+
+
+def _brute_force(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Exact distance of each point to each segment, the smallest."""
+    a, ab = path[:-1], np.diff(path, axis=0)
+    ap = points[:, None, :] - a[None]
+    s = np.clip(np.sum(ap * ab, axis=2) / np.maximum(np.sum(ab * ab, axis=1), 1e-30), 0.0, 1.0)
+    return np.min(np.linalg.norm(ap - s[..., None] * ab, axis=2), axis=1)
+
+
+def _random_path(rng: np.random.Generator, m: int) -> np.ndarray:
+    """A smooth-ish taught TCP path [m]: a random walk with pauses (repeated vertices) like a hand-guided one."""
+    steps = rng.normal(scale=rng.uniform(1e-4, 2e-3), size=(m, 3)).cumsum(axis=0) * 0.05
+    steps[rng.random(m) < 0.2] = 0.0  # the arm rests: the same vertex again
+    return 0.5 + np.cumsum(steps, axis=0)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_distance_to_path_is_the_exact_nearest_segment(seed):
+    rng = np.random.default_rng(seed)
+    path = _random_path(rng, int(rng.integers(2, 1500)))
+    # replayed samples near the path (within a few mm), and a few far away from it
+    pick = rng.integers(0, path.shape[0], size=400)
+    points = path[pick] + rng.normal(scale=rng.uniform(1e-5, 3e-3), size=(400, 3))
+    points[:5] += rng.normal(scale=0.3, size=(5, 3))
+    distance, segment = distance_to_path(points, path)
+    exact = _brute_force(points, path)
+    near = np.linalg.norm(points - path[pick], axis=1) < 0.05  # the window search is exact near the path
+    assert np.max(np.abs(distance[near] - exact[near])) < 1e-12
+    assert np.all(distance >= exact - 1e-12)  # never below the true distance
+    # the segment found holds the distance
+    assert np.allclose(_brute_force_segment(points, path, segment), distance, atol=1e-12, rtol=0)
+
+
+def _brute_force_segment(points, path, segment):
+    a, ab = path[segment], path[segment + 1] - path[segment]
+    s = np.clip(np.sum((points - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-30), 0.0, 1.0)
+    return np.linalg.norm(points - a - s[:, None] * ab, axis=1)
+
+
+def test_single_vertex_and_no_points():
+    path = np.array([[0.1, 0.2, 0.3]])
+    points = np.array([[0.1, 0.2, 0.7], [0.4, 0.2, 0.3]])
+    distance, segment = distance_to_path(points, path)
+    assert np.allclose(distance, [0.4, 0.3]) and np.all(segment == 0)
+    two = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    distance, segment = distance_to_path(np.zeros((0, 3)), two)
+    assert distance.shape == (0,) and segment.shape == (0,)
+    quaternions = np.tile([0.0, 0.0, 0.0, 1.0], (2, 1))
+    closest, arc, distance, angle, cumulative = closest_on_path(np.zeros((0, 3)), two, quaternions, np.zeros((0, 4)))
+    assert closest.shape == (0, 3) and arc.shape == distance.shape == angle.shape == (0,)
