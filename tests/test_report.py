@@ -177,11 +177,20 @@ def test_plots_are_nonempty_pngs(reported):
     assert not list(folder.rglob("*.part"))
 
 
-def test_plots_drawn_in_two_processes_are_the_ones_drawn_in_one(reported):
-    """render_plots draws half the plots in a forked worker: the same plots, same order, same pixels."""
+def _same_pixels(a_png: bytes, b_png: bytes) -> bool:
     from PIL import Image
 
-    from wtp.report.plots import render_plots
+    a, b = (Image.open(io.BytesIO(data)).convert("RGB") for data in (a_png, b_png))
+    return a.size == b.size and a.tobytes() == b.tobytes()
+
+
+def test_plots_drawn_in_two_processes_are_the_ones_drawn_in_one(reported):
+    """render_plots with a helper process: the same plots, same order, same pixels; and when the helper dies
+    before drawing anything, every plot is drawn here instead."""
+    import os
+    import signal
+
+    from wtp.report.drawing import PlotDrawer, plot_jobs, render_plots
 
     folder, _, _ = reported
     built = build_report(folder)
@@ -189,8 +198,31 @@ def test_plots_drawn_in_two_processes_are_the_ones_drawn_in_one(reported):
     parallel = render_plots(built.figures, built.series, parallel=True)
     assert list(parallel) == list(serial) and len(serial) == len(PLOT_NAMES)
     for name, png in serial.items():
-        a, b = (Image.open(io.BytesIO(data)).convert("RGB") for data in (png, parallel[name]))
-        assert a.size == b.size and a.tobytes() == b.tobytes(), name
+        assert _same_pixels(png, parallel[name]), name
+    drawer = PlotDrawer(parallel=True)
+    assert drawer._process is not None  # this machine can fork a helper (else the test shows nothing)
+    os.kill(drawer._process.pid, signal.SIGKILL)
+    for name, key in plot_jobs(built.figures, built.series):
+        drawer.draw(name, built.figures, built.series[key])
+    orphaned = drawer.results()
+    assert sorted(orphaned) == sorted(serial) and all(_same_pixels(serial[n], orphaned[n]) for n in serial)
+
+
+def test_report_with_the_helper_writes_what_the_serial_one_writes(reported, tmp_path):
+    """write_report with a helper process (what `wtp report` does) and without: the same report.json but for
+    its own timing, the same plots in the same order, the same pixels."""
+    from wtp.report.build import write_report
+    from wtp.report.drawing import PlotDrawer
+
+    folder, _, _ = reported
+    a, b = _copy(folder, tmp_path / "a"), _copy(folder, tmp_path / "b")
+    one, two = write_report(a), write_report(b, drawer=PlotDrawer(parallel=True))
+    for report in (one, two):
+        report["performance"].pop("report_s")
+        report.pop("directory")
+    assert one == two
+    for name in one["plots"]:
+        assert _same_pixels((a / name).read_bytes(), (b / name).read_bytes()), name
 
 
 def test_html_is_self_contained(reported):

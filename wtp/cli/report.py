@@ -8,10 +8,9 @@ from rich.markup import escape
 
 from wtp.console import PipeSafeConsole
 from wtp.errors import WtpError
-from wtp.report.build import write_report
 from wtp.report.checks import check_expect_keys, check_report
+from wtp.report.drawing import PlotDrawer
 from wtp.report.summary import print_summary
-from wtp.teach.scenario import load_scenario
 
 __all__ = ["run_report_cli"]
 
@@ -20,15 +19,22 @@ def run_report_cli(directory: Path, check: bool = False, program: Path | None = 
                    video: bool = False) -> int:
     """`wtp report`: write, print; with `check`, compare with the program's [expect] (or PROGRAM's). Exit code.
     `video`: the replay's animation too (wtp.report.video)."""
-    from wtp.report.video import VideoSettings
+    # the plots' helper process first, before the heavy imports below: it imports matplotlib meanwhile
+    drawer = PlotDrawer(parallel=True)
+    try:
+        from wtp.report.build import write_report
+        from wtp.report.video import VideoSettings
+        from wtp.teach.scenario import load_scenario
 
-    console = console or PipeSafeConsole()
-    directory = Path(directory)
-    scenario = None
-    if check and program is not None:  # a bad --program is refused before anything is written
-        scenario = load_scenario(program)
-        check_expect_keys(scenario.expect, scenario.source)
-    report = write_report(directory, video=VideoSettings() if video else None)
+        console = console or PipeSafeConsole()
+        directory = Path(directory)
+        scenario = None
+        if check and program is not None:  # a bad --program is refused before anything is written
+            scenario = load_scenario(program)
+            check_expect_keys(scenario.expect, scenario.source)
+        report = write_report(directory, video=VideoSettings() if video else None, drawer=drawer)
+    finally:
+        drawer.close()
     if video and not report["video"]["rendered"]:
         console.print(escape(f"video: not rendered: {report['video']['note']}"), highlight=False)
     print_summary(report, console)

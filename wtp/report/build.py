@@ -17,6 +17,7 @@ from wtp.files import FolderLock, output_folder, write_bytes_atomic, write_json_
 from wtp.names import JOINT_NAMES
 from wtp.report.checks import DEFINITIONS, PLOT_NAMES, REPORT_FORMAT, REPORT_VERSION
 from wtp.report.compensation import compensation_section
+from wtp.report.drawing import PlotDrawer, plot_jobs
 from wtp.report.figures import clean
 from wtp.report.inputs import Inputs, load_inputs, teach_program_file
 from wtp.report.tracking import tracking_section
@@ -113,13 +114,20 @@ def performance_section(inputs: Inputs) -> dict:
             "tick_p99_us": s.get("tick_p99_us")}
 
 
-def build_report(directory: Path) -> Report:
-    """Every figure and the plots' arrays, from the folder (nothing is written)."""
+def build_report(directory: Path, drawer=None) -> Report:
+    """Every figure and the plots' arrays, from the folder (nothing is written).
+
+    `drawer` (a wtp.report.drawing.PlotDrawer): gets the tracking and replay plots as soon as their
+    sections exist, before the (slower) compensation section is computed."""
     start = time.perf_counter()
     inputs = load_inputs(Path(directory))
-    compensation, compensation_series = compensation_section(inputs)
     tracking, tracking_series = tracking_section(inputs)
     replay, replay_series = replay_section(inputs)
+    if drawer is not None:
+        early = {"tracking": tracking, "replay": replay}
+        for name, key in plot_jobs(early, {"tracking": tracking_series, "replay": replay_series}):
+            drawer.draw(name, early, {"tracking": tracking_series, "replay": replay_series}[key])
+    compensation, compensation_series = compensation_section(inputs)
     figures = {
         "format": REPORT_FORMAT,
         "version": REPORT_VERSION,
@@ -144,27 +152,37 @@ def build_report(directory: Path) -> Report:
     return Report(figures=figures, series=series)
 
 
-def write_report(directory: Path, video=None) -> dict:
+def write_report(directory: Path, video=None, drawer: PlotDrawer | None = None) -> dict:
     """Builds the report, renders the plots and the page, writes them (report.json last); returns its content.
 
     `video` (a wtp.report.video.VideoSettings): also the replay's animation, embedded in the page and written as
     plots/replay.gif; report.json's `video` says whether it was rendered and, if not, why (the rest is the same).
+    `drawer` (default: one that draws here): who draws the plots; `wtp report` gives a `PlotDrawer(parallel=True)`
+    made at its start, whose helper process draws them while this one computes (a batch or sweep worker does
+    not: its pool is parallel already). The files are the same. It is closed here.
     """
     directory = Path(directory)
-    if not directory.is_dir():
-        return build_report(directory)  # says what is missing
-    with FolderLock(directory, "report"):
-        return _write_report(directory, video)
+    drawer = drawer or PlotDrawer()
+    try:
+        if not directory.is_dir():
+            return build_report(directory)  # says what is missing
+        with FolderLock(directory, "report"):
+            return _write_report(directory, video, drawer)
+    finally:
+        drawer.close()
 
 
-def _write_report(directory: Path, video) -> dict:
-    from wtp.report.plots import render_plots
+def _write_report(directory: Path, video, drawer: PlotDrawer) -> dict:
     from wtp.report.html import render_html
     from wtp.report.video import GIF_NAME, render_video
 
     start = time.perf_counter()
-    report = build_report(directory)
-    plots = render_plots(report.figures, report.series)
+    report = build_report(directory, drawer)
+    jobs = plot_jobs(report.figures, report.series)
+    for name, key in jobs:
+        drawer.draw(name, report.figures, report.series[key])
+    drawn = drawer.results()  # the helper, if any, is stopped before anything is written
+    plots = {name: drawn[name] for name, _ in jobs}  # the page's order
     report.figures["plots"] = [f"plots/{name}.png" for name in plots]
     report.figures["performance"]["report_s"] = time.perf_counter() - start
     gif = None

@@ -1,26 +1,22 @@
 """The report's figures (matplotlib, Agg backend: no display needed), rendered to PNG bytes in memory.
 
-`render_plots(figures, series)` -> {name: PNG bytes} for the names of `wtp.report.checks.PLOT_NAMES` that
-the data allow (the tracking and replay figures need a replay). Colours follow the paper's Fig. 6
+`render_one(name, figures, arrays)` -> one plot's PNG bytes, for each name of `wtp.report.checks.PLOT_NAMES`
+(wtp.report.drawing says which the data allow, and draws them, maybe in a helper process). Drawn on
+pyplot-free `Figure`s, saved by the Agg canvas. Colours follow the paper's Fig. 6
 for the path (taught red, reproduced blue); per-axis plots use blue/orange/green for x/y/z.
 """
 
 from __future__ import annotations
 
 import io
-import multiprocessing
-import signal
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from wtp.report.checks import OFFLINE_MODES  # noqa: E402
+from wtp.report.checks import OFFLINE_MODES
 
 DPI = 100
 AXES = ("x", "y", "z")
@@ -39,10 +35,15 @@ RC = {"axes.titley": 1.0}
 PNG_OPTIONS = {"compress_level": 3}
 
 
+def _subplots(nrows: int = 1, ncols: int = 1, figsize=None, **kwargs):
+    """(figure, axes) like pyplot.subplots, without pyplot (no figure manager, no global state)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
 def _png(fig) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=DPI, pil_kwargs=PNG_OPTIONS)
-    plt.close(fig)
     return buffer.getvalue()
 
 
@@ -109,56 +110,10 @@ def _shade(ax, spans, label: bool = False) -> None:
         ax.axvspan(a, b, color="0.88", zorder=0, lw=0, label="not guided (excluded)" if label and i == 0 else None)
 
 
-def plot_jobs(figures: dict, series: dict) -> list[tuple[str, str]]:
-    """(plot name, key of its arrays in `series`) for every plot the data allow, in the page's order."""
-    jobs = []
-    if figures.get("tracking") is not None and series.get("tracking"):
-        jobs += [("tracking_position", "tracking"), ("tracking_keyframes", "tracking")]
-    jobs += [("compensation_wrenches", "compensation"), ("compensation_modes", "compensation"),
-             ("compensation_errors", "compensation")]
-    if series["compensation"].get("vibration_um") is not None:
-        jobs.append(("compensation_vibration", "compensation"))
-    if figures.get("replay") is not None and series.get("replay"):
-        jobs.append(("replay_timing", "replay"))
-    return jobs
-
-
 def render_one(name: str, figures: dict, arrays: dict) -> bytes:
     """One plot's PNG bytes."""
     with matplotlib.rc_context(RC):
         return RENDERERS[name](figures, arrays)
-
-
-def render_plots(figures: dict, series: dict, parallel: bool = False) -> dict[str, bytes]:
-    """{name: PNG bytes}; with `parallel` (and a fork-capable OS), about half of them drawn in a
-    child process while this one draws the rest (matplotlib holds the GIL: threads would not help).
-
-    Serial by default: on this shared 2-core machine (load 5) the worker made the plots slower
-    (3.1-5.0 s against 2.5-2.7 s), since no core was free for it.
-    """
-    jobs = plot_jobs(figures, series)
-    if (not parallel or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods()
-            or multiprocessing.current_process().daemon):  # a `wtp batch` worker: the batch is parallel already
-        return {name: render_one(name, figures, series[key]) for name, key in jobs}
-    child_jobs = jobs[1::2]  # alternate, so that both halves hold large and small plots
-    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"),
-                             initializer=_ignore_interrupts) as pool:
-        futures = {name: pool.submit(render_one, name, figures, series[key]) for name, key in child_jobs}
-        here = {name: render_one(name, figures, series[key]) for name, key in jobs if name not in futures}
-        there = {}
-        for name, future in futures.items():
-            try:
-                there[name] = future.result()
-            except BrokenProcessPool:  # the worker was killed: draw its plots here
-                there[name] = render_one(name, figures, series[dict(jobs)[name]])
-    return {name: here[name] if name in here else there[name] for name, _ in jobs}
-
-
-def _ignore_interrupts() -> None:
-    """In the plot worker: Ctrl-C and SIGTERM are the parent's to handle (it stops the pool and says
-    what happened); the worker inherits no handler of the parent's that would print a second message."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 # --------------------------------------------------------------------------------------------
@@ -178,7 +133,7 @@ def _error_magnitude(ax, x, error, colour: str, what: str, label: str, rms: floa
 def tracking_position(figures: dict, s: dict) -> bytes:
     tr = figures["tracking"]
     timing = figures["replay"]["timing"] if figures.get("replay") else "?"
-    fig, axes = plt.subplots(4, 2, figsize=(13, 10.5), sharex=True)
+    fig, axes = _subplots(4, 2, figsize=(13, 10.5), sharex=True)
     fig.subplots_adjust(left=0.075, right=0.99, top=0.94, bottom=0.06, wspace=0.2, hspace=0.12)
     fig.suptitle(f"Tracking (paper Fig. 6): taught (red) and reproduced (blue) TCP - {timing} timing, "
                  f"{tr['alignment']}-aligned", fontsize=13)
@@ -214,7 +169,7 @@ def tracking_keyframes(figures: dict, s: dict) -> bytes:
     tr = figures["tracking"]
     reach = np.nan_to_num(s["reach_mm"], nan=0.0)
     kinds = s["kinds"]
-    fig, ax = plt.subplots(figsize=(12, 4.2))
+    fig, ax = _subplots(figsize=(12, 4.2))
     fig.subplots_adjust(left=0.075, right=0.99, top=0.9, bottom=0.13)
     index = np.arange(reach.shape[0])
     stop = kinds == "stop"
@@ -253,7 +208,7 @@ def compensation_wrenches(figures: dict, s: dict) -> bytes:
     width = _ticks(t, SMOOTH_S)
     spans = _inactive_spans(t, s["guided"])
     step = _step(t.shape[0])
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True)
+    fig, axes = _subplots(2, 3, figsize=(15, 8), sharex=True)
     fig.subplots_adjust(left=0.06, right=0.99, top=0.89, bottom=0.15, wspace=0.22, hspace=0.14)
     fig.suptitle(f"Teach recording ({comp['mode']} compensation, {comp['motion']} motion): sensor reading and "
                  f"estimates, world axes at the sensor origin\n"
@@ -284,9 +239,9 @@ def compensation_wrenches(figures: dict, s: dict) -> bytes:
             else:
                 ax.set_xlabel("teach time [s]")
             ax.axvline(s["active_from_s"], color="k", lw=0.6, ls=":")
-    handles = [plt.Line2D([], [], color=c, lw=1.5) for c in AXIS_COLOURS] + [
-        plt.Line2D([], [], color="k", lw=1.0, ls="--"), plt.Line2D([], [], color="k", lw=0.6, ls=":"),
-        plt.Rectangle((0, 0), 1, 1, color="0.88")]
+    handles = [Line2D([], [], color=c, lw=1.5) for c in AXIS_COLOURS] + [
+        Line2D([], [], color="k", lw=1.0, ls="--"), Line2D([], [], color="k", lw=0.6, ls=":"),
+        Rectangle((0, 0), 1, 1, color="0.88")]
     labels = ["world x", "world y", "world z", "operator's true wrench", "tare: the controller starts",
               "not guided"]
     fig.legend(handles, labels, loc="lower center", ncol=6, fontsize=9, frameon=False)
@@ -305,7 +260,7 @@ def compensation_modes(figures: dict, s: dict) -> bytes:
     shown = [m for m in ("none", "tare", "full") if m in s["offline"]]
     spans = _inactive_spans(t, s["guided"])
     step = _step(t.shape[0])
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True)
+    fig, axes = _subplots(2, 3, figsize=(15, 8), sharex=True)
     fig.subplots_adjust(left=0.06, right=0.99, top=0.89, bottom=0.15, wspace=0.22, hspace=0.2)
     fig.suptitle("Estimated contact wrench without and with tool compensation, recomputed on the same recorded "
                  "motion (cf. Figs. 3-4)\n"
@@ -327,13 +282,13 @@ def compensation_modes(figures: dict, s: dict) -> bytes:
             ax.grid(alpha=0.3)
             if row == 1:
                 ax.set_xlabel("teach time [s]")
-    handles = [plt.Line2D([], [], color=MODE_STYLE[m][0], lw=1.5) for m in shown]
+    handles = [Line2D([], [], color=MODE_STYLE[m][0], lw=1.5) for m in shown]
     labels = []
     for m in shown:
         o = comp["offline"][m]
         labels.append(f"{MODE_STYLE[m][1]}: error RMS {_f(o['force_error_rms_N'], '{:.3g}')} N, "
                       f"{_f(o['torque_error_rms_Nm'], '{:.3g}')} N m")
-    handles.append(plt.Line2D([], [], color="k", lw=1.0, ls="--"))
+    handles.append(Line2D([], [], color="k", lw=1.0, ls="--"))
     labels.append("operator's true wrench")
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9, frameon=False)
     return _png(fig)
@@ -343,7 +298,7 @@ def compensation_vibration(figures: dict, s: dict) -> bytes:
     """The TCP's motion in the 8-40 Hz band over the session, guided ticks marked."""
     comp = figures["compensation"]
     t, v, guided = s["vibration_t"], s["vibration_um"], s["vibration_guided"]
-    fig, ax = plt.subplots(figsize=(14, 4))
+    fig, ax = _subplots(figsize=(14, 4))
     fig.subplots_adjust(left=0.07, right=0.99, top=0.85, bottom=0.14)
 
     def fmt(x):
@@ -372,7 +327,7 @@ def compensation_errors(figures: dict, s: dict) -> bytes:
     width = _ticks(t, ERROR_WINDOW_S)
     step = _step(t.shape[0])
     modes = [m for m in OFFLINE_MODES if m in s["offline"]]
-    fig, axes = plt.subplots(2, 2, figsize=(14, 8.5), gridspec_kw={"height_ratios": [1.3, 1]})
+    fig, axes = _subplots(2, 2, figsize=(14, 8.5), gridspec_kw={"height_ratios": [1.3, 1]})
     fig.subplots_adjust(left=0.07, right=0.99, top=0.9, bottom=0.08, wspace=0.18, hspace=0.38)
     ratio = comp.get("full_vs_static_ratio")
     fig.suptitle("Contact-wrench estimation error of each compensation mode on the same recorded motion, "
@@ -421,7 +376,7 @@ def compensation_errors(figures: dict, s: dict) -> bytes:
 
 def replay_timing(figures: dict, s: dict) -> bytes:
     rep = figures["replay"]
-    fig, axes = plt.subplots(3, 1, figsize=(12, 10), gridspec_kw={"height_ratios": [1, 1.2, 1.2]})
+    fig, axes = _subplots(3, 1, figsize=(12, 10), gridspec_kw={"height_ratios": [1, 1.2, 1.2]})
     fig.subplots_adjust(left=0.07, right=0.99, top=0.93, bottom=0.06, hspace=0.42)
     fig.suptitle(f"Replay timing: {rep['timing']} at speed {rep['speed']}, {rep['duration_s']:.2f} s "
                  f"(taught {rep['taught_duration_s']:.2f} s)", fontsize=13)
