@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from wtp.control.compensation import CompensationMode
 from wtp.errors import WtpError
 from wtp.report.checks import GUIDED_FORCE_N, OFFLINE_MODES
 from wtp.report.figures import largest, rms
@@ -69,6 +70,24 @@ class _RecordedMotion:
     __slots__ = ("a_S", "alpha_S", "omega_S", "g_S")
 
 
+class _TareLog:
+    """Stands in for a tared mode's `Compensator` in a `ContactEstimator`: keeps each tare it asks for (the mean
+    reading and gravity) and the tick it happened at, computes nothing. The tares of modes tare, static and
+    full are the same readings; each mode's compensator is then zeroed on them (`offline_compensation`)."""
+
+    mode = CompensationMode.TARE
+
+    def __init__(self):
+        self.tick = 0
+        self.tares: list[tuple[int, np.ndarray, np.ndarray]] = []  # (tick, mean reading, mean gravity)
+
+    def zero(self, reading_at_rest: np.ndarray, g_sensor_init: np.ndarray) -> None:
+        self.tares.append((self.tick, np.array(reading_at_rest, dtype=float), np.array(g_sensor_init, dtype=float)))
+
+    def update(self, *args) -> None:
+        pass
+
+
 def _settle_s(tare_times: list[float], first_pose_s: float, scenario, dt: float) -> float:
     """When the session's settling time ended: the program's `settle_s` if the first tare agrees with it,
     else just before the first tare (or the first pose, in mode none)."""
@@ -85,12 +104,14 @@ def offline_compensation(recording, motion: dict, phi: np.ndarray, delta_phi: np
                          modes: dict[str, np.ndarray | None]) -> dict[str, np.ndarray]:
     """mode -> (N, 6) unthresholded contact estimate on the recorded motion (NaN before the first tare).
 
-    Each mode runs the controller's compensation stage (`ContactEstimator`) over the recorded raw
-    wrench and the recomputed motion: the initial tare at the end of `settle_s` [s], a re-tare at
-    each of `retare_times` [s] (the session's accepted re-tares). `modes`: mode name -> sensor bias
-    (mode none; None for the others).
+    The controller's compensation stage (`ContactEstimator`) runs once over the recorded raw wrench and
+    the recomputed gravity, for its tares: the initial tare at the end of `settle_s` [s], a re-tare at
+    each of `retare_times` [s] (the session's accepted re-tares). Each mode's `Compensator` is then
+    zeroed on those tares and evaluated on the ticks between them at once (`unthresholded_many`: the
+    same arithmetic as its per-tick `update`, bit for bit). `modes`: mode name -> sensor bias (mode
+    none; None for the others).
     """
-    from wtp.control.compensation import CompensationMode, Compensator, CompensatorParams
+    from wtp.control.compensation import Compensator, CompensatorParams
     from wtp.control.controller import ContactEstimator
 
     raw, t = recording.wrenches["raw"], recording.time_s
@@ -99,20 +120,32 @@ def offline_compensation(recording, motion: dict, phi: np.ndarray, delta_phi: np
     dt = float(np.median(np.diff(t))) if n > 1 else 0.002
     retare_ticks = {min(int(np.searchsorted(t, when - 1e-6)), n - 1) for when in retare_times}
     finite = np.all(np.isfinite(raw), axis=1)
+    log = _TareLog()
+    contact = ContactEstimator(log, dt, settle_s)
     tick = _RecordedMotion()
+    settled = np.zeros(n, dtype=bool)
+    for k in range(n):
+        log.tick = k
+        tick.g_S = g[k]
+        contact.step(float(t[k]), raw[k], tick, update=False)
+        settled[k] = not contact.settling
+        if k in retare_ticks:
+            log.tick = k + 1  # a re-tare after tick k's update: it applies from the next tick
+            contact.retare(float(t[k]))
+    shown = finite & settled
     results = {}
     for name, bias in modes.items():
         compensator = Compensator(CompensatorParams(mode=CompensationMode(name), phi=phi, delta_phi=delta_phi,
                                                     f_min=f_min, sensor_bias=np.zeros(6) if bias is None else bias))
-        contact = ContactEstimator(compensator, dt, settle_s)
         estimate = np.full((n, 6), np.nan)
-        for k in range(n):
-            tick.a_S, tick.alpha_S, tick.omega_S, tick.g_S = a[k], alpha[k], omega[k], g[k]
-            contact.step(float(t[k]), raw[k], tick, update=bool(finite[k]))
-            if finite[k] and not contact.settling:
-                estimate[k] = compensator.F_c_unthresholded
-            if k in retare_ticks:
-                contact.retare(float(t[k]))
+        segments = [(0, None, None)] if compensator.mode is CompensationMode.NONE else log.tares
+        for i, (start, reading, gravity) in enumerate(segments):
+            stop = segments[i + 1][0] if i + 1 < len(segments) else n
+            if reading is not None:
+                compensator.zero(reading, gravity)
+            rows = np.flatnonzero(shown[start:stop]) + start
+            if rows.size:
+                estimate[rows] = compensator.unthresholded_many(raw[rows], a[rows], alpha[rows], omega[rows], g[rows])
         results[name] = estimate
     return results
 
