@@ -88,3 +88,15 @@ def test_offline_compensation_is_the_per_tick_loop(seed):
     for mode in modes:
         assert np.array_equal(fast[mode], slow[mode], equal_nan=True), mode
         assert np.isfinite(fast[mode][t >= settle_s + dt]).any()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_tare_load_is_the_regressors_bit_for_bit(seed):
+    """Tare.zero's F_g_init (the regressor's Python source, no kernel) is -V(0, 0, 0, g) phi of `regressor`."""
+    from wtp.control.compensation import Tare, regressor
+
+    rng = np.random.default_rng(200 + seed)
+    phi, g = _params(rng, "full").phi, rng.normal(size=3) * 9.81
+    tare = Tare(phi)
+    tare.zero(rng.normal(size=6), g)
+    assert np.array_equal(tare.f_g_init, -(regressor(np.zeros(3), np.zeros(3), np.zeros(3), g) @ phi))

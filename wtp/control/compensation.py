@@ -254,7 +254,11 @@ class Tare:
             if g_sensor_init is None:
                 raise CompensationError("Tare.zero: g_sensor_init is required when the tare knows the tool's phi")
             g = _vector(g_sensor_init, 3, "g_sensor_init")
-            f_g_init = -(regressor((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), g) @ self.phi)
+            # the regressor kernel's Python source (the same values): a tare, rare, then needs no compiled code,
+            # and the report's offline re-run none at all (loading it costs ~0.3 s)
+            V = np.empty(60)
+            _write_regressor.py_func(V, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *g.tolist())
+            f_g_init = -(V.reshape(6, 10) @ self.phi)
         else:
             f_g_init = np.zeros(6)
         self.bias[:] = reading
@@ -479,23 +483,33 @@ class Compensator:
     def unthresholded_many(self, readings: np.ndarray, a: np.ndarray, alpha: np.ndarray, omega: np.ndarray,
                            g: np.ndarray) -> np.ndarray:
         """(N, 6) the `F_c_unthresholded` that `update` would give for each row, with the present tare, bit
-        for bit (the same arithmetic); the buffers are left alone. For offline re-runs over a recording.
+        for bit (the same operations in the same order, on columns); the buffers are left alone. For
+        offline re-runs over a recording (numpy only: no kernel to load).
 
         Args: readings (N, 6) [N, N m]; a, alpha, omega, g (N, 3), as in `update`.
         """
         if not self._ready:
             raise CompensationError(f"Compensator ({self.mode.value}): call zero() at rest before update()")
-        readings = np.ascontiguousarray(readings, dtype=float)
+        readings = np.asarray(readings, dtype=float)
         if readings.ndim != 2 or readings.shape[1] != 6:
             raise CompensationError(f"readings must have shape (N, 6), got {readings.shape}")
         n = readings.shape[0]
+        if self._model == _MODEL_NONE:
+            return readings + self._offset
         try:
-            motion = [np.ascontiguousarray(np.broadcast_to(np.asarray(m, dtype=float), (n, 3)))
-                      for m in (a, alpha, omega, g)]
+            a, alpha, omega, g = (np.broadcast_to(np.asarray(m, dtype=float), (n, 3)).T for m in (a, alpha, omega, g))
         except ValueError as e:
             raise CompensationError(f"a, alpha, omega and g must have shape (N, 3) with N = {n}: {e}") from None
+        if self._model == _MODEL_STATIC:
+            a = alpha = omega = np.zeros((3, n))
+        V = np.empty((60, n))
+        _write_regressor.py_func(V, *a, *alpha, *omega, *g)  # the kernel's Python source, on columns
         out = np.empty((n, 6))
-        _compensate_many(self._model, readings, self._offset, *motion, self.params.phi, out)
+        for i in range(6):
+            total = np.zeros(n)  # summed as jit.matmul sums V phi
+            for p in range(10):
+                total = total + V[10 * i + p] * self.params.phi[p]
+            out[:, i] = readings[:, i] + self._offset[i] - (-total)
         return out
 
 
@@ -530,28 +544,6 @@ def _compensate(model, reading, offset, f_min, a, alpha, omega, g, V_flat, V, ph
         F_th[i] = abs(V_phi_dphi[i, 1]) + f_min[i]
         F_c_unthresholded[i] = reading[i] + offset[i] - F_nc[i]
         F_c[i] = _soft_threshold(F_c_unthresholded[i], F_th[i])
-
-
-@kernel
-def _compensate_many(model, readings, offset, a, alpha, omega, g, phi, out):
-    """`_compensate`'s F_c_unthresholded for every row of `readings` (the same operations in the same order)."""
-    V = np.empty(60)
-    for k in range(readings.shape[0]):
-        if model == _MODEL_NONE:
-            for i in range(6):
-                out[k, i] = readings[k, i] + offset[i]
-            continue
-        if model == _MODEL_FULL:
-            _write_regressor(V, a[k, 0], a[k, 1], a[k, 2], alpha[k, 0], alpha[k, 1], alpha[k, 2],
-                             omega[k, 0], omega[k, 1], omega[k, 2], g[k, 0], g[k, 1], g[k, 2])
-        else:
-            _write_regressor(V, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, g[k, 0], g[k, 1], g[k, 2])
-        for i in range(6):
-            total = 0.0  # as jit.matmul sums V phi
-            for p in range(10):
-                total += V[10 * i + p] * phi[p]
-            f_nc = -total
-            out[k, i] = readings[k, i] + offset[i] - f_nc
 
 
 # ---------------------------------------------------------------------------------------
