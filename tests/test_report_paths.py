@@ -1,5 +1,6 @@
 """wtp.report.tracking's path distance (k-d tree for the nearest vertex, exact point-to-segment search around
-it) against the brute force: every segment of the polyline, over seeded random paths and points."""
+it) against the brute force: every segment of the polyline, over seeded random paths and points; and the curve
+wtp.report.inputs checks trajectory.json's poses on, against scipy's."""
 
 import numpy as np
 import pytest
@@ -56,3 +57,19 @@ def test_single_vertex_and_no_points():
     quaternions = np.tile([0.0, 0.0, 0.0, 1.0], (2, 1))
     closest, arc, distance, angle, cumulative = closest_on_path(np.zeros((0, 3)), two, quaternions, np.zeros((0, 4)))
     assert closest.shape == (0, 3) and arc.shape == distance.shape == angle.shape == (0,)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_trajectory_check_curve_is_scipys_cubic_hermite(seed):
+    """The curve load_inputs checks the poses of trajectory.json on (no scipy.interpolate import) is scipy's
+    CubicHermiteSpline through the samples, at any time in the span, the ends and the knots included."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    from wtp.report.inputs import _hermite
+
+    rng = np.random.default_rng(300 + seed)
+    n, dt = int(rng.integers(2, 400)), float(rng.uniform(0.001, 0.02))
+    q, qd = rng.normal(size=(n, 7)), rng.normal(size=(n, 7))
+    t = np.concatenate([rng.uniform(0.0, (n - 1) * dt, size=50), [0.0, (n - 1) * dt], np.arange(n) * dt])
+    t = np.clip(t, 0.0, (n - 1) * dt)
+    assert np.max(np.abs(_hermite(q, qd, dt, t) - CubicHermiteSpline(np.arange(n) * dt, q, qd)(t))) < 1e-9

@@ -347,6 +347,12 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
     return result
 
 
+def _report(runs: int, program: str, directory: Path | None) -> dict[str, float]:
+    from wtp.bench.report import report
+
+    return report(runs, program, directory)
+
+
 def _live(runs: int, program: str) -> dict[str, float]:
     from wtp.bench.live import live
 
@@ -396,6 +402,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=5, help="sessions of each kind (default 5)")
     p.add_argument("--program", default="pick_and_place", help="teach program (default pick_and_place)")
     p.set_defaults(run=lambda args: _live(args.runs, args.program))
+
+    p = benchmarks.add_parser("report", help="the whole `wtp report DIR` command, a fresh process each run: wall "
+                                             "and CPU time")
+    p.add_argument("--runs", type=int, default=5, help="number of timed runs; the median is printed (default 5)")
+    p.add_argument("--program", default="pick_and_place", help="teach program taught and replayed first "
+                                                               "(default pick_and_place)")
+    p.add_argument("--dir", type=Path, default=None, help="a taught and replayed folder to report on instead")
+    p.set_defaults(run=lambda args: _report(args.runs, args.program, args.dir))
 
     p = benchmarks.add_parser("sweep", help="cases per minute of a study, local engine vs dask, overhead per case")
     p.add_argument("--study", default="zoo_compensation", help="study name or path (default zoo_compensation)")

@@ -18,7 +18,6 @@ from wtp.errors import WtpError
 from wtp.report.checks import GUIDED_FORCE_N, OFFLINE_MODES
 from wtp.report.figures import largest, rms
 from wtp.report.inputs import Inputs, event_times
-from wtp.teach.vibration import band_motion_m, vibration_rms_um
 
 __all__ = ["compensation_section", "error_figures", "offline_compensation", "to_world"]
 
@@ -151,6 +150,8 @@ def offline_compensation(recording, motion: dict, phi: np.ndarray, delta_phi: np
 
 
 def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
+    # scipy.signal (the band-pass) is slow to import: here, after the tracking plots went to the plot helper
+    from wtp.teach.vibration import band_motion_m, vibration_rms_um
     from wtp.control.compensation import inertial_vector, parameter_uncertainty
     from wtp.replay.session import tools_of
     from wtp.model.robot import Kinematics

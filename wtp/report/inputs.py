@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline
 
 from wtp.errors import WtpError
 
@@ -119,8 +118,7 @@ def _check_same_program(trajectory: dict, program, path: Path) -> None:
     if not mismatch and q.shape[0] > 1:
         # A pose may be passed between two samples (toppra's vias): the samples' cubic Hermite curve there.
         known = np.isfinite(times)
-        curve = CubicHermiteSpline(np.arange(q.shape[0]) * dt, q, qd)
-        passed = curve(np.clip(times[known], 0.0, (q.shape[0] - 1) * dt))
+        passed = _hermite(q, qd, dt, np.clip(times[known], 0.0, (q.shape[0] - 1) * dt))
         taught = np.array([pose.q for pose in program.poses])[known]
         mismatch = bool(np.any(np.max(np.abs(passed - taught), axis=1) > 1e-4))
     elif not mismatch:
@@ -128,6 +126,14 @@ def _check_same_program(trajectory: dict, program, path: Path) -> None:
     if mismatch:
         raise WtpError(f"{path} does not pass the poses of program.json (a replay of an earlier teach?): run "
                        f"`wtp replay {path.parent}` again")
+
+
+def _hermite(q: np.ndarray, qd: np.ndarray, dt: float, t: np.ndarray) -> np.ndarray:
+    """The cubic Hermite curve through samples q (n, 7) with slopes qd every dt [s], at times t in [0, (n-1) dt]."""
+    k = np.clip(np.floor(t / dt).astype(int), 0, q.shape[0] - 2)
+    s = (t - k * dt)[:, None] / dt
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, 3 * s**2 - 2 * s**3, s**3 - s**2
+    return h00 * q[k] + h10 * dt * qd[k] + h01 * q[k + 1] + h11 * dt * qd[k + 1]
 
 
 def event_times(recording, kind: str) -> list[float]:
