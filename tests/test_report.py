@@ -208,6 +208,39 @@ def test_plots_drawn_in_two_processes_are_the_ones_drawn_in_one(reported):
     assert sorted(orphaned) == sorted(serial) and all(_same_pixels(serial[n], orphaned[n]) for n in serial)
 
 
+def test_a_plot_that_fails_in_the_helper_is_drawn_here(reported, monkeypatch):
+    """A plot the helper cannot draw (it raises there) is drawn by the parent: the same pixels; a plot that fails
+    everywhere raises in the parent, and no helper process is left behind."""
+    import multiprocessing
+    import os
+
+    from wtp.report import plots
+    from wtp.report.drawing import plot_jobs, render_plots
+
+    folder, _, _ = reported
+    built = build_report(folder)
+    serial = render_plots(built.figures, built.series, parallel=False)
+    parent, draw = os.getpid(), plots.RENDERERS["compensation_errors"]
+
+    def only_here(figures, arrays):
+        if os.getpid() != parent:
+            raise RuntimeError("not in the helper")
+        return draw(figures, arrays)
+
+    monkeypatch.setitem(plots.RENDERERS, "compensation_errors", only_here)  # inherited by the forked helper
+    drawn = render_plots(built.figures, built.series, parallel=True)
+    assert list(drawn) == [name for name, _ in plot_jobs(built.figures, built.series)]
+    assert _same_pixels(serial["compensation_errors"], drawn["compensation_errors"])
+
+    def nowhere(figures, arrays):
+        raise RuntimeError("a broken plot")
+
+    monkeypatch.setitem(plots.RENDERERS, "compensation_errors", nowhere)
+    with pytest.raises(RuntimeError, match="a broken plot"):
+        render_plots(built.figures, built.series, parallel=True)
+    assert not multiprocessing.active_children()
+
+
 def test_report_with_the_helper_writes_what_the_serial_one_writes(reported, tmp_path):
     """write_report with a helper process (what `wtp report` does) and without: the same report.json but for
     its own timing, the same plots in the same order, the same pixels."""
