@@ -48,6 +48,7 @@ from scipy.ndimage import minimum_filter1d
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
 from wtp.replay.path import JointPath, PathSegment, joint_path
+from wtp.replay.reachability import passes, stage_data
 from wtp.replay.time_law import BoxFilteredLaw, ConstantAccelerationLaw, TimedSegment
 from wtp.replay.trajectory import (
     CHECK_TOLERANCE,
@@ -109,17 +110,16 @@ def _toppra_constraints(vlim: np.ndarray, alim: np.ndarray, torque: TorqueModel 
 
 
 def _toppra_solve(seg: PathSegment, grid: np.ndarray, constraints: list, torque: bool) -> np.ndarray:
-    """Path velocities sd at the grid points, at rest at both ends."""
-    import toppra.algorithm as talgo
-
-    algorithm = talgo.TOPPRA(constraints, seg, gridpoints=grid, solver_wrapper="seidel")
-    algorithm.compute_parameterization(0.0, 0.0)
-    data = algorithm.problem_data
-    if data.return_code != talgo.ParameterizationReturnCode.Ok or data.sd_vec is None:
+    """Path velocities sd at the grid points, at rest at both ends (TOPP-RA's passes, compiled:
+    `wtp.replay.reachability`, on toppra's constraint data)."""
+    a, b, c, low, high = stage_data(constraints, seg, grid)
+    status, xs, _ = passes(a, b, c, low, high, np.diff(grid), 0.0)
+    if status != 1 or not np.all(np.isfinite(xs)):
         hint = " (is a pose's gravity torque above its limit?)" if torque else ""
+        reason = "the path is not controllable" if status == 0 else "its forward pass failed (numerical error)"
         raise WtpError(f"TOPP-RA found no feasible timing between pose {seg.first} and pose {seg.last}: "
-                       f"{data.return_code}{hint}")
-    sd = np.maximum(np.asarray(data.sd_vec, dtype=float), 0.0)
+                       f"{reason}{hint}")
+    sd = np.sqrt(np.maximum(xs, 0.0))
     sd[0] = sd[-1] = 0.0
     if np.any(sd[:-1] + sd[1:] <= 0.0):
         raise WtpError(f"TOPP-RA stalled between pose {seg.first} and pose {seg.last} (zero path velocity)")
