@@ -276,14 +276,40 @@ def test_jerk_limited_methods_hold_every_limit_on_random_paths(kin, limits, seed
         np.testing.assert_allclose(traj.qdd[idx], 0.0, atol=1e-9)
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_toppra_jerk_bound_costs_at_most_15_percent_on_random_paths(kin, limits, seed):
+    """Random programs (seeded): poses anywhere in the joint ranges or a random walk of closely
+    spaced poses (a taught path's spacing), random stops and vias, full or half speed. toppra
+    --jerk-limited holds 100.5 % of every limit including the jerk at every 2 ms sample, stops at
+    rest at the stops, and lasts at most 1.15x the unbounded toppra (measured on 45 such programs:
+    1.00-1.11x)."""
+    rng = np.random.default_rng(5000 + seed)
+    if seed % 3 == 0:
+        Q, kinds = random_program(rng, limits, int(rng.integers(3, 8)))
+    else:
+        Q, kinds = close_program(rng, limits, int(rng.integers(8, 30)), 0.05 if seed % 3 == 1 else 0.2)
+    assert "via" in kinds or seed % 3 == 0
+    speed = float(rng.choice([1.0, 0.5]))
+    scaled = scale_limits(limits, speed)
+    optimal = time_toppra(Q, kinds, limits, speed=speed)
+    traj = time_toppra(Q, kinds, limits, speed=speed, jerk_limited=True)
+    assert check_limits(traj, scaled) == []
+    assert np.all(np.abs(np.diff(traj.qdd, axis=0)) / traj.dt <= 1.005 * scaled.jerk)
+    idx = traj.pose_indices[stops_of(joint_path(Q, kinds).kinds)]
+    np.testing.assert_allclose(traj.qd[idx], 0.0, atol=1e-9)
+    np.testing.assert_allclose(traj.q[idx], Q[stops_of(joint_path(Q, kinds).kinds)], atol=1e-6)
+    print(f"toppra --jerk-limited / toppra {traj.duration_s / optimal.duration_s:.3f}")
+    assert traj.duration_s <= 1.15 * optimal.duration_s
+
+
 def test_toppra_jerk_limited_stays_on_the_path_and_costs_little_time(timed, limits):
     """toppra --jerk-limited moves on the path itself (its samples are spline points) and lasts at most
-    1.25x the unbounded toppra on these programs (poses 0.2-0.8 rad apart)."""
+    1.15x the unbounded toppra on these programs (poses 0.2-0.8 rad apart)."""
     Q, kinds, optimal, _ = timed
     traj = time_toppra(Q, kinds, limits, jerk_limited=True)
     assert traj.limits["jerk_limited"] and "jerk" in traj.limits
     assert distance_to_path(joint_path(Q, kinds), traj.q[::7]).max() <= 2e-3  # the path's sampling only
-    assert traj.duration_s <= 1.25 * optimal.duration_s
+    assert traj.duration_s <= 1.15 * optimal.duration_s
 
 
 @pytest.mark.parametrize("method", ["toppra", "toppra_jerk", "ruckig", "recorded"])

@@ -24,16 +24,29 @@ to 40 % of the acceleration limit, which the re-timing paid for with acceleratio
 0.55-0.77 and durations up to 23 % longer, pick_and_place 2.45 s instead of 2.00 s: the "0.05 %
 typical overshoot" stated then held only for vias far apart.)
 
-Jerk bound (`jerk_limited`). The time law is box-filtered (`BoxFilteredLaw`, the window from the
-largest acceleration swing over the jerk limit: ~22 ms with the LWR's limits), still exactly on
-the path. The filter smooths the switching points but not the path's own shape: at path speed
-sd the joint jerk also holds q3 sd^3 + 3 q2 sd sdd (q3, q2 the path's third and second
-derivatives), which a spline through closely spaced taught poses makes large. So where a sample
-exceeds the velocity, acceleration or jerk limit, the path speed is capped around it (a toppra
-constraint sd <= cap, by the overshoot's inverse, square root or cube root), or the window is
-widened where the switching makes the jerk; a feasible round's caps are then raised by the slack
-its samples leave (`RELAX_ROUNDS`). Measured on the ten shipped programs with vias: 1.06-1.17x
-the unbounded duration.
+Jerk bound (`jerk_limited`), per segment, every candidate checked on the 2 ms samples
+(velocity, acceleration, and jerk by finite differences):
+
+1. TOPP-RA's time law box-filtered (`BoxFilteredLaw`, the window from the largest acceleration
+   swing over the jerk limit, ~22 ms with the LWR's limits), still exactly on the path. Kept if
+   it holds every limit: segments between poses far apart, where only the switching makes jerk.
+2. Else a jerk-bounded profile by linear programming on TOPP-RA's grid
+   (`wtp.replay.jerk_profile`: sd^2 at the grid points under the acceleration limits and a
+   linearised, never optimistic jerk bound, below TOPP-RA's profile), played on a fine time law
+   (`_fine_law`), box-filtered over `PROFILE_FILTER_S`, and tightened locally (the LP's bounds
+   around a sample that exceeds a limit, by the overshoot) for at most `PROFILE_ROUNDS` solves.
+   Why: at the corners among closely taught vias the filter of 1. averages the path speed across
+   the valley that the acceleration limit dictates and overshoots there; capping the speed around
+   each overshoot (3.) until the samples held cost up to 1.31x the unbounded duration on the
+   shipped zoo programs, 1.17x on deburring_pass, where the LP's profile costs 1.01-1.08x.
+3. Where the LP finds nothing, and with torque limits (which it does not hold), the earlier
+   re-timing: where a sample exceeds the velocity, acceleration or jerk limit, the path speed is
+   capped around it (a toppra constraint sd <= cap, by the overshoot's inverse, square root or
+   cube root), or the window of 1. widened where the switching makes the jerk; a feasible
+   round's caps are then raised by the slack its samples leave (`RELAX_ROUNDS`).
+
+Measured on the 40 shipped programs with vias (programs/ and programs/zoo/, taught by `wtp
+teach`): 1.01-1.14x the unbounded duration (before the LP: 1.05-1.31x).
 """
 
 from __future__ import annotations
@@ -47,6 +60,7 @@ from scipy.ndimage import minimum_filter1d
 
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
+from wtp.replay.jerk_profile import JerkProfile
 from wtp.replay.path import JointPath, PathSegment, joint_path
 from wtp.replay.reachability import passes, stage_data
 from wtp.replay.time_law import BoxFilteredLaw, ConstantAccelerationLaw, TimedSegment
@@ -76,6 +90,19 @@ RETIME_ITERATIONS = 6
 round is kept if its samples are within `CHECK_TOLERANCE`, else a WtpError."""
 JERK_RETIME_ITERATIONS = 16
 RELAX_ROUNDS = 2
+PROFILE_ROUNDS = 12
+PROFILE_TIGHTEN = 0.995
+"""A bound of the LP is scaled by this over the overshoot of the sample that exceeds it."""
+PROFILE_SETTLE_ROUNDS = 4
+"""From this round on, the LP rounds stop at a round within `CHECK_TOLERANCE` (the first ones
+aim at `RETIME_TARGET`)."""
+PROFILE_FILTER_S = 0.004
+"""Box filter window of the LP profile's time law [s] (widened where the ramps at the stops need it)."""
+FINE_STEPS_PER_SAMPLE = 0.25
+"""The LP profile's time law takes steps of at most this many samples (`_fine_law`)."""
+RELINEARISE = 1.1
+"""The jerk LP is solved again linearised at this much (in sd^2) above its first solution."""
+"""LP solves per segment at most for the jerk-bounded profile (`wtp.replay.jerk_profile`)."""
 """Times the jerk-limited re-timing raises its speed caps by the slack a feasible round leaves."""
 """The same with the jerk bound (a round that only widens the jerk filter solves nothing again)."""
 
@@ -157,7 +184,7 @@ def _time_segment(seg: PathSegment, grid_step_rad: float, dt: float, vlim: np.nd
     """One stop-to-stop segment timed and re-timed until its samples hold the limits (module docstring)."""
     grid, knot_grid_index = _segment_grid(seg, grid_step_rad)
     if jlim is not None:
-        return _time_segment_jerk_limited(seg, grid, knot_grid_index, dt, vlim, alim, jlim, torque, tlim)
+        return _time_segment_jerk_bounded(seg, grid, knot_grid_index, dt, vlim, alim, jlim, torque, tlim, nominal)
     fv = fa = ft = 1.0
     best: _Round | None = None
     for rounds in range(RETIME_ITERATIONS + 1):
@@ -180,6 +207,107 @@ def _time_segment(seg: PathSegment, grid_step_rad: float, dt: float, vlim: np.nd
     return _converged(best, seg, RETIME_ITERATIONS)
 
 
+def _sampled_ratios(sampled: tuple, vlim: np.ndarray, alim: np.ndarray, jlim: np.ndarray, dt: float):
+    """Per-sample |value| / limit, the largest over the joints: velocity, acceleration (N + 1,), jerk (N,)."""
+    jerk = np.abs(np.diff(sampled[2], axis=0)) / (dt * jlim)
+    return (np.max(np.abs(sampled[1]) / vlim, axis=1), np.max(np.abs(sampled[2]) / alim, axis=1),
+            np.max(jerk, axis=1) if len(jerk) else np.zeros(0))
+
+
+def _time_segment_jerk_bounded(seg: PathSegment, grid: np.ndarray, knot_grid_index: np.ndarray, dt: float,
+                               vlim: np.ndarray, alim: np.ndarray, jlim: np.ndarray, torque: TorqueModel | None,
+                               tlim: np.ndarray | None, nominal: list) -> _Round:
+    """The jerk-limited timing of a segment (module docstring): TOPP-RA box-filtered if that holds
+    every limit already; else the jerk-bounded LP profile (`wtp.replay.jerk_profile`), box-filtered
+    over a short window and tightened around the samples that exceed a limit; the speed-capping
+    re-timing where the LP finds nothing (and with torque limits, which the LP does not hold)."""
+    if torque is not None:
+        return _time_segment_jerk_limited(seg, grid, knot_grid_index, dt, vlim, alim, jlim, torque, tlim)
+    sd = _toppra_solve(seg, grid, nominal, False)
+    law = ConstantAccelerationLaw(grid, sd)
+    width = _initial_width(TimedSegment(seg, law, knot_grid_index, dt).samples()[2], jlim, dt)
+    timed = TimedSegment(seg, BoxFilteredLaw(law, width), knot_grid_index, dt)
+    sampled = timed.samples()
+    worst = max(float(np.max(r, initial=0.0)) for r in _sampled_ratios(sampled, vlim, alim, jlim, dt))
+    if worst <= RETIME_TARGET:
+        return _Round(worst, timed, sampled, (1.0, 1.0, 1.0, width), 0)
+    found = _jerk_profile_rounds(seg, grid, knot_grid_index, dt, vlim, alim, jlim, sd ** 2)
+    if found is not None:
+        return found
+    return _time_segment_jerk_limited(seg, grid, knot_grid_index, dt, vlim, alim, jlim, torque, tlim)
+
+
+def _jerk_profile_rounds(seg: PathSegment, grid: np.ndarray, knot_grid_index: np.ndarray, dt: float,
+                         vlim: np.ndarray, alim: np.ndarray, jlim: np.ndarray, x_topp: np.ndarray) -> _Round | None:
+    """The LP profile, played on a fine time law (`_fine_law`) box-filtered over `PROFILE_FILTER_S`,
+    checked on the samples and tightened around each sample that exceeds a limit (or the window
+    widened where the ramps at the stops make the jerk), at most `PROFILE_ROUNDS` solves. The first
+    round holding every limit to `RETIME_TARGET` is kept, else the best within `CHECK_TOLERANCE`;
+    None if there is none (or the LP fails)."""
+    profile = JerkProfile(seg, grid, x_topp, alim, jlim)
+    width, best = PROFILE_FILTER_S, None
+    step = float(np.max(np.diff(grid)))
+    for rounds in range(1, PROFILE_ROUNDS + 1):
+        x = profile.solve()
+        if x is not None and rounds == 1:
+            # Linearised at TOPP-RA's speeds the jerk rows are tight where the profile is much slower
+            # (the corners): once more near the profile found.
+            profile.reference(RELINEARISE * x)
+            x = profile.solve()
+        if x is None or np.any(x[1:-1] <= 0.0):
+            break
+        law = _fine_law(grid, x, dt)
+        if not math.isfinite(law.duration):
+            break
+        timed = TimedSegment(seg, BoxFilteredLaw(law, width), knot_grid_index, dt)
+        sampled = timed.samples()
+        ratios = _sampled_ratios(sampled, vlim, alim, jlim, dt)
+        worst = max(float(np.max(r, initial=0.0)) for r in ratios)
+        if best is None or worst < best.worst:
+            best = _Round(worst, timed, sampled, (1.0, 1.0, 1.0, width), rounds)
+        if worst <= RETIME_TARGET or (rounds >= PROFILE_SETTLE_ROUNDS and best.worst <= CHECK_TOLERANCE):
+            return best
+        t = np.arange(timed.n_samples + 1) * dt
+        s, sd_t, _ = timed.law.state(timed.rate * t)
+        sd_t = timed.rate * sd_t
+        widen = 1.0
+        for quantity, ratio in zip(("velocity", "acceleration", "jerk"), ratios):
+            for i in np.flatnonzero(ratio > RETIME_TARGET):
+                if quantity == "jerk" and min(t[i], timed.duration - t[i]) <= 1.5 * width:
+                    widen = max(widen, ratio[i])
+                else:
+                    profile.tighten(s[i], max(2.0 * step, sd_t[i] * width), PROFILE_TIGHTEN / ratio[i], quantity)
+        width *= 1.0005 * widen if widen > 1.0 else 1.0
+    return best if best is not None and best.worst <= CHECK_TOLERANCE else None
+
+
+def _fine_law(grid: np.ndarray, x: np.ndarray, dt: float) -> ConstantAccelerationLaw:
+    """The profile x = sd^2 at the grid points as a time law whose path acceleration changes in
+    steps much shorter than a sample: each grid interval is split into pieces lasting at most
+    `FINE_STEPS_PER_SAMPLE` dt, x
+    interpolated by a cubic spline through the grid points (C2: the path acceleration x' / 2
+    changes smoothly; PCHIP's zero slopes at the extrema of x kinked it). (A constant path acceleration
+    per interval would step the joint acceleration at every grid point, by up to the jerk limit
+    times the interval's duration: 30 ms at the corners' low speeds; and where a sample spans
+    two grid points it sees two steps.)"""
+    from scipy.interpolate import CubicSpline
+
+    sd = np.sqrt(np.maximum(x, 0.0))
+    durations = 2.0 * np.diff(grid) / np.maximum(sd[:-1] + sd[1:], 1e-12)
+    parts = np.clip(np.ceil(durations / (FINE_STEPS_PER_SAMPLE * dt)), 1, 64).astype(int)
+    if np.all(parts == 1):
+        return ConstantAccelerationLaw(grid, sd)
+    fine = np.concatenate([np.linspace(a, b, m + 1)[:-1] for a, b, m in zip(grid[:-1], grid[1:], parts)] + [grid[-1:]])
+    interval = np.clip(np.searchsorted(grid, fine, side="right") - 1, 0, len(grid) - 2)
+    # Between its two grid values on every interval (no overshoot, no stall at zero speed); linear
+    # (constant path acceleration from and to rest) on the first and the last.
+    lo, hi = np.minimum(x[:-1], x[1:])[interval], np.maximum(x[:-1], x[1:])[interval]
+    x_fine = np.clip(CubicSpline(grid, x)(fine), lo, hi)
+    ends = (interval == 0) | (interval == len(grid) - 2)
+    x_fine[ends] = np.interp(fine[ends], grid, x)
+    return ConstantAccelerationLaw(fine, np.sqrt(x_fine))
+
+
 def _converged(best: _Round, seg: PathSegment, iterations: int) -> _Round:
     if best.worst > CHECK_TOLERANCE:
         raise WtpError(f"re-timing between pose {seg.first} and pose {seg.last} did not converge: "
@@ -190,7 +318,7 @@ def _converged(best: _Round, seg: PathSegment, iterations: int) -> _Round:
 def _time_segment_jerk_limited(seg: PathSegment, grid: np.ndarray, knot_grid_index: np.ndarray, dt: float,
                                vlim: np.ndarray, alim: np.ndarray, jlim: np.ndarray, torque: TorqueModel | None,
                                tlim: np.ndarray | None) -> _Round:
-    """The jerk-limited re-timing of a segment (module docstring): TOPP-RA, box filter, then where a
+    """The speed-capping jerk-limited re-timing of a segment (module docstring, 3.): TOPP-RA, box filter, then where a
     sample exceeds a limit the path speed is capped around it (by the overshoot's cube root for
     the jerk, square root for the acceleration), or the filter widened where the jerk comes from
     the time law's switching rather than the path's shape."""
