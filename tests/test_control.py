@@ -31,8 +31,9 @@ def random_rotation(rng, angle):
 
 
 def test_admittance_is_the_exact_mass_damper_response_to_a_held_wrench():
-    """Constant 10 N along x and 0.1 N m about z at the TCP: v(t) = F/D (1 - exp(-t D / Lambda)) to 1e-12."""
-    params = AdmittanceParams()
+    """Without the input filter, constant 10 N along x and 0.1 N m about z at the TCP:
+    v(t) = F/D (1 - exp(-t D / Lambda)) to 1e-12."""
+    params = AdmittanceParams(input_filter_hz=np.zeros(6))
     admittance = Admittance(params, DT)
     wrench = np.array([10.0, 0.0, 0.0, 0.0, 0.0, 0.1])
     for k in range(1, 201):
@@ -43,8 +44,8 @@ def test_admittance_is_the_exact_mass_damper_response_to_a_held_wrench():
 
 
 def test_admittance_moves_the_sensor_wrench_to_the_tcp_in_world_axes(rng):
-    """The wrench at the TCP is R f and R tau + (p_S - p_tcp) x R f."""
-    admittance = Admittance(AdmittanceParams(), DT)
+    """The wrench at the TCP is R f and R tau + (p_S - p_tcp) x R f (no input filter)."""
+    admittance = Admittance(AdmittanceParams(input_filter_hz=np.zeros(6)), DT)
     for _ in range(50):
         R = random_rotation(rng, rng.uniform(0, np.pi))
         F_S, p_S, p_tcp = rng.normal(size=6), rng.normal(size=3), rng.normal(size=3)
@@ -53,6 +54,71 @@ def test_admittance_moves_the_sensor_wrench_to_the_tcp_in_world_axes(rng):
         f = R @ F_S[:3]
         np.testing.assert_allclose(admittance.wrench_tcp_W, np.concatenate([f, R @ F_S[3:] + np.cross(p_S - p_tcp, f)]),
                                    atol=1e-12)
+
+
+def test_input_filter_is_the_butterworth_low_pass_before_the_mass_damper(rng):
+    """A random wrench sequence, random cutoffs and a random orientation: the twist is scipy's exact ZOH
+    discretisation of the 2nd-order Butterworth (world axes, at the sensor origin) followed by the
+    mass-damper, to 1e-9; the gain at DC is 1 and a 3 Hz filter attenuates 20 Hz by (3/20)^2."""
+    from scipy.signal import cont2discrete, lfilter
+
+    for _ in range(5):
+        cutoff = rng.uniform(1.0, 20.0, size=6)
+        params = AdmittanceParams(input_filter_hz=cutoff)
+        admittance = Admittance(params, DT)
+        R = random_rotation(rng, rng.uniform(0, np.pi))
+        F_S = rng.normal(size=(400, 6)) * [10, 10, 10, 0.5, 0.5, 0.5]
+        twists = np.array([admittance.update(F, R, np.zeros(3), np.zeros(3)).copy() for F in F_S])
+        world = np.concatenate([F_S[:, :3] @ R.T, F_S[:, 3:] @ R.T], axis=1)
+        decay = np.exp(-DT * params.damping / params.mass)
+        for i in range(6):
+            w = 2 * np.pi * cutoff[i]
+            num, den, _ = cont2discrete(([w * w], [1.0, 2 * np.sqrt(0.5) * w, w * w]), DT, method="zoh")
+            num = np.ravel(num)
+            assert num[0] == 0.0  # strictly proper: the ZOH sample k+1 depends on inputs up to k
+            # the admittance uses the filter's state at the end of the tick (sample k+1) under input k
+            y_next = lfilter(num[1:], den, world[:, i])
+            expected = lfilter([(1 - decay[i]) / params.damping[i]], [1.0, -decay[i]], y_next)
+            np.testing.assert_allclose(twists[:, i], expected, rtol=1e-9, atol=1e-12)
+    filtered = Admittance(AdmittanceParams(input_filter_hz=[3.0] * 6), DT)
+    for k in range(2000):
+        filtered.update(np.ones(6), np.eye(3), np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(filtered.filter_state[:, 0], 1.0, rtol=1e-9)
+    filtered.reset()
+    t = np.arange(5000) * DT
+    out = []
+    for tk in t:
+        filtered.update(np.full(6, np.sin(2 * np.pi * 20 * tk)), np.eye(3), np.zeros(3), np.zeros(3))
+        out.append(filtered.filter_state[0, 0])
+    amplitude = np.max(np.abs(out[2500:]))
+    assert amplitude == pytest.approx(1 / np.sqrt(1 + (20 / 3) ** 4), rel=0.02)
+
+
+def test_deadband_acts_on_the_filtered_force_and_a_release_leaves_no_push():
+    """Given the unthresholded estimate and the threshold, the admittance's force input is the filtered force
+    soft-thresholded in sensor axes: a push held long enough gives (F - F_th) / D; a push that falls inside
+    the deadband but not to zero is still filtered (the input decays smoothly); once the thresholded force
+    is zero the input is exactly zero at that tick (the filter forgets), and the arm stops within a few
+    admittance time constants."""
+    from wtp.control.compensation import apply_deadband
+
+    params = AdmittanceParams(input_filter_hz=[3.0] * 3 + [0.0] * 3)
+    admittance = Admittance(params, DT)
+    R = pin.exp3(np.array([0.3, -0.2, 0.5]))
+    push = np.array([5.0, -3.0, 2.0, 0.0, 0.0, 0.0])
+    threshold = np.array([1.0, 1.0, 1.0, 0.02, 0.02, 0.02])
+    for _ in range(1500):
+        twist = admittance.update(apply_deadband(push, threshold), R, np.zeros(3), np.zeros(3), push, threshold)
+    expected_S = np.sign(push[:3]) * np.maximum(np.abs(push[:3]) - threshold[:3], 0)
+    np.testing.assert_allclose(twist[:3], R @ expected_S / params.damping[:3], rtol=1e-6)
+    lower = np.array([3.0, -2.0, 1.5, 0.0, 0.0, 0.0])  # x and y still outside the deadband
+    admittance.update(apply_deadband(lower, threshold), R, np.zeros(3), np.zeros(3), lower, threshold)
+    assert np.linalg.norm(admittance.wrench_tcp_W[:3]) > np.linalg.norm(R @ expected_S) - 0.1  # filtered: slow
+    admittance.update(np.zeros(6), R, np.zeros(3), np.zeros(3), np.full(6, 0.5), threshold)  # inside: forgotten
+    assert not admittance.wrench_tcp_W.any() and np.all(np.abs(admittance.filter_state[:3, 0]) < 1e-3)  # restarted
+    for k in range(100):
+        admittance.update(np.zeros(6), R, np.zeros(3), np.zeros(3), np.zeros(6), threshold)
+    assert np.all(np.abs(admittance.twist) < 1e-12)
 
 
 # --- safety caps -----------------------------------------------------------------------

@@ -62,7 +62,7 @@ REQUIRED = [
     "compensation.torque_error_rms_Nm", "compensation.force_error_max_N", "compensation.torque_error_max_Nm",
     "teach.duration_s", "teach.keyframes", "teach.hold_drift_mm", "replay.duration_s", "replay.max_velocity_ratio",
     "replay.max_acceleration_ratio", "performance.teach_realtime_factor", "performance.tick_median_us",
-    "performance.tick_p99_us", "compensation.full_vs_static_ratio",
+    "performance.tick_p99_us", "compensation.full_vs_static_ratio", "compensation.windows.full_vs_static_worst_window",
 ]
 STRINGS = {"tracking.alignment": ("time", "path"), "compensation.mode": ("none", "tare", "static", "full"),
            "replay.timing": ("toppra", "ruckig", "recorded")}
@@ -126,6 +126,34 @@ def test_report_has_every_figure_finite(reported):
     offline = report["compensation"]["offline"]
     assert offline["full"]["force_error_rms_N"] < 1.0 < 5.0 < offline["none"]["force_error_rms_N"]
     assert "no replay yet" not in output and "TCP position error" in output
+
+
+def test_window_ratios_are_the_per_window_rms_ratios():
+    """Synthetic errors with a known ratio per 1 s window (full 0.5x static, then 2x in the third window, one
+    window barely guided): the worst ratio, the count above 5 % and the skipped window are exact."""
+    from wtp.report.compensation import window_ratios
+
+    rng = np.random.default_rng(7)
+    t = np.arange(0, 5.0, 0.002)
+    static = rng.normal(size=(t.size, 6))
+    scale = np.where((t >= 2.0) & (t < 3.0), 2.0, 0.5)
+    full = static * scale[:, None]
+    guided = ~((t >= 4.0) & (t < 4.9))  # the fifth window has 0.1 s guided: skipped
+    result = window_ratios(t, guided, full, static)
+    assert result["windows"] == 4 and result["windows_full_worse_than_static"] == 1
+    assert result["full_vs_static_worst_window"] == pytest.approx(2.0, rel=1e-9)
+    np.testing.assert_allclose(result["window_full_vs_static"], [0.5, 0.5, 2.0, 0.5], rtol=1e-9)
+    assert window_ratios(t, np.zeros(t.size, bool), full, static)["full_vs_static_worst_window"] is None
+
+
+def test_windows_compare_the_sessions_full_estimate_with_static_offline(reported):
+    """compensation.windows: the fixture ran full; its worst window is the recorded (command-motion) estimate's
+    error over the offline static one's, recomputed here from the recording and the report's own re-run."""
+    folder, report, _ = reported
+    windows = report["compensation"]["windows"]
+    assert windows["window_s"] == 1.0 and windows["windows"] >= 3
+    assert 0.0 < windows["full_vs_static_worst_window"] < 2.0  # a gentle pass: both near the noise floor
+    assert 0 <= windows["windows_full_worse_than_static"] <= windows["windows"]
 
 
 def test_offline_full_is_the_sessions_own_estimate(reported):

@@ -231,11 +231,12 @@ def test_a_flickering_speed_cap_is_one_episode_with_its_start_duration_bites_and
 
 
 def test_teach_reports_a_speed_cap_flood_once_in_teach_json_and_on_events(tmp_path):
-    """A push just above the speed cap (16.2 N along y, 1 s): the cap bites dozens of times; teach.json and
-    /events hold one speed-cap event with its duration and peak; speed_cap_events counts episodes, limit_bites
-    the bites."""
+    """A push just above the speed cap (16.2 N along y, 1 s): the cap bites dozens of times (the sensor's noise,
+    unfiltered here, makes the asked speed flicker about the cap); teach.json and /events hold one speed-cap
+    event with its duration and peak; speed_cap_events counts episodes, limit_bites the bites."""
     program = tmp_path / "flood.toml"
     program.write_text('format = 1\nname = "flood"\ntool = "hollow_cylinder"\n'
+                       '[admittance]\ninput_filter_hz = [0, 0, 0, 0, 0, 0]\n'
                        '[[steps]]\naction = "push"\nforce_N = [0.0, 16.2, 0.0]\nduration_s = 1.0\n'
                        '[[steps]]\naction = "release"\nduration_s = 0.6\n')
     result = subprocess.run([sys.executable, "-m", "wtp.cli", "teach", str(program), "--out", str(tmp_path / "out")],

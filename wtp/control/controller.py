@@ -391,9 +391,12 @@ class Controller:
         if hold:
             self.admittance.reset()
             return self.admittance.twist
-        F_c = self.compensator.F_c
+        compensator = self.compensator
+        F_c = compensator.F_c
         p_tcp = self._tcp_placement.translation
-        twist = self.admittance.update(F_c, source.R_world_sensor, self._sensor_placement.translation, p_tcp)
+        # the admittance low-passes the force before the deadband: it takes the unthresholded estimate too
+        twist = self.admittance.update(F_c, source.R_world_sensor, self._sensor_placement.translation, p_tcp,
+                                       compensator.F_c_unthresholded, compensator.F_th)
         self.safety.limit_twist(twist, F_c, p_tcp)
         return twist
 

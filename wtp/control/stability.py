@@ -2,8 +2,9 @@
 and the admittance.
 
 The loop, linearised about rest (gravity tared out, velocity products and the deadband left
-out, which only remove gain): per tick the admittance (eq. 2, exact ZOH) turns the contact
-estimate into the TCP twist v; the inversion integrates it into the reference (trapezoidal); the
+out, which only remove gain): per tick the admittance's input low-pass (per axis of the wrench
+at the TCP, exact ZOH) and its mass-damper (eq. 2, exact ZOH) turn the contact estimate into the
+TCP twist v; the inversion integrates it into the reference (trapezoidal); the
 joint servo (the identified `ServoModel`) follows it; the sensor reads the tool's inertial load
 -M a; the compensation adds back M a_hat, so the admittance sees F_c = F_operator + M (a_hat - a).
 M is the tool's 6x6 spatial inertia about the TCP. Every joint has the same servo and the same
@@ -16,6 +17,7 @@ unit state) and reports its spectral radius, the least damped oscillatory pole, 
 inertia margin: the largest factor on the tool's M that keeps the loop stable (bisection).
 With the command-based estimate the prediction assumes the servo model off by `SERVO_MODEL_ERROR`
 (the true servo faster and slower), since a perfect model would cancel exactly.
+The prediction is the hands-off loop's: the operator's hand is not in the model.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wtp.cell.sensor import EncoderParams
-from wtp.control.admittance import AdmittanceParams
+from wtp.control.admittance import AdmittanceParams, input_filter_discrete
 from wtp.control.estimation import (DEFAULT_PROCESS_PSD, RESIDUAL_PROCESS_PSD, encoder_measurement_variance,
                                     steady_state_filter)
 from wtp.control.servo_model import ServoModel
@@ -161,23 +163,25 @@ def _transition_parts(M: np.ndarray, admittance: AdmittanceParams, motion: str, 
     tool's inertia enters linearly, so scaling it by s gives A0 + s A1."""
     decay = np.exp(-dt * admittance.damping / admittance.mass)
     gain = (1.0 - decay) / admittance.damping
+    Phi_f, Gamma_f = input_filter_discrete(admittance.input_filter_hz, dt)
     Phi_t, Gamma_t = truth.discrete(dt)
     Phi_m, Gamma_m = model.discrete(dt)
     variance = encoder_measurement_variance(encoder or EncoderParams())
     psd = RESIDUAL_PROCESS_PSD if motion == "command" else DEFAULT_PROCESS_PSD
     T, _, _ = steady_state_filter(dt, psd, variance)
     A_f, B_f = T[:, :4], T[:, 4]
-    blocks = 6 + (4 if motion == "kalman" else 6 if motion == "command" else 0)  # groups of 6 states
+    base = 8  # v, v_prev, x_ref, x_ref_prev, x, x', filter y, y'
+    blocks = base + (4 if motion == "kalman" else 6 if motion == "command" else 0)  # groups of 6 states
     n = 6 * blocks
 
-    def tick(X: np.ndarray) -> np.ndarray:
-        v, v_prev, xr, xr_prev, xs, xds = X[:36].reshape(6, 6)
-        rest = X[36:].reshape(-1, 6)
-        out = np.zeros_like(X)
+    def tick(state: np.ndarray) -> np.ndarray:
+        v, v_prev, xr, xr_prev, xs, xds, y, yd = state[:48].reshape(8, 6)
+        rest = state[48:].reshape(-1, 6)
+        out = np.zeros_like(state)
         if motion == "kalman":
             z = A_f @ rest + np.outer(B_f, xs)
             a_hat = z[2]
-            out[36:] = z.ravel()
+            out[48:] = z.ravel()
         elif motion == "command":
             m, md, z = rest[0], rest[1], rest[2:]
             knots = np.stack([xr_prev, v_prev, xr, v])
@@ -185,19 +189,21 @@ def _transition_parts(M: np.ndarray, admittance: AdmittanceParams, motion: str, 
             md_new = Phi_m[1, 0] * m + Phi_m[1, 1] * md + Gamma_m[1] @ knots
             z = A_f @ z + np.outer(B_f, xs - m_new)
             a_hat = model.acceleration(m_new, md_new, xr) + z[2]
-            out[36:] = np.concatenate([m_new, md_new, z.ravel()])
+            out[48:] = np.concatenate([m_new, md_new, z.ravel()])
         elif motion == "reference":
             a_hat = (v - v_prev) / dt
         else:
             a_hat = np.zeros(6)
         a = truth.acceleration(xs, xds, xr)
-        F = M @ (a_hat - a)
-        v_new = decay * v + gain * F
+        F = M @ (a_hat - a)  # the low-pass acts on it per axis at the TCP
+        y_new = Phi_f[:, 0, 0] * y + Phi_f[:, 0, 1] * yd + Gamma_f[:, 0] * F
+        yd_new = Phi_f[:, 1, 0] * y + Phi_f[:, 1, 1] * yd + Gamma_f[:, 1] * F
+        v_new = decay * v + gain * y_new
         xr_new = xr + 0.5 * dt * (v + v_new)
         knots = np.stack([xr, v, xr_new, v_new])
         xs_new = Phi_t[0, 0] * xs + Phi_t[0, 1] * xds + Gamma_t[0] @ knots
         xds_new = Phi_t[1, 0] * xs + Phi_t[1, 1] * xds + Gamma_t[1] @ knots
-        out[:36] = np.concatenate([v_new, v, xr_new, xr, xs_new, xds_new])
+        out[:48] = np.concatenate([v_new, v, xr_new, xr, xs_new, xds_new, y_new, yd_new])
         return out
 
     A = np.column_stack([tick(e) for e in np.eye(n)])

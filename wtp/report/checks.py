@@ -53,7 +53,9 @@ NUMERIC_KEYS = frozenset((
     *(f"replay.{k}" for k in REPLAY_KEYS if k not in ("timing", "joints", "jerk_limited")),
     *(f"performance.{k}" for k in ("teach_realtime_factor", "tick_median_us", "tick_p99_us", "report_s")),
     *(f"compensation.{k}" for k in ("threshold_swallowed_force_rms_N", "threshold_swallowed_fraction",
-                                    "vibration_guided_um", "vibration_hands_off_um")),
+                                    "vibration_guided_um", "vibration_hands_off_um", "windows.window_s",
+                                    "windows.windows", "windows.full_vs_static_worst_window",
+                                    "windows.windows_full_worse_than_static")),
     *(f"teach.{k}" for k in ("vibration_guided_um", "vibration_hands_off_um", "stability.damping_ratio",
                              "stability.frequency_hz", "stability.inertia_margin", "stability.spectral_radius")),
     *(f"{section}{k}" for section in ("script.", "teach.script.")
@@ -128,6 +130,12 @@ DEFINITIONS = {
         "offline figures are then those of the session's own code. With motion `reference` or `command` the "
         "session used another motion estimate, the offline re-run the Kalman one."),
     "compensation.full_vs_static_ratio": "Offline static force error RMS / offline full force error RMS.",
+    "compensation.windows": (
+        "Full against static compensation over time: consecutive windows of window_s (1 s) from the first guided "
+        "sample, each over its guided samples (windows less than a quarter guided skipped); per window the force "
+        "error RMS of full (the session's recorded estimate when it ran full, with its own motion estimate; "
+        "else the offline re-run) over that of static (offline, on the same recorded motion). "
+        "full_vs_static_worst_window: the largest ratio; windows_full_worse_than_static: windows above 1.05."),
     "compensation.threshold_swallowed": (
         "The adaptive threshold's price (eq. 11-12), over the guided samples: threshold_swallowed_force_rms_N, RMS "
         "of |f_c before the deadband - f_c after it| [N]; threshold_swallowed_fraction, the sum of that over the "

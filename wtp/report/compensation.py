@@ -19,7 +19,12 @@ from wtp.report.checks import GUIDED_FORCE_N, OFFLINE_MODES
 from wtp.report.figures import largest, rms
 from wtp.report.inputs import Inputs, event_times
 
-__all__ = ["compensation_section", "error_figures", "offline_compensation", "to_world"]
+__all__ = ["WINDOW_S", "compensation_section", "error_figures", "offline_compensation", "to_world", "window_ratios"]
+
+WINDOW_S = 1.0
+"""Width [s] of the windows in which full compensation is compared with static (compensation.windows)."""
+WINDOW_TOLERANCE = 1.05
+"""A window counts as full worse than static when its force error RMS exceeds static's by more than this factor."""
 
 
 def to_world(R: np.ndarray, wrench: np.ndarray) -> np.ndarray:
@@ -41,6 +46,31 @@ def error_figures(error: np.ndarray, mask: np.ndarray, R: np.ndarray | None = No
         figures["force_error_axis_rms_N"] = [rms(world[:, i]) for i in range(3)]
         figures["torque_error_axis_rms_Nm"] = [rms(world[:, i]) for i in range(3, 6)]
     return figures
+
+
+def window_ratios(t: np.ndarray, guided: np.ndarray, full_error: np.ndarray, static_error: np.ndarray,
+                  width_s: float = WINDOW_S) -> dict:
+    """Force error RMS of full over static compensation [-] in consecutive windows of `width_s` [s] from the
+    first guided sample, over each window's guided samples (windows with less than a quarter of their
+    width guided are skipped). Returns the worst ratio, the windows, and how many exceed WINDOW_TOLERANCE."""
+    keep = guided & np.all(np.isfinite(full_error[:, :3]), axis=1) & np.all(np.isfinite(static_error[:, :3]), axis=1)
+    ratios, starts = [], []
+    if keep.sum() > 1:
+        dt = float(np.median(np.diff(t)))
+        t0, end = float(t[keep][0]), float(t[keep][-1])
+        for k in range(int(math.ceil((end - t0) / width_s + 1e-9))):
+            window = keep & (t >= t0 + k * width_s) & (t < t0 + (k + 1) * width_s)
+            if window.sum() * dt < 0.25 * width_s:
+                continue
+            full = rms(np.linalg.norm(full_error[window, :3], axis=1))
+            static = rms(np.linalg.norm(static_error[window, :3], axis=1))
+            if static and static > 0:
+                ratios.append(full / static)
+                starts.append(t0 + k * width_s)
+    return {"window_s": width_s, "windows": len(ratios),
+            "full_vs_static_worst_window": max(ratios) if ratios else None,
+            "windows_full_worse_than_static": sum(r > WINDOW_TOLERANCE for r in ratios),
+            "window_start_s": starts, "window_full_vs_static": ratios}
 
 
 def _sensor_motion(recording, kinematics, dt: float, encoder) -> dict:
@@ -215,6 +245,10 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     static_rms = (offline["static"] or {}).get("force_error_rms_N")
     full_rms = (offline["full"] or {}).get("force_error_rms_N")
     ratio = static_rms / full_rms if static_rms is not None and full_rms else None
+    # full as the session ran it (its recorded estimate) when it ran full, else the offline re-run; static offline
+    full_estimate = recorded if mode == "full" else estimates.get("full")
+    windows = (window_ratios(t, guided, full_estimate - truth, estimates["static"] - truth)
+               if full_estimate is not None and "static" in estimates else None)
     reproduced = None
     motion_source = str(inputs.teach_summary.get("motion") or program.settings.get("motion"))
     if mode in estimates:
@@ -251,6 +285,7 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
         "offline_reproduces_recorded_max": reproduced,
         "tare_times_s": tare_times,
         "full_vs_static_ratio": ratio,
+        "windows": None if windows is None else {k: v for k, v in windows.items() if not isinstance(v, list)},
         # the deadband's price (eq. 11-12): how much of the operator's push the admittance never saw
         "threshold_swallowed_force_rms_N": rms(swallowed[guided]) if guided.any() else None,
         "threshold_swallowed_fraction": (float(swallowed[guided].sum() / pushed[guided].sum())

@@ -21,6 +21,7 @@ script_tolerance_mm = 10.0        # a move whose end is farther from its target 
 script_tolerance_deg = 5.0        # (teach.json / report.json script.*)
 
 [admittance]  mass = [6], damping = [6]          # default: the paper's Lambda_d, D_d
+              input_filter_hz = [6]              # low-pass before the admittance [Hz], 0 = none (default)
 [safety]      see wtp.control.safety.SafetyParams (tcp_speed_max_m_s, workspace_min_m, ...)
 [sensor]      noise_std, offset, drift_per_s, quantum, range [6 each], sample_rate_hz,
               faults = [{kind = "nan"|"drop", start_s, duration_s}]   (times from the session start)
@@ -213,7 +214,7 @@ def scenario_from_dict(data: dict, path: Path) -> Scenario:
         tool_file=tool_path, seed=seed, true_mass_scale=mass_scale,
         teach=_read_teach(read_table(data.get("teach", {}), src, "teach"), src),
         admittance=_build(AdmittanceParams, read_table(data.get("admittance", {}), src, "admittance"),
-                          src, "admittance", ("mass", "damping")),
+                          src, "admittance", ("mass", "damping", "input_filter_hz")),
         safety=_build(SafetyParams, read_table(data.get("safety", {}), src, "safety"), src, "safety",
                       tuple(SafetyParams.__dataclass_fields__)),
         sensor=_read_sensor(read_table(data.get("sensor", {}), src, "sensor"), src),

@@ -308,7 +308,8 @@ class TeachSession:
             settings={"program": str(Path(sc.source).resolve()), "program_as_given": sc.source,
                       "program_name": sc.name, "compensation": self.mode.value,
                       "motion": self.motion, "seed": self.seed, "control_dt_s": self.dt,
-                      "admittance": {"mass": sc.admittance.mass.tolist(), "damping": sc.admittance.damping.tolist()},
+                      "admittance": {"mass": sc.admittance.mass.tolist(), "damping": sc.admittance.damping.tolist(),
+                                     "input_filter_hz": sc.admittance.input_filter_hz.tolist()},
                       "ended_by": summary["ended_by"]},
             extraction=extraction, run_id=self.run_id)
 
