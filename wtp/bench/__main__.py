@@ -219,7 +219,9 @@ def timing(runs: int = 5, poses: int = 50, seed: int = 0, tool: str = "hollow_cy
     joint deltas of +-0.2..0.8 rad inside 75 % of the range, every third pose a stop) with
     `time_toppra` (without and with the jerk bound), `time_ruckig` (TCP tolerance on, as `wtp replay`
     runs it) and `time_recorded` (sampled at 2 ms); prints and returns the
-    median wall time [s] of each over `runs` runs, after one warm-up run (which imports toppra)."""
+    median wall time [s] of each over `runs` runs, after one warm-up run (which imports toppra),
+    and the median CPU time of the process [s] ("NAME_cpu_median_s": on a shared machine the wall
+    time also counts other processes' turns; the target is on the wall time)."""
     from wtp.model.robot import Kinematics
     from wtp.replay.session import tcp_positions
     from wtp.replay.timing import check_limits, time_recorded, time_ruckig, time_toppra
@@ -247,14 +249,17 @@ def timing(runs: int = 5, poses: int = 50, seed: int = 0, tool: str = "hollow_cy
         t0 = time.perf_counter()
         trajectory = timer()
         first_s = time.perf_counter() - t0
-        elapsed = []
+        elapsed, cpu = [], []
         for _ in range(runs):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             timer()
             elapsed.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         result[f"{name}_median_s"] = float(np.median(elapsed))
+        result[f"{name}_cpu_median_s"] = float(np.median(cpu))
         problems = check_limits(trajectory, limits)
-        print(f"  {name:21s} median {result[name + '_median_s'] * 1e3:7.1f} ms   (first run {first_s * 1e3:7.1f} ms)   "
+        print(f"  {name:21s} median {result[name + '_median_s'] * 1e3:7.1f} ms, CPU {result[name + '_cpu_median_s'] * 1e3:6.1f} ms"
+              f"   (first run {first_s * 1e3:7.1f} ms)   "
               f"trajectory {trajectory.duration_s:6.2f} s, {trajectory.n_samples} samples, "
               f"{'limits held' if not problems else f'{len(problems)} limit violations'}")
     over = [name for name in timers if result[f"{name}_median_s"] >= TIMING_TARGET_S]

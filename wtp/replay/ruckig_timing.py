@@ -41,6 +41,7 @@ run before a replay instead of jumping there as fast as possible.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Sequence
@@ -74,9 +75,11 @@ TCP_TOLERANCE_M = 0.3e-3
 """Largest TCP deviation [m] of a Ruckig move from the reference before it is split (with `tcp`)."""
 MIN_MOVE_S = 0.016
 """Moves are not split below this duration of the reference [s]."""
-FIRST_MOVE_S = 0.06
-"""Moves are first cut to at most this duration of the reference [s], then split where they stray."""
-TCP_CHECK_EVERY = 8
+FIRST_MOVE_S = 0.04
+"""Moves are first cut to at most this duration of the reference [s], then split where they stray
+(0.04 s: about the length of the moves that hold the tolerances on the bench's program, so few
+are planned twice; at 0.06 s a third were split, and planning took 20 % longer)."""
+TCP_CHECK_EVERY = 12
 """The TCP deviation is computed on every this many samples of a move (and its last)."""
 
 
@@ -127,33 +130,20 @@ class _Mover:
 
 
 class _Sampled:
-    """A Ruckig trajectory and its per-joint jerk profiles as arrays, read once (the bindings copy
-    them on every access), evaluated vectorised; Ruckig's `at_time`, one time after another,
-    where a joint has a braking or accelerating pre-phase."""
+    """A Ruckig trajectory evaluated at many times: Ruckig's own `at_time`, one time after another
+    (0.6 us a call; reading its per-joint profiles into arrays to evaluate them vectorised cost
+    more than it saved, ~25 us a move before the first sample)."""
 
     def __init__(self, trajectory):
         self.trajectory, self.duration = trajectory, trajectory.duration
-        profiles = trajectory.profiles
-        self.vectorised = len(profiles) == 1 and not any(x.brake.duration > 0 or x.accel.duration > 0
-                                                          for x in profiles[0])
-        if self.vectorised:
-            phase_times = np.array([x.t for x in profiles[0]], dtype=float)  # (7 joints, 7 phases)
-            self.j, self.a, self.v, self.p = (np.array([getattr(x, name) for x in profiles[0]], dtype=float)[:, :7]
-                                              for name in "javp")
-            self.ends = np.cumsum(phase_times, axis=1)
-            self.starts = self.ends - phase_times
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, qd, qdd) at times [s] (clipped to the trajectory), each (len(times), 7)."""
-        times = np.clip(np.asarray(times, float), 0.0, self.duration)
-        if not self.vectorised:
-            states = np.array([self.trajectory.at_time(float(t)) for t in times]).reshape(len(times), 3, _NDOF)
-            return states[:, 0].copy(), states[:, 1].copy(), states[:, 2].copy()
-        phase = np.minimum(np.sum(times[:, None, None] >= self.ends[None, :, :-1], axis=2), 6)  # (N, 7)
-        dof = np.arange(_NDOF)[None, :]
-        h = times[:, None] - self.starts[dof, phase]
-        j, a, v, p = self.j[dof, phase], self.a[dof, phase], self.v[dof, phase], self.p[dof, phase]
-        return p + h * (v + h * (a / 2 + h * j / 6)), v + h * (a + h * j / 2), a + h * j
+        at_time, flat = self.trajectory.at_time, itertools.chain.from_iterable
+        times = np.clip(np.asarray(times, float), 0.0, self.duration).tolist()
+        states = np.fromiter(flat(flat(at_time(t) for t in times)), float, 3 * _NDOF * len(times))
+        states = states.reshape(len(times), 3, _NDOF)
+        return states[:, 0].copy(), states[:, 1].copy(), states[:, 2].copy()
 
 
 def _ruckig_move(q0: np.ndarray, q1: np.ndarray, scaled: JointLimits, dt: float, what: str):

@@ -55,20 +55,23 @@ class ConstantAccelerationLaw:
 
     def state(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(s [rad], ds/dt [rad/s], d2s/dt2 [rad/s^2]) at times tau [s]."""
-        tau = np.asarray(tau, float)
+        return self._evaluate(np.asarray(tau, float), False)[:3]
+
+    def _evaluate(self, tau: np.ndarray, with_integral: bool):
+        """(s, sd, sdd, and the integral of s if asked) at times tau, from one interval search."""
         i, h = self._interval(tau)
         g, v0, u = self.grid, self.sd[i], self.u[i]
         s = np.clip(g[i] + v0 * h + 0.5 * u * h * h, g[i], g[i + 1])
         inside = (tau >= 0.0) & (tau <= self.duration)
-        return s, np.where(inside, np.maximum(v0 + u * h, 0.0), 0.0), np.where(inside, u, 0.0)
+        integral = None
+        if with_integral:
+            integral = (self.area[i] + g[i] * h + v0 * h ** 2 / 2 + u * h ** 3 / 6 + np.minimum(tau, 0.0) * g[0]
+                        + np.maximum(tau - self.duration, 0.0) * g[-1])
+        return s, np.where(inside, np.maximum(v0 + u * h, 0.0), 0.0), np.where(inside, u, 0.0), integral
 
     def integral(self, tau: np.ndarray) -> np.ndarray:
         """Integral of s from 0 to tau [rad s]; s is constant outside [0, duration]."""
-        tau = np.asarray(tau, float)
-        i, h = self._interval(tau)
-        inner = self.area[i] + self.grid[i] * h + self.sd[i] * h ** 2 / 2 + self.u[i] * h ** 3 / 6
-        return (inner + np.minimum(tau, 0.0) * self.grid[0]
-                + np.maximum(tau - self.duration, 0.0) * self.grid[-1])
+        return self._evaluate(np.asarray(tau, float), True)[3]
 
     def knot_times(self, knot_grid_index: np.ndarray, s_knots: np.ndarray) -> np.ndarray:
         """When the law passes the poses (they are grid points) [s]."""
@@ -87,10 +90,9 @@ class BoxFilteredLaw:
     def state(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.asarray(t, float)
         law, w = self.law, self.width
-        s = (law.integral(t) - law.integral(t - w)) / w
-        s_a, sd_a, _ = law.state(t)
-        s_b, sd_b, _ = law.state(t - w)
-        return s, (s_a - s_b) / w, (sd_a - sd_b) / w
+        s_a, sd_a, _, integral_a = law._evaluate(t, True)
+        s_b, sd_b, _, integral_b = law._evaluate(t - w, True)
+        return (integral_a - integral_b) / w, (s_a - s_b) / w, (sd_a - sd_b) / w
 
     def knot_times(self, knot_grid_index: np.ndarray, s_knots: np.ndarray) -> np.ndarray:
         """When the filtered law reaches each pose's s (it increases strictly inside): interpolated
