@@ -272,16 +272,12 @@ class Controller:
         self.ik = DifferentialIK(self.kinematics, IKParams(
             joint_margin_rad=math.radians(safety.joint_margin_deg), tcp_speed_max_m_s=safety.tcp_speed_max_m_s,
             tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s, workspace_min_m=safety.workspace_min_m,
-            workspace_max_m=safety.workspace_max_m), self.dt)
+            workspace_max_m=safety.workspace_max_m), self.dt, also_frames=("ft_sensor",))
         self.safety = SafetyMonitor(safety, self.dt)
         self.command = Command(self.ik.q, self.ik.qd, self.compensator.F_c, self.compensator.F_c_unthresholded,
                                self.compensator.F_nc, self.estimator.qd)
         self.contact = ContactEstimator(self.compensator, self.dt, self.settle_s)
         self.motion_source = {"kalman": self.estimator, "command": self.commanded}.get(self.motion, self.reference)
-        data = self.kinematics.data
-        # Pinocchio's placements of the two frames (views into its memory, refreshed by each `update`)
-        self._sensor_placement = data.oMf[self.kinematics.frame_ids["ft_sensor"]]
-        self._tcp_placement = data.oMf[self.kinematics.frame_ids["tcp"]]
         self._hold_twist = np.zeros(6)
         self._qd_ref_previous = np.zeros(7)
         self._qdd_ref = np.zeros(7)
@@ -371,11 +367,11 @@ class Controller:
         return () if event is None else (event,)
 
     def _estimate_motion(self, q_measured: np.ndarray):
-        if self.motion != "reference":
-            self.estimator.update(q_measured)  # its qd is the command's qd_estimate (recorded) in either mode
         if self.motion == "kalman":
+            self.estimator.update(q_measured)
             return self.estimator
         if self.motion == "command":  # the reference sent last step is the one for this reading's instant
+            self.estimator.update_joints(q_measured)  # only its qd is used: the command's qd_estimate (recorded)
             self.commanded.update(q_measured, self.ik.q, self.ik.qd)
             return self.commanded
         # the reference commanded for this instant (the last step's): x = x_ref
@@ -387,15 +383,16 @@ class Controller:
 
     def _control(self, source, hold: bool) -> np.ndarray:
         """Admittance -> safety caps on the compensator's F_c: the TCP twist for the inversion."""
-        self.kinematics.update(self.ik.q)
         if hold:
             self.admittance.reset()
             return self.admittance.twist
         compensator = self.compensator
         F_c = compensator.F_c
-        p_tcp = self._tcp_placement.translation
+        ik = self.ik
+        ik.jacobian()  # the TCP's and the sensor's positions at q_ref (the inversion reuses the Jacobian)
+        p_tcp = ik.p_tcp
         # the admittance low-passes the force before the deadband: it takes the unthresholded estimate too
-        twist = self.admittance.update(F_c, source.R_world_sensor, self._sensor_placement.translation, p_tcp,
+        twist = self.admittance.update(F_c, source.R_world_sensor, ik.frame_positions[0], p_tcp,
                                        compensator.F_c_unthresholded, compensator.F_th)
         self.safety.limit_twist(twist, F_c, p_tcp)
         return twist

@@ -27,8 +27,7 @@ buffers (the `MotionSource` protocol):
   paper's x = x_ref assumption.
 
 Joint quantities are in [rad], [rad/s], [rad/s^2], joints ordered joint1..joint7. `update`
-fills preallocated buffers: nothing is allocated per tick beyond the small result objects
-that Pinocchio's bindings return, whose aliased arrays are copied into ours at once.
+fills preallocated buffers in compiled kernels: nothing is allocated per tick.
 """
 
 from __future__ import annotations
@@ -37,10 +36,11 @@ import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-import pinocchio as pin
 from scipy.linalg import solve_discrete_are
 
 from wtp.errors import EstimationError
+from wtp.jit import checked, kernel
+from wtp.model.chain import ChainKinematics, frame_motion
 from wtp.model.robot import Kinematics
 from wtp.cell.sensor import EncoderParams
 from wtp.control.servo_model import ServoModel
@@ -104,7 +104,9 @@ class MotionSource(Protocol):
 class SensorFrameKinematics:
     """Joint motion (q, qd, qdd) -> the sensor frame's a, alpha, omega, g, R in sensor axes.
 
-    Has its own Pinocchio `Data`, so it never disturbs `kinematics.data` (which others use).
+    Evaluated by the compiled chain kinematics read from the Pinocchio model (wtp.model.chain,
+    equal to Pinocchio's forwardKinematics and frame accelerations to round-off), with buffers
+    of its own, so it never disturbs `kinematics.data` (which others use).
 
     Args:
         kinematics: the cell's Pinocchio model (the tool changes no frame of the arm).
@@ -113,7 +115,6 @@ class SensorFrameKinematics:
 
     def __init__(self, kinematics: Kinematics, frame: str = SENSOR_FRAME):
         self.model = kinematics.model
-        self.data = self.model.createData()
         if not self.model.existFrame(frame):
             raise EstimationError(f"no frame {frame!r} in the model; frames: "
                                   f"{', '.join(f.name for f in self.model.frames)}")
@@ -121,23 +122,28 @@ class SensorFrameKinematics:
         self.nq = self.model.nq
         self.gravity_world = np.array(self.model.gravity.linear)
         self.gravity_world.setflags(write=False)
-        self.a_S = np.zeros(3)
-        self.alpha_S = np.zeros(3)
-        self.omega_S = np.zeros(3)
-        self.g_S = np.zeros(3)
-        self.R_world_sensor = np.eye(3)
+        # the compiled kinematics of the model's chain (wtp.model.chain): its own work buffers
+        self.chain = ChainKinematics(self.model)
+        self._frame = self.chain.frame(frame)
+        # the buffers below are views into one (21,) array, filled by one kernel call per `compute`
+        self._motion = np.zeros(21)
+        self.R_world_sensor = self._motion[:9].reshape(3, 3)
+        self.omega_S = self._motion[9:12]
+        self.a_S = self._motion[12:15]
+        self.alpha_S = self._motion[15:18]
+        self.g_S = self._motion[18:21]
+        self.R_world_sensor[:] = np.eye(3)
 
     def compute(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
         """Fills a_S, alpha_S, omega_S, g_S and R_world_sensor for the joint motion (q, qd, qdd)."""
-        m, d, fid = self.model, self.data, self.frame_id
-        pin.forwardKinematics(m, d, q, qd, qdd)
-        # Pinocchio's results alias its internal memory: copy them out at once.
-        self.R_world_sensor[:] = pin.updateFramePlacement(m, d, fid).rotation
-        np.dot(self.gravity_world, self.R_world_sensor, out=self.g_S)  # R^T g
-        self.omega_S[:] = pin.getFrameVelocity(m, d, fid, pin.LOCAL).angular
-        acceleration = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL)
-        self.a_S[:] = acceleration.linear
-        self.alpha_S[:] = acceleration.angular
+        frame_motion(self.chain.joints, self.chain.work, self._frame, self.gravity_world,
+                     checked(q, (self.nq,), "q", EstimationError), checked(qd, (self.nq,), "qd", EstimationError),
+                     checked(qdd, (self.nq,), "qdd", EstimationError), self._motion)
+
+    def _compute_own(self) -> None:
+        """`compute` on the subclass's own (q, qd, qdd) buffers (float64 (nq,) already: no checks)."""
+        frame_motion(self.chain.joints, self.chain.work, self._frame, self.gravity_world, self.q, self.qd, self.qdd,
+                     self._motion)
 
 
 class ReferenceMotion(SensorFrameKinematics):
@@ -160,14 +166,14 @@ class ReferenceMotion(SensorFrameKinematics):
         self.qd.fill(0.0)
         self.qdd.fill(0.0)
         self.q[:] = q
-        self.compute(self.q, self.qd, self.qdd)
+        self._compute_own()
 
     def update(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> None:
         """The commanded joint positions [rad], velocities [rad/s] and accelerations [rad/s^2]."""
         self.q[:] = q_ref
         self.qd[:] = qd_ref
         self.qdd[:] = qdd_ref
-        self.compute(self.q, self.qd, self.qdd)
+        self._compute_own()
 
 
 def encoder_measurement_variance(encoder: EncoderParams) -> float:
@@ -298,18 +304,17 @@ class KalmanMotionEstimator(SensorFrameKinematics):
             raise EstimationError(f"reset: q must have shape ({self.nq},), got {q.shape}")
         self._stacked.fill(0.0)
         self._state[::self.order] = q
-        self.compute(self.q, self.qd, self.qdd)
+        self._compute_own()
 
     def update(self, q_measured: np.ndarray) -> None:
         """One tick: the encoders' joint positions [rad] -> joint state -> sensor-frame motion."""
         self.update_joints(q_measured)
-        self.compute(self.q, self.qd, self.qdd)
+        self._compute_own()
 
     def update_joints(self, q_measured: np.ndarray) -> None:
         """One tick of the joint filters only (q, qd, qdd; the sensor-frame buffers are left alone)."""
-        self._reading[:] = q_measured
-        np.dot(self.transition, self._stacked, out=self._next_state)
-        np.copyto(self._state, self._next_state)
+        _filter_step(self.transition, self._stacked, checked(q_measured, (self.nq,), "q_measured", EstimationError),
+                     self._next_state)
 
 
 class CommandedMotionEstimator(SensorFrameKinematics):
@@ -337,11 +342,11 @@ class CommandedMotionEstimator(SensorFrameKinematics):
         self.control_dt = float(control_dt)
         self.servo = servo
         self._phi, self._gamma = servo.discrete(self.control_dt)
+        self._omega = servo.omega
         self.residual = KalmanMotionEstimator(kinematics, control_dt, encoder, process_psd, frame=frame)
         self._knots = np.zeros((4, self.nq))  # reference (q, qd) at the tick's start, then at its end
         self._model = np.zeros((2, self.nq))  # the model's q, qd
         self._next = np.zeros((2, self.nq))
-        self._model_qdd = np.zeros(self.nq)
         self._r = np.zeros(self.nq)
         self.q = np.zeros(self.nq)
         self.qd = np.zeros(self.nq)
@@ -361,22 +366,63 @@ class CommandedMotionEstimator(SensorFrameKinematics):
         self.q[:] = q
         self.qd.fill(0.0)
         self.qdd.fill(0.0)
-        self.compute(self.q, self.qd, self.qdd)
+        self._compute_own()
 
     def update(self, q_measured: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
         """One tick: the reference sent for this instant [rad, rad/s] and the encoders [rad]."""
-        knots, model = self._knots, self._model
-        knots[0], knots[1] = knots[2], knots[3]
-        knots[2], knots[3] = q_ref, qd_ref
-        np.dot(self._phi, model, out=self._next)
-        self._next += self._gamma @ knots
-        model[:] = self._next
-        w = self.servo.omega
-        np.multiply(w * w, knots[2] - model[0], out=self._model_qdd)
-        self._model_qdd -= (2.0 * self.servo.damping_ratio * w) * model[1]
-        np.subtract(q_measured, model[0], out=self._r)
-        self.residual.update_joints(self._r)
-        np.add(model[0], self.residual.q, out=self.q)
-        np.add(model[1], self.residual.qd, out=self.qd)
-        np.add(self._model_qdd, self.residual.qdd, out=self.qdd)
-        self.compute(self.q, self.qd, self.qdd)
+        residual = self.residual
+        _commanded_step(self._phi, self._gamma, self._omega, self.servo.damping_ratio, self._knots, self._model,
+                        self._next, checked(q_ref, (self.nq,), "q_ref", EstimationError),
+                        checked(qd_ref, (self.nq,), "qd_ref", EstimationError),
+                        checked(q_measured, (self.nq,), "q_measured", EstimationError), self._r,
+                        residual.transition, residual._stacked, residual._next_state, self.q, self.qd, self.qdd)
+        self._compute_own()
+
+
+@kernel
+def _filter_step(transition, stacked, reading, next_state):
+    """One tick of the joint filters, in place: stacked = [T [x_{k-1}; z_k]; z_k], z_k = reading (one column per joint)."""
+    n, joints = next_state.shape
+    width = transition.shape[1]
+    for j in range(joints):
+        stacked[n, j] = reading[j]
+    for i in range(n):
+        for j in range(joints):
+            total = 0.0
+            for k in range(width):
+                total += transition[i, k] * stacked[k, j]
+            next_state[i, j] = total
+    for i in range(n):
+        for j in range(joints):
+            stacked[i, j] = next_state[i, j]
+
+
+@kernel
+def _commanded_step(phi, gamma, omega, damping_ratio, knots, model, next_model, q_ref, qd_ref, q_measured, r,
+                    transition, stacked, next_state, q, qd, qdd):
+    """`CommandedMotionEstimator.update`'s arithmetic, in place: the servo model's tick, the residual's filter
+    (its state rows 0, 1, 2 are r, r', r''), and q, qd, qdd = model + residual."""
+    joints = q.shape[0]
+    for j in range(joints):
+        knots[0, j], knots[1, j] = knots[2, j], knots[3, j]
+        knots[2, j], knots[3, j] = q_ref[j], qd_ref[j]
+    for i in range(2):
+        for j in range(joints):
+            free = 0.0
+            for k in range(2):
+                free += phi[i, k] * model[k, j]
+            forced = 0.0
+            for k in range(4):
+                forced += gamma[i, k] * knots[k, j]
+            next_model[i, j] = free + forced
+    for i in range(2):
+        for j in range(joints):
+            model[i, j] = next_model[i, j]
+    for j in range(joints):
+        r[j] = q_measured[j] - model[0, j]
+    _filter_step(transition, stacked, r, next_state)
+    w2, w_damping = omega * omega, 2.0 * damping_ratio * omega
+    for j in range(joints):
+        q[j] = model[0, j] + stacked[0, j]
+        qd[j] = model[1, j] + stacked[1, j]
+        qdd[j] = (w2 * (knots[2, j] - model[0, j]) - w_damping * model[1, j]) + stacked[2, j]

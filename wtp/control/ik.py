@@ -48,10 +48,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from wtp.errors import ConfigError, NumericalError
 from wtp.jit import checked, gram, kernel, matvec, rmatvec, smallest_eigenvalue
+from wtp.model.chain import ChainKinematics, frame_jacobian
 from wtp.model.robot import Kinematics
 
 
@@ -92,14 +92,27 @@ class DifferentialIK:
         at_margin: per joint, True where the margin stopped it this tick.
         at_wall: the workspace box slowed the achieved motion this tick.
         p_tcp: the reference TCP position at the tick's start [m] (world).
+        frame_positions: (k, 3) the positions [m] (world) of `also_frames` at the tick's start.
         speed_scale: the common factor applied for the speed limits (1 when none bit).
+
+    The Jacobian comes from the compiled chain kinematics read from the Pinocchio model
+    (wtp.model.chain), evaluated once per tick: by `jacobian()` if the caller needs the tick
+    start's placements before `step`, else by `step`.
     """
 
-    def __init__(self, kinematics: Kinematics, params: IKParams, dt: float, frame: str = "tcp"):
+    def __init__(self, kinematics: Kinematics, params: IKParams, dt: float, frame: str = "tcp",
+                 also_frames: tuple[str, ...] = ()):
         self.kinematics = kinematics
         self.params = params
         self.dt = dt
         self.frame_id = kinematics.frame_ids[frame]
+        self.chain = ChainKinematics(kinematics.model)
+        self._frame = self.chain.frame(frame)
+        self._also_frames = (np.stack([self.chain.frame(name) for name in also_frames]) if also_frames
+                             else np.zeros((0, 13)))
+        self.frame_positions = np.zeros((len(also_frames), 3))
+        self._placement = np.zeros(12)  # the frame's rotation (9, row-major) and position at the tick's start
+        self._evaluated = False  # the Jacobian and placements are those of the current q
         limits = kinematics.limits
         self.lower = limits.position_lower + params.joint_margin_rad
         self.upper = limits.position_upper - params.joint_margin_rad
@@ -114,7 +127,7 @@ class DifferentialIK:
         self.achieved_twist = np.zeros(6)
         self.at_margin = np.zeros(n, dtype=bool)
         self.at_wall = False
-        self.p_tcp = np.zeros(3)
+        self.p_tcp = self._placement[9:]
         self.speed_scale = 1.0
         self.min_singular_value = 1.0
         self.J = np.zeros((6, n))
@@ -125,20 +138,22 @@ class DifferentialIK:
         self.achieved_twist.fill(0.0)
         self.at_margin.fill(False)
         self.at_wall = False
+        self._evaluated = False
 
     def jacobian(self) -> np.ndarray:
-        """The frame's world-aligned Jacobian at the current q_ref (kinematics must be updated at q)."""
-        model, data = self.kinematics.model, self.kinematics.data
-        pin.computeJointJacobians(model, data, self.q)
-        self.J[:] = pin.getFrameJacobian(model, data, self.frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        self.p_tcp[:] = pin.updateFramePlacement(model, data, self.frame_id).translation
+        """The frame's world-aligned Jacobian at the current q_ref; also fills p_tcp and frame_positions."""
+        frame_jacobian(self.chain.joints, self.chain.work, self.q, self._frame, self.J, self._placement,
+                       self._also_frames, self.frame_positions)
+        self._evaluated = True
         return self.J
 
     def step(self, twist: np.ndarray) -> np.ndarray:
         """One tick: solve for qd under the limits, integrate q, return qd."""
         p = self.params
+        J = self.J if self._evaluated else self.jacobian()
+        self._evaluated = False
         self.min_singular_value, self.speed_scale, solved, self.at_wall = _inversion_step(
-            self.jacobian(), checked(twist, (6,), "twist"), self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
+            J, checked(twist, (6,), "twist"), self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
             self._two_brake, self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max,
             p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp,
             p.workspace_min_m, p.workspace_max_m, self.achieved_twist, self.at_margin)
