@@ -58,6 +58,9 @@ def kernel(function):
     return njit(cache=True)(function)
 
 
+_FLOAT64 = np.dtype(np.float64)  # numpy's one native float64 dtype (others, e.g. byte-swapped, take the slow path)
+
+
 def checked(value, shape: tuple[int, ...], name: str, error: type[Exception] = ValueError,
             in_place: bool = False) -> np.ndarray:
     """`value` as a float64 array of `shape` for a kernel, which checks no bounds; `error` naming it otherwise.
@@ -65,7 +68,7 @@ def checked(value, shape: tuple[int, ...], name: str, error: type[Exception] = V
     Arrays of that shape and dtype pass as they are; anything else array-like is converted,
     unless `in_place` (the kernel writes into it: it must be such an array already, writeable).
     """
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shape:
+    if type(value) is np.ndarray and value.dtype is _FLOAT64 and value.shape == shape:
         if in_place and not value.flags.writeable:
             raise error(f"{name} must be writeable")
         return value

@@ -332,9 +332,12 @@ class Controller:
         ik = self.ik
         ik.step(twist)
         self.admittance.accept(ik.achieved_twist)
-        safety.report_joint_margin(ik.at_margin, JOINT_NAMES)
+        if ik.joints_at_margin:
+            safety.report_joint_margin(ik.at_margin, JOINT_NAMES)
         safety.report_wall(ik.at_wall, ik.p_tcp)
-        self._remember_speed()
+        i = self._recent_index  # the TCP reference speed of the last TARE_WINDOW_S (a ring buffer), for a re-tare
+        self._recent_speed[i] = ik.tcp_speed
+        self._recent_index = (i + 1) % self._recent_speed.shape[0]
         for kind, code, message, data in safety.take_events(t):
             events.append(Event(data["start_s"] if data else t, kind, code, message, data))
         command.controlling = not contact.settling and self.fault_time_s is None
@@ -396,10 +399,3 @@ class Controller:
                                        compensator.F_c_unthresholded, compensator.F_th)
         self.safety.limit_twist(twist, F_c, p_tcp)
         return twist
-
-    def _remember_speed(self) -> None:
-        """Keep the TCP reference speed of the last TARE_WINDOW_S (a ring buffer) for a re-tare."""
-        i = self._recent_index
-        v = self.ik.achieved_twist
-        self._recent_speed[i] = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        self._recent_index = (i + 1) % self._recent_speed.shape[0]

@@ -308,8 +308,9 @@ class KalmanMotionEstimator(SensorFrameKinematics):
 
     def update(self, q_measured: np.ndarray) -> None:
         """One tick: the encoders' joint positions [rad] -> joint state -> sensor-frame motion."""
-        self.update_joints(q_measured)
-        self._compute_own()
+        _filter_and_motion(self.transition, self._stacked, checked(q_measured, (self.nq,), "q_measured", EstimationError),
+                           self._next_state, self.order * self.delay_ticks, self.chain.joints, self.chain.work,
+                           self._frame, self.gravity_world, self._motion)
 
     def update_joints(self, q_measured: np.ndarray) -> None:
         """One tick of the joint filters only (q, qd, qdd; the sensor-frame buffers are left alone)."""
@@ -375,23 +376,20 @@ class CommandedMotionEstimator(SensorFrameKinematics):
                         self._next, checked(q_ref, (self.nq,), "q_ref", EstimationError),
                         checked(qd_ref, (self.nq,), "qd_ref", EstimationError),
                         checked(q_measured, (self.nq,), "q_measured", EstimationError), self._r,
-                        residual.transition, residual._stacked, residual._next_state, self.q, self.qd, self.qdd)
-        self._compute_own()
+                        residual.transition, residual._stacked, residual._next_state, self.q, self.qd, self.qdd,
+                        self.chain.joints, self.chain.work, self._frame, self.gravity_world, self._motion)
 
 
 @kernel
 def _filter_step(transition, stacked, reading, next_state):
-    """One tick of the joint filters, in place: stacked = [T [x_{k-1}; z_k]; z_k], z_k = reading (one column per joint)."""
+    """One tick of the joint filters, in place: stacked = [T [x_{k-1}; z_k]; z_k], z_k = reading (one column per joint).
+
+    The product through BLAS (np.dot), as numpy computes it: the same bits as before it was compiled.
+    """
     n, joints = next_state.shape
-    width = transition.shape[1]
     for j in range(joints):
         stacked[n, j] = reading[j]
-    for i in range(n):
-        for j in range(joints):
-            total = 0.0
-            for k in range(width):
-                total += transition[i, k] * stacked[k, j]
-            next_state[i, j] = total
+    np.dot(transition, stacked, next_state)
     for i in range(n):
         for j in range(joints):
             stacked[i, j] = next_state[i, j]
@@ -399,30 +397,31 @@ def _filter_step(transition, stacked, reading, next_state):
 
 @kernel
 def _commanded_step(phi, gamma, omega, damping_ratio, knots, model, next_model, q_ref, qd_ref, q_measured, r,
-                    transition, stacked, next_state, q, qd, qdd):
+                    transition, stacked, next_state, q, qd, qdd, joints, work, frame, gravity, motion):
     """`CommandedMotionEstimator.update`'s arithmetic, in place: the servo model's tick, the residual's filter
-    (its state rows 0, 1, 2 are r, r', r''), and q, qd, qdd = model + residual."""
-    joints = q.shape[0]
-    for j in range(joints):
+    (its state rows 0, 1, 2 are r, r', r''), q, qd, qdd = model + residual, and the frame's motion there."""
+    nq = q.shape[0]
+    for j in range(nq):
         knots[0, j], knots[1, j] = knots[2, j], knots[3, j]
         knots[2, j], knots[3, j] = q_ref[j], qd_ref[j]
+    np.dot(phi, model, next_model)  # through BLAS, as numpy did before this was compiled (the same bits)
+    next_model += np.dot(gamma, knots)
     for i in range(2):
-        for j in range(joints):
-            free = 0.0
-            for k in range(2):
-                free += phi[i, k] * model[k, j]
-            forced = 0.0
-            for k in range(4):
-                forced += gamma[i, k] * knots[k, j]
-            next_model[i, j] = free + forced
-    for i in range(2):
-        for j in range(joints):
+        for j in range(nq):
             model[i, j] = next_model[i, j]
-    for j in range(joints):
+    for j in range(nq):
         r[j] = q_measured[j] - model[0, j]
     _filter_step(transition, stacked, r, next_state)
     w2, w_damping = omega * omega, 2.0 * damping_ratio * omega
-    for j in range(joints):
+    for j in range(nq):
         q[j] = model[0, j] + stacked[0, j]
         qd[j] = model[1, j] + stacked[1, j]
         qdd[j] = (w2 * (knots[2, j] - model[0, j]) - w_damping * model[1, j]) + stacked[2, j]
+    frame_motion(joints, work, frame, gravity, q, qd, qdd, motion)
+
+
+@kernel
+def _filter_and_motion(transition, stacked, reading, next_state, out, joints, work, frame, gravity, motion):
+    """`KalmanMotionEstimator.update`: the joint filters' tick, then the frame's motion at the estimate (rows out..out+2)."""
+    _filter_step(transition, stacked, reading, next_state)
+    frame_motion(joints, work, frame, gravity, stacked[out], stacked[out + 1], stacked[out + 2], motion)

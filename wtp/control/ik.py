@@ -91,6 +91,8 @@ class DifferentialIK:
         q: the new joint reference [rad]; qd: its velocity [rad/s]; achieved_twist: J qd.
         at_margin: per joint, True where the margin stopped it this tick.
         at_wall: the workspace box slowed the achieved motion this tick.
+        joints_at_margin: how many joints the margins stopped this tick.
+        tcp_speed: the achieved linear speed of the frame |J qd| [m/s].
         p_tcp: the reference TCP position at the tick's start [m] (world).
         frame_positions: (k, 3) the positions [m] (world) of `also_frames` at the tick's start.
         speed_scale: the common factor applied for the speed limits (1 when none bit).
@@ -130,6 +132,8 @@ class DifferentialIK:
         self.p_tcp = self._placement[9:]
         self.speed_scale = 1.0
         self.min_singular_value = 1.0
+        self.joints_at_margin = 0
+        self.tcp_speed = 0.0
         self.J = np.zeros((6, n))
 
     def reset(self, q: np.ndarray) -> None:
@@ -138,6 +142,8 @@ class DifferentialIK:
         self.achieved_twist.fill(0.0)
         self.at_margin.fill(False)
         self.at_wall = False
+        self.joints_at_margin = 0
+        self.tcp_speed = 0.0
         self._evaluated = False
 
     def jacobian(self) -> np.ndarray:
@@ -152,7 +158,8 @@ class DifferentialIK:
         p = self.params
         J = self.J if self._evaluated else self.jacobian()
         self._evaluated = False
-        self.min_singular_value, self.speed_scale, solved, self.at_wall = _inversion_step(
+        self.min_singular_value, self.speed_scale, solved, self.at_wall, self.joints_at_margin, self.tcp_speed = \
+            _inversion_step(
             J, checked(twist, (6,), "twist"), self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
             self._two_brake, self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max,
             p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp,
@@ -168,8 +175,9 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
                     workspace_min, workspace_max, achieved_twist, at_margin):
     """The module docstring's step, in place on q, qd, achieved_twist, at_margin.
 
-    Returns (smallest singular value of J, common speed scale, solved, stopped at the box);
-    solved is False when the damped normal matrix was not positive definite.
+    Returns (smallest singular value of J, common speed scale, solved, stopped at the box, joints at their
+    margin, the achieved linear TCP speed [m/s]); solved is False when the damped normal matrix was not
+    positive definite.
     """
     n = q.shape[0]
     m = J.shape[0]
@@ -198,7 +206,7 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
         at_margin[i] = False
     new_qd = np.empty(n)
     if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
-        return sigma_min, 1.0, False, False
+        return sigma_min, 1.0, False, False, 0, 0.0
     speed_scale = 1.0
     while True:
         # 1. speed limits: all joints scaled by one factor (held joints only slow down)
@@ -220,7 +228,7 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
         if not over:
             break
         if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
-            return sigma_min, 1.0, False, False
+            return sigma_min, 1.0, False, False, 0, 0.0
 
     # 3. acceleration limits, 4. the margin brake again and the TCP speed caps
     _limit_acceleration(qd, velocity_step_max, new_qd)
@@ -263,10 +271,15 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
         scale = min(scale, _box_scale(stop, achieved_twist, dt, workspace_min, workspace_max))
         _scale(scale, new_qd, achieved_twist)
 
+    held = 0
     for i in range(n):
         q[i] = min(max(q[i] + (qd[i] + new_qd[i]) * (0.5 * dt), lower[i]), upper[i])
         qd[i] = new_qd[i]
-    return sigma_min, speed_scale, True, at_wall
+        if at_margin[i]:
+            held += 1
+    tcp_speed = math.sqrt(achieved_twist[0] * achieved_twist[0] + achieved_twist[1] * achieved_twist[1]
+                          + achieved_twist[2] * achieved_twist[2])
+    return sigma_min, speed_scale, True, at_wall, held, tcp_speed
 
 
 @kernel

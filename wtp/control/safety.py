@@ -136,14 +136,15 @@ class SafetyMonitor:
             checked(twist, (6,), "twist", in_place=True), checked(F_c_S, (6,), "F_c_S"),
             checked(p_tcp_W, (3,), "p_tcp_W"), self.dt, p.contact_force_max_N, p.contact_torque_max_Nm, p.tcp_speed_max_m_s,
             p.tcp_angular_speed_max_rad_s, p.workspace_min_m, p.workspace_max_m)
-        self._report("wrench", excessive, "limit", lambda:
-                     f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "
-                     f"({p.contact_force_max_N} N / {p.contact_torque_max_Nm} N m): hold",
-                     {"force_N": force, "torque_Nm": torque} if excessive else None)
         if excessive:
+            self._report("wrench", True, "limit", lambda:
+                         f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "
+                         f"({p.contact_force_max_N} N / {p.contact_torque_max_Nm} N m): hold",
+                         {"force_N": force, "torque_Nm": torque})
             return
-        self._report("speed", capped, "limit", lambda: f"TCP speed capped at {p.tcp_speed_max_m_s} m/s",
-                     {"speed_asked_m_s": speed} if capped else None)
+        if capped:
+            self._report("speed", True, "limit", lambda: f"TCP speed capped at {p.tcp_speed_max_m_s} m/s",
+                         {"speed_asked_m_s": speed})
         self._wall_commanded = at_wall
 
     def report_wall(self, at_wall: bool, p_tcp_W: np.ndarray) -> None:

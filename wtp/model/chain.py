@@ -228,10 +228,12 @@ def frame_jacobian(joints, work, q, frame, J, placement, others, other_positions
         wx = w[0] * row[13] + w[1] * row[14] + w[2] * row[15]
         wy = w[3] * row[13] + w[4] * row[14] + w[5] * row[15]
         wz = w[6] * row[13] + w[7] * row[14] + w[8] * row[15]
-        dx, dy, dz = placement[9] - w[9], placement[10] - w[10], placement[11] - w[11]
-        J[0, j] = wy * dz - wz * dy
-        J[1, j] = wz * dx - wx * dz
-        J[2, j] = wx * dy - wy * dx
+        # as Pinocchio does it (to the last bit): the world column p_j x w, then moved to the frame's origin
+        px, py, pz = w[9], w[10], w[11]
+        fx, fy, fz = placement[9], placement[10], placement[11]
+        J[0, j] = (py * wz - pz * wy) - (fy * wz - fz * wy)
+        J[1, j] = (pz * wx - px * wz) - (fz * wx - fx * wz)
+        J[2, j] = (px * wy - py * wx) - (fx * wy - fy * wx)
         J[3, j], J[4, j], J[5, j] = wx, wy, wz
         j = int(row[0])
     for k in range(others.shape[0]):
