@@ -23,7 +23,7 @@ def test_frame_motion_and_jacobian_equal_pinocchio(seed):
     data = model.createData()
     chain = ChainKinematics(model)
     gravity = np.array(model.gravity.linear)
-    out, J, placement = np.zeros(21), np.zeros((6, 7)), np.zeros(12)
+    out, J, placement = np.zeros(24), np.zeros((6, 7)), np.zeros(12)
     others = np.stack([chain.frame(name) for name in FRAME_NAMES] + [chain.frame("link3")])
     other_ids = [model.getFrameId(name) for name in FRAME_NAMES] + [model.getFrameId("link3")]
     positions = np.zeros((len(other_ids), 3))
@@ -43,7 +43,7 @@ def test_frame_motion_and_jacobian_equal_pinocchio(seed):
             velocity = pin.getFrameVelocity(model, data, fid, pin.LOCAL)
             acceleration = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL)
             expected = np.concatenate([R.ravel(), velocity.angular, acceleration.linear, acceleration.angular,
-                                       R.T @ gravity])
+                                       R.T @ gravity, data.oMf[fid].translation])
             worst = max(worst, float(np.max(np.abs(out - expected) / np.maximum(1.0, np.abs(expected)))))
             chain.frame_jacobian(q, frame, J, placement, others, positions)
             expected_J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)

@@ -184,7 +184,7 @@ class _ExcitationDesign:
         frame, zero = self.frame, np.zeros(7)
         for qk in q:
             frame.compute(qk, zero, zero)
-            height = frame.data.oMf[frame.frame_id].translation[2] + frame.R_world_sensor[2] @ self.tcp_sensor
+            height = frame.p_world_sensor[2] + frame.R_world_sensor[2] @ self.tcp_sensor
             if height < self.params.min_tcp_height_m:
                 return False
         return True
@@ -366,7 +366,7 @@ def static_poses(kinematics, tool, params: StaticParams | None = None) -> np.nda
     kept_q = []
     for q in candidates:
         frame.compute(q, zero, zero)
-        if frame.data.oMf[frame.frame_id].translation[2] + frame.R_world_sensor[2] @ tcp < params.min_tcp_height_m:
+        if frame.p_world_sensor[2] + frame.R_world_sensor[2] @ tcp < params.min_tcp_height_m:
             continue
         kept_q.append(q)
         gravity.append(frame.g_S.copy())

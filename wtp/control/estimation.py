@@ -102,7 +102,7 @@ class MotionSource(Protocol):
 
 
 class SensorFrameKinematics:
-    """Joint motion (q, qd, qdd) -> the sensor frame's a, alpha, omega, g, R in sensor axes.
+    """Joint motion (q, qd, qdd) -> the sensor frame's a, alpha, omega, g in sensor axes, its rotation R and position p.
 
     Evaluated by the compiled chain kinematics read from the Pinocchio model (wtp.model.chain,
     equal to Pinocchio's forwardKinematics and frame accelerations to round-off), with buffers
@@ -125,17 +125,18 @@ class SensorFrameKinematics:
         # the compiled kinematics of the model's chain (wtp.model.chain): its own work buffers
         self.chain = ChainKinematics(self.model)
         self._frame = self.chain.frame(frame)
-        # the buffers below are views into one (21,) array, filled by one kernel call per `compute`
-        self._motion = np.zeros(21)
+        # the buffers below are views into one (24,) array, filled by one kernel call per `compute`
+        self._motion = np.zeros(24)
         self.R_world_sensor = self._motion[:9].reshape(3, 3)
         self.omega_S = self._motion[9:12]
         self.a_S = self._motion[12:15]
         self.alpha_S = self._motion[15:18]
         self.g_S = self._motion[18:21]
+        self.p_world_sensor = self._motion[21:24]
         self.R_world_sensor[:] = np.eye(3)
 
     def compute(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
-        """Fills a_S, alpha_S, omega_S, g_S and R_world_sensor for the joint motion (q, qd, qdd)."""
+        """Fills a_S, alpha_S, omega_S, g_S, R_world_sensor and p_world_sensor [m] for the joint motion (q, qd, qdd)."""
         frame_motion(self.chain.joints, self.chain.work, self._frame, self.gravity_world,
                      checked(q, (self.nq,), "q", EstimationError), checked(qd, (self.nq,), "qd", EstimationError),
                      checked(qdd, (self.nq,), "qdd", EstimationError), self._motion)

@@ -4,7 +4,7 @@ Pinocchio stays the model's one source (wtp.model.robot builds it from the MJCF)
 its joint placements, joint axes, parents and frame placements once, and evaluates the few things
 the control tick needs in numba kernels, with no per-call Python overhead of the bindings:
 
-- `ChainKinematics.frame_motion(q, qd, qdd, frame, gravity, out)`: a frame's rotation R_world_frame, and its
+- `ChainKinematics.frame_motion(q, qd, qdd, frame, gravity, out)`: a frame's placement, and its
   angular velocity, classical linear acceleration and angular acceleration in the frame's own
   axes (what `pin.forwardKinematics(q, v, a)` then `getFrameVelocity` / `getFrameClassicalAcceleration`
   in LOCAL give);
@@ -78,10 +78,11 @@ class ChainKinematics:
 
     def frame_motion(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, frame: np.ndarray, gravity: np.ndarray,
                      out: np.ndarray) -> None:
-        """A frame's motion at (q, qd, qdd) [rad, rad/s, rad/s^2] ((nq,) float64 arrays) into out (21,):
+        """A frame's motion at (q, qd, qdd) [rad, rad/s, rad/s^2] ((nq,) float64 arrays) into out (24,):
 
         [R_world_frame (9, row-major), omega [rad/s], classical linear acceleration [m/s^2], alpha [rad/s^2],
-        gravity [m/s^2]], the last four in the frame's axes. `frame`: `self.frame(name)`; gravity (3,) in world.
+        gravity [m/s^2], all four in the frame's axes, p_world_frame [m]]. `frame`: `self.frame(name)`;
+        gravity (3,) in world.
         """
         frame_motion(self.joints, self.work, frame, gravity, q, qd, qdd, out)
 
@@ -192,6 +193,7 @@ def frame_motion(joints, work, frame, gravity, q, qd, qdd, out):
     _frame_rotation(w, frame, out)
     for c in range(3):  # gravity in frame axes: R^T g
         out[18 + c] = out[c] * gravity[0] + out[3 + c] * gravity[1] + out[6 + c] * gravity[2]
+    _frame_position(w, frame, out, 21)
 
 
 @kernel
