@@ -66,3 +66,25 @@ def test_refuses_what_it_cannot_evaluate():
     prismatic.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "slide")
     with pytest.raises(WtpError, match="not a revolute joint"):
         ChainKinematics(prismatic)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_estimator_compiled_equals_its_pinocchio_path(seed):
+    """KalmanMotionEstimator with the kernels and with Pinocchio + numpy (the report's offline pass): the same
+    sensor-frame motion and joint estimates over random encoder readings, to round-off (bit for bit here)."""
+    from wtp.control.estimation import KalmanMotionEstimator
+
+    rng = np.random.default_rng(10 + seed)
+    kinematics = Kinematics(random_tool(rng))
+    fast, slow = (KalmanMotionEstimator(kinematics, 0.002, compiled=c) for c in (True, False))
+    q = kinematics.home.copy()
+    worst = 0.0
+    for _ in range(300):
+        q += rng.normal(scale=2e-3, size=7)
+        fast.update(q)
+        slow.update(q)
+        for name in ("a_S", "alpha_S", "omega_S", "g_S", "R_world_sensor", "p_world_sensor", "q", "qd", "qdd"):
+            a, b = getattr(fast, name), getattr(slow, name)
+            worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(b)))))
+    assert worst < TOLERANCE
+    assert np.any(fast.a_S != 0.0)

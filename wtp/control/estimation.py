@@ -36,6 +36,7 @@ import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+import pinocchio as pin
 from scipy.linalg import solve_discrete_are
 
 from wtp.errors import EstimationError
@@ -105,16 +106,21 @@ class SensorFrameKinematics:
     """Joint motion (q, qd, qdd) -> the sensor frame's a, alpha, omega, g in sensor axes, its rotation R and position p.
 
     Evaluated by the compiled chain kinematics read from the Pinocchio model (wtp.model.chain,
-    equal to Pinocchio's forwardKinematics and frame accelerations to round-off), with buffers
-    of its own, so it never disturbs `kinematics.data` (which others use).
+    the same figures as Pinocchio's forwardKinematics and frame accelerations), or with
+    `compiled=False` by Pinocchio itself and numpy (no kernel is loaded: for a one-off offline
+    pass, e.g. the report's, where loading the kernels costs ~0.2 s of CPU, more than they save);
+    with buffers of its own, so it never disturbs `kinematics.data` (which others use).
 
     Args:
         kinematics: the cell's Pinocchio model (the tool changes no frame of the arm).
         frame: the frame whose motion is computed (default `ft_sensor`).
+        compiled: the kernels (True) or Pinocchio and numpy (False).
     """
 
-    def __init__(self, kinematics: Kinematics, frame: str = SENSOR_FRAME):
+    def __init__(self, kinematics: Kinematics, frame: str = SENSOR_FRAME, compiled: bool = True):
+        self.compiled = bool(compiled)
         self.model = kinematics.model
+        self.data = None if self.compiled else self.model.createData()
         if not self.model.existFrame(frame):
             raise EstimationError(f"no frame {frame!r} in the model; frames: "
                                   f"{', '.join(f.name for f in self.model.frames)}")
@@ -137,14 +143,32 @@ class SensorFrameKinematics:
 
     def compute(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
         """Fills a_S, alpha_S, omega_S, g_S, R_world_sensor and p_world_sensor [m] for the joint motion (q, qd, qdd)."""
-        frame_motion(self.chain.joints, self.chain.work, self._frame, self.gravity_world,
-                     checked(q, (self.nq,), "q", EstimationError), checked(qd, (self.nq,), "qd", EstimationError),
-                     checked(qdd, (self.nq,), "qdd", EstimationError), self._motion)
+        q, qd, qdd = (checked(x, (self.nq,), name, EstimationError) for x, name in ((q, "q"), (qd, "qd"), (qdd, "qdd")))
+        if self.compiled:
+            frame_motion(self.chain.joints, self.chain.work, self._frame, self.gravity_world, q, qd, qdd, self._motion)
+        else:
+            self._compute_with_pinocchio(q, qd, qdd)
 
     def _compute_own(self) -> None:
         """`compute` on the subclass's own (q, qd, qdd) buffers (float64 (nq,) already: no checks)."""
-        frame_motion(self.chain.joints, self.chain.work, self._frame, self.gravity_world, self.q, self.qd, self.qdd,
-                     self._motion)
+        if self.compiled:
+            frame_motion(self.chain.joints, self.chain.work, self._frame, self.gravity_world, self.q, self.qd,
+                         self.qdd, self._motion)
+        else:
+            self._compute_with_pinocchio(self.q, self.qd, self.qdd)
+
+    def _compute_with_pinocchio(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
+        m, d, fid = self.model, self.data, self.frame_id
+        pin.forwardKinematics(m, d, q, qd, qdd)
+        # Pinocchio's results alias its internal memory: copy them out at once.
+        placement = pin.updateFramePlacement(m, d, fid)
+        self.R_world_sensor[:] = placement.rotation
+        self.p_world_sensor[:] = placement.translation
+        np.dot(self.gravity_world, self.R_world_sensor, out=self.g_S)  # R^T g
+        self.omega_S[:] = pin.getFrameVelocity(m, d, fid, pin.LOCAL).angular
+        acceleration = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL)
+        self.a_S[:] = acceleration.linear
+        self.alpha_S[:] = acceleration.angular
 
 
 class ReferenceMotion(SensorFrameKinematics):
@@ -253,12 +277,13 @@ class KalmanMotionEstimator(SensorFrameKinematics):
         delay_ticks: the smoother's fixed lag in ticks (0: a filter, no delay).
         measurement_variance: overrides the encoder-derived variance [rad^2].
         frame: the frame whose motion is estimated.
+        compiled: the kernels (True) or Pinocchio and numpy, no kernel loaded (False; `SensorFrameKinematics`).
     """
 
     def __init__(self, kinematics: Kinematics, control_dt: float, encoder: EncoderParams | None = None,
                  process_psd: float = DEFAULT_PROCESS_PSD, order: int = DEFAULT_ORDER, delay_ticks: int = 0,
-                 measurement_variance: float | None = None, frame: str = SENSOR_FRAME):
-        super().__init__(kinematics, frame)
+                 measurement_variance: float | None = None, frame: str = SENSOR_FRAME, compiled: bool = True):
+        super().__init__(kinematics, frame, compiled)
         self.control_dt = float(control_dt)
         self.process_psd = float(process_psd)
         self.order = order
@@ -309,12 +334,21 @@ class KalmanMotionEstimator(SensorFrameKinematics):
 
     def update(self, q_measured: np.ndarray) -> None:
         """One tick: the encoders' joint positions [rad] -> joint state -> sensor-frame motion."""
+        if not self.compiled:
+            self.update_joints(q_measured)
+            self._compute_with_pinocchio(self.q, self.qd, self.qdd)
+            return
         _filter_and_motion(self.transition, self._stacked, checked(q_measured, (self.nq,), "q_measured", EstimationError),
                            self._next_state, self.order * self.delay_ticks, self.chain.joints, self.chain.work,
                            self._frame, self.gravity_world, self._motion)
 
     def update_joints(self, q_measured: np.ndarray) -> None:
         """One tick of the joint filters only (q, qd, qdd; the sensor-frame buffers are left alone)."""
+        if not self.compiled:
+            self._reading[:] = q_measured
+            np.dot(self.transition, self._stacked, out=self._next_state)
+            np.copyto(self._state, self._next_state)
+            return
         _filter_step(self.transition, self._stacked, checked(q_measured, (self.nq,), "q_measured", EstimationError),
                      self._next_state)
 

@@ -78,7 +78,7 @@ def _sensor_motion(recording, kinematics, dt: float, encoder) -> dict:
     from wtp.control.estimation import KalmanMotionEstimator
 
     n = recording.n_ticks
-    estimator = KalmanMotionEstimator(kinematics, dt, encoder)
+    estimator = KalmanMotionEstimator(kinematics, dt, encoder, compiled=False)  # one pass: loading kernels costs more
     q_all = recording.q
     estimator.reset(q_all[0])
     out = {name: np.zeros((n, 3)) for name in ("a", "alpha", "omega", "g")}
