@@ -132,8 +132,7 @@ def joint_placements(joints, work, q, last):
         else:
             parent = work[p]
             for r in range(3):
-                w[9 + r] = parent[9 + r] + (parent[3 * r] * row[10] + parent[3 * r + 1] * row[11]
-                                            + parent[3 * r + 2] * row[12])
+                w[9 + r] = parent[9 + r] + _rotate(parent, row[10], row[11], row[12], r)
                 for col in range(3):
                     w[3 * r + col] = (parent[3 * r] * w[24 + col] + parent[3 * r + 1] * w[27 + col]
                                       + parent[3 * r + 2] * w[30 + col])
@@ -205,10 +204,19 @@ def _frame_rotation(w, frame, out):
 
 
 @kernel
+def _rotate(R, x, y, z, r):
+    """Row r of R (9,) row-major times (x, y, z), summed in Eigen's order (the same bits as Pinocchio): rows 0
+    and 1 as one SIMD packet, ((a + b) + c), row 2 as a scalar pairwise sum, (a + (b + c))."""
+    if r < 2:
+        return (R[3 * r] * x + R[3 * r + 1] * y) + R[3 * r + 2] * z
+    return R[6] * x + (R[7] * y + R[8] * z)
+
+
+@kernel
 def _frame_position(w, frame, out, at):
     """out[at:at + 3] = the frame's world position from its joint's placement w[:12]."""
     for r in range(3):
-        out[at + r] = w[9 + r] + (w[3 * r] * frame[10] + w[3 * r + 1] * frame[11] + w[3 * r + 2] * frame[12])
+        out[at + r] = w[9 + r] + _rotate(w, frame[10], frame[11], frame[12], r)
 
 
 @kernel
