@@ -29,9 +29,10 @@ import pinocchio as pin
 from wtp.control.compensation import CompensationMode
 from wtp.control.controller import REST_SPEED_M_S, TARE_WINDOW_S, Command, Controller, ControllerParams, Event
 from wtp.files import FolderLock, new_run_id, output_folder, write_json_atomic
-from wtp.jit import compile_seconds, quaternion_xyzw
+from wtp.jit import compile_seconds
 from wtp.teach.keyframes import extract_significant_poses
 from wtp.teach.program import TaughtProgram, write_program
+from wtp.teach.tick_log import RECORDED_FIELDS, SessionLog, fill_tick, recorded_offsets
 from wtp.operators.hand import HandCommand
 from wtp.operators.scripted import ScriptedOperator
 from wtp.teach.script_targets import script_figures
@@ -52,35 +53,6 @@ __all__ = ["HOLD_AFTER_FAULT_S", "REST_SPEED_M_S", "TARE_WINDOW_S", "SessionLog"
 HOLD_AFTER_FAULT_S = 0.5
 PROGRESS_EVERY_TICKS = 25  # progress callbacks (a terminal display) every 50 ms of simulation
 LOG_ROWS_AT_START = 60 * 500  # the in-memory log starts with a minute of ticks and doubles as needed
-
-
-class SessionLog:
-    """Per-tick arrays kept in memory for the summary and the significant-pose extraction (grows as needed)."""
-
-    COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
-               "contact_error": (6,), "tick_us": (), "hands_on": (), "q_true": (7,), "qd_true": (7,), "tcp_true": (3,),
-               "controlling": (), "min_singular_value": ()}
-
-    def __init__(self, capacity: int):
-        self.n = 0
-        self.capacity = max(int(capacity), 16)
-        for name, shape in self.COLUMNS.items():
-            dtype = bool if name in ("hands_on", "controlling") else float
-            setattr(self, name, np.zeros((self.capacity, *shape), dtype=dtype))
-
-    def next_row(self) -> int:
-        """The index of a free row (doubling the arrays when they are full)."""
-        if self.n == self.capacity:
-            self.capacity *= 2
-            for name in self.COLUMNS:
-                old = getattr(self, name)
-                new = np.zeros((self.capacity, *old.shape[1:]), dtype=old.dtype)
-                new[: self.n] = old
-                setattr(self, name, new)
-        return self.n
-
-    def view(self, name: str) -> np.ndarray:
-        return getattr(self, name)[: self.n]
 
 
 @dataclass
@@ -145,6 +117,9 @@ class TeachSession:
         self._wrenches = np.zeros((len(WRENCH_NAMES), 6))
         self._link_poses = np.zeros((len(TF_FRAMES), 7))
         self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
+        self._tcp_frame_id = self.kin_meas.frame_ids["tcp"]
+        self._recorder_row = np.zeros(0)  # the tick's row of teach.mcap (`fill_tick`), sized when recording
+        self._recorded_offsets = np.zeros(len(RECORDED_FIELDS), dtype=np.int64)
 
     @property
     def stability(self):
@@ -188,6 +163,7 @@ class TeachSession:
                     self.recorder = Recorder(mcap_path, TEACH_CHANNELS, RecordingParams(tick_rate_hz=1.0 / self.dt),
                                              metadata=self._metadata())
                     self.recorder.scene(cell_scene(self.cell.model), t=0.0)
+                    self._recorder_row, self._recorded_offsets = self._recorder_row_layout(self.recorder)
                 gc.collect()
                 gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
                 wall_start = time.perf_counter()
@@ -341,33 +317,31 @@ class TeachSession:
         return hand
 
     def _record(self, log: SessionLog, t: float, hand: HandCommand, tick_us: float, controlling: bool) -> None:
+        """The tick into the log and teach.mcap (the kinematics are at the measured joints)."""
         i = log.next_row()
-        q_measured, command, truth = self.cell.q_measured, self._command, self.cell.truth
-        R, p = self.kin_meas.frame_pose(q_measured, "tcp")
-        log.time_s[i] = t
-        log.q[i] = q_measured
-        log.tcp_position[i] = p
-        quaternion_xyzw(R, log.tcp_quaternion_xyzw[i])
-        np.subtract(command.F_c_unthresholded, truth.operator_S, out=log.contact_error[i])
-        log.hands_on[i] = hand.hands_on
-        log.controlling[i] = controlling
-        log.min_singular_value[i] = command.min_singular_value
-        log.tick_us[i] = tick_us
-        log.q_true[i] = truth.q
-        log.qd_true[i] = truth.qd
-        log.tcp_true[i] = self._hand_views[1]
+        cell, command, truth, kin = self.cell, self._command, self.cell.truth, self.kin_meas
+        q_measured = cell.q_measured
+        pin.framesForwardKinematics(kin.model, kin.data, q_measured)  # kin.update: /tf reads it too
+        tcp = kin.data.oMf[self._tcp_frame_id]
+        fill_tick(i, *log.columns, t, tick_us, hand.hands_on, controlling, command.min_singular_value,
+                  q_measured, tcp.rotation, tcp.translation, command.qd_estimate, cell.actuator_torques(),
+                  cell.ft_reading, command.F_nc, command.F_c, command.F_c_unthresholded, truth.operator_S,
+                  truth.q, truth.qd, self._hand_views[1], self._recorder_row, self._recorded_offsets)
         log.n += 1
-        if self.recorder is not None:
-            self._record_tick(t, R, p, log.tcp_quaternion_xyzw[i])
+        rec = self.recorder
+        if rec is not None:
+            link_poses = kin.fill_poses(self._tf_frame_ids, self._link_poses) if rec.tf_due else None
+            rec.record_row(t, self._recorder_row, link_poses)
         if self.live is not None and self.live.due():
-            self._publish_live(t, p, log.tcp_quaternion_xyzw[i])
+            self._publish_live(t, log.tcp_position[i], log.tcp_quaternion_xyzw[i])
 
-    def _record_tick(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, quaternion_xyzw: np.ndarray) -> None:
-        """One tick to teach.mcap (the kinematics are at the measured joints)."""
-        rec, w = self.recorder, self._fill_wrenches()
-        link_poses = self.kin_meas.fill_poses(self._tf_frame_ids, self._link_poses) if rec.tf_due else None
-        rec.record(t, self.cell.q_measured, self._command.qd_estimate, self.cell.actuator_torques(),
-                   (p_tcp, quaternion_xyzw), w, link_poses)
+    @staticmethod
+    def _recorder_row_layout(recorder: Recorder) -> tuple[np.ndarray, np.ndarray]:
+        """A row buffer for `recorder.record_row` and where `fill_tick` puts each recorded field in it."""
+        unknown = set(recorder.row_layout) - set(RECORDED_FIELDS)
+        if unknown:
+            raise ValueError(f"the teach recording has fields the session does not fill: {sorted(unknown)}")
+        return recorder.new_row(), recorded_offsets(recorder.row_layout)
 
     def _fill_wrenches(self) -> np.ndarray:
         """The tick's wrenches in WRENCH_NAMES order (raw, noncontact, contact, unthresholded, truth), a buffer."""
