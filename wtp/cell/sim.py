@@ -46,6 +46,7 @@ from wtp.model.tool import Tool
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
 BAD_STATE_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                                              mujoco.mjtWarning.mjWARN_BADQACC))
+_FROM_VELOCITY_STAGE = int(mujoco.mjtStage.mjSTAGE_VEL)
 _mujoco_warnings: list[str] = []
 
 
@@ -127,6 +128,8 @@ class Cell:
         self.limits = JointLimits.from_model(self.model)
         self.home = home_configuration(self.model)
         self.n_substeps = int(round(self.params.control_dt / self.params.physics_dt))
+        self._tick_s = self.n_substeps * self.params.physics_dt  # = n_substeps * model.opt.timestep
+        self._half_physics_dt = 0.5 * self.params.physics_dt
         rng = np.random.default_rng(self.params.seed)
         self.sensor = FTSensor(self.params.sensor, np.random.default_rng(rng.integers(2**63)))
         self.encoders = Encoders(self.params.encoder, len(JOINT_NAMES), np.random.default_rng(rng.integers(2**63)))
@@ -253,7 +256,7 @@ class Cell:
     def step(self) -> None:
         """Advance one control tick; afterwards the measurements and `truth` describe the tick's end."""
         m, d = self.model, self.data
-        t_end = d.time + self.n_substeps * m.opt.timestep
+        t_end = d.time + self._tick_s
         # The first substep starts from the state that the last tick's end evaluated, with the
         # same servo torque (the Hermite curve is continuous): only the operator may have changed.
         self._apply_operator()
@@ -263,10 +266,10 @@ class Cell:
             self._apply_servo(k)
             mujoco.mj_step2(m, d)
         self._forward_with_servo(operator_changed=False)
-        self._q_start[:] = self.q_ref
-        self._qd_start[:] = self.qd_ref
+        knots = self._reference_knots
+        knots[:2] = knots[2:]  # the next tick starts at this one's reference (q_ref, qd_ref)
         counts, (bad_q, bad_qd, bad_qdd) = self._warning_counts, BAD_STATE_WARNINGS
-        if abs(d.time - t_end) > 0.5 * m.opt.timestep or counts[bad_q] or counts[bad_qd] or counts[bad_qdd]:
+        if abs(d.time - t_end) > self._half_physics_dt or counts[bad_q] or counts[bad_qd] or counts[bad_qdd]:
             raise SimulationDiverged(f"the simulation diverged in the tick ending at t = {t_end:.3f} s "
                                      f"(MuJoCo: {(last_mujoco_warning() or 'its state was reset').strip()})")
 
@@ -281,7 +284,7 @@ class Cell:
         self._apply_servo(self.n_substeps)
         if operator_changed:
             self._apply_operator()
-        mujoco.mj_forwardSkip(m, d, int(mujoco.mjtStage.mjSTAGE_VEL), 0)
+        mujoco.mj_forwardSkip(m, d, _FROM_VELOCITY_STAGE, 0)
         self._measure()
 
     def _apply_servo(self, substep: int) -> None:
@@ -297,14 +300,7 @@ class Cell:
     def _apply_operator(self) -> None:
         """xfrc_applied acts at the body's centre of mass: move the grasp force there."""
         v = self._v
-        f = self._operator_force_W
-        lever = v["p_grasp"] - v["tool_com"]
-        frc = v["xfrc_tool"]
-        frc[:3] = f
-        frc[3:] = self._operator_torque_W
-        frc[3] += lever[1] * f[2] - lever[2] * f[1]
-        frc[4] += lever[2] * f[0] - lever[0] * f[2]
-        frc[5] += lever[0] * f[1] - lever[1] * f[0]
+        _operator_at_com(v["p_grasp"], v["tool_com"], self._operator_force_W, self._operator_torque_W, v["xfrc_tool"])
 
     def _measure(self) -> None:
         v, t = self._v, self.truth
@@ -332,6 +328,17 @@ class Cell:
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (empty when clean)."""
         return {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(self.data.warning) if w.number}
+
+
+@kernel
+def _operator_at_com(p_grasp, com, force, torque, frc):
+    """frc = [f; torque + (p_grasp - com) x f]: the grasp's force and torque moved to the centre of mass."""
+    l0, l1, l2 = p_grasp[0] - com[0], p_grasp[1] - com[1], p_grasp[2] - com[2]
+    for i in range(3):
+        frc[i] = force[i]
+    frc[3] = torque[0] + (l1 * force[2] - l2 * force[1])
+    frc[4] = torque[1] + (l2 * force[0] - l0 * force[2])
+    frc[5] = torque[2] + (l0 * force[1] - l1 * force[0])
 
 
 @kernel

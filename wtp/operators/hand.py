@@ -82,7 +82,8 @@ def minimum_jerk(s: float) -> tuple[float, float]:
 def spring_wrench(shape, rate, from_p, to_p, from_R, rotation, grasp_T, R_tcp, p_grasp, v_grasp, omega,
                    stiffness, damping, force_max, stiffness_rot, damping_rot, torque_max, force, torque):
     """The module docstring's spring-damper, towards the target (from_p, from_R) moved `shape` of the
-    way to to_p and along the rotation vector `rotation` (world), at `rate` of the way per second."""
+    way to to_p and along the rotation vector `rotation` (world), at `rate` of the way per second.
+    Returns True when the hand is at its limit (force or torque at 99.9 % of its saturation or more)."""
     turn = np.empty(3)
     for i in range(3):
         turn[i] = shape * rotation[i]
@@ -96,6 +97,9 @@ def spring_wrench(shape, rate, from_p, to_p, from_R, rotation, grasp_T, R_tcp, p
         torque[i] = stiffness_rot * error[i] + damping_rot * (rate * rotation[i] - omega[i])
     _saturate(force, force_max)
     _saturate(torque, torque_max)
+    force_squared = force[0] * force[0] + force[1] * force[1] + force[2] * force[2]
+    torque_squared = torque[0] * torque[0] + torque[1] * torque[1] + torque[2] * torque[2]
+    return force_squared >= (0.999 * force_max) ** 2 or torque_squared >= (0.999 * torque_max) ** 2
 
 
 @kernel

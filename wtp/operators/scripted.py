@@ -140,11 +140,9 @@ class ScriptedOperator:
             from_p, from_R, rotation = self.from_p, self.from_R, self._rotation
         else:  # hold: exactly at the last target
             shape, rate, from_p, from_R, rotation = 0.0, 0.0, self.to_p, self.to_R, _NO_ROTATION
-        spring_wrench(shape, rate, from_p, self.to_p, from_R, rotation, self.grasp_T, R_tcp, p_grasp, v_grasp,
-                      omega, h.stiffness_N_m, h.damping_N_s_m, h.force_max_N, h.stiffness_Nm_rad,
-                      h.damping_Nm_s_rad, h.torque_max_Nm, self._force, self._torque)
+        at_limit = spring_wrench(shape, rate, from_p, self.to_p, from_R, rotation, self.grasp_T, R_tcp, p_grasp,
+                                 v_grasp, omega, h.stiffness_N_m, h.damping_N_s_m, h.force_max_N, h.stiffness_Nm_rad,
+                                 h.damping_Nm_s_rad, h.torque_max_Nm, self._force, self._torque)
         if step.action == "move" or self._holding_target:
             self._move_ticks += 1
-            f, m = self._force, self._torque
-            if (f @ f >= (0.999 * h.force_max_N) ** 2) or (m @ m >= (0.999 * h.torque_max_Nm) ** 2):
-                self._saturated_ticks += 1
+            self._saturated_ticks += at_limit

@@ -51,6 +51,7 @@ from wtp.cell.sim import Cell, SimParams
 __all__ = ["HOLD_AFTER_FAULT_S", "REST_SPEED_M_S", "TARE_WINDOW_S", "SessionLog", "TeachResult", "TeachSession"]
 
 HOLD_AFTER_FAULT_S = 0.5
+_SITE = int(mujoco.mjtObj.mjOBJ_SITE)
 PROGRESS_EVERY_TICKS = 25  # progress callbacks (a terminal display) every 50 ms of simulation
 LOG_ROWS_AT_START = 60 * 500  # the in-memory log starts with a minute of ticks and doubles as needed
 
@@ -109,7 +110,8 @@ class TeachSession:
         # views into MjData (the simulator's truth: the hand feels the real tool)
         self._hand_views = (data.site_xmat[tcp_site].reshape(3, 3), data.site_xpos[tcp_site],
                             data.site_xpos[self._grasp_site])
-        self._grasp_velocity = np.zeros(6)  # [angular; linear], world axes
+        velocity = np.zeros(6)  # [angular; linear], world axes
+        self._grasp_velocity = (velocity, velocity[3:], velocity[:3])  # and its linear and angular views
         self._command: Command = self.controller.command
         self.recorder: Recorder | None = None
         self.diverged: str | None = None
@@ -308,11 +310,10 @@ class TeachSession:
 
     def _operate(self, t: float) -> HandCommand:
         """The operator's hand feels the real tool (simulator truth) and acts on it."""
-        velocity = self._grasp_velocity
-        mujoco.mj_objectVelocity(self.cell.model, self.cell.data, mujoco.mjtObj.mjOBJ_SITE, self._grasp_site,
-                                 velocity, 0)
+        cell, (velocity, linear, angular) = self.cell, self._grasp_velocity
+        mujoco.mj_objectVelocity(cell.model, cell.data, _SITE, self._grasp_site, velocity, 0)
         R_tcp, p_tcp, p_grasp = self._hand_views
-        hand = self.operator.update(t, R_tcp, p_tcp, p_grasp, velocity[3:], velocity[:3])
+        hand = self.operator.update(t, R_tcp, p_tcp, p_grasp, linear, angular)
         self.cell.set_operator_wrench(hand.force_W, hand.torque_W)
         return hand
 
