@@ -14,7 +14,7 @@ from wtp.errors import WtpError
 from wtp.errors import RecordingError
 from wtp.names import TF_FRAMES, WRENCH_NAMES
 from wtp.recording.channels import SCHEMAS, TEACH_CHANNELS, RecordingParams, replay_channels
-from wtp.recording.encoding import NumberFormatter
+from wtp.recording.encoding import NUMBER_WORDS, NumberFormatter, RowLayout, format_timestamps, json_template
 from wtp.recording.reader import fixed_width_numbers, read_recording, summarize
 from wtp.recording.recovery import recover_recording
 from wtp.recording.writer import Recorder
@@ -409,6 +409,34 @@ def test_number_format_is_fixed_point_json():
     assert parsed[9] == 999.999999999 and parsed[10] == 1000.0 and parsed[11] == -1500.25 and parsed[12] == 123456.75
     assert parsed[13:] == [None, None, None]
     assert len({len(f) for f in fields}) == 1 and len(fields[0]) % 4 == 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_number_rendering_equals_the_formatter(seed):
+    """RowLayout.render_values writes the same bytes as NumberFormatter.format + render, over random
+    numbers of every magnitude below 1000, roundings that carry, -0 and near-zero negatives; a block with
+    a value of the slow path (non-finite, |x| >= 1000) is left to the formatter."""
+    rng = np.random.default_rng(seed)
+    n, k = 200, 21
+    values = rng.normal(size=(n, k)) * 10.0 ** rng.uniform(-12, 3, size=(n, k))
+    values[rng.random((n, k)) < 0.05] = -0.0
+    edges = [0.0, -0.0, 1e-10, -1e-10, -5e-10, -6e-10, 0.9999999995, -0.9999999996, 5e-10, 999.9999999994,
+             -999.9999999994, 0.1234567895, 2.5e-9, 1.0000000005, -7.9999999999999995]
+    values[0, :len(edges)] = edges
+    values = np.clip(values, -999.99999999, 999.99999999)
+    time_ns = np.arange(n, dtype=np.int64) * 2_000_000
+    timestamps = format_timestamps(time_ns)
+    parts = [(1, json_template(TEACH_CHANNELS[2], RecordingParams())), (2, '{"x":[' + ",".join(["\x02"] * 6) + "]}")]
+    reference = RowLayout(parts, timestamps.shape[1], NUMBER_WORDS, n)
+    expected = reference.render(time_ns, timestamps, NumberFormatter(n, k + 6).format(
+        np.column_stack([values, values[:, :6]]))).copy()
+    compiled = RowLayout(parts, timestamps.shape[1], NUMBER_WORDS, n)
+    rows = compiled.render_values(time_ns, timestamps, np.column_stack([values, values[:, :6]]))
+    assert rows is not None and bytes(rows) == bytes(expected)
+    for slow in (np.nan, np.inf, 1000.0, -1234.5):
+        block = np.column_stack([values, values[:, :6]])
+        block[n // 2, 3] = slow
+        assert compiled.render_values(time_ns, timestamps, block) is None
 
 
 def test_recover_an_unfinished_recording(tmp_path):

@@ -18,10 +18,11 @@ from typing import Any
 import numpy as np
 from mcap.opcode import Opcode
 
+from wtp.jit import kernel
 from wtp.recording.channels import ChannelSpec, Layout, RecordingParams
 
 __all__ = ["NUMBER_WORDS", "EncodedChunk", "NumberFormatter", "PendingMessage", "RowLayout", "format_timestamps",
-           "json_template", "jsonable", "timestamp_dict"]
+           "json_template", "jsonable", "render_messages", "timestamp_dict"]
 
 _WORD = np.dtype("<u4")  # 4 ASCII characters in memory order, whatever the machine's byte order
 
@@ -130,6 +131,38 @@ class NumberFormatter:
         return words
 
 
+@kernel
+def _format_into_rows(values, integer_words, dot3_words, digit4_words, digit2_words, rows, slots):
+    """NumberFormatter.format's fast path, value by value, written straight into the number slots of
+    the rows (uint32 words; number j of row i at words slots[j] .. slots[j] + 3). The same floating-point
+    operations in the same order, hence the same text. Returns False, at the first value that needs
+    the slow path (not finite, or |x| >= 1000)."""
+    n, k = values.shape
+    for i in range(n):
+        for j in range(k):
+            x = values[i, j]
+            magnitude = abs(x)
+            if not magnitude < _FAST_LIMIT:
+                return False
+            whole = np.floor(magnitude)
+            fraction = (magnitude - whole) * 1e9
+            fraction = (fraction + _ROUND) - _ROUND
+            if fraction >= 1e9:
+                fraction -= 1e9
+                whole += 1.0
+            sign = 1000.0 if (x < 0.0 and whole + fraction > 0.0) else 0.0
+            slot = slots[j]
+            rows[i, slot] = integer_words[int(sign + whole)]
+            scratch = np.floor((fraction + 0.5) * (1.0 / 1e6))
+            rows[i, slot + 1] = dot3_words[int(scratch)]
+            fraction -= scratch * 1e6
+            scratch = np.floor((fraction + 0.5) * (1.0 / 1e2))
+            rows[i, slot + 2] = digit4_words[int(scratch)]
+            fraction -= scratch * 1e2
+            rows[i, slot + 3] = digit2_words[int(fraction)]
+    return True
+
+
 def format_timestamps(time_ns: np.ndarray) -> np.ndarray:
     """(n,) int64 [ns] -> (n, L) uint8 text of foxglove times {"sec": s, "nsec": ns}, fixed width."""
     sec, nsec = np.divmod(time_ns, 1_000_000_000)
@@ -206,7 +239,8 @@ class RowLayout:
         self.size = len(buffer)
         self.template = np.frombuffer(bytes(buffer), dtype=np.uint8)
         self.number_words = number_words
-        self.word_columns = (np.array(slots, dtype=np.intp)[:, None] + np.arange(number_words)).ravel()
+        self.slots = np.array(slots, dtype=np.intp)
+        self.word_columns = (self.slots[:, None] + np.arange(number_words)).ravel()
         self.rows = np.empty((capacity, self.size), dtype=np.uint8)
         self.rows[:] = self.template
 
@@ -221,9 +255,38 @@ class RowLayout:
         ts_width = timestamps.shape[1]
         for start in self.ts_starts:
             rows[:, start:start + ts_width] = timestamps
-        if len(self.word_columns):
+        if words is not None and len(self.word_columns):
             rows.view(_WORD)[:, self.word_columns] = words.reshape(n, -1)
         return rows
+
+    def render_values(self, time_ns: np.ndarray, timestamps: np.ndarray, values: np.ndarray) -> np.ndarray | None:
+        """`render` with the (n, k) floats formatted straight into the rows (NumberFormatter's text, in
+        one compiled pass); None, leaving the numbers to `render`, when a value needs the slow path
+        or this layout's numbers are not NUMBER_WORDS wide."""
+        n = len(time_ns)
+        if self.number_words != NUMBER_WORDS or not _format_into_rows(
+                values, _INTEGER_WORDS, _DOT3_WORDS, _DIGIT4_WORDS, _DIGIT2_WORDS, self.rows.view(_WORD)[:n],
+                self.slots):
+            return None
+        return self.render(time_ns, timestamps, None)
+
+
+def render_messages(layout_for, name: str, parts: Sequence[tuple[int, str]], time_ns: np.ndarray,
+                    timestamps: np.ndarray, values: np.ndarray, formatter: NumberFormatter,
+                    capacity: int) -> tuple[RowLayout, np.ndarray]:
+    """The (n, size) message records of `parts` for n ticks of (n, k) `values`, and their layout.
+
+    `layout_for(key, parts, ts_width, number_words, capacity)` keeps the layouts (`RowLayout`) by key.
+    The numbers go straight into the rows (`RowLayout.render_values`) unless one needs the slow
+    path, which `formatter` then takes for the block (the text is the same either way)."""
+    ts_width = timestamps.shape[1]
+    layout = layout_for((name, ts_width, NUMBER_WORDS), parts, ts_width, NUMBER_WORDS, capacity)
+    rows = layout.render_values(time_ns, timestamps, values)
+    if rows is None:
+        words = formatter.format(values)
+        layout = layout_for((name, ts_width, words.shape[2]), parts, ts_width, words.shape[2], capacity)
+        rows = layout.render(time_ns, timestamps, words)
+    return layout, rows
 
 
 def jsonable(value: Any) -> Any:

@@ -32,7 +32,7 @@ from wtp.recording.channels import (EVENT_KINDS, FIELD_WIDTHS, KEYFRAME_KINDS, M
                                     PART_SUFFIX, REQUIRED_TOPICS, SCHEMAS, TEACH_CHANNELS, ChannelSpec, Layout,
                                     RecordingError, RecordingParams, field_width)
 from wtp.recording.encoding import (EncodedChunk, NumberFormatter, PendingMessage, RowLayout, format_timestamps,
-                                    json_template, jsonable, timestamp_dict)
+                                    json_template, jsonable, render_messages, timestamp_dict)
 from wtp.recording.framing import MAGIC, chunk_header, summary_section
 
 __all__ = ["Recorder"]
@@ -395,20 +395,16 @@ class Recorder:
         row_size, flat, record_starts = 0, memoryview(b""), []
         if n:
             timestamps = format_timestamps(time_ns)
-            ts_width = timestamps.shape[1]
             values = self._rows[:n] if self._dense_is_row else self._rows[:n][:, self._dense_columns]
-            words = self._formatter.format(values)
-            layout = self._layout(("ticks", ts_width, words.shape[2]), self._dense_parts, ts_width, words.shape[2],
-                                  self._capacity)
-            rows = layout.render(time_ns, timestamps, words)
+            layout, rows = render_messages(self._layout, "ticks", self._dense_parts, time_ns, timestamps, values,
+                                           self._formatter, self._capacity)
             row_size, flat, record_starts = layout.size, memoryview(rows.reshape(-1)), layout.record_starts
             n_tf = self._n_tf
             if n_tf:
                 tf_ticks = self._tf_rows[:n_tf]
-                tf_words = self._tf_formatter.format(self._tf_poses[:n_tf].reshape(n_tf, -1))
-                tf_layout = self._layout(("tf", ts_width, tf_words.shape[2]), [self._tf_part], ts_width,
-                                         tf_words.shape[2], len(self._tf_poses))
-                tf_rows = tf_layout.render(time_ns[tf_ticks], timestamps[tf_ticks], tf_words)
+                _, tf_rows = render_messages(self._layout, "tf", [self._tf_part], time_ns[tf_ticks],
+                                             timestamps[tf_ticks], self._tf_poses[:n_tf].reshape(n_tf, -1),
+                                             self._tf_formatter, len(self._tf_poses))
                 tf_channel = self._tf_part[0]
                 pending += [PendingMessage(int(k) + 1, int(time_ns[k]), tf_channel, memoryview(tf_rows[i]))
                             for i, k in enumerate(tf_ticks)]
