@@ -114,3 +114,28 @@ def test_seeded_runs_are_deterministic(cylinder):
         readings.append((cell.ft_reading.copy(), cell.q_measured.copy()))
     np.testing.assert_array_equal(readings[0][0], readings[1][0])
     np.testing.assert_array_equal(readings[0][1], readings[1][1])
+
+
+def test_compiled_physics_tick_equals_the_bindings_path(any_tool):
+    """The tick through MuJoCo's C functions from one kernel and the tick through the Python bindings
+    give bit-identical states, truth and readings, under random references and operator wrenches."""
+    cells = [Cell(any_tool, SimParams(seed=5)) for _ in range(2)]
+    assert cells[0]._c_tick is not None  # the library was found beside the bindings
+    cells[1]._c_tick = None
+    rng = np.random.default_rng(8)
+    for k in range(300):
+        if k % 25 == 0:
+            target = cells[0].home + rng.uniform(-0.2, 0.2, 7)
+            force, torque = rng.normal(scale=15.0, size=3), rng.normal(scale=1.0, size=3)
+        for cell in cells:
+            cell.set_reference(cell.q_ref + 0.05 * (target - cell.q_ref), rng.normal(scale=0.0, size=7))
+            cell.set_operator_wrench(force, torque)
+            cell.step()
+        a, b = cells
+        for name in ("qpos", "qvel", "qacc", "ctrl", "sensordata", "xfrc_applied"):
+            np.testing.assert_array_equal(getattr(a.data, name), getattr(b.data, name), err_msg=name)
+        for name in ("a_S", "alpha_S", "omega_S", "wrench_S", "operator_S"):
+            np.testing.assert_array_equal(getattr(a.truth, name), getattr(b.truth, name), err_msg=name)
+        np.testing.assert_array_equal(a.ft_reading, b.ft_reading)
+        np.testing.assert_array_equal(a.q_measured, b.q_measured)
+    assert a.time == b.time and a.warnings() == b.warnings() == {}

@@ -39,6 +39,7 @@ from wtp.errors import SimulationDiverged
 from wtp.jit import kernel, matvec, rmatvec
 from wtp.model.robot import FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
 from wtp.names import JOINT_NAMES
+from wtp.cell.physics import c_functions, call2, call3, call_skip
 from wtp.cell.plant import JointReference, Measurement
 from wtp.cell.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams
 from wtp.model.tool import Tool
@@ -153,6 +154,8 @@ class Cell:
         self._adr_angacc = sensor_adr[int(mujoco.mjtSensor.mjSENS_FRAMEANGACC)]
         self._bind_views()
         self._warning_counts = self.data.warning.number  # a view: MuJoCo's counters per warning kind
+        functions = c_functions()  # the tick's physics in one kernel, calling MuJoCo's C functions
+        self._c_tick = None if functions is None else (*functions, self.model._address, self.data._address)
 
         # The tick's Hermite knots: reference (q, qd) at its start and at its end (= q_ref, qd_ref).
         self._reference_knots = np.zeros((4, 7))
@@ -259,13 +262,21 @@ class Cell:
         t_end = d.time + self._tick_s
         # The first substep starts from the state that the last tick's end evaluated, with the
         # same servo torque (the Hermite curve is continuous): only the operator may have changed.
-        self._apply_operator()
-        mujoco.mj_step2(m, d)
-        for k in range(1, self.n_substeps):
-            mujoco.mj_step1(m, d)
-            self._apply_servo(k)
+        if self._c_tick is not None:  # the same calls as below, from one kernel
+            v = self._v
+            _physics_tick(*self._c_tick, self._hermite_weights, self._reference_knots, v["qpos"], v["qvel"], self._kp,
+                          self._kv, self._M, v["qfrc_bias"], self._torque_limit, v["ctrl"], v["p_grasp"],
+                          v["tool_com"], self._operator_force_W, self._operator_torque_W, v["xfrc_tool"],
+                          _FROM_VELOCITY_STAGE)
+            self._measure()
+        else:
+            self._apply_operator()
             mujoco.mj_step2(m, d)
-        self._forward_with_servo(operator_changed=False)
+            for k in range(1, self.n_substeps):
+                mujoco.mj_step1(m, d)
+                self._apply_servo(k)
+                mujoco.mj_step2(m, d)
+            self._forward_with_servo(operator_changed=False)
         knots = self._reference_knots
         knots[:2] = knots[2:]  # the next tick starts at this one's reference (q_ref, qd_ref)
         counts, (bad_q, bad_qd, bad_qdd) = self._warning_counts, BAD_STATE_WARNINGS
@@ -339,6 +350,24 @@ def _operator_at_com(p_grasp, com, force, torque, frc):
     frc[3] = torque[0] + (l1 * force[2] - l2 * force[1])
     frc[4] = torque[1] + (l2 * force[0] - l0 * force[2])
     frc[5] = torque[2] + (l0 * force[1] - l1 * force[0])
+
+
+@kernel
+def _physics_tick(step1, step2, full_m, forward_skip, model, data, weights, knots, qpos, qvel, kp, kv, M, bias,
+                  torque_limit, ctrl, p_grasp, com, force, torque, frc, skip_stage):
+    """Cell.step's physics through mj_forwardSkip (its measurements excepted): the operator's wrench at
+    the COM, then per substep mj_step2 and, before the next, mj_step1 with the servo's torque; at the
+    tick's end the accelerations and sensors. MuJoCo's C functions at the model's and data's addresses."""
+    n = weights.shape[0] - 1
+    _operator_at_com(p_grasp, com, force, torque, frc)
+    call2(step2, model, data)
+    for k in range(1, n + 1):
+        call2(step1, model, data)
+        call3(full_m, model, data, M.ctypes.data)
+        _servo_torque(weights[k], knots, qpos, qvel, kp, kv, M, bias, torque_limit, ctrl)
+        if k < n:
+            call2(step2, model, data)
+    call_skip(forward_skip, model, data, skip_stage, 0)
 
 
 @kernel
