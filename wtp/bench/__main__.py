@@ -344,11 +344,11 @@ def teach(runs: int = 5, program: str = "pick_and_place") -> dict[str, float]:
     print(f"  real-time factor {result['realtime_factor']:.1f}x (target >= {TEACH_TARGETS['realtime_factor']:.0f}x)")
     print(f"  control tick median {result['tick_median_us']:.0f} us (target <= {TEACH_TARGETS['tick_median_us']:.0f}), "
           f"p99 {result['tick_p99_us']:.0f} us (target <= {TEACH_TARGETS['tick_p99_us']:.0f})")
-    print(f"  where a tick's wall time goes (one more session, each part timed; {per_tick_us:.0f} us per tick in all):")
+    print(f"  where a tick's wall time goes (one more session, each part timed; its loop {per_tick_us:.0f} us per tick):")
     for name, _, _, what in PARTS:
-        print(f"    {name:8s} median {parts[name]:6.1f} us   {what}")
-    print(f"    {'rest':8s}        {per_tick_us - sum(parts.values()):6.1f} us   all minus the medians: the loop's "
-          f"glue, the recorder's flushes, the timers, and on a shared machine the other processes")
+        print(f"    {name:8s} median {parts[name][0]:6.1f} us   mean {parts[name][1]:6.1f} us   {what}")
+    print(f"    {'rest':8s}                    {per_tick_us - sum(mean for _, mean in parts.values()):6.1f} us   "
+          f"the loop minus the parts' means: its glue, the timers, and on a shared machine the other processes")
     return result
 
 

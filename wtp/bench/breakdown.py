@@ -17,11 +17,15 @@ PARTS = (("read", "cell", "read", "the plant's measurement (encoders, F/T sample
          ("advance", "cell", "advance", "physics (2 x 1 ms), servo, truth, sensor and encoder models"))
 
 
-def tick_breakdown(scenario, out: Path) -> tuple[dict[str, float], float]:
-    """Median wall time [us] per tick of each part of the loop (PARTS), and the wall time per tick [us].
+def tick_breakdown(scenario, out: Path) -> tuple[dict[str, tuple[float, float]], float]:
+    """Per part of the loop (PARTS): (median, mean) wall time [us] per tick; and the loop's wall time per tick [us].
 
-    Each part is wrapped by a timer on the session's own objects (about 0.2 us added to each);
-    what the parts do not cover is the loop's own glue (events, marks, the checks between ticks).
+    Each part is wrapped by a timer on the session's own objects (about 0.2 us added to each).
+    The loop's time is the session's own (its realtime_factor: the tick loop alone, without the
+    set-up, the summary and the outputs). Periodic costs (the recorder's chunk flush every second,
+    the collector) show in the means, not in the medians; what the parts' means do not cover is the
+    loop's own glue (events, marks, the checks between ticks) and, pinned to one CPU, the recorder's
+    writer thread compressing a chunk while a part runs is counted in that part.
     """
     from wtp.teach.session import TeachSession
 
@@ -42,8 +46,7 @@ def tick_breakdown(scenario, out: Path) -> tuple[dict[str, float], float]:
 
     for name, owner, method, _ in PARTS:
         setattr(owners[owner], method, timed(name, getattr(owners[owner], method)))
-    start = time.perf_counter()
-    session.run(out)
-    ticks = max(len(samples["step"]), 1)
-    per_tick_us = (time.perf_counter() - start) / ticks * 1e6
-    return {name: float(np.median(values)) / 1e3 if values else 0.0 for name, values in samples.items()}, per_tick_us
+    summary = session.run(out).summary
+    per_tick_us = session.dt / summary["realtime_factor"] * 1e6
+    return {name: (float(np.median(values)) / 1e3, float(np.mean(values)) / 1e3) if values else (0.0, 0.0)
+            for name, values in samples.items()}, per_tick_us

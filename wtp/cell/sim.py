@@ -154,9 +154,6 @@ class Cell:
         self._adr_angacc = sensor_adr[int(mujoco.mjtSensor.mjSENS_FRAMEANGACC)]
         self._bind_views()
         self._warning_counts = self.data.warning.number  # a view: MuJoCo's counters per warning kind
-        functions = c_functions()  # the tick's physics in one kernel, calling MuJoCo's C functions
-        self._c_tick = None if functions is None else (*functions, self.model._address, self.data._address)
-
         # The tick's Hermite knots: reference (q, qd) at its start and at its end (= q_ref, qd_ref).
         self._reference_knots = np.zeros((4, 7))
         self._q_start, self._qd_start, self.q_ref, self.qd_ref = self._reference_knots
@@ -165,6 +162,13 @@ class Cell:
         self._operator_torque_W = np.zeros(3)
         # the plant's measurement: the encoders' and the sensor's own buffers, the scalars refreshed by `read`
         self._measurement = Measurement(q=self.encoders.q, wrench=self.sensor.wrench)
+        # the tick's physics and truth in one kernel calling MuJoCo's C functions: its arguments, all buffers
+        functions, v, t = c_functions(), self._v, self.truth
+        self._c_tick = None if functions is None else (
+            *functions, self.model._address, self.data._address, self._hermite_weights, self._reference_knots,
+            v["qpos"], v["qvel"], self._kp, self._kv, self._M, v["qfrc_bias"], self._torque_limit, v["ctrl"],
+            v["p_grasp"], v["tool_com"], self._operator_force_W, self._operator_torque_W, v["xfrc_tool"],
+            _FROM_VELOCITY_STAGE, *self._truth_sources(), *self._truth_buffers())
         self.reset()
 
     def _bind_views(self) -> None:
@@ -262,13 +266,9 @@ class Cell:
         t_end = d.time + self._tick_s
         # The first substep starts from the state that the last tick's end evaluated, with the
         # same servo torque (the Hermite curve is continuous): only the operator may have changed.
-        if self._c_tick is not None:  # the same calls as below, from one kernel
-            v = self._v
-            _physics_tick(*self._c_tick, self._hermite_weights, self._reference_knots, v["qpos"], v["qvel"], self._kp,
-                          self._kv, self._M, v["qfrc_bias"], self._torque_limit, v["ctrl"], v["p_grasp"],
-                          v["tool_com"], self._operator_force_W, self._operator_torque_W, v["xfrc_tool"],
-                          _FROM_VELOCITY_STAGE)
-            self._measure()
+        if self._c_tick is not None:  # the same calls as below, and the truth, from one kernel
+            _physics_tick(*self._c_tick)
+            self._sample()
         else:
             self._apply_operator()
             mujoco.mj_step2(m, d)
@@ -313,12 +313,22 @@ class Cell:
         v = self._v
         _operator_at_com(v["p_grasp"], v["tool_com"], self._operator_force_W, self._operator_torque_W, v["xfrc_tool"])
 
+    def _truth_sources(self) -> tuple:
+        v = self._v
+        return (v["qpos"], v["qvel"], v["R_sensor"], v["p_sensor"], v["p_grasp"], v["force"], v["torque"], v["acc"],
+                v["gyro"], v["angacc"], GRAVITY_WORLD, self._operator_force_W, self._operator_torque_W)
+
+    def _truth_buffers(self) -> tuple:
+        t = self.truth
+        return t.q, t.qd, t.R_world_sensor, t.p_world_sensor, t.g_S, t.wrench_S, t.a_S, t.omega_S, t.alpha_S, t.operator_S
+
     def _measure(self) -> None:
-        v, t = self._v, self.truth
-        _fill_truth(v["qpos"], v["qvel"], v["R_sensor"], v["p_sensor"], v["p_grasp"], v["force"], v["torque"],
-                    v["acc"], v["gyro"], v["angacc"], GRAVITY_WORLD, self._operator_force_W,
-                    self._operator_torque_W, t.q, t.qd, t.R_world_sensor, t.p_world_sensor, t.g_S, t.wrench_S,
-                    t.a_S, t.omega_S, t.alpha_S, t.operator_S)
+        _fill_truth(*self._truth_sources(), *self._truth_buffers())
+        self._sample()
+
+    def _sample(self) -> None:
+        """The sensor and the encoders read the truth at the tick's end."""
+        t = self.truth
         self.sensor.sample(self.time, t.wrench_S)
         self.encoders.read(t.q)
 
@@ -354,10 +364,11 @@ def _operator_at_com(p_grasp, com, force, torque, frc):
 
 @kernel
 def _physics_tick(step1, step2, full_m, forward_skip, model, data, weights, knots, qpos, qvel, kp, kv, M, bias,
-                  torque_limit, ctrl, p_grasp, com, force, torque, frc, skip_stage):
-    """Cell.step's physics through mj_forwardSkip (its measurements excepted): the operator's wrench at
+                  torque_limit, ctrl, p_grasp, com, force, torque, frc, skip_stage, *truth):
+    """Cell.step's physics and truth (the sensor and encoder models excepted): the operator's wrench at
     the COM, then per substep mj_step2 and, before the next, mj_step1 with the servo's torque; at the
-    tick's end the accelerations and sensors. MuJoCo's C functions at the model's and data's addresses."""
+    tick's end the accelerations and sensors (mj_forwardSkip), then `_fill_truth(*truth)`. MuJoCo's C
+    functions at the model's and data's addresses."""
     n = weights.shape[0] - 1
     _operator_at_com(p_grasp, com, force, torque, frc)
     call2(step2, model, data)
@@ -368,6 +379,7 @@ def _physics_tick(step1, step2, full_m, forward_skip, model, data, weights, knot
         if k < n:
             call2(step2, model, data)
     call_skip(forward_skip, model, data, skip_stage, 0)
+    _fill_truth(*truth)
 
 
 @kernel
