@@ -47,6 +47,7 @@ class ScriptedOperator:
         self._saturated_ticks = 0
         self._move_ticks = 0
         self._holding_target = False  # the last move's target is still held (hold steps after it)
+        self._busy_until_s = -np.inf  # before this time [s] no step begins or ends
 
     def update(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, p_grasp: np.ndarray,
                v_grasp: np.ndarray, omega: np.ndarray) -> HandCommand:
@@ -54,17 +55,18 @@ class ScriptedOperator:
         if self.to_p is None:
             self.from_p = self.to_p = p_tcp.copy()
             self.from_R = self.to_R = R_tcp.copy()
-        tare = self._advance(t, R_tcp, p_tcp)
+        tare = self._advance(t, R_tcp, p_tcp) if t >= self._busy_until_s else False
         mark = self._pending_marks.pop(0) if self._pending_marks else None
+        step = self.steps[self.index] if 0 <= self.index < len(self.steps) else None
+        action = step.action if step else "release"
+        if action in ("move", "hold"):  # the spring sets the whole wrench
+            self._spring(t, step, R_tcp, p_grasp, v_grasp, omega)
+            return HandCommand(self._force, self._torque, hands_on=True, mark=mark, tare=tare)
         self._force.fill(0.0)
         self._torque.fill(0.0)
         if self.index >= len(self.steps):
             return HandCommand(self._force, self._torque, hands_on=False, mark=mark, done=True)
-        step = self.steps[self.index] if self.index >= 0 else None
-        action = step.action if step else "release"
-        if action in ("move", "hold"):
-            self._spring(t, step, R_tcp, p_grasp, v_grasp, omega)
-        elif action == "push":
+        if action == "push":
             if step.force_N is not None:
                 self._force[:] = step.force_N
             if step.torque_Nm is not None:
@@ -76,6 +78,17 @@ class ScriptedOperator:
 
     def _advance(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray) -> bool:
         """Move on to the steps whose time has come; returns True when a tare step has just ended."""
+        tare = self._next_steps(t, R_tcp, p_tcp)
+        # until when nothing is due: `update` skips this call before then
+        if self.index < 0:
+            self._busy_until_s = self.start_time_s
+        elif self.index < len(self.steps) and self.steps[self.index].action in TAKES_TIME:
+            self._busy_until_s = self.step_start_s + self.steps[self.index].duration_s - 1e-9
+        else:
+            self._busy_until_s = -np.inf
+        return tare
+
+    def _next_steps(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray) -> bool:
         tare = False
         while True:
             if self.index >= len(self.steps):

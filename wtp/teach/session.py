@@ -203,7 +203,8 @@ class TeachSession:
                 plant.write(command)
                 hand = self._operate(t)
                 self._record(log, t, hand, tick_us, controlling=command.controlling)
-                self._events(events, command.events)
+                if command.events:
+                    self._events(events, command.events)
                 if hand.mark is not None:
                     marks.append((t, hand.mark or None))
                     self._event(events, t, "mark", f"pose marked {hand.mark!r}")
