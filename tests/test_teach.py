@@ -56,6 +56,27 @@ def test_steady_push_moves_the_tcp_at_force_over_damping(tmp_path):
     assert np.all(np.abs(velocity[1:]) < 0.05 * expected)
 
 
+def test_recording_and_session_log_hold_the_same_ticks(tmp_path):
+    """Each tick's row of teach.mcap (filled with the log's row by one kernel) holds the log's numbers:
+    time, measured joints, the TCP pose at them (also the last /tf frame), and contact error =
+    unthresholded contact wrench - true operator wrench; to the recording's 9 decimals."""
+    session = TeachSession(program(PUSH_PROGRAM, tmp_path))
+    session.run(tmp_path / "out")
+    teach, log = read_recording(tmp_path / "out" / "teach.mcap"), session.log
+    assert teach.time_s.shape == (log.n,)
+    tolerance = dict(rtol=0, atol=6e-10)
+    np.testing.assert_allclose(teach.time_s, log.view("time_s"), **tolerance)
+    np.testing.assert_allclose(teach.q, log.view("q"), **tolerance)
+    np.testing.assert_allclose(teach.tcp_position, log.view("tcp_position"), **tolerance)
+    np.testing.assert_allclose(teach.tcp_quaternion_xyzw, log.view("tcp_quaternion_xyzw"), **tolerance)
+    error = teach.wrenches["contact_unthresholded"] - teach.wrenches["operator_truth"]
+    np.testing.assert_allclose(error, log.view("contact_error"), rtol=0, atol=2e-9)
+    assert np.abs(log.view("contact_error")).max() > 0.1  # the push is felt: the comparison is not of zeros
+    assert teach.tf_frames[-1] == "tcp"
+    at_tf = np.searchsorted(teach.time_s, teach.tf_time_s)
+    np.testing.assert_allclose(teach.tf_poses[:, -1, :3], log.view("tcp_position")[at_tf], **tolerance)
+
+
 @pytest.fixture(scope="module")
 def pick_and_place_runs():
     scenario = load_scenario("pick_and_place")
