@@ -41,7 +41,8 @@ def _subplots(nrows: int = 1, ncols: int = 1, figsize=None, **kwargs):
     return fig, fig.subplots(nrows, ncols, **kwargs)
 
 
-def _png(fig) -> bytes:
+def png_bytes(fig) -> bytes:
+    """The figure as PNG bytes (DPI, PNG_OPTIONS): how every plot of a report or a study summary is saved."""
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=DPI, pil_kwargs=PNG_OPTIONS)
     return buffer.getvalue()
@@ -162,7 +163,7 @@ def tracking_position(figures: dict, s: dict) -> bytes:
             ax.axvline(x, color="0.6", lw=0.6, ls=":")
     for ax in axes[3]:
         ax.set_xlabel(s["x_label"] + " (dotted: stop poses)")
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def tracking_keyframes(figures: dict, s: dict) -> bytes:
@@ -186,7 +187,7 @@ def tracking_keyframes(figures: dict, s: dict) -> bytes:
     ax.set_title("Keyframe reach: closest approach of the reproduced TCP to each taught pose (within 0.1 s)")
     ax.grid(alpha=0.3, axis="y")
     ax.legend(loc="upper right", fontsize=8)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def _f(value, fmt: str = "{:.3f}") -> str:
@@ -249,7 +250,7 @@ def compensation_wrenches(figures: dict, s: dict) -> bytes:
                          f"{_f(comp['force_error_rms_N'])} N, {_f(comp['torque_error_rms_Nm'], '{:.4f}')} N m; max "
                          f"{_f(comp['force_error_max_N'])} N, {_f(comp['torque_error_max_Nm'], '{:.4f}')} N m",
              ha="center", fontsize=9)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def compensation_modes(figures: dict, s: dict) -> bytes:
@@ -291,7 +292,7 @@ def compensation_modes(figures: dict, s: dict) -> bytes:
     handles.append(Line2D([], [], color="k", lw=1.0, ls="--"))
     labels.append("operator's true wrench")
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9, frameon=False)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def compensation_vibration(figures: dict, s: dict) -> bytes:
@@ -314,7 +315,7 @@ def compensation_vibration(figures: dict, s: dict) -> bytes:
     ax.set_ylabel("[um]")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def compensation_errors(figures: dict, s: dict) -> bytes:
@@ -367,7 +368,7 @@ def compensation_errors(figures: dict, s: dict) -> bytes:
         ax.set_title(f"{part} error over the {which} ticks: RMS (solid), max (light)", fontsize=10)
         ax.grid(alpha=0.3, axis="y", which="both")
         ax.margins(y=0.3)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 # --------------------------------------------------------------------------------------------
@@ -401,7 +402,7 @@ def replay_timing(figures: dict, s: dict) -> bytes:
         ax.set_title(f"joint {what} over time, as a fraction of its limit", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=7)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 RENDERERS = {"tracking_position": tracking_position, "tracking_keyframes": tracking_keyframes,

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 
 from wtp.files import write_text_atomic  # noqa: E402
 from wtp.report.html import CSS, data_uri  # noqa: E402
-from wtp.report.plots import _png  # noqa: E402
+from wtp.report.plots import png_bytes  # noqa: E402
 from wtp.sweep.results import columns  # noqa: E402
 from wtp.sweep.study import Study  # noqa: E402
 
@@ -95,7 +95,7 @@ def figure_by_axis(study: Study, rows: list[dict], figure: str, axis: str) -> by
         ax.legend(fontsize=7)
     failed = sum(1 for r in rows if r.get("status") != "ok")
     ax.set_title(f"{figure} by {axis}" + (f" ({failed} failed)" if failed else ""), fontsize=9)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def figure_map(study: Study, rows: list[dict], figure: str, x_axis: str, y_axis: str) -> bytes:
@@ -121,7 +121,7 @@ def figure_map(study: Study, rows: list[dict], figure: str, x_axis: str, y_axis:
     ax.set_xlabel(x_axis)
     ax.set_ylabel(y_axis)
     ax.set_title(f"median {figure}", fontsize=9)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def render_summary(study: Study, rows: list[dict], shortfalls: list[str]) -> str:
