@@ -278,9 +278,22 @@ def test_a_study_that_falls_short_exits_1_and_a_failed_case_is_a_row(tmp_path):
     assert rows[0]["status"] == "failed" and "teach.no_such_figure" in rows[0]["error"]
 
 
-@pytest.mark.parametrize("engine", ["local", "dask"])
-def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path, engine):
-    """Ctrl-C (SIGINT to the process group) midway, then the same command: the finished cases are not run again."""
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _default_sigint() -> None:  # as from an interactive shell, whatever the test runner inherited
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize("engine, signum, started_ignoring_sigint", [
+    ("local", signal.SIGINT, False), ("dask", signal.SIGINT, False), ("local", signal.SIGTERM, False),
+    # a background job of a script starts with SIGINT ignored, and Python then raises no KeyboardInterrupt:
+    # the sweep ran every case to the end and exited 0 (wtp teach and batch stopped)
+    ("local", signal.SIGINT, True)])
+def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path, engine, signum, started_ignoring_sigint):
+    """Ctrl-C (SIGINT to the process group) or SIGTERM midway, then the same command: the finished cases are not
+    run again."""
     if engine == "dask":
         pytest.importorskip("distributed", reason="the test extra installs dask.distributed: pip install -e '.[test]'")
     study = write_study(tmp_path, '"teach.compensation" = ["static", "full"]\nseed = [1, 2]')
@@ -288,13 +301,14 @@ def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path, engine):
     command = [sys.executable, "-m", "wtp.cli", "sweep", str(study), "--out", str(out), "--jobs", "1",
                "--figures-only", "--engine", engine]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               start_new_session=True)
+                               start_new_session=True,
+                               preexec_fn=_ignore_sigint if started_ignoring_sigint else _default_sigint)
     deadline = time.monotonic() + 120
     while len(list((out / "rows").glob("*.json"))) < 1 and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.05)
-    os.killpg(process.pid, signal.SIGINT)
+    os.killpg(process.pid, signum)
     stdout, stderr = process.communicate(timeout=60)
-    assert process.returncode == 130, (stdout, stderr)
+    assert process.returncode == 128 + signum, (stdout, stderr)
     assert "Traceback" not in stdout + stderr and stderr.strip().count("\n") == 0, stderr
     done = {p.name: p.read_bytes() for p in (out / "rows").glob("*.json")}
     assert 1 <= len(done) < 4, (len(done), stdout)

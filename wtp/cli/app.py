@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
@@ -174,9 +175,12 @@ def sweep(
         _fail(f"--jobs must be >= 1, got {jobs}")
     try:
         result = run_sweep_cli(study, out, jobs or default_jobs(), engine.value, address, figures_only, retry_failed)
-    except KeyboardInterrupt:
-        _fail(f"interrupted; the finished cases are kept in {out}: run the same command again to complete the study",
-              code=130)
+    except KeyboardInterrupt as stop:
+        from wtp.signals import exit_code, signal_name
+
+        signum = getattr(stop, "signum", signal.SIGINT)
+        _fail(f"interrupted ({signal_name(signum)}); the finished cases are kept in {out}: run the same command again "
+              f"to complete the study", code=exit_code(signum))
     except WtpError as error:
         _fail(str(error))
     except OSError as error:  # the output folder's disk is full, or it went away

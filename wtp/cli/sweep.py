@@ -11,24 +11,33 @@ from rich.markup import escape
 from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                            TimeRemainingColumn)
 
+from wtp.signals import ENDING_SIGNALS
 from wtp.sweep.run import SweepResult, run_sweep
 from wtp.sweep.study import load_study
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM: handled like Ctrl-C (workers stopped, finished rows kept)."""
+    """Ctrl-C, SIGTERM or SIGHUP (`signum`): the workers are stopped and the finished rows kept; exit 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
 
 
 @contextmanager
-def sigterm_as_interrupt():
+def ending_signals_as_interrupt():
+    """Inside the block, SIGINT, SIGTERM and SIGHUP raise `Terminated` in the main thread, as they end wtp teach
+    and batch: also when the sweep was started with SIGINT ignored (a background job of a script), where Python
+    installs no KeyboardInterrupt of its own."""
     def handler(signum, frame):
-        raise Terminated()
+        raise Terminated(signum)
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = {signum: signal.signal(signum, handler) for signum in ENDING_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, old in previous.items():
+            signal.signal(signum, old)
 
 
 def run_sweep_cli(study_path: Path, out: Path, jobs: int, engine: str, address: str | None, figures_only: bool,
@@ -44,7 +53,7 @@ def run_sweep_cli(study_path: Path, out: Path, jobs: int, engine: str, address: 
             return f"{row['case']} ok in {row['seconds']:.1f} s ({escape(what)})"
         return f"[red]{row['case']} failed[/red] ({escape(what)}): {escape(str(row['error']))}"
 
-    with sigterm_as_interrupt():
+    with ending_signals_as_interrupt():
         if console.is_terminal:
             with Progress(TextColumn(f"[bold]sweep[/bold] {name}"), BarColumn(), MofNCompleteColumn(),
                           TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console) as progress:
