@@ -58,6 +58,7 @@ def _listing(folder):
     ("admittance", "damping", "[60.0, 60.0, 60.0, 0.2, 0.2, 1e9]"),
     ("teach", "f_min", "[1e300, 0.75, 0.75, 0.015, 0.015, 0.015]"),
     ("teach", "script_tolerance_deg", "1e6"),
+    ("admittance", "input_filter_hz", "[1e-300, 0.0, 0.0, 0.0, 0.0, 0.0]"),
 ])
 def test_program_scalar_parameters(tmp_path, table, key, value):
     program = tmp_path / "p.toml"

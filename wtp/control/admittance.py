@@ -43,6 +43,8 @@ INPUT_FILTER_HZ = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 """Default cutoffs [Hz] of the input low-pass (x, y, z, rx, ry, rz; 0: no filter on that axis): none. 3 Hz on
 x, y, z brings a light tool's guided vibration to static compensation's on gentle and precise guiding, but
 makes brisk guiding ring more (wtp/control/estimation.md); the moments are best left unfiltered."""
+MIN_FILTER_HZ = 0.5
+"""A lower cutoff [Hz] lags the push by 0.45 s or more: the arm would barely follow a hand (a typo, refused)."""
 FILTER_DAMPING = math.sqrt(0.5)
 """Damping ratio of the input low-pass (Butterworth)."""
 
@@ -64,9 +66,9 @@ class AdmittanceParams:
                                   f"(0, {high[3]:g}] for rx, ry, rz [{units}], got {value.tolist()}")
             object.__setattr__(self, name, value)
         cutoff = param_vector("admittance", "input_filter_hz", self.input_filter_hz, 6)
-        if np.any(cutoff < 0) or np.any(cutoff > MAX_FILTER_HZ):
-            raise ConfigError("admittance", "input_filter_hz", f"expected 6 numbers in [0, {MAX_FILTER_HZ:g}] Hz "
-                              f"(0: no filter), got {cutoff.tolist()}")
+        if np.any(cutoff < 0) or np.any(cutoff > MAX_FILTER_HZ) or np.any((cutoff > 0) & (cutoff < MIN_FILTER_HZ)):
+            raise ConfigError("admittance", "input_filter_hz", f"expected 6 numbers, each 0 (no filter) or in "
+                              f"[{MIN_FILTER_HZ:g}, {MAX_FILTER_HZ:g}] Hz, got {cutoff.tolist()}")
         object.__setattr__(self, "input_filter_hz", cutoff)
 
 
