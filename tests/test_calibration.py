@@ -290,3 +290,57 @@ def test_design_is_deterministic():
     first, second = (design_excitation(kinematics, tool, params) for _ in range(2))
     np.testing.assert_array_equal(first.a, second.a)
     np.testing.assert_array_equal(first.b, second.b)
+
+
+class ProtocolOnly:
+    """A plant with nothing but the `wtp.cell.plant.Plant` protocol (a real arm's driver offers no more)."""
+
+    def __init__(self, cell):
+        self._cell = cell
+        self.control_dt = cell.control_dt
+
+    def reset(self, q=None):
+        self._cell.reset(q)
+
+    def read(self):
+        return self._cell.read()
+
+    def write(self, reference):
+        self._cell.write(reference)
+
+    def advance(self):
+        self._cell.advance()
+
+
+def test_calibration_and_servo_identification_drive_the_arm_through_the_plant_protocol_only():
+    from wtp.calibration.servo import identify_cell_servo
+    from wtp.calibration.session import _run_static, record_run
+    from wtp.calibration.excitation import StaticParams, static_poses
+    from wtp.cell.plant import Plant
+    from wtp.control.estimation import KalmanMotionEstimator
+
+    tool = load_tool("gripper")
+    kinematics, params = Kinematics(tool), SimParams(seed=SEED)
+    ep = ExcitationParams(duration_s=2.0)
+    q_ref, qd_ref, rest = excitation_reference(design_excitation(kinematics, tool, ep, params.control_dt,
+                                                                 np.asarray(params.sensor.noise_std)),
+                                               kinematics, ep, params.control_dt)
+    runs = []
+    for wrap in (False, True):
+        cell = Cell(tool, params)
+        plant = ProtocolOnly(cell) if wrap else cell
+        assert isinstance(plant, Plant)
+        estimator = KalmanMotionEstimator(kinematics, params.control_dt, params.encoder)
+        record = record_run(plant, estimator, q_ref, qd_ref, rest, oracle=None if wrap else cell)
+        sp = StaticParams()
+        static = _run_static(plant, KalmanMotionEstimator(kinematics, params.control_dt, params.encoder),
+                             static_poses(kinematics, tool, sp)[:2], sp, kinematics)
+        servo = identify_cell_servo(plant, kinematics.home, duration_s=0.5, seed=1)
+        runs.append((record, static, servo))
+    (cell_record, cell_static, cell_servo), (plant_record, plant_static, plant_servo) = runs
+    for name in ("reading", "a_S", "alpha_S", "omega_S", "g_S", "q_measured", "time_s", "usable"):
+        np.testing.assert_array_equal(getattr(plant_record, name), getattr(cell_record, name))
+    assert np.all(np.isfinite(cell_record.true_wrench_S)) and np.all(np.isnan(plant_record.true_wrench_S))
+    for a, b in zip(cell_static, plant_static):
+        np.testing.assert_array_equal(a, b)
+    assert cell_servo == plant_servo

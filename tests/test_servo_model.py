@@ -43,7 +43,8 @@ def test_identification_from_data_matches_the_shipped_model():
     """Identified again on another tool and seed, the servo model agrees with robots/lwr4plus/servo.toml
     within 1 %; the fit's position residual is near the encoders' resolution."""
     shipped = load_servo_model()
-    model, residual = identify_cell_servo(Cell(load_tool("hollow_cylinder"), SimParams(seed=21)), duration_s=1.5, seed=4)
+    cell = Cell(load_tool("hollow_cylinder"), SimParams(seed=21))
+    model, residual = identify_cell_servo(cell, cell.home, duration_s=1.5, seed=4)
     assert model.natural_hz == pytest.approx(shipped.natural_hz, rel=0.01)
     assert model.damping_ratio == pytest.approx(shipped.damping_ratio, rel=0.01)
     assert residual < 3e-6

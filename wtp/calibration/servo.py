@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wtp.cell.plant import Reference
 from wtp.control.servo_model import SERVO_MODEL_FILE, ServoModel, identify_servo
 from wtp.files import write_text_atomic
 
@@ -37,19 +38,20 @@ def servo_excitation(q0: np.ndarray, dt: float, duration_s: float = 3.0, amplitu
     return q_ref, qd_ref
 
 
-def identify_cell_servo(cell, q0: np.ndarray | None = None, duration_s: float = 3.0,
+def identify_cell_servo(plant, q0: np.ndarray, duration_s: float = 3.0,
                         seed: int = 0) -> tuple[ServoModel, float]:
-    """Run the excitation on a `wtp.cell.sim.Cell` and fit the servo model; returns it and the RMS residual [rad]."""
-    q0 = cell.home if q0 is None else np.asarray(q0, dtype=float)
-    dt = cell.params.control_dt
+    """Run the excitation about q0 [rad] on a `wtp.cell.plant.Plant` and fit the servo model; returns it and the
+    RMS residual [rad]."""
+    q0 = np.asarray(q0, dtype=float)
+    dt = plant.control_dt
     q_ref, qd_ref = servo_excitation(q0, dt, duration_s, seed=seed)
-    cell.reset(q0)
+    plant.reset(q0)
     q_measured = np.zeros_like(q_ref)
-    q_measured[0] = cell.q_measured
+    q_measured[0] = plant.read().q
     for k in range(1, q_ref.shape[0]):
-        cell.set_reference(q_ref[k], qd_ref[k])
-        cell.step()
-        q_measured[k] = cell.q_measured
+        plant.write(Reference(q_ref[k], qd_ref[k]))
+        plant.advance()
+        q_measured[k] = plant.read().q
     return identify_servo(dt, q_ref, qd_ref, q_measured)
 
 
@@ -57,7 +59,8 @@ def main(out: Path = SERVO_MODEL_FILE) -> None:
     from wtp.cell.sim import Cell, SimParams
     from wtp.model.tool import load_tool
 
-    model, residual = identify_cell_servo(Cell(load_tool("gripper"), SimParams(seed=3)))
+    cell = Cell(load_tool("gripper"), SimParams(seed=3))
+    model, residual = identify_cell_servo(cell, cell.home)
     write_text_atomic(out, (
         "# The joint position servo of the simulated LWR 4+, identified from data (wtp/calibration/servo.py:\n"
         "# a multisine reference on every joint, the encoders' positions fitted by least squares).\n"

@@ -16,6 +16,7 @@ from wtp.calibration.excitation import (ExcitationParams, FourierExcitation, Sta
                                         static_poses)
 from wtp.calibration.identification import (NOISE_FLOOR, CalibrationRecord, Conditioning, ParameterEstimate,
                                             identify_dynamic, identify_static, uncertainty_of)
+from wtp.cell.plant import Reference
 from wtp.config import frozen_array
 from wtp.errors import CalibrationError
 from wtp.names import CALIBRATION_METHODS
@@ -72,41 +73,46 @@ class CalibrationResult:
         """The estimate written to the tool file."""
         return self.estimates[self.method]
 
-def record_run(cell, estimator, q_ref: np.ndarray, qd_ref: np.ndarray, rest_ticks: int) -> CalibrationRecord:
-    """Runs the cell along the reference and records readings and Kalman estimates per tick.
+def record_run(plant, estimator, q_ref: np.ndarray, qd_ref: np.ndarray, rest_ticks: int,
+               oracle=None) -> CalibrationRecord:
+    """Drives a `wtp.cell.plant.Plant` along the reference; records readings and Kalman estimates per tick.
 
     Row k of (q_ref, qd_ref) is the reference for the END of tick k; row 0 must be where the arm
-    rests (the cell and the estimator are reset there). With `estimator.delay_ticks` = d the
+    rests (the plant and the estimator are reset there). With `estimator.delay_ticks` = d the
     estimate made at tick k describes tick k - d and is paired with that tick's reading; the
-    last d ticks are dropped.
+    last d ticks are dropped. `oracle`: the simulated cell (its `truth` and sensor bias fill the
+    record's true_* and sensor_bias columns, for tests); without one (a real arm) they are NaN.
     """
     q_ref = np.asarray(q_ref, dtype=float)
     qd_ref = np.asarray(qd_ref, dtype=float)
     n = len(q_ref)
-    cell.reset(q_ref[0])
-    estimator.reset(cell.q_measured.copy())
-    truth, sensor = cell.truth, cell.sensor
+    plant.reset(q_ref[0])
+    measurement = plant.read()
+    estimator.reset(measurement.q.copy())
     delay = int(getattr(estimator, "delay_ticks", 0))
     cols = {name: np.zeros((n, width)) for name, width in (
-        ("reading", 6), ("a_S", 3), ("alpha_S", 3), ("omega_S", 3), ("g_S", 3), ("q_measured", 7),
+        ("reading", 6), ("a_S", 3), ("alpha_S", 3), ("omega_S", 3), ("g_S", 3), ("q_measured", 7))}
+    truth_cols = {name: np.full((n, width), np.nan) for name, width in (
         ("true_a_S", 3), ("true_alpha_S", 3), ("true_omega_S", 3), ("true_g_S", 3), ("true_wrench_S", 6),
         ("sensor_bias", 6))}
     time_s = np.zeros(n)
     usable = np.zeros(n, dtype=bool)
     for k in range(n):
-        cell.set_reference(q_ref[k], qd_ref[k])
-        cell.step()
-        estimator.update(cell.q_measured)
-        time_s[k] = cell.time
-        cols["reading"][k] = cell.ft_reading
-        usable[k] = sensor.fresh and not sensor.saturated and bool(np.all(np.isfinite(cell.ft_reading)))
-        cols["q_measured"][k] = cell.q_measured
-        cols["true_a_S"][k] = truth.a_S
-        cols["true_alpha_S"][k] = truth.alpha_S
-        cols["true_omega_S"][k] = truth.omega_S
-        cols["true_g_S"][k] = truth.g_S
-        cols["true_wrench_S"][k] = truth.wrench_S
-        cols["sensor_bias"][k] = sensor.bias_at(cell.time)
+        plant.write(Reference(q_ref[k], qd_ref[k]))
+        plant.advance()
+        measurement = plant.read()
+        estimator.update(measurement.q)
+        time_s[k] = measurement.time_s
+        cols["reading"][k] = measurement.wrench
+        usable[k] = _usable(measurement)
+        cols["q_measured"][k] = measurement.q
+        if oracle is not None:
+            truth = oracle.truth
+            for name, value in (("true_a_S", truth.a_S), ("true_alpha_S", truth.alpha_S),
+                                ("true_omega_S", truth.omega_S), ("true_g_S", truth.g_S),
+                                ("true_wrench_S", truth.wrench_S),
+                                ("sensor_bias", oracle.sensor.bias_at(measurement.time_s))):
+                truth_cols[name][k] = value
         j = k - delay
         if j >= 0:
             cols["a_S"][j] = estimator.a_S
@@ -114,30 +120,37 @@ def record_run(cell, estimator, q_ref: np.ndarray, qd_ref: np.ndarray, rest_tick
             cols["omega_S"][j] = estimator.omega_S
             cols["g_S"][j] = estimator.g_S
     keep = slice(0, n - delay)
-    return CalibrationRecord(dt=cell.params.control_dt, rest_ticks=min(rest_ticks, n - delay),
+    return CalibrationRecord(dt=plant.control_dt, rest_ticks=min(rest_ticks, n - delay),
                              time_s=time_s[keep], usable=usable[keep], q_ref=q_ref[keep],
-                             **{name: value[keep] for name, value in cols.items()})
+                             **{name: value[keep] for name, value in (cols | truth_cols).items()})
 
 
-def _run_static(cell, estimator, poses: np.ndarray, params: StaticParams, kinematics):
-    """Moves through the poses, holds and averages each, then returns home.
+def _usable(measurement) -> bool:
+    """A sample worth identifying from: new this tick, not clipped, finite."""
+    return measurement.wrench_fresh and not measurement.saturated and bool(np.all(np.isfinite(measurement.wrench)))
+
+
+def _run_static(plant, estimator, poses: np.ndarray, params: StaticParams, kinematics):
+    """Moves a `wtp.cell.plant.Plant` through the poses, holds and averages each, then returns home.
 
     Returns (t (K,) [s], mean readings (K, 6) [N, N m], mean g_S (K, 3) [m/s^2], noise std per axis
     (6,) within the holds, the run's duration [s], samples averaged per pose)."""
     from wtp.replay.timing import soft_start
 
-    dt = cell.params.control_dt
+    dt = plant.control_dt
     home = np.array(kinematics.home, dtype=float)
-    cell.reset(home)
-    estimator.reset(cell.q_measured.copy())
+    plant.reset(home)
+    estimator.reset(plant.read().q.copy())
     settle, hold = int(round(params.settle_s / dt)), max(3, int(round(params.hold_s / dt)))
     q_now = home
     times, means, gravity, deviations = [], [], [], []
 
     def tick(q, qd):
-        cell.set_reference(q, qd)
-        cell.step()
-        estimator.update(cell.q_measured)
+        plant.write(Reference(q, qd))
+        plant.advance()
+        measurement = plant.read()
+        estimator.update(measurement.q)
+        return measurement
 
     for pose in poses:
         move = soft_start(q_now, pose, kinematics.limits, params.move_speed, dt)
@@ -147,11 +160,11 @@ def _run_static(cell, estimator, poses: np.ndarray, params: StaticParams, kinema
             tick(pose, np.zeros(7))
         samples, g, t = [], [], []
         for _ in range(hold):
-            tick(pose, np.zeros(7))
-            if cell.sensor.fresh and not cell.sensor.saturated and np.all(np.isfinite(cell.ft_reading)):
-                samples.append(cell.ft_reading.copy())
+            measurement = tick(pose, np.zeros(7))
+            if _usable(measurement):
+                samples.append(measurement.wrench.copy())
                 g.append(estimator.g_S.copy())
-                t.append(cell.time)
+                t.append(measurement.time_s)
         if len(samples) < 3:
             raise CalibrationError(f"static pose {len(times)}: fewer than 3 usable sensor samples while holding")
         samples = np.array(samples)
@@ -164,7 +177,7 @@ def _run_static(cell, estimator, poses: np.ndarray, params: StaticParams, kinema
     for q, qd in zip(back.q[1:], back.qd[1:]):
         tick(q, qd)
     noise = np.maximum(np.sqrt(np.mean(np.concatenate(deviations) ** 2, axis=0)), NOISE_FLOOR)
-    return np.array(times), np.array(means), np.array(gravity), noise, cell.time, hold
+    return np.array(times), np.array(means), np.array(gravity), noise, plant.read().time_s, hold
 
 
 def _load(tool_file) -> tuple[dict, object, str]:
@@ -250,7 +263,7 @@ def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, dur
             what = "the given joint motion"
         wall["design"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        record = record_run(cell, estimator, q_ref, qd_ref, rest)
+        record = record_run(cell, estimator, q_ref, qd_ref, rest, oracle=cell)
         wall["simulation"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         estimates, covariance, cond, noise, t_mid = identify_dynamic(record, drift, what, file_tool.mass_kg)

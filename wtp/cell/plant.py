@@ -9,7 +9,8 @@ it, and advances:
     plant.write(command)
     plant.advance()
 
-`wtp.cell.sim.Cell` is the simulated plant (MuJoCo). A real arm's driver (KUKA FRI, a
+`wtp.cell.sim.Cell` is the simulated plant (MuJoCo). Teaching, replay and calibration drive it
+through these methods only. A real arm's driver (KUKA FRI, a
 ros2_control hardware interface) implements the same four methods: `read` fills the sample of
 the cycle that has just begun, `write` hands (q_ref, qd_ref) to the arm's position interface,
 `advance` waits for the next cycle. Nothing of the simulator's truth or of the operator's hand
@@ -22,7 +23,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["JointReference", "Measurement", "Plant"]
+__all__ = ["JointReference", "Measurement", "Plant", "Reference"]
 
 
 class Measurement:
@@ -61,6 +62,15 @@ class JointReference(Protocol):
 
     q: np.ndarray   # (7,) joint positions [rad]
     qd: np.ndarray  # (7,) joint velocities [rad/s]
+
+
+class Reference:
+    """A joint reference to `Plant.write` from planned arrays (calibration, replay): q [rad], qd [rad/s], (7,) each."""
+
+    __slots__ = ("q", "qd")
+
+    def __init__(self, q: np.ndarray, qd: np.ndarray):
+        self.q, self.qd = q, qd
 
 
 @runtime_checkable

@@ -37,6 +37,7 @@ from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
 from wtp.cell.sim import Cell, SimParams
+from wtp.cell.plant import Reference
 from wtp.model.tool import Tool, load_tool, with_mass_scaled
 from wtp.names import TIMING_METHODS
 from wtp.replay.trajectory import check_taught_poses
@@ -152,21 +153,23 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     if recorder is not None:
         recorder.scene(cell, kinematics, trajectory.q, program.poses)
     wall_start, compiled_before = time.perf_counter(), compile_seconds()
+    measurement, at_rest = cell.read(), np.zeros(7)
     try:
-        for k in range(n):
+        for k in range(n):  # the replay drives the arm through the Plant protocol (wtp.cell.plant)
             j = min(k, q_ref.shape[0] - 1)
             nxt = min(k + 1, q_ref.shape[0] - 1)
-            R, p = kinematics.frame_pose(cell.q_measured, "tcp")
-            log_t[k], log_q[k], log_ref[k] = cell.time, cell.q_measured, q_ref[j]
+            R, p = kinematics.frame_pose(measurement.q, "tcp")
+            log_t[k], log_q[k], log_ref[k] = measurement.time_s, measurement.q, q_ref[j]
             log_p[k] = p
             quaternion_xyzw(R, log_quat[k])
             if recorder is not None:
                 recorder.tick(cell, kinematics, R, p, log_quat[k], q_ref[j], qd_ref[j], qdd_ref[j])
             hold = k + 1 >= q_ref.shape[0]
-            cell.set_reference(q_ref[nxt], np.zeros(7) if hold else qd_ref[nxt])
-            cell.step()
+            cell.write(Reference(q_ref[nxt], at_rest if hold else qd_ref[nxt]))
+            cell.advance()
+            measurement = cell.read()
             if on_tick is not None and k % PROGRESS_EVERY_TICKS == 0:
-                on_tick(cell.time)
+                on_tick(measurement.time_s)
             if interrupts:
                 break
     finally:
