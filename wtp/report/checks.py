@@ -144,8 +144,11 @@ DEFINITIONS = {
         "TCP vibration [um]: RMS of the norm of the measured TCP position (/tcp, from the encoders) band-passed "
         "to 8-40 Hz (4th-order Butterworth forwards and backwards, zero phase: scipy.signal.sosfiltfilt, over the "
         "running controller's samples, wtp.teach.vibration), over the guided samples (vibration_guided_um) and "
-        "the hands-off ones (vibration_hands_off_um). The band holds the admittance loop's ringing and none of a "
-        "hand's guiding motion; the encoders' quantisation leaves a floor of about 0.3-1 um."),
+        "the hands-off ones where the arm rests (vibration_hands_off_um: from 0.3 s after the hands let go or the "
+        "TCP last travelled more than 0.5 mm in 0.25 s, to 0.3 s before the hands take it again; the zero-phase "
+        "band-pass's response to the arm's stop at a release and to the guided motion reaches that far, and "
+        "is no vibration). The band holds the admittance loop's ringing and none of a "
+        "hand's guiding motion; the encoders' quantisation leaves a floor of about 0.1-1 um."),
     "replay.ratios": (
         "Peak |qd| and |qdd| of the planned program trajectory (trajectory.json samples, soft start "
         "excluded) per joint, divided by the limit it was planned with (trajectory.json limits: the robot's "

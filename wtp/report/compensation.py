@@ -181,7 +181,7 @@ def offline_compensation(recording, motion: dict, phi: np.ndarray, delta_phi: np
 
 def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     # scipy.signal (the band-pass) is slow to import: here, after the tracking plots went to the plot helper
-    from wtp.teach.vibration import band_motion_m, vibration_rms_um
+    from wtp.teach.vibration import band_motion_m, hands_off_at_rest, vibration_rms_um
     from wtp.control.compensation import inertial_vector, parameter_uncertainty
     from wtp.replay.session import tools_of
     from wtp.model.robot import Kinematics
@@ -291,7 +291,8 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
         "threshold_swallowed_fraction": (float(swallowed[guided].sum() / pushed[guided].sum())
                                          if guided.any() and pushed[guided].sum() > 0 else None),
         "vibration_guided_um": vibration_rms_um(band, guided[active]),
-        "vibration_hands_off_um": vibration_rms_um(band, resting[active]),
+        "vibration_hands_off_um": vibration_rms_um(band, resting[active] & hands_off_at_rest(
+            t[active], rec.tcp_position[active], guided[active])),
     }
     series = {
         "t": t, "guided": guided, "resting": resting, "active_from_s": active_s,

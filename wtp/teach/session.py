@@ -36,7 +36,7 @@ from wtp.teach.tick_log import RECORDED_FIELDS, SessionLog, fill_tick, recorded_
 from wtp.operators.hand import HandCommand
 from wtp.operators.scripted import ScriptedOperator
 from wtp.teach.script_targets import script_figures
-from wtp.teach.vibration import band_motion_m, vibration_rms_um
+from wtp.teach.vibration import band_motion_m, hands_off_at_rest, vibration_rms_um
 from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
 from wtp.recording.writer import Recorder
 from wtp.model.robot import Kinematics
@@ -397,7 +397,8 @@ class TeachSession:
         limits, q_true = self.cell.limits, log.view("q_true")
         limit_distance = np.minimum(limits.position_upper - q_true, q_true - limits.position_lower)
         controlling = log.view("controlling")
-        band = band_motion_m(log.view("time_s")[controlling], log.view("tcp_position")[controlling])
+        t_run, p_run = log.view("time_s")[controlling], log.view("tcp_position")[controlling]
+        band = band_motion_m(t_run, p_run)
         hands_on = log.view("hands_on")[controlling]
         return {
             "ended_by": ended_by,
@@ -411,7 +412,7 @@ class TeachSession:
             "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))) if err.size else None,
             "hold_drift_mm": drift,
             "vibration_guided_um": vibration_rms_um(band, hands_on),
-            "vibration_hands_off_um": vibration_rms_um(band, ~hands_on),
+            "vibration_hands_off_um": vibration_rms_um(band, hands_off_at_rest(t_run, p_run, hands_on)),
             "stability": None if self.stability is None else self.stability.as_dict(),
             "script": (script_figures(self.operator.move_ends, events, self.scenario.teach.script_tolerance_mm,
                                       self.scenario.teach.script_tolerance_deg)
