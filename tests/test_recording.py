@@ -46,10 +46,9 @@ def _ticks(n: int, seed: int = 0) -> dict:
 
 
 def _record(recorder: Recorder, data: dict, k: int, *, replay: bool = False) -> None:
-    extra = {}
+    extra = dict(q_reference=data["q_reference"][k], qd_reference=data["qd_reference"][k])  # teach's /joint_reference
     if replay:
-        extra = dict(q_reference=data["q_reference"][k], qd_reference=data["qd_reference"][k],
-                     qdd_reference=data["qdd_reference"][k], tcp_reference=data["tcp_reference"][k])
+        extra.update(qdd_reference=data["qdd_reference"][k], tcp_reference=data["tcp_reference"][k])
     recorder.record(k * DT, data["q"][k], data["qd"][k], data["tau"][k], (data["position"][k], data["quaternion"][k]),
                     {name: data["wrenches"][k, i] for i, name in enumerate(WRENCH_NAMES)},
                     data["links"][k] if recorder.tf_due else None, **extra)
@@ -91,7 +90,9 @@ def test_round_trip(tmp_path, background):
     assert rec.tf_frames == TF_FRAMES
     _assert_written(rec.tf_poses, data["links"][::10])
     np.testing.assert_allclose(rec.tf_time_s, np.arange(0, n, 10) * DT, rtol=0, atol=1e-12)
-    assert rec.q_reference is None and rec.tcp_reference_position is None
+    _assert_written(rec.q_reference, data["q_reference"])  # /joint_reference: the same channel as replay's
+    _assert_written(rec.qd_reference, data["qd_reference"])
+    assert rec.qdd_reference is None and rec.tcp_reference_position is None  # teach: effort empty, no TCP reference
     assert rec.metadata["kind"] == "teach" and float(rec.metadata["tick_rate_hz"]) == 500.0
 
 
@@ -102,10 +103,10 @@ def test_channel_names_and_message_counts(tmp_path, tf_rate_hz, tf_every):
     _write(tmp_path / "teach.mcap", n, params=RecordingParams(tf_rate_hz=tf_rate_hz))
     counts = summarize(tmp_path / "teach.mcap")
     assert list(counts) == [spec.topic for spec in TEACH_CHANNELS]
-    assert set(counts) == {"/tf", "/tcp", "/joint_states", "/wrench/raw", "/wrench/noncontact", "/wrench/contact",
+    assert set(counts) == {"/tf", "/tcp", "/joint_states", "/joint_reference", "/wrench/raw", "/wrench/noncontact", "/wrench/contact",
                            "/wrench/contact_unthresholded", "/wrench/operator_truth", "/keyframes", "/events", "/scene"}
     assert counts["/tf"] == math.ceil(n / tf_every)
-    for topic in ("/tcp", "/joint_states", *(f"/wrench/{name}" for name in WRENCH_NAMES)):
+    for topic in ("/tcp", "/joint_states", "/joint_reference", *(f"/wrench/{name}" for name in WRENCH_NAMES)):
         assert counts[topic] == n
     assert counts["/keyframes"] == counts["/events"] == counts["/scene"] == 0
 
@@ -324,13 +325,15 @@ def test_record_forms_and_modes_write_identical_files(tmp_path):
                 elif form == "array":
                     recorder.record(k * DT, data["q"][k], data["qd"][k], data["tau"][k],
                                     np.concatenate([data["position"][k], data["quaternion"][k]]),
-                                    data["wrenches"][k], links)
+                                    data["wrenches"][k], links, q_reference=data["q_reference"][k],
+                                    qd_reference=data["qd_reference"][k])
                 else:
                     row = recorder.new_row()
                     layout = recorder.row_layout
                     row[layout["q"]], row[layout["qd"]], row[layout["tau"]] = data["q"][k], data["qd"][k], data["tau"][k]
                     row[layout["tcp_position"]] = data["position"][k]
                     row[layout["tcp_quaternion_xyzw"]] = data["quaternion"][k]
+                    row[layout["q_reference"]], row[layout["qd_reference"]] = data["q_reference"][k], data["qd_reference"][k]
                     for i, name in enumerate(recorder.wrench_names):
                         row[layout[f"wrench.{name}"]] = data["wrenches"][k, i]
                     recorder.record_row(k * DT, row, links)
@@ -353,7 +356,10 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
             recorder.record(-0.002, *args, wrenches)
         with pytest.raises(RecordingError, match=">= 0"):
             recorder.record(float("nan"), *args, wrenches)
-        recorder.record(0.0, *args, wrenches)
+        with pytest.raises(RecordingError, match="q_reference is needed"):  # /joint_reference
+            recorder.record(0.0, *args, wrenches)
+        assert recorder.ticks_recorded == 0
+        recorder.record(0.0, *args, wrenches, q_reference=data["q"][0], qd_reference=data["qd"][0])
         assert recorder.ticks_recorded == 1
     assert read_recording(tmp_path / "teach.mcap").n_ticks == 1
     with pytest.raises(RecordingError):

@@ -41,6 +41,7 @@ def measure_record_cost(directory: str | os.PathLike, ticks: int = 20_000, seed:
     quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
     wrench = rng.normal(scale=[20, 20, 20, 1, 1, 1], size=(ticks, len(WRENCH_NAMES), 6))
     links = rng.uniform(-1, 1, (ticks, len(params.tf_frames), 7))
+    q_reference, qd_reference = rng.uniform(-2.5, 2.5, (ticks, 7)), rng.normal(scale=0.5, size=(ticks, 7))
     inputs = [(q[k].copy(), qd[k].copy(), tau[k].copy(), (position[k].copy(), quaternion[k].copy()),
                {name: wrench[k, i].copy() for i, name in enumerate(WRENCH_NAMES)}, links[k].copy())
               for k in range(ticks)]
@@ -56,7 +57,8 @@ def measure_record_cost(directory: str | os.PathLike, ticks: int = 20_000, seed:
         rows = None
         if form == "row":
             rows = np.zeros((ticks, recorder.row_width))
-            sources = {"q": q, "qd": qd, "tau": tau, "tcp_position": position, "tcp_quaternion_xyzw": quaternion}
+            sources = {"q": q, "qd": qd, "tau": tau, "tcp_position": position, "tcp_quaternion_xyzw": quaternion,
+                       "q_reference": q_reference, "qd_reference": qd_reference}
             for name, where in recorder.row_layout.items():
                 rows[:, where] = sources[name] if name in sources else wrench[:, WRENCH_NAMES.index(name[7:])]
         record, record_row = recorder.record, recorder.record_row
@@ -67,7 +69,8 @@ def measure_record_cost(directory: str | os.PathLike, ticks: int = 20_000, seed:
             if rows is not None:
                 record_row(k * dt, rows[k], lp if due else None)
             else:
-                record(k * dt, a, b, c, pose, w, lp if due else None)
+                record(k * dt, a, b, c, pose, w, lp if due else None, q_reference=q_reference[k],
+                       qd_reference=qd_reference[k])
             t1 = clock()
             elapsed[k] = t1 - t0
             while clock() - t1 < work_ns:

@@ -20,6 +20,10 @@ topic                           schema                    rate        content
 /tcp                            foxglove.PoseInFrame      every tick  TCP pose in `world` [m], quaternion x, y, z, w
 /joint_states                   wtp.JointState            every tick  position = measured q [rad], velocity = estimated qd
                                                                       [rad/s], effort = servo torque [N m]
+/joint_reference                wtp.JointState            every tick  the reference the servo tracked for the tick's instant
+                                                                      (sent the tick before; the first: the start, at rest):
+                                                                      position q_ref [rad], velocity qd_ref [rad/s], effort
+                                                                      empty in teach, qdd_ref [rad/s^2] in replay
 /wrench/raw                     wtp.Wrench                every tick  sensor reading: wrench the tool exerts on the sensor
 /wrench/noncontact              wtp.Wrench                every tick  estimated non-contact wrench V phi (same convention)
 /wrench/contact                 wtp.Wrench                every tick  operator's wrench on the tool, after the threshold
@@ -31,8 +35,6 @@ topic                           schema                    rate        content
                                                                       (start); the taught path and the labelled stops and
                                                                       vias (teach: at the end; replay: at the start)
 /tcp_reference (replay)         foxglove.PoseInFrame      every tick  TCP reference pose in `world`
-/joint_reference (replay)       wtp.JointState            every tick  position q_ref [rad], velocity qd_ref [rad/s],
-                                                                      effort qdd_ref [rad/s^2] (or empty)
 ==============================  ========================  ==========  =====================================================
 
 Every wrench is [fx, fy, fz, tx, ty, tz] in [N, N m] at the ft_sensor origin in ft_sensor axes
@@ -56,12 +58,12 @@ Conventions of the file:
   `NAME.part` without summary, missing at most the last one or two flush intervals;
   `recover_recording(NAME.part)` keeps its complete chunks and finishes it as NAME.
 
-Use (from wtp.recording.writer import Recorder; the rest from channels and reader; teach; replay adds q_reference=, qd_reference=, qdd_reference=, tcp_reference= to record)::
+Use (from wtp.recording.writer import Recorder; the rest from channels and reader; teach passes q_reference=, qd_reference= to record (the session fills its rows with `record_row`), replay also qdd_reference=, tcp_reference=)::
 
     with Recorder(out / "teach.mcap", TEACH_CHANNELS, RecordingParams(tick_rate_hz=500)) as recorder:
         recorder.event("tare", "initial tare, tool on, at rest")
         while teaching:
             links = kinematics_rows() if recorder.tf_due else None  # (9, 7) x y z qx qy qz qw
-            recorder.record(t, q, qd, tau, (tcp_p, tcp_q_xyzw), wrenches, links)
+            recorder.record(t, q, qd, tau, (tcp_p, tcp_q_xyzw), wrenches, links, q_reference=q_ref, qd_reference=qd_ref)
     recording = read_recording(out / "teach.mcap")
 """

@@ -273,6 +273,15 @@ def _wrench_spec(name: str) -> ChannelSpec:
                        f"{what}: {convention} [N, N m]")
 
 
+def _joint_reference_spec(reference_acceleration: bool) -> ChannelSpec:
+    """/joint_reference: at a tick's time, the reference the servo was tracking for that instant (sent by the
+    previous tick; the first tick's is where the arm started, at rest)."""
+    effort = "qdd_reference" if reference_acceleration else None
+    return ChannelSpec("/joint_reference", Layout.JOINT_STATE, ("q_reference", "qd_reference", effort), "",
+                       "the reference for the tick's instant: position q_ref [rad]; velocity qd_ref [rad/s]; "
+                       "effort: " + ("qdd_ref [rad/s^2]" if reference_acceleration else "empty"))
+
+
 TEACH_CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec("/tf", Layout.TRANSFORMS, (), "world",
                 "world -> link1..link7, ft_sensor, tcp; translation [m], rotation quaternion x, y, z, w"),
@@ -280,6 +289,7 @@ TEACH_CHANNELS: tuple[ChannelSpec, ...] = (
                 "TCP pose in world: position [m], orientation quaternion x, y, z, w"),
     ChannelSpec("/joint_states", Layout.JOINT_STATE, ("q", "qd", "tau"), "",
                 "position: measured q [rad]; velocity: estimated qd [rad/s]; effort: servo torque [N m]"),
+    _joint_reference_spec(reference_acceleration=False),
     *(_wrench_spec(name) for name in WRENCH_NAMES),
     ChannelSpec("/keyframes", Layout.KEYFRAME, (), "world", "significant poses: index, kind, label, q, TCP pose"),
     ChannelSpec("/events", Layout.EVENT, (), "", "session events: kind, message, optional data"),
@@ -291,15 +301,12 @@ TEACH_CHANNELS: tuple[ChannelSpec, ...] = (
 
 
 def replay_channels(reference_acceleration: bool = True) -> tuple[ChannelSpec, ...]:
-    """The channels of OUT/replay.mcap: those of teaching plus /tcp_reference and /joint_reference
-    (effort = qdd_ref [rad/s^2], or empty when `reference_acceleration` is False)."""
-    effort = "qdd_reference" if reference_acceleration else None
-    return TEACH_CHANNELS + (
+    """The channels of OUT/replay.mcap: those of teaching plus /tcp_reference, and /joint_reference with
+    effort = qdd_ref [rad/s^2] (or empty, as in teaching, when `reference_acceleration` is False)."""
+    return tuple(spec for spec in TEACH_CHANNELS if spec.topic != "/joint_reference") + (
         ChannelSpec("/tcp_reference", Layout.POSE, ("tcp_reference_position", "tcp_reference_quaternion_xyzw"),
                     "world", "TCP reference pose in world: position [m], orientation quaternion x, y, z, w"),
-        ChannelSpec("/joint_reference", Layout.JOINT_STATE, ("q_reference", "qd_reference", effort), "",
-                    "position: q_ref [rad]; velocity: qd_ref [rad/s]; effort: "
-                    + ("qdd_ref [rad/s^2]" if reference_acceleration else "empty")),
+        _joint_reference_spec(reference_acceleration),
     )
 
 

@@ -3,7 +3,8 @@
 A `LiveView` starts foxglove-sdk's WebSocket server, bound to 127.0.0.1 only (never another
 interface), on its own `foxglove.Context` (nothing else of the process is published). It
 advertises the channels of teach.mcap that a live view needs, with the same JSON Schemas and
-message layouts as the recording: /tf, /tcp, /joint_states, /wrench/<name> (the five wrenches),
+message layouts as the recording: /tf, /tcp, /joint_states, /wrench/<name> (the five wrenches; not
+/joint_reference, which is for the report's offline re-run),
 /scene (the cell from the model's geoms; sent again every `scene_every_s`, since a client that
 connects later would otherwise never see it, and with the taught path and poses at the end).
 
@@ -186,5 +187,5 @@ def live_view(model, port: int = DEFAULT_PORT) -> LiveView:
     from wtp.recording.scene import robot_entities
 
     channels = [(spec.topic, spec.schema, spec.frame_id) for spec in TEACH_CHANNELS
-                if spec.per_tick or spec.layout is Layout.TRANSFORMS]
+                if (spec.per_tick or spec.layout is Layout.TRANSFORMS) and spec.topic != "/joint_reference"]
     return LiveView(port, robot_entities(model, TF_FRAMES), SCHEMAS, channels, TF_FRAMES, JOINT_NAMES, WRENCH_NAMES)

@@ -121,6 +121,8 @@ class TeachSession:
         self._tf_frame_ids = [self.kin_meas.model.getFrameId(name) for name in TF_FRAMES]
         self._tcp_frame_id = self.kin_meas.frame_ids["tcp"]
         self._recorder_row = np.zeros(0)  # the tick's row of teach.mcap (`fill_tick`), sized when recording
+        # the joint reference for the coming tick's instant (/joint_reference): where the controller starts
+        self._reference = np.stack([self._command.q, self._command.qd])
         self._recorded_offsets = np.zeros(len(RECORDED_FIELDS), dtype=np.int64)
 
     @property
@@ -328,7 +330,8 @@ class TeachSession:
         fill_tick(i, *log.columns, t, tick_us, hand.hands_on, controlling, command.min_singular_value,
                   q_measured, tcp.rotation, tcp.translation, command.qd_estimate, cell.actuator_torques(),
                   cell.ft_reading, command.F_nc, command.F_c, command.F_c_unthresholded, truth.operator_S,
-                  truth.q, truth.qd, self._hand_views[1], self._recorder_row, self._recorded_offsets)
+                  truth.q, truth.qd, self._hand_views[1], self._reference, command.q, command.qd,
+                  self._recorder_row, self._recorded_offsets)
         log.n += 1
         rec = self.recorder
         if rec is not None:

@@ -15,7 +15,8 @@ from wtp.jit import kernel, quaternion_xyzw
 __all__ = ["RECORDED_FIELDS", "SessionLog", "fill_tick", "recorded_offsets"]
 
 RECORDED_FIELDS = ("q", "qd", "tau", "tcp_position", "tcp_quaternion_xyzw", "wrench.raw", "wrench.noncontact",
-                   "wrench.contact", "wrench.contact_unthresholded", "wrench.operator_truth")
+                   "wrench.contact", "wrench.contact_unthresholded", "wrench.operator_truth", "q_reference",
+                   "qd_reference")
 """The per-tick fields of a teach recording, in the order of `fill_tick`'s sources."""
 
 
@@ -68,10 +69,14 @@ def fill_tick(i, time_s, q, tcp_position, tcp_quaternion, contact_error, tick_us
               tcp_true, controlling, min_singular_value,
               t, tick_duration_us, hands_on_now, controlling_now, singular_value,
               q_measured, R_tcp, p_tcp, qd_estimate, tau, reading, F_nc, F_c, F_c_unthresholded, operator_S,
-              q_truth, qd_truth, p_tcp_truth, row, offsets):
+              q_truth, qd_truth, p_tcp_truth, reference, q_sent, qd_sent, row, offsets):
     """Row i of the log's columns (SessionLog.COLUMNS order) and, when `row` is not empty, the
     recorder's row at `offsets` (`recorded_offsets`) from the tick's numbers; the TCP quaternion
-    (x, y, z, w) of R_tcp goes to both."""
+    (x, y, z, w) of R_tcp goes to both.
+
+    `reference` (2, 7): the joint reference (q_ref, qd_ref) [rad, rad/s] the servo tracked for this
+    tick's instant (sent by the previous tick), recorded as /joint_reference; it becomes the
+    reference this tick sent (q_sent, qd_sent), the next tick's."""
     time_s[i] = t
     tick_us[i] = tick_duration_us
     hands_on[i] = hands_on_now
@@ -98,3 +103,8 @@ def fill_tick(i, time_s, q, tcp_position, tcp_quaternion, contact_error, tick_us
         _put(row, offsets[7], F_c)
         _put(row, offsets[8], F_c_unthresholded)
         _put(row, offsets[9], operator_S)
+        _put(row, offsets[10], reference[0])
+        _put(row, offsets[11], reference[1])
+    for j in range(7):
+        reference[0, j] = q_sent[j]
+        reference[1, j] = qd_sent[j]
