@@ -250,7 +250,6 @@ def test_bad_settings_are_config_errors():
 
 RETARE_PROGRAM = {
     "format": 1, "name": "retare_offline", "tool": "hollow_cylinder", "seed": 7,
-    "teach": {"motion": "kalman"},  # the report's offline re-run is the Kalman estimate: the session's own then
     "sensor": {"drift_per_s": [0.4, -0.3, 0.5, 0.004, -0.003, 0.002]},
     "steps": [{"action": "push", "force_N": [6.0, 0.0, 0.0], "at": "tcp", "duration_s": 0.4},
               {"action": "release", "duration_s": 0.3},
@@ -259,10 +258,12 @@ RETARE_PROGRAM = {
 }
 
 
-@pytest.mark.parametrize("mode", ["full", "static"])
-def test_the_reports_offline_rerun_reproduces_the_session_through_a_retare(tmp_path, mode):
-    """The report re-runs the controller's ContactEstimator on the recording: with a re-tare in the session
-    (drift 0.4 N/s), its estimate of the session's mode equals the recorded one (1e-8)."""
+@pytest.mark.parametrize("mode, motion", [("full", "command"), ("static", "command"), ("full", "kalman")])
+def test_the_reports_offline_rerun_reproduces_the_session_through_a_retare(tmp_path, mode, motion):
+    """The report re-runs the session's motion estimate and the controller's ContactEstimator on the recording:
+    with a re-tare in the session (drift 0.4 N/s), its estimate of the session's mode equals the recorded one
+    (kalman: 1e-8, the recording's rounding; command: 1e-3, that rounding of /joint_reference through the servo
+    model, tests/test_session_motion.py)."""
     from wtp.report.build import build_report
     from wtp.teach.scenario import scenario_from_dict
     from wtp.teach.session import TeachSession
@@ -270,8 +271,9 @@ def test_the_reports_offline_rerun_reproduces_the_session_through_a_retare(tmp_p
     program_file = tmp_path / "retare_offline.toml"
     program_file.write_text(tomli_w.dumps(RETARE_PROGRAM))
     scenario = scenario_from_dict(RETARE_PROGRAM, program_file)
-    summary = TeachSession(scenario, compensation=mode).run(tmp_path / "out").summary
+    summary = TeachSession(scenario, compensation=mode, motion=motion).run(tmp_path / "out").summary
     assert summary["tare_events"] == 2  # the initial tare and the re-tare
     compensation = build_report(tmp_path / "out").figures["compensation"]
     assert len(compensation["tare_times_s"]) == 2
-    assert compensation["offline_reproduces_recorded_max"] < 1e-8
+    assert compensation["offline_motion"] == motion
+    assert compensation["offline_reproduces_recorded_max"] < (1e-8 if motion == "kalman" else 1e-3)

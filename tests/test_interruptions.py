@@ -88,7 +88,8 @@ def test_sigterm_and_sighup_end_teach_like_ctrl_c_and_a_busy_folder_is_refused(t
 
 def test_a_killed_teach_is_recovered_and_replays(tmp_path, long_program):
     """SIGKILL leaves teach.mcap.part only; replay and report say to run `wtp recover`; after it the session has a
-    readable recording and a program of what was taught (its marked pose included), which replays and reports."""
+    readable recording and a program of what was taught (its marked pose included), which replays and reports;
+    the recovered chunks hold /joint_reference, so the report's offline re-run is the session's (command) motion."""
     out = tmp_path / "out"
     process = start(["teach", str(long_program), "--out", str(out)])
     try:
@@ -109,7 +110,12 @@ def test_a_killed_teach_is_recovered_and_replays(tmp_path, long_program):
     assert runner.invoke(app, ["replay", str(out)]).exit_code == 0
     result = runner.invoke(app, ["report", str(out)])
     assert result.exit_code == 0, (result.stdout, result.stderr)
-    assert json.loads((out / "report.json").read_text())["tracking"]["samples"] > 100
+    report = json.loads((out / "report.json").read_text())
+    assert report["tracking"]["samples"] > 100
+    assert read_recording(out / "teach.mcap").q_reference is not None
+    compensation = report["compensation"]
+    assert compensation["motion"] == compensation["offline_motion"] == "command"
+    assert compensation["offline_reproduces_recorded_max"] < 1e-3
 
 
 def test_ctrl_c_during_replay_keeps_no_truncated_replay_mcap(tmp_path):

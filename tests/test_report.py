@@ -30,9 +30,6 @@ description = "A short move, a marked hold, back, and a hands-off rest"
 tool = "hollow_cylinder"
 seed = 3
 
-[teach]
-motion = "kalman"   # the report's offline re-run is the Kalman estimate: with it, it must reproduce the session
-
 [[steps]]
 action = "move"
 offset_m = [0.0, -0.08, -0.05]
@@ -65,6 +62,8 @@ REQUIRED = [
     "performance.tick_p99_us", "compensation.full_vs_static_ratio", "compensation.windows.full_vs_static_worst_window",
 ]
 STRINGS = {"tracking.alignment": ("time", "path"), "compensation.mode": ("none", "tare", "static", "full"),
+           "compensation.motion": ("command", "kalman", "reference"),
+           "compensation.offline_motion": ("command", "kalman", "reference"),
            "replay.timing": ("toppra", "ruckig", "recorded")}
 
 
@@ -157,11 +156,13 @@ def test_windows_compare_the_sessions_full_estimate_with_static_offline(reported
 
 
 def test_offline_full_is_the_sessions_own_estimate(reported):
-    """Re-running the Kalman estimate and the compensator on the recording reproduces the recorded contact wrench."""
+    """Re-running the session's motion estimate (the default, command: the servo model on /joint_reference) and the
+    compensator on the recording reproduces the recorded contact wrench, to the recorded reference's rounding."""
     folder, report, _ = reported
     comp = report["compensation"]
-    assert comp["offline_reproduces_recorded_max"] < 1e-8
-    assert comp["offline"]["full"]["force_error_rms_N"] == pytest.approx(comp["force_error_rms_N"], rel=1e-6)
+    assert comp["motion"] == comp["offline_motion"] == "command"
+    assert comp["offline_reproduces_recorded_max"] < 1e-3
+    assert comp["offline"]["full"]["force_error_rms_N"] == pytest.approx(comp["force_error_rms_N"], rel=1e-4)
     # guided: the operator's true force above 0.5 N, controller on; close to teach.json's hands-on figure
     assert comp["force_error_rms_N"] == pytest.approx(report["teach"]["force_error_rms_N"], rel=0.1)
 

@@ -1,16 +1,75 @@
-"""The estimator and the compensator run offline over a recorded test motion (wtp.cell.motions), against its truth."""
+"""The controller's estimators run offline over recorded ticks.
+
+- `session_motion`: the sensor frame's motion at every tick of a teach recording, as the session's own
+  motion source estimated it (the report's offline re-run, wtp.report.compensation);
+- `replay_compensation`: the estimator and the compensator over a recorded test motion
+  (wtp.cell.motions), against its truth.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from wtp.cell.motions import Recording
+from wtp.cell.sensor import EncoderParams
 from wtp.control.compensation import Compensator
-from wtp.control.estimation import KalmanMotionEstimator, ReferenceMotion
+from wtp.control.estimation import CommandedMotionEstimator, KalmanMotionEstimator, ReferenceMotion
+from wtp.control.servo_model import ServoModel, load_servo_model
 from wtp.model.robot import Kinematics
 from wtp.model.tool import Tool
 
-__all__ = ["replay_compensation"]
+__all__ = ["replay_compensation", "session_motion"]
+
+
+def session_motion(kinematics: Kinematics, dt: float, motion: str, q_measured: np.ndarray,
+                   q_reference: np.ndarray | None = None, qd_reference: np.ndarray | None = None,
+                   encoder: EncoderParams | None = None, servo: ServoModel | None = None
+                   ) -> tuple[str, dict[str, np.ndarray]]:
+    """The sensor frame's motion at every tick of a session, by the estimator its controller ran.
+
+    Rows are the session's ticks from its first (the controller's start): `q_measured` (N, 7) the
+    encoders [rad]; `q_reference`, `qd_reference` (N, 7) the reference the servo tracked for each
+    tick's instant [rad, rad/s] (teach.mcap's /joint_reference; its first row is where the
+    controller started, at rest). `motion` is the session's source (ControllerParams.motion):
+
+    - "command": `CommandedMotionEstimator` (the identified servo model, default
+      robots/lwr4plus/servo.toml as the controller loads it, plus the residual's Kalman filter),
+      started at rest at the first reference, fed tick by tick as `Controller.step` feeds it;
+    - "reference": `ReferenceMotion` of the references, qdd_ref their difference over dt as
+      `Controller.step` forms it (zero velocity before the first tick);
+    - "kalman", or either of the above without references: `KalmanMotionEstimator` on the
+      encoders (Pinocchio and numpy: one pass does not pay for loading the kernels).
+
+    Returns the source used and a, alpha, omega, g (N, 3) in sensor axes [m/s^2, rad/s^2, rad/s, m/s^2].
+    """
+    q_measured = np.asarray(q_measured, dtype=float)
+    n = q_measured.shape[0]
+    out = {name: np.zeros((n, 3)) for name in ("a", "alpha", "omega", "g")}
+    a, alpha, omega, g = out["a"], out["alpha"], out["omega"], out["g"]
+    references = (q_reference is not None and qd_reference is not None and n > 0
+                  and np.shape(q_reference) == np.shape(qd_reference) == q_measured.shape)
+    source = motion if motion in ("command", "reference") and references else "kalman"
+    if source == "kalman":
+        estimator = KalmanMotionEstimator(kinematics, dt, encoder, compiled=False)
+        if n:
+            estimator.reset(q_measured[0])
+    else:
+        q_ref, qd_ref = np.asarray(q_reference, dtype=float), np.asarray(qd_reference, dtype=float)
+        if source == "command":
+            estimator = CommandedMotionEstimator(kinematics, dt, servo or load_servo_model(), encoder)
+        else:
+            estimator = ReferenceMotion(kinematics)
+            qdd_ref = np.diff(qd_ref, axis=0, prepend=np.zeros((1, qd_ref.shape[1]))) / dt
+        estimator.reset(q_ref[0])
+    for k in range(n):
+        if source == "command":
+            estimator.update(q_measured[k], q_ref[k], qd_ref[k])
+        elif source == "reference":
+            estimator.update(q_ref[k], qd_ref[k], qdd_ref[k])
+        else:
+            estimator.update(q_measured[k])
+        a[k], alpha[k], omega[k], g[k] = estimator.a_S, estimator.alpha_S, estimator.omega_S, estimator.g_S
+    return source, out
 
 
 def replay_compensation(recording: Recording, tool: Tool, mode: str, source: str,

@@ -15,8 +15,9 @@ Sections of report.json (every number finite or null; `DEFINITIONS` says how eac
   (norm, and per world axis), orientation error [deg], keyframe reach [mm].
 - `compensation` (Figs. 3-5): the contact wrench the controller estimated against the operator's
   true wrench, over the samples "while guided"; and `offline`, the errors every compensation
-  mode would have made on the SAME recorded motion (Kalman estimate re-run on the recorded
-  joint positions, `Compensator` on the recorded raw wrench), with `full_vs_static_ratio`.
+  mode would have made on the SAME recorded motion (the session's motion estimate re-run on the
+  recorded joint positions and /joint_reference, `offline_motion` says which; `Compensator` on
+  the recorded raw wrench), with `full_vs_static_ratio`.
 - `teach`: every figure of DIR/teach.json, plus `keyframes` (poses in program.json) etc.
 - `replay` (null until a replay exists): the timing, its duration against the taught one, the
   per-joint peak velocity and acceleration of the planned trajectory as a fraction of the

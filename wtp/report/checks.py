@@ -105,8 +105,8 @@ DEFINITIONS = {
         "(/joint_states position), the kinematics that wrote /tf, so no interpolation of the 50 Hz /tf is "
         "needed. Torques stay about the sensor origin."),
     "compensation.offline": (
-        "The same recorded motion, every mode: KalmanMotionEstimator (the teach's estimator and encoder model) "
-        "re-run on the recorded joint positions from the first tick, then Compensator (the tool file's phi and "
+        "The same recorded motion, every mode: the session's motion estimate re-run from the first tick "
+        "(compensation.offline_motion; wtp.control.offline.session_motion), then Compensator (the tool file's phi and "
         "delta-phi, the program's f_min) on /wrench/raw. Tare (tare, static, full): at the tick of the teach's "
         "initial tare event, on the mean raw reading and the mean estimated gravity of the 0.2 s before it "
         "(as the session does), again at every later tare event (mean of the 0.2 s up to it). Without a tare "
@@ -126,9 +126,18 @@ DEFINITIONS = {
         "Largest difference [N, N m] between the offline estimate of the session's own mode and the recorded "
         "/wrench/contact_unthresholded, over the ticks where the session's compensator ran (controller active, "
         "before a fault, the recorded estimate changed since the previous tick: it is not updated while the arm "
-        "holds for a re-tare). About 1e-9 (the recording's rounding) when the session used the Kalman motion: the "
-        "offline figures are then those of the session's own code. With motion `reference` or `command` the "
-        "session used another motion estimate, the offline re-run the Kalman one."),
+        "holds for a re-tare). Small when the offline re-run used the session's motion source "
+        "(compensation.offline_motion equal to compensation.motion): the offline figures are then those of the "
+        "session's own code, off only by the recording's 9-decimal rounding of its inputs: about 1e-9 with the "
+        "Kalman motion; with `reference` the rounding of /joint_reference (up to 5e-10 rad, rad/s) differenced "
+        "over a tick, about 1e-6; with `command` that rounding times the servo model's omega_n^2 (1.4e5 /s^2) in "
+        "the acceleration, up to about 1e-3 N (6e-5 N on pick_and_place). Of the order of the estimators' "
+        "difference (~1 N) when it fell back to the Kalman estimate."),
+    "compensation.offline_motion": (
+        "The sensor-frame motion estimate the offline re-run used: the session's (compensation.motion) when "
+        "teach.mcap has /joint_reference (the reference sent each tick); `kalman` (KalmanMotionEstimator on the "
+        "recorded joint positions) for the Kalman motion, and for recordings without that channel (made before "
+        "it was recorded), whatever the session's motion was."),
     "compensation.full_vs_static_ratio": "Offline static force error RMS / offline full force error RMS.",
     "compensation.windows": (
         "Full against static compensation over time: consecutive windows of window_s (1 s) from the first guided "

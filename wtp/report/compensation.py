@@ -1,10 +1,12 @@
 """The report's compensation section (paper Figs. 3-5): the estimated contact wrench against the truth,
 and the offline re-run of every compensation mode on the same recorded motion.
 
-The offline recomputation re-runs the controller's own stages on the recording: the Kalman motion
-estimate (wtp.control.estimation) on the recorded joint positions, and the controller's
-compensation stage with its tares (wtp.control.controller.ContactEstimator) per mode on the
-recorded raw wrench, re-taring where the session did (`offline_compensation`).
+The offline recomputation re-runs the controller's own stages on the recording: the session's motion
+estimate (wtp.control.offline.session_motion: the command-based estimate on the recorded joints and
+/joint_reference, the reference itself, or the Kalman estimate on the joints; Kalman also when the
+recording has no /joint_reference), and the controller's compensation stage with its tares
+(wtp.control.controller.ContactEstimator) per mode on the recorded raw wrench, re-taring where the
+session did (`offline_compensation`).
 """
 
 from __future__ import annotations
@@ -73,23 +75,17 @@ def window_ratios(t: np.ndarray, guided: np.ndarray, full_error: np.ndarray, sta
             "window_start_s": starts, "window_full_vs_static": ratios}
 
 
-def _sensor_motion(recording, kinematics, dt: float, encoder) -> dict:
-    """Kalman estimate of the sensor motion from the recorded joints, and the sensor orientation by FK."""
-    from wtp.control.estimation import KalmanMotionEstimator
+def _sensor_motion(recording, kinematics, dt: float, encoder, motion: str) -> dict:
+    """The sensor motion at every tick as the session's motion source estimated it (`session_motion`: "source"
+    says which ran), and the sensor orientation by FK at the recorded joints."""
+    from wtp.control.offline import session_motion
 
-    n = recording.n_ticks
-    estimator = KalmanMotionEstimator(kinematics, dt, encoder, compiled=False)  # one pass: loading kernels costs more
-    q_all = recording.q
-    estimator.reset(q_all[0])
-    out = {name: np.zeros((n, 3)) for name in ("a", "alpha", "omega", "g")}
-    R = np.zeros((n, 3, 3))
-    a, alpha, omega, g = out["a"], out["alpha"], out["omega"], out["g"]
-    for k in range(n):
-        q = q_all[k]
-        estimator.update(q)
-        a[k], alpha[k], omega[k], g[k] = estimator.a_S, estimator.alpha_S, estimator.omega_S, estimator.g_S
+    source, out = session_motion(kinematics, dt, motion, recording.q, recording.q_reference,
+                                 recording.qd_reference, encoder)
+    R = np.zeros((recording.n_ticks, 3, 3))
+    for k, q in enumerate(recording.q):
         R[k] = kinematics.frame_pose(q, "ft_sensor")[0]
-    out["R"] = R
+    out["R"], out["source"] = R, source
     return out
 
 
@@ -200,8 +196,12 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     scenario = inputs.scenario
     encoder = scenario.encoder if scenario is not None else EncoderParams()
     teach_settings = scenario.teach if scenario is not None else TeachSettings()
-    motion = _sensor_motion(rec, kinematics, dt, encoder)
+    motion_source = str(inputs.teach_summary.get("motion") or program.settings.get("motion"))
+    motion = _sensor_motion(rec, kinematics, dt, encoder, motion_source)
     R = motion["R"]
+    if motion["source"] != motion_source and rec.q_reference is None:
+        inputs.notes.append(f"teach.mcap has no /joint_reference (recorded before it was): the offline comparison "
+                            f"re-runs the Kalman motion estimate, not the session's ({motion_source})")
 
     tare_times = event_times(rec, "tare")
     first_pose_s = float(program.poses[0].time_s)
@@ -250,7 +250,6 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     windows = (window_ratios(t, guided, full_estimate - truth, estimates["static"] - truth)
                if full_estimate is not None and "static" in estimates else None)
     reproduced = None
-    motion_source = str(inputs.teach_summary.get("motion") or program.settings.get("motion"))
     if mode in estimates:
         # the ticks where the session's compensator ran: controller active, before a fault, and the recorded
         # estimate changed since the previous tick (while the arm holds for a re-tare it is not updated)
@@ -266,6 +265,7 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     section = {
         "mode": mode,
         "motion": motion_source,
+        "offline_motion": motion["source"],
         "frame": "world axes, at the ft_sensor origin",
         "guided_samples": int(guided.sum()),
         "guided_fraction": float(guided.mean()),

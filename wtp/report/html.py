@@ -137,7 +137,8 @@ def render_html(report: dict, plots: dict[str, bytes], expect: dict | None, gif:
     if comp.get("offline_none_omitted"):
         parts.append(f'<div class="note">mode none left out: {html.escape(comp["offline_none_omitted"])}</div>')
     parts.append(f"<p>static / full force error RMS: <b>{_v(comp['full_vs_static_ratio'], '{:.2f}')}</b>. "
-                 f"Offline {comp['mode']} against the recorded estimate: max difference "
+                 f"Offline {comp['mode']} ({html.escape(str(comp.get('offline_motion')))} motion estimate) "
+                 f"against the recorded estimate: max difference "
                  f"{_v(comp['offline_reproduces_recorded_max'])} (N, N m).</p>")
     parts.append(_img(plots, "compensation_modes", "contact wrench without and with compensation"))
     parts.append(_img(plots, "compensation_errors", "error of each compensation mode"))
