@@ -131,3 +131,24 @@ def test_a_recording_without_the_joint_reference_falls_back_to_kalman(tmp_path, 
     assert compensation["offline_reproduces_recorded_max"] > 1e-3
     for mode in ("tare", "static", "full"):
         assert np.isfinite(compensation["offline"][mode]["force_error_rms_N"])
+
+
+def test_unusable_references_fall_back_to_the_kalman_estimate():
+    """References missing, of another shape than the joints, or not finite: session_motion runs the Kalman estimate
+    (the same figures as asked for it), never a command estimate of NaN."""
+    from wtp.model.robot import Kinematics
+    from wtp.model.tool import load_tool
+
+    kinematics = Kinematics(load_tool("hollow_cylinder"))
+    rng = np.random.default_rng(3)
+    q = kinematics.home + np.cumsum(rng.normal(scale=1e-4, size=(60, 7)), axis=0)
+    _, kalman = session_motion(kinematics, 0.002, "kalman", q)
+    broken = q.copy()
+    broken[30, 2] = np.nan
+    for motion in ("command", "reference"):
+        for q_ref, qd_ref in ((None, None), (q[:, :6], q[:, :6]), (q[:-1], q[:-1]), (broken, np.zeros_like(q)),
+                              (q, broken)):
+            source, out = session_motion(kinematics, 0.002, motion, q, q_ref, qd_ref)
+            assert source == "kalman"
+            np.testing.assert_array_equal(_stacked(out), _stacked(kalman))
+        assert session_motion(kinematics, 0.002, motion, q, q, np.zeros_like(q))[0] == motion

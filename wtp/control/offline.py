@@ -37,8 +37,9 @@ def session_motion(kinematics: Kinematics, dt: float, motion: str, q_measured: n
       started at rest at the first reference, fed tick by tick as `Controller.step` feeds it;
     - "reference": `ReferenceMotion` of the references, qdd_ref their difference over dt as
       `Controller.step` forms it (zero velocity before the first tick);
-    - "kalman", or either of the above without references: `KalmanMotionEstimator` on the
-      encoders (Pinocchio and numpy: one pass does not pay for loading the kernels).
+    - "kalman", or either of the above without references (None, not of q_measured's shape, or
+      not finite): `KalmanMotionEstimator` on the encoders (Pinocchio and numpy: one pass does not
+      pay for loading the kernels).
 
     Returns the source used and a, alpha, omega, g (N, 3) in sensor axes [m/s^2, rad/s^2, rad/s, m/s^2].
     """
@@ -47,7 +48,8 @@ def session_motion(kinematics: Kinematics, dt: float, motion: str, q_measured: n
     out = {name: np.zeros((n, 3)) for name in ("a", "alpha", "omega", "g")}
     a, alpha, omega, g = out["a"], out["alpha"], out["omega"], out["g"]
     references = (q_reference is not None and qd_reference is not None and n > 0
-                  and np.shape(q_reference) == np.shape(qd_reference) == q_measured.shape)
+                  and np.shape(q_reference) == np.shape(qd_reference) == q_measured.shape
+                  and bool(np.all(np.isfinite(q_reference)) and np.all(np.isfinite(qd_reference))))
     source = motion if motion in ("command", "reference") and references else "kalman"
     if source == "kalman":
         estimator = KalmanMotionEstimator(kinematics, dt, encoder, compiled=False)

@@ -199,9 +199,11 @@ def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     motion_source = str(inputs.teach_summary.get("motion") or program.settings.get("motion"))
     motion = _sensor_motion(rec, kinematics, dt, encoder, motion_source)
     R = motion["R"]
-    if motion["source"] != motion_source and rec.q_reference is None:
-        inputs.notes.append(f"teach.mcap has no /joint_reference (recorded before it was): the offline comparison "
-                            f"re-runs the Kalman motion estimate, not the session's ({motion_source})")
+    if motion["source"] != motion_source and motion_source in ("command", "reference"):
+        why = ("has no /joint_reference (recorded before it was)" if rec.q_reference is None
+               else "has a /joint_reference that is not 7 finite joints per tick")
+        inputs.notes.append(f"teach.mcap {why}: the offline comparison re-runs the Kalman motion estimate, not the "
+                            f"session's ({motion_source})")
 
     tare_times = event_times(rec, "tare")
     first_pose_s = float(program.poses[0].time_s)
