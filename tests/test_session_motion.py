@@ -6,6 +6,7 @@ Random tools and scripts (seeded), short sessions; the controller's own estimate
 
 import numpy as np
 import pytest
+import tomli_w
 
 from randomized import random_tool_toml
 from wtp.control.offline import session_motion
@@ -62,7 +63,10 @@ def _stacked(out: dict) -> np.ndarray:
 
 
 def _teach(tmp_path, program: dict):
-    session = TeachSession(scenario_from_dict(program, tmp_path / f"{program['name']}.toml"))
+    """The program taught into tmp_path/NAME (its file written: the report reads the encoder model from it)."""
+    path = tmp_path / f"{program['name']}.toml"
+    path.write_text(tomli_w.dumps(program))
+    session = TeachSession(scenario_from_dict(program, path))
     tap = _Tap(session.controller)
     folder = tmp_path / program["name"]
     result = session.run(folder)
@@ -106,7 +110,9 @@ def test_the_offline_motion_is_the_sessions_and_its_report_reproduces_the_sessio
         gain = {"command": omega ** 2, "reference": 1.0 / session.dt ** 2, "kalman": 0.0}[motion]
         assert error.max() <= 20 * gain * ROUNDING + 1e-8, (motion, error.max(axis=0))
 
-        compensation = build_report(folder).figures["compensation"]
+        report = build_report(folder).figures
+        assert all(note.startswith("no replay yet") for note in report["notes"])  # the program read, no fallback
+        compensation = report["compensation"]
         assert compensation["motion"] == compensation["offline_motion"] == motion
         bound = {"command": 1e-3, "reference": 1e-4, "kalman": 1e-8}[motion]
         assert compensation["offline_reproduces_recorded_max"] < bound, (motion, compensation)
@@ -152,3 +158,26 @@ def test_unusable_references_fall_back_to_the_kalman_estimate():
             assert source == "kalman"
             np.testing.assert_array_equal(_stacked(out), _stacked(kalman))
         assert session_motion(kinematics, 0.002, motion, q, q, np.zeros_like(q))[0] == motion
+
+
+def test_the_report_uses_the_servo_model_the_session_ran_with(tmp_path, monkeypatch):
+    """teach.mcap's metadata names the servo model of the command estimate; the report re-runs that one, not the
+    shipped servo.toml of the day (here a session taught with a model 20 % faster, as if servo.toml were
+    re-identified since): it still reproduces the session, where the shipped model would be off by far more."""
+    from wtp.control.servo_model import ServoModel
+
+    shipped = load_servo_model()
+    taught_with = ServoModel(shipped.natural_hz * 1.2, shipped.damping_ratio * 0.9)
+    with monkeypatch.context() as patch:
+        patch.setattr("wtp.control.controller.load_servo_model", lambda: taught_with)
+        session, folder, (q_ref, qd_ref, q, tapped) = _teach(
+            tmp_path, _random_program(tmp_path, np.random.default_rng(8), 2, "command"))
+    recording = read_recording(folder / "teach.mcap")
+    assert float(recording.metadata["servo_natural_hz"]) == taught_with.natural_hz
+    assert float(recording.metadata["servo_damping_ratio"]) == taught_with.damping_ratio
+    compensation = build_report(folder).figures["compensation"]
+    assert compensation["offline_motion"] == "command"
+    assert compensation["offline_reproduces_recorded_max"] < 1e-3
+    _, shipped_motion = session_motion(session.kin_meas, session.dt, "command", q, q_ref, qd_ref,
+                                       session.scenario.encoder, shipped)
+    assert np.abs(_stacked(shipped_motion) - tapped).max() > 1e-2

@@ -135,9 +135,10 @@ DEFINITIONS = {
         "difference (~1 N) when it fell back to the Kalman estimate."),
     "compensation.offline_motion": (
         "The sensor-frame motion estimate the offline re-run used: the session's (compensation.motion) when "
-        "teach.mcap has /joint_reference (the reference sent each tick); `kalman` (KalmanMotionEstimator on the "
-        "recorded joint positions) for the Kalman motion, and for recordings without that channel (made before "
-        "it was recorded), whatever the session's motion was."),
+        "teach.mcap has /joint_reference (the reference sent each tick; `command` with the servo model its "
+        "metadata names, servo_natural_hz and servo_damping_ratio, else robots/lwr4plus/servo.toml); `kalman` "
+        "(KalmanMotionEstimator on the recorded joint positions) for the Kalman motion, and for recordings "
+        "without that channel (made before it was recorded), whatever the session's motion was."),
     "compensation.full_vs_static_ratio": "Offline static force error RMS / offline full force error RMS.",
     "compensation.windows": (
         "Full against static compensation over time: consecutive windows of window_s (1 s) from the first guided "

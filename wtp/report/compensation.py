@@ -75,13 +75,24 @@ def window_ratios(t: np.ndarray, guided: np.ndarray, full_error: np.ndarray, sta
             "window_start_s": starts, "window_full_vs_static": ratios}
 
 
+def _recorded_servo(recording):
+    """The servo model teach.mcap's metadata names (servo_natural_hz, servo_damping_ratio), or None (then the
+    shipped robots/lwr4plus/servo.toml, as the controller loads it) when it names none or an invalid one."""
+    from wtp.control.servo_model import ServoModel
+
+    try:
+        return ServoModel(float(recording.metadata["servo_natural_hz"]), float(recording.metadata["servo_damping_ratio"]))
+    except (KeyError, ValueError, WtpError):
+        return None
+
+
 def _sensor_motion(recording, kinematics, dt: float, encoder, motion: str) -> dict:
     """The sensor motion at every tick as the session's motion source estimated it (`session_motion`: "source"
-    says which ran), and the sensor orientation by FK at the recorded joints."""
+    says which ran; the servo model the session recorded), and the sensor orientation by FK at the recorded joints."""
     from wtp.control.offline import session_motion
 
     source, out = session_motion(kinematics, dt, motion, recording.q, recording.q_reference,
-                                 recording.qd_reference, encoder)
+                                 recording.qd_reference, encoder, _recorded_servo(recording))
     R = np.zeros((recording.n_ticks, 3, 3))
     for k, q in enumerate(recording.q):
         R[k] = kinematics.frame_pose(q, "ft_sensor")[0]

@@ -366,8 +366,14 @@ class TeachSession:
 
     def _metadata(self) -> dict:
         sc = self.scenario
-        return {"run_id": self.run_id, "program": str(Path(sc.source).resolve()), "name": sc.name,
-                "tool": self.tool.source, "compensation": self.mode.value, "motion": self.motion, "seed": str(self.seed), "control_dt_s": str(self.dt)}
+        metadata = {"run_id": self.run_id, "program": str(Path(sc.source).resolve()), "name": sc.name,
+                    "tool": self.tool.source, "compensation": self.mode.value, "motion": self.motion,
+                    "seed": str(self.seed), "control_dt_s": str(self.dt)}
+        commanded = self.controller.commanded
+        if commanded is not None:  # the servo model the motion estimate ran with: the report's offline re-run uses it
+            metadata.update(servo_natural_hz=repr(commanded.servo.natural_hz),
+                            servo_damping_ratio=repr(commanded.servo.damping_ratio))
+        return metadata
 
     def hold_drift_mm(self, log: SessionLog) -> float | None:
         """Largest TCP drift [mm] over the program's hands-off (`release`) steps of 1 s or more.
