@@ -40,6 +40,24 @@ def test_hold_still_without_compensation_the_tool_falls(hold_still_runs):
     assert hold_still_runs["none"].summary["hold_drift_mm"] > 50.0
 
 
+@pytest.mark.parametrize("tool", ["zoo/touch_probe", "zoo/heavy_gripper"])
+def test_a_release_at_speed_is_a_stop_then_the_drift_is_measured_at_rest(tool, tmp_path):
+    """Let go at the speed cap, the arm stops at its joints' acceleration limits (release_stop_mm: mm, the true
+    TCP's path agrees) and then rests: hold_drift_mm, from where it came to rest, stays under 0.1 mm."""
+    session = TeachSession(program({
+        "format": 1, "name": "release_at_speed", "tool": tool, "seed": 3,
+        "steps": [{"action": "move", "offset_m": [0.15, 0.15, 0.1], "duration_s": 0.4},
+                  {"action": "release", "duration_s": 1.5}]}, tmp_path))
+    summary = session.run().summary
+    t, p_true = session.log.view("time_s"), session.log.view("tcp_true")
+    released = session.settle_s + 0.4
+    travelled = 1e3 * np.linalg.norm(p_true[t >= released] - p_true[np.searchsorted(t, released)], axis=1)
+    assert summary["peak_tcp_speed_m_s"] > 0.2
+    assert 5.0 < summary["release_stop_mm"] <= travelled.max() + 0.05
+    assert summary["hold_drift_mm"] <= 0.1
+    assert travelled.max() - travelled[t[t >= released] <= released + 0.6].max() <= 0.1  # at rest after the stop
+
+
 def test_steady_push_moves_the_tcp_at_force_over_damping(tmp_path):
     """A steady 10 N push along +x of the world moves the TCP along +x at (10 N - threshold) / 60 N s/m within 5 %."""
     session = TeachSession(program(PUSH_PROGRAM, tmp_path))

@@ -95,7 +95,8 @@ def print_summary(console: Console, session: TeachSession, result: TeachResult) 
     row("marked poses", s["marks"], fmt="{}")
     row("contact force error RMS (vs truth)", s["force_error_rms_N"], "N")
     row("contact torque error RMS (vs truth)", s["torque_error_rms_Nm"], "N m", "{:.4f}")
-    row("hands-off drift", s["hold_drift_mm"], "mm")
+    row("hands-off stop after letting go / drift at rest",
+        None if s["hold_drift_mm"] is None else f"{s['release_stop_mm']:.3f} / {s['hold_drift_mm']:.3f} mm", fmt="{}")
     row("TCP vibration 8-40 Hz guided / hands off",
         None if s["vibration_guided_um"] is None else
         f"{s['vibration_guided_um']:.1f} / " + ("-" if s["vibration_hands_off_um"] is None else f"{s['vibration_hands_off_um']:.1f}"),

@@ -101,6 +101,7 @@ def teach_section(inputs: Inputs) -> dict:
     section = dict(summary)
     section.setdefault("duration_s", inputs.teach.duration_s)
     section["hold_drift_mm"] = summary.get("hold_drift_mm")
+    section["release_stop_mm"] = summary.get("release_stop_mm")
     section.update(keyframes=len(program.poses), stops=kinds.count("stop"), vias=kinds.count("via"),
                    program_duration_s=float(program.poses[-1].time_s - program.poses[0].time_s),
                    program=teach_program_file(program), program_name=program.settings.get("program_name"),

@@ -44,7 +44,7 @@ NUMERIC_KEYS = frozenset((
     *(f"compensation.offline.{mode}.{k}" for mode in OFFLINE_MODES
       for k in ("samples", *_ERRORS, *(f"hands_off.{e}" for e in _ERRORS))),
     *(f"teach.{k}" for k in ("duration_s", "marks", "force_error_rms_N", "torque_error_rms_Nm", "hold_drift_mm",
-                             "peak_tcp_speed_m_s", "peak_tcp_acceleration_m_s2", "min_singular_value",
+                             "release_stop_mm", "peak_tcp_speed_m_s", "peak_tcp_acceleration_m_s2", "min_singular_value",
                              "max_joint_speed_ratio", "joint_limit_distance_min_deg", "limit_events",
                              "joint_margin_stops", "speed_cap_events", "fault_events", "tare_events", "ended_by_fault",
                              "motion_after_fault_mm", "realtime_factor", "tick_median_us", "tick_p99_us", "compile_s",
@@ -159,6 +159,12 @@ DEFINITIONS = {
         "band-pass's response to the arm's stop at a release and to the guided motion reaches that far, and "
         "is no vibration). The band holds the admittance loop's ringing and none of a "
         "hand's guiding motion; the encoders' quantisation leaves a floor of about 0.1-1 um."),
+    "teach.hold_drift": (
+        "Over the program's hands-off (`release`) steps of 1 s or more, the largest of each: release_stop_mm, how "
+        "far [mm] the TCP went from where the hands let go until it rested (its speed under 2 mm/s over 20 ms, "
+        "looked for from 0.1 to 0.6 s after the release: let go while moving, the arm stops at its joints' "
+        "acceleration limits); hold_drift_mm, the largest distance [mm] from where it rested to the step's end "
+        "(an arm still moving 0.6 s after the release is drifting: measured from there)."),
     "replay.ratios": (
         "Peak |qd| and |qdd| of the planned program trajectory (trajectory.json samples, soft start "
         "excluded) per joint, divided by the limit it was planned with (trajectory.json limits: the robot's "

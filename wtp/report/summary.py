@@ -44,7 +44,8 @@ def print_summary(report: dict, console=None) -> None:
                   " / ".join(_fmt(offline[m]["force_error_rms_N"], fmt="{:.2f}") for m in OFFLINE_MODES
                              if offline.get(m)) + " N")
     table.add_row("static / full force error", _fmt(comp["full_vs_static_ratio"], "x", "{:.1f}"))
-    table.add_row("hands-off drift", _fmt(teach.get("hold_drift_mm"), "mm"))
+    table.add_row("hands-off stop / drift at rest", f"{_fmt(teach.get('release_stop_mm'))} / "
+                  f"{_fmt(teach.get('hold_drift_mm'), 'mm')}")
     if rep is None:
         table.add_row("replay", "no replay yet")
     else:

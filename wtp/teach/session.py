@@ -51,6 +51,10 @@ from wtp.cell.sim import Cell, SimParams
 __all__ = ["HOLD_AFTER_FAULT_S", "REST_SPEED_M_S", "TARE_WINDOW_S", "SessionLog", "TeachResult", "TeachSession"]
 
 HOLD_AFTER_FAULT_S = 0.5
+REST_SPAN_S = 0.02
+"""The TCP rests after a release when it moved under REST_SPEED_M_S (the controller's) over this span [s]."""
+STOP_MAX_S = 0.6
+"""Longest stop [s] after a release at speed (0.5 m/s at the joints' acceleration limits: ~0.3 s)."""
 _SITE = int(mujoco.mjtObj.mjOBJ_SITE)
 PROGRESS_EVERY_TICKS = 25  # progress callbacks (a terminal display) every 50 ms of simulation
 LOG_ROWS_AT_START = 60 * 500  # the in-memory log starts with a minute of ticks and doubles as needed
@@ -375,31 +379,42 @@ class TeachSession:
                             servo_damping_ratio=repr(commanded.servo.damping_ratio))
         return metadata
 
-    def hold_drift_mm(self, log: SessionLog) -> float | None:
-        """Largest TCP drift [mm] over the program's hands-off (`release`) steps of 1 s or more.
+    def hold_drift_mm(self, log: SessionLog) -> tuple[float | None, float | None]:
+        """(drift, stop) [mm] over the program's hands-off (`release`) steps of 1 s or more, the largest of each.
 
-        Measured from 0.1 s after the hands let go (the arm settles) to the step's end, as the
-        largest distance from where it was then. None when the program has no such step.
+        The stop: how far the TCP went from where the hands let go until it came to rest (its speed
+        under REST_SPEED_M_S, 2 mm/s, over REST_SPAN_S; let go while moving, the arm stops at its joints'
+        acceleration limits, tens of mm at brisk speeds). The drift: the largest distance from where
+        it came to rest, until the step's end. The rest is looked for from 0.1 s after the release and
+        at most STOP_MAX_S after it: an arm still moving then is drifting (a tool left uncompensated
+        falls), and its drift is measured from there. (None, None) when the program has no such step.
         """
         if not isinstance(self.operator, ScriptedOperator):
-            return None
+            return None, None
         t, p = log.view("time_s"), log.view("tcp_position")
-        start, drifts = self.settle_s, []
+        start, drifts, stops = self.settle_s, [], []
+        span = max(1, int(round(REST_SPAN_S / self.dt)))
         for step in self.scenario.steps:
             duration = step.duration_s if step.action in ("move", "hold", "release", "push", "tare") else 0.0
             if step.action == "release" and duration >= 1.0:
-                window = (t >= start + 0.1) & (t <= start + duration)
-                if window.sum() > 1:
+                window = np.flatnonzero((t >= start) & (t <= start + duration))
+                if window.size > span + 1:
                     path = p[window]
-                    drifts.append(1e3 * float(np.max(np.linalg.norm(path - path[0], axis=1))))
+                    speed = np.full(window.size, np.inf)
+                    speed[span:] = np.linalg.norm(path[span:] - path[:-span], axis=1) / (span * self.dt)
+                    since = t[window] - start
+                    resting = np.flatnonzero((since >= 0.1) & (speed < REST_SPEED_M_S) & (since <= STOP_MAX_S))
+                    rest = int(resting[0]) if resting.size else int(np.searchsorted(since, min(STOP_MAX_S, 0.1)))
+                    stops.append(1e3 * float(np.max(np.linalg.norm(path[:rest + 1] - path[0], axis=1))))
+                    drifts.append(1e3 * float(np.max(np.linalg.norm(path[rest:] - path[rest], axis=1))))
             start += duration
-        return max(drifts) if drifts else None
+        return (max(drifts), max(stops)) if drifts else (None, None)
 
     def _summary(self, log: SessionLog, events, marks, wall_s: float, ended_by: str) -> dict:
         n = log.n
         moving = log.view("hands_on") & log.view("controlling")
         err = log.view("contact_error")[moving]
-        drift = self.hold_drift_mm(log)
+        drift, stop = self.hold_drift_mm(log)
         sim_s = n * self.dt
         ticks = log.view("tick_us")
         speed, acceleration = _peak_tcp_motion(log.view("time_s"), log.view("tcp_position"))
@@ -420,6 +435,7 @@ class TeachSession:
             "force_error_rms_N": float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))) if err.size else None,
             "torque_error_rms_Nm": float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))) if err.size else None,
             "hold_drift_mm": drift,
+            "release_stop_mm": stop,
             "vibration_guided_um": vibration_rms_um(band, hands_on),
             "vibration_hands_off_um": vibration_rms_um(band, hands_off_at_rest(t_run, p_run, hands_on)),
             "stability": None if self.stability is None else self.stability.as_dict(),
