@@ -32,12 +32,18 @@ dt { font-weight: bold; margin-top: 0.5em; } dd { margin-left: 1.5em; font-size:
 """
 
 
-_ESCAPES = str.maketrans({"/": "%2F", "h": "%68", "H": "%48", "=": "%3D"})
+_ESCAPES = ((b"/", b"%2F"), (b"h", b"%68"), (b"H", b"%48"), (b"=", b"%3D"))  # no replacement holds a later one's key
 
 
 def data_uri(png: bytes) -> str:
-    """A data: URI of the PNG; see the module docstring for the escapes (undo with urllib.parse.unquote)."""
-    return "data:image/png;base64," + base64.b64encode(png).decode("ascii").translate(_ESCAPES)
+    """A data: URI of the PNG; see the module docstring for the escapes (undo with urllib.parse.unquote).
+
+    The escapes are bytes replacements, one pass each (str.translate with multi-character values took ~0.2 s for
+    a report's 1.7 MB of PNGs)."""
+    text = base64.b64encode(png)
+    for character, escape in _ESCAPES:
+        text = text.replace(character, escape)
+    return "data:image/png;base64," + text.decode("ascii")
 
 
 def _v(value: Any, fmt: str = "{:.4g}") -> str:
