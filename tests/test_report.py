@@ -237,6 +237,33 @@ def test_plots_drawn_in_two_processes_are_the_ones_drawn_in_one(reported):
     assert sorted(orphaned) == sorted(serial) and all(_same_pixels(serial[n], orphaned[n]) for n in serial)
 
 
+def test_plots_of_a_helper_killed_while_drawing_are_drawn_by_the_others(reported):
+    """Every helper says ready with its pid; one of the helpers forked by the first is killed after the plots were
+    handed out: what it held is drawn by another (or here), the same pixels, and no helper outlives results()."""
+    import os
+    import signal
+
+    from wtp.report.drawing import HELPERS, PlotDrawer, plot_jobs, render_plots
+
+    folder, _, _ = reported
+    built = build_report(folder)
+    serial = render_plots(built.figures, built.series, parallel=False)
+    drawer = PlotDrawer(parallel=True)
+    while any(helper.pid is None for helper in drawer._helpers):
+        drawer._receive(block=True)
+    pids = [helper.pid for helper in drawer._helpers]
+    assert len(set(pids)) == HELPERS >= 2 and os.getpid() not in pids
+    for name, key in plot_jobs(built.figures, built.series):
+        drawer.draw(name, built.figures, built.series[key])
+    victim = drawer._helpers[-1]
+    assert victim.holding  # it was given plots to draw
+    os.kill(victim.pid, signal.SIGKILL)
+    drawn = drawer.results()
+    assert list(drawn) == list(serial) and all(_same_pixels(serial[n], drawn[n]) for n in serial)
+    for pid in pids:  # the first helper was joined; it waited for the others
+        assert not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"
+
+
 def test_a_plot_that_fails_in_the_helper_is_drawn_here(reported, monkeypatch):
     """A plot the helper cannot draw (it raises there) is drawn by the parent: the same pixels; a plot that fails
     everywhere raises in the parent, and no helper process is left behind."""

@@ -1,25 +1,36 @@
-"""Which plots a report draws, and drawing them: here, or in a helper process while this one computes.
+"""Which plots a report draws, and drawing them: here, or in two helper processes while this one computes.
 
 `PlotDrawer(parallel=True)` forks one helper process before matplotlib is imported here; the helper
-imports it (wtp.report.plots) while this process reads the folder and computes the figures, and
-draws each plot as soon as its arrays are handed over (`draw`): the tracking and replay plots
-while the compensation section is still being computed. `results()` then waits for the helper,
-drawing here the plots still waiting for it, so both cores work at the end. A plot the helper
-failed to deliver (it died, or raised) is drawn here. The PNG bytes do not depend on where a plot
-was drawn.
+imports it (wtp.report.plots) while this process reads the folder and computes the figures, then
+forks a second helper (matplotlib already imported: nothing is imported twice), so that both cores
+draw at the end. Each plot is handed to the helper holding the fewest as soon as its arrays exist
+(`draw`): the tracking and replay plots while the compensation section is still being computed.
+A helper receives and sends in threads of its own, so that neither side waits for the other to
+read. `results()` waits for them. A plot a helper failed to deliver (it died, or raised) is given
+to the other one or, failing that, drawn here. The PNG bytes do not depend on where a plot was drawn.
 
-The helper ignores Ctrl-C (the parent handles it and stops the helper) and exits when the parent's
-end of the pipe closes, also if the parent was killed. It writes nothing.
+The helpers ignore Ctrl-C (the parent handles it and stops them) and exit when the parent's end of
+their pipe closes, also if the parent was killed. They write nothing.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import queue
 import signal
-from collections import deque
+import threading
+from multiprocessing.connection import wait
 
 __all__ = ["PlotDrawer", "can_fork_helper", "plot_jobs", "render_plots"]
+
+HELPERS = 3
+"""Helper processes of a parallel PlotDrawer (the others are forked by the first once matplotlib is imported).
+Three on two cores: the three large compensation plots, which come last, are drawn at once."""
+
+PLOT_COST = {"tracking_position": 3, "tracking_keyframes": 1, "compensation_wrenches": 3, "compensation_modes": 3,
+             "compensation_errors": 3, "compensation_vibration": 1, "replay_timing": 2}
+"""Rough relative drawing times: a plot goes to the helper whose plots in hand cost the least."""
 
 
 def plot_jobs(figures: dict, series: dict) -> list[tuple[str, str]]:
@@ -58,28 +69,38 @@ def can_fork_helper() -> bool:
             and not multiprocessing.current_process().daemon)
 
 
+class _Helper:
+    """This process's end of one helper: the connection, the helper's pid, the plots handed to it and not returned."""
+
+    def __init__(self, conn, pid: int | None = None):
+        self.conn = conn
+        self.pid = pid
+        self.holding: list[str] = []
+
+
 class PlotDrawer:
     """Collects plot jobs (name, figures, arrays) and returns {name: PNG bytes} in the order they were given.
 
-    With `parallel` (and `can_fork_helper()`), a helper process draws them as they come; else they are
+    With `parallel` (and `can_fork_helper()`), helper processes draw them as they come; else they are
     drawn here in `results()`.
     """
 
     def __init__(self, parallel: bool = False):
         self._order: list[str] = []
         self._jobs: dict[str, tuple[str, dict, dict]] = {}
-        self._waiting: deque[str] = deque()  # not yet handed to the helper
-        self._at_helper: str | None = None   # the job the helper is drawing
-        self._helper_ready = False
+        self._here: list[str] = []  # to be drawn in this process
         self._done: dict[str, bytes] = {}
-        self._conn = self._process = None
+        self._helpers: list[_Helper] = []
+        self._process = None  # the first helper (the second is its child)
         if parallel and can_fork_helper():
             context = multiprocessing.get_context("fork")
-            here, there = context.Pipe()
-            self._process = context.Process(target=_serve, args=(there, here), daemon=True, name="wtp-report-plots")
+            pipes = [context.Pipe() for _ in range(HELPERS)]
+            self._process = context.Process(target=_serve_first, args=(pipes,), daemon=True, name="wtp-report-plots")
             self._process.start()
-            there.close()
-            self._conn = here
+            for _, there in pipes:
+                there.close()
+            self._helpers = [_Helper(here) for here, _ in pipes]
+            self._helpers[0].pid = self._process.pid
 
     def draw(self, name: str, figures: dict, arrays: dict) -> None:
         """Queues one plot (a name already given is ignored)."""
@@ -87,28 +108,29 @@ class PlotDrawer:
             return
         self._order.append(name)
         self._jobs[name] = (name, figures, arrays)
-        self._waiting.append(name)
-        self._pump()
+        self._receive(block=False)
+        self._hand_over(name)
 
     def results(self) -> dict[str, bytes]:
-        """{name: PNG bytes} of every job, in the order given; stops the helper."""
+        """{name: PNG bytes} of every job, in the order given; stops the helpers."""
         try:
-            while self._waiting or self._at_helper is not None:
-                self._pump()
-                if self._waiting:  # the helper (when free) has taken the front; this process takes the back
-                    name = self._waiting.pop()
-                    self._done[name] = _render(*self._jobs[name])
-                elif self._conn is not None:
-                    self._conn.poll(0.5)
+            while any(helper.holding for helper in self._helpers):
+                self._receive(block=True)
+            while self._here:
+                name = self._here.pop(0)
+                self._done[name] = _render(*self._jobs[name])
             return {name: self._done[name] for name in self._order}
         finally:
             self.close()
 
     def close(self) -> None:
-        """Stops the helper (idempotent)."""
-        if self._conn is not None:
-            self._conn.close()
-            self._conn = None
+        """Stops the helpers (idempotent)."""
+        first = self._process.pid if self._process is not None else None
+        for helper in self._helpers:
+            helper.conn.close()
+            if helper.holding and helper.pid not in (None, first):
+                _stop(helper.pid)  # still drawing for nobody (the first helper is stopped below)
+        self._helpers = []
         if self._process is not None:
             self._process.join(timeout=1.0)
             if self._process.is_alive():
@@ -116,51 +138,123 @@ class PlotDrawer:
                 self._process.join()
             self._process = None
 
-    def _pump(self) -> None:
-        """Receives what the helper sent, and hands it the next job when it is free."""
-        if self._conn is None:
+    def _hand_over(self, name: str) -> None:
+        """Sends the job to the live helper holding the fewest, or keeps it to be drawn here."""
+        while self._helpers:
+            helper = min(self._helpers, key=lambda h: sum(PLOT_COST.get(n, 2) for n in h.holding))
+            try:
+                helper.conn.send(self._jobs[name])
+            except (OSError, EOFError, ValueError):
+                self._lost(helper)
+                continue
+            helper.holding.append(name)
             return
-        try:
-            while self._conn.poll():
-                message = self._conn.recv()
-                if message[0] == "ready":
-                    self._helper_ready = True
-                elif message[0] == "png":
-                    self._done[message[1]] = message[2]
-                    self._at_helper = None
-                else:  # "failed": drawn here, where its error (if any) reaches the caller
-                    self._waiting.appendleft(message[1])
-                    self._at_helper = None
-            if self._helper_ready and self._at_helper is None and self._waiting:
-                name = self._waiting.popleft()
-                self._at_helper = name
-                self._conn.send(self._jobs[name])
-        except (OSError, EOFError):  # the helper is gone: the rest is drawn here
-            if self._at_helper is not None:
-                self._waiting.appendleft(self._at_helper)
-                self._at_helper = None
-            self.close()
+        self._here.append(name)
+
+    def _receive(self, block: bool) -> None:
+        """Takes in what the helpers sent (waits for at least one message if `block`)."""
+        ready = wait([h.conn for h in self._helpers], timeout=None if block else 0)
+        for helper in [h for h in self._helpers if h.conn in ready]:
+            try:
+                while helper.conn.poll():
+                    message = helper.conn.recv()
+                    if message[0] == "ready":
+                        helper.pid = message[1]
+                    elif message[0] == "png":
+                        self._done[message[1]] = message[2]
+                        helper.holding.remove(message[1])
+                    else:  # "failed": drawn here, where its error (if any) reaches the caller
+                        helper.holding.remove(message[1])
+                        self._here.append(message[1])
+            except (OSError, EOFError):  # the helper is gone: what it held goes to the other, or is drawn here
+                self._lost(helper)
+
+    def _lost(self, helper: _Helper) -> None:
+        self._helpers.remove(helper)
+        helper.conn.close()
+        for name in helper.holding:
+            self._hand_over(name)
 
 
-def _serve(conn, parents_end) -> None:
-    """The helper: imports the plotting, says ready, then draws each job it receives until the pipe closes."""
-    parents_end.close()  # so that the pipe closes when the parent's end does
+def _stop(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGTERM)
+    except OSError:  # gone already
+        pass
+
+
+def _serve_first(pipes) -> None:
+    """The first helper: imports the plotting (the slow part, while the parent computes), forks the others, serves;
+    at the end waits for the others, so that none is left behind."""
+    for here, _ in pipes:
+        here.close()  # so that each pipe closes when the parent's end does
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    children = []
     try:
-        import wtp.report.plots  # noqa: F401  (the slow part, done while the parent computes)
-
-        conn.send(("ready",))
-        while True:
-            try:
-                name, figures, arrays = conn.recv()
-            except EOFError:
-                return
-            try:
-                conn.send(("png", name, _render(name, figures, arrays)))
-            except Exception:  # noqa: BLE001  (the parent draws it again and sees the error)
-                conn.send(("failed", name))
-    except (OSError, EOFError):
-        return
+        try:
+            import wtp.report.plots  # noqa: F401
+        except Exception:  # noqa: BLE001  (the parent draws, and sees the error)
+            return
+        for _, there in pipes[1:]:
+            pid = _fork()
+            if pid == 0:
+                try:
+                    for _, other in pipes:
+                        if other is not there:
+                            other.close()
+                    _serve(there)
+                finally:
+                    os._exit(0)
+            if pid is not None:
+                children.append(pid)
+            there.close()  # here (in a helper that could not fork, the parent sees that pipe close)
+        _serve(pipes[0][1])
     finally:
+        for pid in children:
+            try:
+                os.waitpid(pid, 0)
+            except OSError:
+                pass
         os._exit(0)  # nothing of the parent's (atexit handlers, buffers) runs twice
+
+
+def _fork() -> int | None:
+    """os.fork(): 0 in the child, the child's pid here; None if it failed."""
+    try:
+        return os.fork()
+    except OSError:
+        return None
+
+
+def _serve(conn) -> None:
+    """A helper's work: says ready, then draws each job it receives until the parent closes the pipe.
+
+    One thread receives (the parent never waits to hand a job over), one sends (a finished plot never
+    waits for the parent to read it), this one draws."""
+    inbox, outbox = queue.SimpleQueue(), queue.SimpleQueue()
+    threading.Thread(target=_receive_into, args=(conn, inbox), daemon=True).start()
+    threading.Thread(target=_send_from, args=(conn, outbox), daemon=True).start()
+    outbox.put(("ready", os.getpid()))
+    while (job := inbox.get()) is not None:
+        name, figures, arrays = job
+        try:
+            outbox.put(("png", name, _render(name, figures, arrays)))
+        except Exception:  # noqa: BLE001  (the parent draws it again and sees the error)
+            outbox.put(("failed", name))
+
+
+def _receive_into(conn, inbox) -> None:
+    try:
+        while True:
+            inbox.put(conn.recv())
+    except (OSError, EOFError):  # the parent closed its end: the helper ends
+        inbox.put(None)
+
+
+def _send_from(conn, outbox) -> None:
+    try:
+        while True:
+            conn.send(outbox.get())
+    except (OSError, EOFError):
+        pass

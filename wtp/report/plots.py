@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import LogFormatter
 
 from wtp.report.checks import OFFLINE_MODES
 
@@ -91,6 +92,29 @@ def _step(n: int) -> int:
     return max(1, -(-n // MAX_POINTS))
 
 
+ENVELOPE_BINS = 1000  # a plotted line of every tick keeps each bin's extremes: ~2 per pixel of the widest axes
+
+
+def _envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) thinned for display: y (N,) cut into `bins` runs of consecutive samples, each run kept as its
+    lowest and highest sample in time order (a line drawn through them covers what the run's line covers,
+    at a bin narrower than a pixel). Unchanged when N <= 2 bins; a run without a finite sample is a gap."""
+    n = y.shape[0]
+    if n <= 2 * bins:
+        return t, y
+    size = -(-n // bins)
+    bins = -(-n // size)
+    pad = bins * size - n
+    runs = np.concatenate([y, np.full(pad, np.nan)]).reshape(bins, size)
+    times = np.concatenate([t, np.full(pad, t[-1])]).reshape(bins, size)
+    finite = np.isfinite(runs)
+    low = np.where(finite, runs, np.inf).argmin(axis=1)
+    high = np.where(finite, runs, -np.inf).argmax(axis=1)
+    rows = np.arange(bins)[:, None]
+    order = np.sort(np.stack([low, high], axis=1), axis=1)
+    return times[rows, order].ravel(), runs[rows, order].ravel()
+
+
 def _moving_rms(x: np.ndarray, keep: np.ndarray, width: int) -> np.ndarray:
     """Moving RMS of x (N,) over `width` samples counting only the `keep` samples; NaN where none is kept."""
     x = np.where(keep & np.isfinite(x), x, 0.0)
@@ -109,6 +133,20 @@ def _ticks(t: np.ndarray, seconds: float) -> int:
 def _shade(ax, spans, label: bool = False) -> None:
     for i, (a, b) in enumerate(spans):
         ax.axvspan(a, b, color="0.88", zorder=0, lw=0, label="not guided (excluded)" if label and i == 0 else None)
+
+
+class _PlainLogFormatter(LogFormatter):
+    """Labels the ticks matplotlib's log formatter labels, in plain text ("0.06", "10", "1e-05"): its default
+    10^x labels are mathtext, whose parser and layout cost more than the rest of the axis."""
+
+    def __call__(self, x, pos=None):
+        return f"{x:g}" if super().__call__(x, pos) else ""
+
+
+def _log_y(ax) -> None:
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(_PlainLogFormatter())
+    ax.yaxis.set_minor_formatter(_PlainLogFormatter())
 
 
 def render_one(name: str, figures: dict, arrays: dict) -> bytes:
@@ -226,7 +264,7 @@ def compensation_wrenches(figures: dict, s: dict) -> bytes:
             data = s[key][:, cols]
             smooth = _smooth(data, width)[::step]
             for i in range(3):
-                ax.plot(t, data[:, i], color=AXIS_COLOURS[i], lw=0.5, alpha=0.3)
+                ax.plot(*_envelope(t, data[:, i]), color=AXIS_COLOURS[i], lw=0.5, alpha=0.3)
                 ax.plot(t[::step], smooth[:, i], color=AXIS_COLOURS[i], lw=1.1, label=f"{AXES[i]}")
             if key == "contact":
                 truth = _smooth(s["truth"][:, cols], width)[::step]
@@ -274,7 +312,7 @@ def compensation_modes(figures: dict, s: dict) -> bytes:
             c = i if row == 0 else 3 + i
             for mode in shown:
                 colour = MODE_STYLE[mode][0]
-                ax.plot(t, s["offline"][mode][:, c], color=colour, lw=0.5, alpha=0.25)
+                ax.plot(*_envelope(t, s["offline"][mode][:, c]), color=colour, lw=0.5, alpha=0.25)
                 ax.plot(t[::step], _smooth(s["offline"][mode][:, c], width)[::step], color=colour,
                         lw=1.1 if mode != "full" else 2.2)
             ax.plot(t[::step], _smooth(s["truth"][:, c], width)[::step], color="k", lw=1.0, ls="--", zorder=5)
@@ -340,7 +378,7 @@ def compensation_errors(figures: dict, s: dict) -> bytes:
             ax.plot(t[::step], _moving_rms(error, keep, width)[::step], color=MODE_STYLE[mode][0], lw=1.2,
                     label=mode)
         if keep.any():
-            ax.set_yscale("log")
+            _log_y(ax)
         ax.set_xlabel(f"teach time [s] (gaps: not {which.split(' ')[0]})")
         ax.set_ylabel(f"|{part} error| [{unit}]")
         ax.set_title(f"{part} error norm, moving RMS over {ERROR_WINDOW_S:g} s", fontsize=10)
@@ -362,7 +400,7 @@ def compensation_errors(figures: dict, s: dict) -> bytes:
             ax.annotate(f"{p:.3g}", (xi + 0.2, p), textcoords="offset points", xytext=(0, 2), ha="center", fontsize=8)
         ax.set_xticks(x, modes)
         if any(v > 0 for v in rms + peak):
-            ax.set_yscale("log")
+            _log_y(ax)
         ax.set_ylabel(f"{part} error [{unit}]")
         ax.set_xlabel("compensation mode (offline, same motion)")
         ax.set_title(f"{part} error over the {which} ticks: RMS (solid), max (light)", fontsize=10)
