@@ -264,6 +264,27 @@ def test_plots_of_a_helper_killed_while_drawing_are_drawn_by_the_others(reported
         assert not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"
 
 
+def test_wtp_report_leaves_matplotlib_and_scipy_signal_to_its_helpers(reported, tmp_path):
+    """`wtp report` (helpers forked): its own process imports neither (the slowest imports), and the report is
+    the one written without helpers (the band-pass computed by a helper is the same, bit for bit)."""
+    import subprocess
+    import sys
+
+    from wtp.report.build import write_report
+
+    folder, _, _ = reported
+    a, b = _copy(folder, tmp_path / "a"), _copy(folder, tmp_path / "b")
+    code = ("import sys; from wtp.cli.report import run_report_cli; run_report_cli(sys.argv[1]); "
+            "print(sorted(m for m in ('matplotlib', 'scipy.signal') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code, str(a)], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+    helped, serial = json.loads((a / "report.json").read_text()), write_report(b)
+    for report in (helped, serial):
+        report["performance"].pop("report_s")
+        report.pop("directory")
+    assert helped == serial and helped["compensation"]["vibration_guided_um"] is not None
+
+
 def test_a_plot_that_fails_in_the_helper_is_drawn_here(reported, monkeypatch):
     """A plot the helper cannot draw (it raises there) is drawn by the parent: the same pixels; a plot that fails
     everywhere raises in the parent, and no helper process is left behind."""

@@ -1,13 +1,15 @@
-"""Which plots a report draws, and drawing them: here, or in two helper processes while this one computes.
+"""Which plots a report draws, and drawing them: here, or in helper processes while this one computes.
 
 `PlotDrawer(parallel=True)` forks one helper process before matplotlib is imported here; the helper
-imports it (wtp.report.plots) while this process reads the folder and computes the figures, then
-forks a second helper (matplotlib already imported: nothing is imported twice), so that both cores
-draw at the end. Each plot is handed to the helper holding the fewest as soon as its arrays exist
-(`draw`): the tracking and replay plots while the compensation section is still being computed.
-A helper receives and sends in threads of its own, so that neither side waits for the other to
-read. `results()` waits for them. A plot a helper failed to deliver (it died, or raised) is given
-to the other one or, failing that, drawn here. The PNG bytes do not depend on where a plot was drawn.
+imports it (wtp.report.plots) and scipy.signal while this process reads the folder and computes the
+figures, then forks the other helpers (nothing is imported twice), so that both cores draw at the
+end. Each plot is handed to the helper holding the least as soon as its arrays exist (`draw`): the
+tracking and replay plots while the compensation section is still being computed. The first helper
+also runs the report's vibration band-pass (`band_motion_m`): this process imports neither
+matplotlib nor scipy.signal, the two slowest imports of a report. A helper receives and sends in
+threads of its own, so that neither side waits for the other to read. `results()` waits for them.
+A plot a helper failed to deliver (it died, or raised) is given to another or, failing that, drawn
+here; a band-pass it failed is computed here. The results do not depend on where they were made.
 
 The helpers ignore Ctrl-C (the parent handles it and stops them) and exit when the parent's end of
 their pipe closes, also if the parent was killed. They write nothing.
@@ -15,6 +17,7 @@ their pipe closes, also if the parent was killed. They write nothing.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import queue
@@ -23,6 +26,8 @@ import threading
 from multiprocessing.connection import wait
 
 __all__ = ["PlotDrawer", "can_fork_helper", "plot_jobs", "render_plots"]
+
+_PENDING = object()
 
 HELPERS = 3
 """Helper processes of a parallel PlotDrawer (the others are forked by the first once matplotlib is imported).
@@ -91,7 +96,8 @@ class PlotDrawer:
         self._here: list[str] = []  # to be drawn in this process
         self._done: dict[str, bytes] = {}
         self._helpers: list[_Helper] = []
-        self._process = None  # the first helper (the second is its child)
+        self._process = None  # the first helper (the others are its children)
+        self._band = _PENDING  # the band-pass asked of the first helper
         if parallel and can_fork_helper():
             context = multiprocessing.get_context("fork")
             pipes = [context.Pipe() for _ in range(HELPERS)]
@@ -123,6 +129,27 @@ class PlotDrawer:
         finally:
             self.close()
 
+    def band_motion_m(self, t, p):
+        """wtp.teach.vibration.band_motion_m(t, p), computed by the first helper (the same function on the same
+        arrays: the same bits), else here."""
+        first = next((h for h in self._helpers if self._process is not None and h.pid == self._process.pid), None)
+        if first is not None:
+            self._band = _PENDING
+            try:
+                first.conn.send(("band", t, p))
+            except (OSError, EOFError, ValueError):
+                self._lost(first)
+            while self._band is _PENDING and first in self._helpers:
+                self._receive(block=True)
+            band, self._band = self._band, _PENDING
+            if isinstance(band, tuple):  # ("failed",): computed here, where the error (if any) reaches the caller
+                pass
+            elif band is not _PENDING:
+                return band
+        from wtp.teach.vibration import band_motion_m
+
+        return band_motion_m(t, p)
+
     def close(self) -> None:
         """Stops the helpers (idempotent)."""
         first = self._process.pid if self._process is not None else None
@@ -143,7 +170,7 @@ class PlotDrawer:
         while self._helpers:
             helper = min(self._helpers, key=lambda h: sum(PLOT_COST.get(n, 2) for n in h.holding))
             try:
-                helper.conn.send(self._jobs[name])
+                helper.conn.send(("plot", *self._jobs[name]))
             except (OSError, EOFError, ValueError):
                 self._lost(helper)
                 continue
@@ -160,6 +187,8 @@ class PlotDrawer:
                     message = helper.conn.recv()
                     if message[0] == "ready":
                         helper.pid = message[1]
+                    elif message[0] == "band":
+                        self._band = message[1]
                     elif message[0] == "png":
                         self._done[message[1]] = message[2]
                         helper.holding.remove(message[1])
@@ -184,8 +213,8 @@ def _stop(pid: int) -> None:
 
 
 def _serve_first(pipes) -> None:
-    """The first helper: imports the plotting (the slow part, while the parent computes), forks the others, serves;
-    at the end waits for the others, so that none is left behind."""
+    """The first helper: imports the plotting and scipy.signal (the slow part, while the parent computes), forks the
+    others, serves; at the end waits for the others, so that none is left behind."""
     for here, _ in pipes:
         here.close()  # so that each pipe closes when the parent's end does
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -196,6 +225,11 @@ def _serve_first(pipes) -> None:
             import wtp.report.plots  # noqa: F401
         except Exception:  # noqa: BLE001  (the parent draws, and sees the error)
             return
+        try:
+            import scipy.signal  # noqa: F401  (for the band-pass, before the others are forked: all have it)
+        except Exception:  # noqa: BLE001  (a band-pass fails in the helper and is computed by the parent)
+            pass
+        gc.freeze()  # the objects imported so far: the others' collections leave them (and their pages) alone
         for _, there in pipes[1:]:
             pid = _fork()
             if pid == 0:
@@ -233,23 +267,37 @@ def _serve(conn) -> None:
     One thread receives (the parent never waits to hand a job over), one sends (a finished plot never
     waits for the parent to read it), this one draws."""
     inbox, outbox = queue.SimpleQueue(), queue.SimpleQueue()
-    threading.Thread(target=_receive_into, args=(conn, inbox), daemon=True).start()
+    threading.Thread(target=_receive_into, args=(conn, inbox, outbox), daemon=True).start()
     threading.Thread(target=_send_from, args=(conn, outbox), daemon=True).start()
     outbox.put(("ready", os.getpid()))
     while (job := inbox.get()) is not None:
-        name, figures, arrays = job
+        _, name, figures, arrays = job
         try:
             outbox.put(("png", name, _render(name, figures, arrays)))
         except Exception:  # noqa: BLE001  (the parent draws it again and sees the error)
             outbox.put(("failed", name))
 
 
-def _receive_into(conn, inbox) -> None:
+def _receive_into(conn, inbox, outbox) -> None:
+    """Puts each plot job in the inbox; runs a band-pass at once (the parent waits for it)."""
     try:
         while True:
-            inbox.put(conn.recv())
+            job = conn.recv()
+            if job[0] == "band":
+                outbox.put(("band", _band_pass(*job[1:])))
+            else:
+                inbox.put(job)
     except (OSError, EOFError):  # the parent closed its end: the helper ends
         inbox.put(None)
+
+
+def _band_pass(t, p):
+    try:
+        from wtp.teach.vibration import band_motion_m
+
+        return band_motion_m(t, p)
+    except Exception:  # noqa: BLE001  (the parent computes it again and sees the error)
+        return ("failed",)
 
 
 def _send_from(conn, outbox) -> None:

@@ -19,7 +19,6 @@ The stop itself is not vibration; where it drifts on, the drift figure shows it.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 VIBRATION_BAND_HZ = (8.0, 40.0)
 _MIN_SAMPLES = 64  # below this the band-pass has too little to work on
@@ -34,6 +33,8 @@ def band_motion_m(t: np.ndarray, p: np.ndarray, band_hz: tuple[float, float] = V
     """The zero-phase band-pass of positions p (n, 3) [m] sampled at times t (n,) [s]; None if too short."""
     if t.shape[0] < _MIN_SAMPLES:
         return None
+    from scipy.signal import butter, sosfiltfilt  # ~0.4 s to import: only where a band-pass is computed
+
     rate = 1.0 / float(np.median(np.diff(t)))
     high = min(band_hz[1], 0.45 * rate)
     sos = butter(4, [band_hz[0], high], btype="bandpass", fs=rate, output="sos")
