@@ -142,10 +142,8 @@ class PlotDrawer:
             while self._band is _PENDING and first in self._helpers:
                 self._receive(block=True)
             band, self._band = self._band, _PENDING
-            if isinstance(band, tuple):  # ("failed",): computed here, where the error (if any) reaches the caller
-                pass
-            elif band is not _PENDING:
-                return band
+            if band is not _PENDING and not isinstance(band, tuple):  # ("failed",): computed here, where the
+                return band                                           # error (if any) reaches the caller
         from wtp.teach.vibration import band_motion_m
 
         return band_motion_m(t, p)
@@ -166,7 +164,7 @@ class PlotDrawer:
             self._process = None
 
     def _hand_over(self, name: str) -> None:
-        """Sends the job to the live helper holding the fewest, or keeps it to be drawn here."""
+        """Sends the job to the live helper whose plots in hand cost the least, or keeps it to be drawn here."""
         while self._helpers:
             helper = min(self._helpers, key=lambda h: sum(PLOT_COST.get(n, 2) for n in h.holding))
             try:
@@ -182,6 +180,8 @@ class PlotDrawer:
         """Takes in what the helpers sent (waits for at least one message if `block`)."""
         ready = wait([h.conn for h in self._helpers], timeout=None if block else 0)
         for helper in [h for h in self._helpers if h.conn in ready]:
+            if helper not in self._helpers:  # lost while another's messages were taken in
+                continue
             try:
                 while helper.conn.poll():
                     message = helper.conn.recv()
@@ -199,6 +199,8 @@ class PlotDrawer:
                 self._lost(helper)
 
     def _lost(self, helper: _Helper) -> None:
+        if helper not in self._helpers:
+            return
         self._helpers.remove(helper)
         helper.conn.close()
         for name in helper.holding:
