@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 from rich.markup import escape
@@ -21,6 +22,8 @@ def run_report_cli(directory: Path, check: bool = False, program: Path | None = 
     `video`: the replay's animation too (wtp.report.video)."""
     # the plots' helper process first, before the heavy imports below: it imports matplotlib meanwhile
     drawer = PlotDrawer(parallel=True)
+    collecting = gc.isenabled()
+    gc.disable()  # the imports and the reading make few cycles; collecting them cost ~0.1 s of the command's time
     try:
         from wtp.report.build import write_report
         from wtp.report.video import VideoSettings
@@ -35,6 +38,8 @@ def run_report_cli(directory: Path, check: bool = False, program: Path | None = 
         report = write_report(directory, video=VideoSettings() if video else None, drawer=drawer)
     finally:
         drawer.close()
+        if collecting:
+            gc.enable()
     if video and not report["video"]["rendered"]:
         console.print(escape(f"video: not rendered: {report['video']['note']}"), highlight=False)
     print_summary(report, console)

@@ -268,6 +268,7 @@ def _serve(conn) -> None:
 
     One thread receives (the parent never waits to hand a job over), one sends (a finished plot never
     waits for the parent to read it), this one draws."""
+    gc.disable()  # a helper draws a few plots and exits: collecting their figures' cycles only cost time (~5 %)
     inbox, outbox = queue.SimpleQueue(), queue.SimpleQueue()
     threading.Thread(target=_receive_into, args=(conn, inbox, outbox), daemon=True).start()
     threading.Thread(target=_send_from, args=(conn, outbox), daemon=True).start()

@@ -31,8 +31,10 @@ TAUGHT, REPRODUCED = "tab:red", "tab:blue"
 
 # Drawing settings that save time without changing the picture: titles sit at the top of their axes
 # (the automatic placement measures every tick label of every axes to find that the top is free),
-# and PNGs are compressed less hard (zlib level 3 instead of 6: ~10 % larger files, encoded ~3x faster).
-RC = {"axes.titley": 1.0}
+# glyphs are rasterised without FreeType's auto-hinter (the same text, edges a shade softer: ~8 % of
+# a report's drawing time), and PNGs are compressed less hard (zlib level 3 instead of 6: ~10 % larger
+# files, encoded ~3x faster).
+RC = {"axes.titley": 1.0, "text.hinting": "none"}
 PNG_OPTIONS = {"compress_level": 3}
 
 
