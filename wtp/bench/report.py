@@ -3,7 +3,7 @@ imports included), the median of several runs, with the machine's load beside it
 
 DIR is taught and replayed once first (pick_and_place by default) unless given. The runs are
 timed from outside (`subprocess`), as a user sees them; the CPU time of the command and its plot
-helper is printed too, which a busy machine inflates less than the wall time.
+helpers is printed too, which a busy machine inflates less than the wall time.
 """
 
 from __future__ import annotations

@@ -160,7 +160,7 @@ def write_report(directory: Path, video=None, drawer: PlotDrawer | None = None) 
     `video` (a wtp.report.video.VideoSettings): also the replay's animation, embedded in the page and written as
     plots/replay.gif; report.json's `video` says whether it was rendered and, if not, why (the rest is the same).
     `drawer` (default: one that draws here): who draws the plots; `wtp report` gives a `PlotDrawer(parallel=True)`
-    made at its start, whose helper process draws them while this one computes (a batch or sweep worker does
+    made at its start, whose helper processes draw them while this one computes (a batch or sweep worker does
     not: its pool is parallel already). The files are the same. It is closed here.
     """
     directory = Path(directory)
@@ -183,7 +183,7 @@ def _write_report(directory: Path, video, drawer: PlotDrawer) -> dict:
     jobs = plot_jobs(report.figures, report.series)
     for name, key in jobs:
         drawer.draw(name, report.figures, report.series[key])
-    drawn = drawer.results()  # the helper, if any, is stopped before anything is written
+    drawn = drawer.results()  # the helpers, if any, are stopped before anything is written
     plots = {name: drawn[name] for name, _ in jobs}  # the page's order
     report.figures["plots"] = [f"plots/{name}.png" for name in plots]
     report.figures["performance"]["report_s"] = time.perf_counter() - start
