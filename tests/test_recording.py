@@ -149,6 +149,33 @@ def test_chunks_are_zstd_compressed(tmp_path):
     assert summary.statistics.chunk_count == len(summary.chunk_indexes)
 
 
+@pytest.mark.parametrize("level", [-3, 1, 3])
+def test_match_table_size_changes_only_the_compression(tmp_path, level):
+    """compression_hash_log (a small zstd match table, the default) or the level's own table (None): the same
+    chunks' contents (the same messages, byte for byte), each chunk's zstd frame decodable and checksummed."""
+    n, data, contents = 1100, _ticks(1100, seed=3), {}
+    for hash_log in (None, 11, 6):
+        path = tmp_path / f"h{hash_log}" / "teach.mcap"
+        _write(path, n, data, params=RecordingParams(compression_level=level, compression_hash_log=hash_log))
+        with open(path, "rb") as f:
+            raw = f.read()
+            f.seek(0)
+            summary = make_reader(f).get_summary()
+        chunks = []
+        for index in summary.chunk_indexes:
+            (records_length,) = struct.unpack_from("<Q", raw, index.chunk_start_offset + 9 + 32 + 4)
+            start = index.chunk_start_offset + 9 + 32 + 4 + 8
+            frame = raw[start:start + records_length]
+            assert zstandard.get_frame_parameters(frame).has_checksum
+            chunks.append(zstandard.ZstdDecompressor().decompress(frame, max_output_size=index.uncompressed_size))
+        contents[hash_log] = chunks
+        assert read_recording(path).n_ticks == n
+    assert contents[11] == contents[None] and contents[6] == contents[None]
+    for bad in (5, 27, 11.0, "11", True):
+        with pytest.raises(RecordingError, match="compression_hash_log"):
+            RecordingParams(compression_hash_log=bad)
+
+
 def test_file_is_valid_mcap_with_correct_indexes(tmp_path):
     """CRCs validate, every message is strict JSON, message indexes point at the right records, log = publish time."""
     n = 1100

@@ -35,7 +35,15 @@ from wtp.recording.encoding import (EncodedChunk, NumberFormatter, PendingMessag
                                     json_template, jsonable, render_messages, timestamp_dict)
 from wtp.recording.framing import MAGIC, chunk_header, summary_section
 
-__all__ = ["Recorder"]
+__all__ = ["Recorder", "chunk_compressor"]
+
+
+def chunk_compressor(params: RecordingParams) -> zstandard.ZstdCompressor:
+    """The chunks' zstd compressor: `params.compression_level`, its match table sized by
+    `params.compression_hash_log`, a checksum in each frame."""
+    table = {} if params.compression_hash_log is None else {"hash_log": params.compression_hash_log}
+    return zstandard.ZstdCompressor(compression_params=zstandard.ZstdCompressionParameters.from_level(
+        params.compression_level, write_checksum=1, **table))
 
 
 class Recorder:
@@ -128,7 +136,7 @@ class Recorder:
         self._tf_part = ((self._channel_ids[self._tf_spec.topic], json_template(self._tf_spec, self.params))
                          if self._tf_spec else None)
         self._layouts: dict[tuple, RowLayout] = {}
-        self._compressor = zstandard.ZstdCompressor(level=self.params.compression_level, write_checksum=True)
+        self._compressor = chunk_compressor(self.params)
         self._jobs: queue.Queue | None = None
         self._writer: threading.Thread | None = None
         self._writer_error: BaseException | None = None
