@@ -1,9 +1,11 @@
 """The simulated cell: the wrench the sensor sees at rest, the servo, the operator's hand, smoke runs."""
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 from conftest import ideal_cell
 
+from wtp.cell.physics import can_collide, skip_collisions_if_none_possible
 from wtp.cell.sim import Cell, SimParams
 
 
@@ -139,3 +141,49 @@ def test_compiled_physics_tick_equals_the_bindings_path(any_tool):
         np.testing.assert_array_equal(a.ft_reading, b.ft_reading)
         np.testing.assert_array_equal(a.q_measured, b.q_measured)
     assert a.time == b.time and a.warnings() == b.warnings() == {}
+
+
+def test_collision_detection_is_skipped_only_where_nothing_can_touch_and_changes_no_bit(any_tool):
+    """wtp's cell has no geoms that can collide: its collision detection is off, and the ticks are bit-identical
+    to those with it on, under random references (some past the joint limits: their constraints stay) and wrenches."""
+    cells = [Cell(any_tool, SimParams(seed=3)) for _ in range(2)]
+    assert not can_collide(cells[0].model) and not cells[0].collisions
+    assert cells[0].model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    cells[1].model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    rng = np.random.default_rng(11)
+    upper = cells[0].limits.position_upper
+    limited = 0
+    for k in range(300):
+        if k % 30 == 0:
+            target = cells[0].home + rng.uniform(-0.3, 0.3, 7)
+            if k % 60 == 0:
+                target[k % 7] = upper[k % 7] + 0.2  # into the joint's limit
+            force, torque = rng.normal(scale=20.0, size=3), rng.normal(scale=1.0, size=3)
+        for cell in cells:
+            cell.set_reference(cell.q_ref + 0.08 * (target - cell.q_ref))
+            cell.set_operator_wrench(force, torque)
+            cell.step()
+        a, b = cells
+        limited += a.data.nefc > 0
+        for name in ("qpos", "qvel", "qacc", "ctrl", "sensordata", "efc_force"):
+            np.testing.assert_array_equal(getattr(a.data, name), getattr(b.data, name), err_msg=name)
+        np.testing.assert_array_equal(a.ft_reading, b.ft_reading)
+        assert a.data.ncon == b.data.ncon == 0
+    assert limited > 0  # the limit constraints were exercised
+
+
+def test_can_collide_reads_the_geoms_filter_bits_and_pairs():
+    """Two geoms whose contype meets the other's conaffinity can collide; bits that never meet, or one geom, cannot."""
+    def model(first, second, pair=""):
+        return mujoco.MjModel.from_xml_string(
+            f'<mujoco><worldbody><geom name="a" size="1" contype="{first[0]}" conaffinity="{first[1]}"/>'
+            f'<body><freejoint/><geom name="b" size="1" contype="{second[0]}" conaffinity="{second[1]}"/></body>'
+            f'</worldbody>{pair}</mujoco>')
+    assert can_collide(model((1, 0), (0, 1))) and can_collide(model((0, 2), (2, 0))) and can_collide(model((1, 1), (1, 1)))
+    assert not can_collide(model((1, 0), (1, 0))) and not can_collide(model((0, 0), (0, 0)))
+    assert can_collide(model((0, 0), (0, 0), '<contact><pair geom1="a" geom2="b"/></contact>'))
+    lone = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size="1"/></worldbody></mujoco>')
+    assert not can_collide(lone)
+    colliding = model((1, 1), (1, 1))
+    assert not skip_collisions_if_none_possible(colliding)
+    assert not colliding.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)

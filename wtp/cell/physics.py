@@ -16,11 +16,12 @@ import glob
 import os
 
 import mujoco
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["c_functions", "call2", "call3", "call_skip"]
+__all__ = ["c_functions", "call2", "call3", "call_skip", "can_collide", "skip_collisions_if_none_possible"]
 
 _LIBRARY_PATTERNS = ("libmujoco.so.*", "libmujoco.so", "libmujoco*.dylib", "mujoco.dll")
 _NAMES = ("mj_step1", "mj_step2", "mj_fullM", "mj_forwardSkip")
@@ -51,6 +52,26 @@ def c_functions() -> tuple[int, ...] | None:
         if hasattr(mujoco.MjModel, "_address") and hasattr(mujoco.MjData, "_address"):
             _functions = _load()
     return _functions
+
+
+def can_collide(model: mujoco.MjModel) -> bool:
+    """Whether any contact can arise in `model`: an explicit contact pair, a flex, or two geoms whose
+    contype and conaffinity bits meet (MuJoCo's filter, before its same-body and parent exclusions)."""
+    if model.npair or model.nflex:
+        return True
+    contype, conaffinity = model.geom_contype.astype(np.int64), model.geom_conaffinity.astype(np.int64)
+    meets = (contype[:, None] & conaffinity[None, :]) != 0
+    return bool(np.any(meets | meets.T) if model.ngeom > 1 else False)
+
+
+def skip_collisions_if_none_possible(model: mujoco.MjModel) -> bool:
+    """Turns MuJoCo's collision detection off (mjDSBL_CONTACT) when `can_collide` says no contact can arise;
+    returns whether it did. It would find nothing, but its broad phase runs at every substep (on wtp's cell
+    ~1 us of a tick's physics, measured in the teach loop); the dynamics are the same bit for bit."""
+    if can_collide(model):
+        return False
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return True
 
 
 def _void_call(builder, address, argument_types, values) -> None:

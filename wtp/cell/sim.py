@@ -39,7 +39,7 @@ from wtp.errors import SimulationDiverged
 from wtp.jit import kernel, matvec, rmatvec
 from wtp.model.robot import FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
 from wtp.names import JOINT_NAMES
-from wtp.cell.physics import c_functions, call2, call3, call_skip
+from wtp.cell.physics import c_functions, call2, call3, call_skip, skip_collisions_if_none_possible
 from wtp.cell.plant import JointReference, Measurement
 from wtp.cell.sensor import EncoderParams, Encoders, FTSensor, FTSensorParams
 from wtp.model.tool import Tool
@@ -125,6 +125,7 @@ class Cell:
         mujoco.set_mju_user_warning(_keep_mujoco_warning)
         self.model = compile_cell(tool)
         self.model.opt.timestep = self.params.physics_dt
+        self.collisions = not skip_collisions_if_none_possible(self.model)  # (wtp's robot and tools: none possible)
         self.data = mujoco.MjData(self.model)
         self.limits = JointLimits.from_model(self.model)
         self.home = home_configuration(self.model)
