@@ -11,6 +11,7 @@ Tools, offsets and start poses are drawn from fixed seeds. The synthetic tool ha
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import tomli_w
 
@@ -277,3 +278,62 @@ def test_the_reports_offline_rerun_reproduces_the_session_through_a_retare(tmp_p
     assert len(compensation["tare_times_s"]) == 2
     assert compensation["offline_motion"] == motion
     assert compensation["offline_reproduces_recorded_max"] < (1e-8 if motion == "kalman" else 1e-3)
+
+
+def test_the_stages_bound_to_their_buffers_are_their_unbound_calls_bit_for_bit():
+    """The admittance, the caps, the compensator and the commanded-motion estimate, bound once to buffers that
+    are refilled every tick (as the controller runs them), give the same bits and events as their calls with
+    the buffers passed, over random wrenches, poses and references (some above the caps and outside the box)."""
+    from wtp.cell.sensor import EncoderParams
+    from wtp.control.admittance import Admittance, AdmittanceParams
+    from wtp.control.compensation import CompensationMode, Compensator
+    from wtp.control.estimation import CommandedMotionEstimator
+    from wtp.control.safety import SafetyMonitor, SafetyParams
+    from wtp.control.servo_model import load_servo_model
+
+    rng = np.random.default_rng(21)
+    tool = load_tool("hollow_cylinder")
+    admittances = [Admittance(AdmittanceParams(input_filter_hz=[10.0] * 6), DT) for _ in range(2)]
+    safeties = [SafetyMonitor(SafetyParams(tcp_speed_max_m_s=0.2, workspace_min_m=[-0.5, -0.5, 0.1],
+                                           workspace_max_m=[0.5, 0.5, 1.0]), DT) for _ in range(2)]
+    compensators = [Compensator.for_tool(tool, CompensationMode.FULL, np.array([0.75] * 3 + [0.015] * 3))
+                    for _ in range(2)]
+    kinematics = Kinematics(tool)
+    estimators = [CommandedMotionEstimator(Kinematics(tool), DT, load_servo_model(), EncoderParams())
+                  for _ in range(2)]
+    for compensator in compensators:
+        compensator.zero(np.zeros(6), np.array([0.0, 0.0, -9.81]))
+    F_c, F_u, F_th, R, p_sensor, p_tcp = (np.zeros(6), np.zeros(6), np.zeros(6), np.eye(3), np.zeros(3),
+                                          np.zeros(3))
+    a, alpha, omega, g, q_ref, qd_ref = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(7),
+                                         np.zeros(7))
+    admittance_tick = admittances[1].bound_update(F_c, R, p_sensor, p_tcp, F_u, F_th)
+    caps_tick = safeties[1].bound_limit_twist(admittances[1].twist, F_c, p_tcp)
+    compensator_tick = compensators[1].bound_update(a, alpha, omega, g)
+    estimator_tick = estimators[1].bound_update(q_ref, qd_ref)
+    for k in range(400):
+        F_c[:] = rng.normal(scale=[40, 40, 40, 3, 3, 3])
+        F_u[:] = F_c + rng.normal(scale=0.5, size=6)
+        F_th[:] = np.abs(rng.normal(scale=0.5, size=6))
+        R[:] = pin.exp3(rng.normal(size=3))
+        p_sensor[:], p_tcp[:] = rng.uniform(-0.7, 0.7, 3), rng.uniform(-0.7, 1.2, 3)
+        a[:], alpha[:], omega[:] = rng.normal(scale=5, size=3), rng.normal(scale=20, size=3), rng.normal(size=3)
+        g[:] = 9.81 * pin.exp3(rng.normal(size=3)) @ np.array([0.0, 0.0, -1.0])
+        q_ref[:] = kinematics.home + rng.uniform(-0.5, 0.5, 7)
+        qd_ref[:] = rng.normal(scale=0.5, size=7)
+        q_measured, reading = q_ref + rng.normal(scale=1e-3, size=7), rng.normal(scale=[20] * 3 + [1] * 3)
+        unbound = admittances[0].update(F_c, R, p_sensor, p_tcp, F_u, F_th)
+        safeties[0].limit_twist(unbound, F_c, p_tcp)
+        bound = admittance_tick()
+        caps_tick()
+        np.testing.assert_array_equal(bound, unbound)
+        np.testing.assert_array_equal(admittances[1].filter_state, admittances[0].filter_state)
+        assert safeties[1].take_events(k * DT) == safeties[0].take_events(k * DT)
+        np.testing.assert_array_equal(compensator_tick(reading), compensators[0].update(reading, a, alpha, omega, g))
+        for name in ("F_nc", "F_th", "F_c_unthresholded"):
+            np.testing.assert_array_equal(getattr(compensators[1], name), getattr(compensators[0], name))
+        estimators[0].update(q_measured, q_ref, qd_ref)
+        estimator_tick(q_measured)
+        for name in ("q", "qd", "qdd", "a_S", "alpha_S", "omega_S", "g_S", "R_world_sensor"):
+            np.testing.assert_array_equal(getattr(estimators[1], name), getattr(estimators[0], name))
+    assert any(e[0] == "limit" for e in safeties[0].take_events(1.0, final=True))  # the caps did bite

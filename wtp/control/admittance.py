@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from scipy.linalg import expm
@@ -125,15 +126,30 @@ class Admittance:
         coasting on the filter's ~75 ms of memory), and the sensor's noise, filtered, seldom
         crosses the deadband hands off. Without them F_c_S's force is filtered as it is.
         """
+        _admittance_step(*self._arguments(F_c_S, R_world_sensor, p_sensor_W, p_tcp_W, F_unthresholded_S, threshold_S))
+        return self.twist
+
+    def bound_update(self, F_c_S: np.ndarray, R_world_sensor: np.ndarray, p_sensor_W: np.ndarray,
+                     p_tcp_W: np.ndarray, F_unthresholded_S: np.ndarray | None = None,
+                     threshold_S: np.ndarray | None = None) -> Callable[[], np.ndarray]:
+        """`update` on these buffers, checked once here: each call of the function returned runs the tick
+        on their contents then (for a loop that refills the same buffers every tick, as the controller does)."""
+        arguments, twist = self._arguments(F_c_S, R_world_sensor, p_sensor_W, p_tcp_W, F_unthresholded_S,
+                                           threshold_S), self.twist
+
+        def update() -> np.ndarray:
+            _admittance_step(*arguments)
+            return twist
+        return update
+
+    def _arguments(self, F_c_S, R_world_sensor, p_sensor_W, p_tcp_W, F_unthresholded_S, threshold_S) -> tuple:
         F_c_S = checked(F_c_S, (6,), "F_c_S")
         if F_unthresholded_S is None:
             F_unthresholded_S, threshold_S = F_c_S, self._no_threshold
-        _admittance_step(F_c_S, checked(F_unthresholded_S, (6,), "F_unthresholded_S"),
-                         checked(threshold_S, (6,), "threshold_S"), checked(R_world_sensor, (3, 3), "R_world_sensor"),
-                         checked(p_sensor_W, (3,), "p_sensor_W"), checked(p_tcp_W, (3,), "p_tcp_W"), self._decay,
-                         self._gain, self._filter_phi, self._filter_gamma, self.filter_state, self.wrench_tcp_W,
-                         self.twist)
-        return self.twist
+        return (F_c_S, checked(F_unthresholded_S, (6,), "F_unthresholded_S"), checked(threshold_S, (6,), "threshold_S"),
+                checked(R_world_sensor, (3, 3), "R_world_sensor"), checked(p_sensor_W, (3,), "p_sensor_W"),
+                checked(p_tcp_W, (3,), "p_tcp_W"), self._decay, self._gain, self._filter_phi, self._filter_gamma,
+                self.filter_state, self.wrench_tcp_W, self.twist)
 
     def accept(self, achieved_twist: np.ndarray) -> None:
         """The twist the arm really took (after caps and limits) becomes the admittance's state."""

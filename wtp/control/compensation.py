@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -419,6 +419,8 @@ class Compensator:
         self._V_phi_dphi = np.zeros((6, 2))
         self._V_flat = self.V.reshape(60)  # a view
         self._f_min = params.f_min.copy()
+        self._buffers = (self._V_flat, self.V, self._phi_dphi, self._V_phi_dphi, self.F_nc, self.F_th,
+                         self.F_c_unthresholded, self.F_c)
         if self.mode is CompensationMode.NONE:
             self._offset = -params.sensor_bias
             self._ready = True
@@ -471,14 +473,28 @@ class Compensator:
         """
         if not self._ready:
             raise CompensationError(f"Compensator ({self.mode.value}): call zero() at rest before update()")
-        moving = self._model == _MODEL_FULL  # the motion is used; gravity is used unless the mode has no model
         _compensate(self._model, checked(reading, (6,), "reading", CompensationError), self._offset, self._f_min,
-                    _motion_input(a, "a", moving), _motion_input(alpha, "alpha", moving),
-                    _motion_input(omega, "omega", moving), _motion_input(g, "g", self._model != _MODEL_NONE),
-                    self._V_flat, self.V, self._phi_dphi, self._V_phi_dphi, self.F_nc, self.F_th,
-                    self.F_c_unthresholded, self.F_c)
+                    *self._motion_inputs(a, alpha, omega, g), *self._buffers)
         return self.F_c
 
+    def bound_update(self, a: Vector, alpha: Vector, omega: Vector, g: Vector) -> Callable[[Vector], np.ndarray]:
+        """`update` with the motion read from these buffers, checked once here: the function returned takes
+        a reading and uses the buffers' contents then (for a loop that refills the same buffers every tick,
+        as the controller's motion estimate does)."""
+        motion, buffers, model, F_c = self._motion_inputs(a, alpha, omega, g), self._buffers, self._model, self.F_c
+
+        def update(reading: Vector) -> np.ndarray:
+            if not self._ready:
+                raise CompensationError(f"Compensator ({self.mode.value}): call zero() at rest before update()")
+            _compensate(model, checked(reading, (6,), "reading", CompensationError), self._offset, self._f_min,
+                        *motion, *buffers)
+            return F_c
+        return update
+
+    def _motion_inputs(self, a, alpha, omega, g) -> tuple[np.ndarray, ...]:
+        moving = self._model == _MODEL_FULL  # the motion is used; gravity is used unless the mode has no model
+        return (_motion_input(a, "a", moving), _motion_input(alpha, "alpha", moving),
+                _motion_input(omega, "omega", moving), _motion_input(g, "g", self._model != _MODEL_NONE))
 
     def unthresholded_many(self, readings: np.ndarray, a: np.ndarray, alpha: np.ndarray, omega: np.ndarray,
                            g: np.ndarray) -> np.ndarray:

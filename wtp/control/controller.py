@@ -166,6 +166,7 @@ class ContactEstimator:
         self._settle_readings, self._settle_gravity = np.zeros((window + 4, 6)), np.zeros((window + 4, 3))
         # the last TARE_WINDOW_S of readings and gravity (ring buffers)
         self._recent_readings, self._recent_gravity = np.zeros((window, 6)), np.zeros((window, 3))
+        self._motion, self._update = None, None  # the compensator's update bound to a motion source's buffers
         self.reset()
 
     def reset(self) -> None:
@@ -195,7 +196,11 @@ class ContactEstimator:
                                    "initial tare, tool on, at rest")
                 self.tared = True
             if update:
-                self.compensator.update(reading, motion.a_S, motion.alpha_S, motion.omega_S, motion.g_S)
+                if motion is not self._motion:
+                    self._motion = motion
+                    self._update = self.compensator.bound_update(motion.a_S, motion.alpha_S, motion.omega_S,
+                                                                 motion.g_S)
+                self._update(reading)
         self._remember(reading, motion.g_S)
         return event
 
@@ -279,6 +284,13 @@ class Controller:
         self.contact = ContactEstimator(self.compensator, self.dt, self.settle_s)
         self.motion_source = {"kalman": self.estimator, "command": self.commanded}.get(self.motion, self.reference)
         self._hold_twist = np.zeros(6)
+        ik, compensator = self.ik, self.compensator
+        # the admittance and the caps on the same buffers every tick: bound (checked) once
+        self._admittance_update = self.admittance.bound_update(
+            compensator.F_c, self.motion_source.R_world_sensor, ik.frame_positions[0], ik.p_tcp,
+            compensator.F_c_unthresholded, compensator.F_th)
+        self._limit_twist = self.safety.bound_limit_twist(self.admittance.twist, compensator.F_c, ik.p_tcp)
+        self._commanded_update = None if self.commanded is None else self.commanded.bound_update(ik.q, ik.qd)
         self._qd_ref_previous = np.zeros(7)
         self._qdd_ref = np.zeros(7)
         # the TCP reference speed over the last TARE_WINDOW_S (a ring buffer): a re-tare needs a rest
@@ -328,7 +340,7 @@ class Controller:
         tare = contact.step(t, reading, source, update=not hold)
         if tare is not None:
             events.append(tare)
-        twist = self._hold_twist if contact.settling else self._control(source, hold)
+        twist = self._hold_twist if contact.settling else self._control(hold)
         ik = self.ik
         ik.step(twist)
         self.admittance.accept(ik.achieved_twist)
@@ -375,7 +387,7 @@ class Controller:
             return self.estimator
         if self.motion == "command":  # the reference sent last step is the one for this reading's instant
             self.estimator.update_joints(q_measured)  # only its qd is used: the command's qd_estimate (recorded)
-            self.commanded.update(q_measured, self.ik.q, self.ik.qd)
+            self._commanded_update(q_measured)  # bound to the inversion's q_ref, qd_ref
             return self.commanded
         # the reference commanded for this instant (the last step's): x = x_ref
         np.subtract(self.ik.qd, self._qd_ref_previous, out=self._qdd_ref)
@@ -384,18 +396,14 @@ class Controller:
         self.reference.update(self.ik.q, self.ik.qd, self._qdd_ref)
         return self.reference
 
-    def _control(self, source, hold: bool) -> np.ndarray:
+    def _control(self, hold: bool) -> np.ndarray:
         """Admittance -> safety caps on the compensator's F_c: the TCP twist for the inversion."""
         if hold:
             self.admittance.reset()
             return self.admittance.twist
-        compensator = self.compensator
-        F_c = compensator.F_c
-        ik = self.ik
-        ik.jacobian()  # the TCP's and the sensor's positions at q_ref (the inversion reuses the Jacobian)
-        p_tcp = ik.p_tcp
+        self.ik.jacobian()  # the TCP's and the sensor's positions at q_ref (the inversion reuses the Jacobian)
         # the admittance low-passes the force before the deadband: it takes the unthresholded estimate too
-        twist = self.admittance.update(F_c, source.R_world_sensor, ik.frame_positions[0], p_tcp,
-                                       compensator.F_c_unthresholded, compensator.F_th)
-        self.safety.limit_twist(twist, F_c, p_tcp)
+        # (bound in __init__: F_c, R_world_sensor, the sensor's and the TCP's positions, F_c unthresholded, F_th)
+        twist = self._admittance_update()
+        self._limit_twist()  # on the twist, F_c and the TCP's position
         return twist

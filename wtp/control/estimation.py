@@ -33,7 +33,7 @@ fills preallocated buffers in compiled kernels: nothing is allocated per tick.
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 import pinocchio as pin
@@ -406,13 +406,27 @@ class CommandedMotionEstimator(SensorFrameKinematics):
 
     def update(self, q_measured: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
         """One tick: the reference sent for this instant [rad, rad/s] and the encoders [rad]."""
+        start, end = self._arguments(q_ref, qd_ref)
+        _commanded_step(*start, checked(q_measured, (self.nq,), "q_measured", EstimationError), *end)
+
+    def bound_update(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> Callable[[np.ndarray], None]:
+        """`update` with the reference read from these buffers, checked once here: the function returned takes
+        the encoders' reading and uses the buffers' contents then (for a loop that refills the same buffers
+        every tick, as the controller's inversion does)."""
+        (start, end), nq = self._arguments(q_ref, qd_ref), self.nq
+
+        def update(q_measured: np.ndarray) -> None:
+            _commanded_step(*start, checked(q_measured, (nq,), "q_measured", EstimationError), *end)
+        return update
+
+    def _arguments(self, q_ref, qd_ref) -> tuple[tuple, tuple]:
+        """`_commanded_step`'s arguments before and after q_measured."""
         residual = self.residual
-        _commanded_step(self._phi, self._gamma, self._omega, self.servo.damping_ratio, self._knots, self._model,
-                        self._next, checked(q_ref, (self.nq,), "q_ref", EstimationError),
-                        checked(qd_ref, (self.nq,), "qd_ref", EstimationError),
-                        checked(q_measured, (self.nq,), "q_measured", EstimationError), self._r,
-                        residual.transition, residual._stacked, residual._next_state, self.q, self.qd, self.qdd,
-                        self.chain.joints, self.chain.work, self._frame, self.gravity_world, self._motion)
+        return ((self._phi, self._gamma, self._omega, self.servo.damping_ratio, self._knots, self._model, self._next,
+                 checked(q_ref, (self.nq,), "q_ref", EstimationError),
+                 checked(qd_ref, (self.nq,), "qd_ref", EstimationError)),
+                (self._r, residual.transition, residual._stacked, residual._next_state, self.q, self.qd, self.qdd,
+                 self.chain.joints, self.chain.work, self._frame, self.gravity_world, self._motion))
 
 
 @kernel

@@ -131,11 +131,27 @@ class SafetyMonitor:
 
     def limit_twist(self, twist: np.ndarray, F_c_S: np.ndarray, p_tcp_W: np.ndarray) -> None:
         """Cap the TCP twist in place: hold on excessive contact wrench, speed caps, workspace walls."""
+        self._note_caps(*_cap_twist(*self._cap_arguments(twist, F_c_S, p_tcp_W)))
+
+    def bound_limit_twist(self, twist: np.ndarray, F_c_S: np.ndarray, p_tcp_W: np.ndarray) -> Callable[[], None]:
+        """`limit_twist` on these buffers, checked once here: each call of the function returned caps the
+        twist's contents then (for a loop that refills the same buffers every tick, as the controller does)."""
+        arguments, note = self._cap_arguments(twist, F_c_S, p_tcp_W), self._note_caps
+
+        def limit_twist() -> None:
+            note(*_cap_twist(*arguments))
+        return limit_twist
+
+    def _cap_arguments(self, twist, F_c_S, p_tcp_W) -> tuple:
         p = self.params
-        force, torque, speed, excessive, capped, at_wall = _cap_twist(
-            checked(twist, (6,), "twist", in_place=True), checked(F_c_S, (6,), "F_c_S"),
-            checked(p_tcp_W, (3,), "p_tcp_W"), self.dt, p.contact_force_max_N, p.contact_torque_max_Nm, p.tcp_speed_max_m_s,
-            p.tcp_angular_speed_max_rad_s, p.workspace_min_m, p.workspace_max_m)
+        return (checked(twist, (6,), "twist", in_place=True), checked(F_c_S, (6,), "F_c_S"),
+                checked(p_tcp_W, (3,), "p_tcp_W"), self.dt, p.contact_force_max_N, p.contact_torque_max_Nm,
+                p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, p.workspace_min_m, p.workspace_max_m)
+
+    def _note_caps(self, force: float, torque: float, speed: float, excessive: bool, capped: bool,
+                   at_wall: bool) -> None:
+        """The limits `_cap_twist` applied, noted for this tick's events."""
+        p = self.params
         if excessive:
             self._report("wrench", True, "limit", lambda:
                          f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "
