@@ -172,6 +172,7 @@ class TeachSession:
                                              metadata=self._metadata())
                     self.recorder.scene(cell_scene(self.cell.model), t=0.0)
                     self._recorder_row, self._recorded_offsets = self._recorder_row_layout(self.recorder)
+                self._bind_tick_sources()
                 gc.collect()
                 gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
                 wall_start = time.perf_counter()
@@ -327,15 +328,11 @@ class TeachSession:
     def _record(self, log: SessionLog, t: float, hand: HandCommand, tick_us: float, controlling: bool) -> None:
         """The tick into the log and teach.mcap (the kinematics are at the measured joints)."""
         i = log.next_row()
-        cell, command, truth, kin = self.cell, self._command, self.cell.truth, self.kin_meas
-        q_measured = cell.q_measured
+        kin, q_measured = self.kin_meas, self._q_measured
         pin.framesForwardKinematics(kin.model, kin.data, q_measured)  # kin.update: /tf reads it too
         tcp = kin.data.oMf[self._tcp_frame_id]
-        fill_tick(i, *log.columns, t, tick_us, hand.hands_on, controlling, command.min_singular_value,
-                  q_measured, tcp.rotation, tcp.translation, command.qd_estimate, cell.actuator_torques(),
-                  cell.ft_reading, command.F_nc, command.F_c, command.F_c_unthresholded, truth.operator_S,
-                  truth.q, truth.qd, self._hand_views[1], self._reference, command.q, command.qd,
-                  self._recorder_row, self._recorded_offsets)
+        fill_tick(i, *log.columns, t, tick_us, hand.hands_on, controlling, self._command.min_singular_value,
+                  q_measured, tcp.rotation, tcp.translation, *self._tick_sources)
         log.n += 1
         rec = self.recorder
         if rec is not None:
@@ -343,6 +340,14 @@ class TeachSession:
             rec.record_row(t, self._recorder_row, link_poses)
         if self.live is not None and self.live.due():
             self._publish_live(t, log.tcp_position[i], log.tcp_quaternion_xyzw[i])
+
+    def _bind_tick_sources(self) -> None:
+        """The buffers `_record` reads every tick (the plant's, the controller's, the truth, the recorder's row)."""
+        cell, command, truth = self.cell, self._command, self.cell.truth
+        self._q_measured = cell.q_measured
+        self._tick_sources = (command.qd_estimate, cell.actuator_torques(), cell.ft_reading, command.F_nc, command.F_c,
+                              command.F_c_unthresholded, truth.operator_S, truth.q, truth.qd, self._hand_views[1],
+                              self._reference, command.q, command.qd, self._recorder_row, self._recorded_offsets)
 
     @staticmethod
     def _recorder_row_layout(recorder: Recorder) -> tuple[np.ndarray, np.ndarray]:
