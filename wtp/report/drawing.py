@@ -1,12 +1,13 @@
 """Which plots a report draws, and drawing them: here, or in helper processes while this one computes.
 
 `PlotDrawer(parallel=True)` forks one helper process before matplotlib is imported here; the helper
-imports it (wtp.report.plots) and scipy.signal while this process reads the folder and computes the
-figures, then forks the other helpers (nothing is imported twice), so that both cores draw at the
-end. Each plot is handed to the helper holding the least as soon as its arrays exist (`draw`): the
-tracking and replay plots while the compensation section is still being computed. The first helper
-also runs the report's vibration band-pass (`band_motion_m`): this process imports neither
-matplotlib nor scipy.signal, the two slowest imports of a report. A helper receives and sends in
+imports it (wtp.report.plots) while this process reads the folder and computes the figures, forks
+the other helpers (nothing is imported twice), so that both cores draw at the end, and imports
+scipy.signal while they draw. Each plot is handed, as soon as its arrays exist (`draw`), to the
+helper holding the least among those that said they are ready: the tracking and replay plots while
+the compensation section is still being computed. The first helper also runs the report's
+vibration band-pass (`band_motion_m`): this process imports neither matplotlib nor scipy.signal,
+the two slowest imports of a report. A helper receives and sends in
 threads of its own, so that neither side waits for the other to read. `results()` waits for them.
 A plot a helper failed to deliver (it died, or raised) is given to another or, failing that, drawn
 here; a band-pass it failed is computed here. The results do not depend on where they were made.
@@ -80,6 +81,7 @@ class _Helper:
     def __init__(self, conn, pid: int | None = None):
         self.conn = conn
         self.pid = pid
+        self.ready = False  # it said so: it draws what it is handed at once
         self.holding: list[str] = []
 
 
@@ -164,9 +166,10 @@ class PlotDrawer:
             self._process = None
 
     def _hand_over(self, name: str) -> None:
-        """Sends the job to the live helper whose plots in hand cost the least, or keeps it to be drawn here."""
+        """Sends the job to the live helper (one that said ready first) whose plots in hand cost the least, or keeps
+        it to be drawn here."""
         while self._helpers:
-            helper = min(self._helpers, key=lambda h: sum(PLOT_COST.get(n, 2) for n in h.holding))
+            helper = min(self._helpers, key=lambda h: (not h.ready, sum(PLOT_COST.get(n, 2) for n in h.holding)))
             try:
                 helper.conn.send(("plot", *self._jobs[name]))
             except (OSError, EOFError, ValueError):
@@ -186,7 +189,7 @@ class PlotDrawer:
                 while helper.conn.poll():
                     message = helper.conn.recv()
                     if message[0] == "ready":
-                        helper.pid = message[1]
+                        helper.pid, helper.ready = message[1], True
                     elif message[0] == "band":
                         self._band = message[1]
                     elif message[0] == "png":
@@ -215,8 +218,8 @@ def _stop(pid: int) -> None:
 
 
 def _serve_first(pipes) -> None:
-    """The first helper: imports the plotting and scipy.signal (the slow part, while the parent computes), forks the
-    others, serves; at the end waits for the others, so that none is left behind."""
+    """The first helper: imports the plotting (the slow part, while the parent computes), forks the others, imports
+    scipy.signal, serves; at the end waits for the others, so that none is left behind."""
     for here, _ in pipes:
         here.close()  # so that each pipe closes when the parent's end does
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -227,10 +230,6 @@ def _serve_first(pipes) -> None:
             import wtp.report.plots  # noqa: F401
         except Exception:  # noqa: BLE001  (the parent draws, and sees the error)
             return
-        try:
-            import scipy.signal  # noqa: F401  (for the band-pass, before the others are forked: all have it)
-        except Exception:  # noqa: BLE001  (a band-pass fails in the helper and is computed by the parent)
-            pass
         gc.freeze()  # the objects imported so far: the others' collections leave them (and their pages) alone
         for _, there in pipes[1:]:
             pid = _fork()
@@ -245,6 +244,10 @@ def _serve_first(pipes) -> None:
             if pid is not None:
                 children.append(pid)
             there.close()  # here (in a helper that could not fork, the parent sees that pipe close)
+        try:  # the others draw meanwhile
+            import scipy.signal  # noqa: F401  (for the band-pass)
+        except Exception:  # noqa: BLE001  (the band-pass fails here and is computed by the parent)
+            pass
         _serve(pipes[0][1])
     finally:
         for pid in children:
