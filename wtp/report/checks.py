@@ -164,7 +164,7 @@ DEFINITIONS = {
         "far [mm] the TCP went from where the hands let go until it rested (its speed under 2 mm/s over 20 ms, "
         "looked for from 0.1 to 0.6 s after the release: let go while moving, the arm stops at its joints' "
         "acceleration limits); hold_drift_mm, the largest distance [mm] from where it rested to the step's end "
-        "(an arm still moving 0.6 s after the release is drifting: measured from there)."),
+        "(an arm not at rest 0.6 s after the release is drifting: measured from 0.1 s after the release)."),
     "replay.ratios": (
         "Peak |qd| and |qdd| of the planned program trajectory (trajectory.json samples, soft start "
         "excluded) per joint, divided by the limit it was planned with (trajectory.json limits: the robot's "

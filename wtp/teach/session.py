@@ -391,8 +391,9 @@ class TeachSession:
         under REST_SPEED_M_S, 2 mm/s, over REST_SPAN_S; let go while moving, the arm stops at its joints'
         acceleration limits, tens of mm at brisk speeds). The drift: the largest distance from where
         it came to rest, until the step's end. The rest is looked for from 0.1 s after the release and
-        at most STOP_MAX_S after it: an arm still moving then is drifting (a tool left uncompensated
-        falls), and its drift is measured from there. (None, None) when the program has no such step.
+        at most STOP_MAX_S after it: an arm not at rest by then is drifting (a tool left uncompensated
+        falls), and its drift is measured from 0.1 s after the release, as a stop of that first 0.1 s.
+        (None, None) when the program has no such step.
         """
         if not isinstance(self.operator, ScriptedOperator):
             return None, None
@@ -409,7 +410,7 @@ class TeachSession:
                     speed[span:] = np.linalg.norm(path[span:] - path[:-span], axis=1) / (span * self.dt)
                     since = t[window] - start
                     resting = np.flatnonzero((since >= 0.1) & (speed < REST_SPEED_M_S) & (since <= STOP_MAX_S))
-                    rest = int(resting[0]) if resting.size else int(np.searchsorted(since, min(STOP_MAX_S, 0.1)))
+                    rest = int(resting[0]) if resting.size else int(np.searchsorted(since, 0.1))
                     stops.append(1e3 * float(np.max(np.linalg.norm(path[:rest + 1] - path[0], axis=1))))
                     drifts.append(1e3 * float(np.max(np.linalg.norm(path[rest:] - path[rest], axis=1))))
             start += duration
