@@ -90,6 +90,57 @@ def test_ruckig_and_jerk_limited_toppra_follow_the_taught_path_at_little_cost(ta
     assert jerk_limited <= 1.15 * optimal
 
 
+LIGHT_BOX = """format = 1
+name = "light_box"
+mass_kg = 0.205987
+com_m = [-0.0369849, -0.0361523, 0.0380655]
+[geometry]
+shape = "box"
+size_m = [0.166548, 0.21416, 0.0576083]
+[mount]
+position_m = [0, 0, 0.0168143]
+rpy_deg = [-13.545, 19.4992, 8.50501]
+[tcp]
+position_m = [-0.0285291, -0.0459494, 0.172887]
+[grasp]
+position_m = [-0.0175311, 0.046528, 0.121345]
+"""
+
+HOLD_THEN_TURN = """format = 1
+name = "hold_then_turn"
+tool = "{tool}"
+seed = 682
+
+[teach]
+compensation = "static"
+
+[[steps]]
+action = "hold"
+duration_s = 3.16
+
+[[steps]]
+action = "move"
+turn_deg = [-49.5, -55.7, 34.5]
+duration_s = 1.93
+"""
+
+
+def test_recorded_replay_rests_through_a_long_hold_then_follows_a_brisk_turn(tmp_path):
+    """A hand that holds a light tool still 3.2 s, then turns it briskly (a random set-up of the probes):
+    the recorded timing rests where the hand rested and follows the taught TCP path within 1 mm (it
+    strayed 14 mm when one spline spanned the hold and the turn), and reaches the stops within 0.5 mm."""
+    tool = tmp_path / "light_box.toml"
+    tool.write_text(LIGHT_BOX)
+    source = tmp_path / "hold_then_turn.toml"
+    source.write_text(HOLD_THEN_TURN.format(tool=tool))
+    out = tmp_path / "run"
+    TeachSession(load_scenario(str(source))).run(out)
+    teach = read_recording(out / "teach.mcap")
+    _, rms, worst, stop_reach = replayed((out, teach.tcp_position, teach.tcp_quaternion_xyzw), "recorded")
+    assert stop_reach <= 0.5
+    assert rms <= 0.5 and worst <= 1.0
+
+
 @pytest.mark.parametrize("timing", ["ruckig", "recorded"])
 def test_torque_limits_with_a_timing_that_cannot_hold_them_is_refused(taught, tmp_path, timing):
     """--torque-limits with ruckig or recorded: one line, exit 2, nothing replayed (it was silently ignored)."""

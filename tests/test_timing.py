@@ -20,6 +20,7 @@ from wtp.replay.timing import (
     TorqueModel,
     check_limits,
     joint_path,
+    rests_from_extraction,
     scale_limits,
     soft_start,
     time_recorded,
@@ -388,6 +389,101 @@ def test_recorded_timing_is_stretched_when_too_brisk(kin, limits):
     np.testing.assert_allclose(traj.pose_times_s / traj.limits["time_scale"], times, atol=5 * DT)
     unlimited = time_recorded(times, Q, kinds)
     assert unlimited.limits["time_scale"] == 1.0 and check_limits(unlimited, limits) != []
+
+
+def rest_then_move(kin, rng):
+    """A stop, a rest of 0.5-5 s there, then a brisk move through 6-20 closely timed vias to a stop
+    (as a hand holds the tool still, then turns it): poses, kinds, taught times, rests (K, 2)."""
+    n = int(rng.integers(6, 21))
+    Q, kinds = walk_program(kin, int(rng.integers(1 << 30)), n + 2, step=0.06)
+    kinds = ["stop"] + ["via"] * n + ["stop"]
+    rest = float(rng.uniform(0.5, 5.0))
+    # the first stop is the session's start (the rest follows it) or a pause's middle (half follows)
+    after = rest if rng.random() < 0.5 else rest / 2
+    before = float(rng.uniform(0.0, 1.0))  # the last stop: the arm arrives, then rests this long
+    taught = np.concatenate([[0.0], after + np.cumsum(rng.uniform(0.06, 0.2, size=n + 1))])
+    taught[-1] += before
+    rests = np.zeros((n + 2, 2))
+    rests[0, 1], rests[-1, 0] = after, before
+    return Q, kinds, taught, rests
+
+
+def box_excursion(traj, Q, k):
+    """How far [rad] the samples between poses k and k + 1 leave the joint box of those two poses."""
+    a, b = traj.pose_indices[k], traj.pose_indices[k + 1]
+    seg = traj.q[a:b + 1]
+    return float(np.max(np.maximum(seg - np.maximum(Q[k], Q[k + 1]), np.minimum(Q[k], Q[k + 1]) - seg)))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_recorded_timing_rests_where_the_hand_rested(kin, limits, seed):
+    """Random rests of 0.5-5 s at a stop before a brisk move, and up to 1 s at the last stop: the arm
+    holds the stop exactly for the rest (scaled by the stretch), passes every pose at its taught time
+    (stretched), keeps the limits, and between a stop and its neighbouring via stays within 0.01 rad of
+    their joint box. Without the rests one spline spans the rest and the move, and swings 0.05-0.47 rad
+    out of that box (seen in a replay as 15 degrees on a joint that nobody taught)."""
+    rng = np.random.default_rng(seed)
+    Q, kinds, taught, rests = rest_then_move(kin, rng)
+    traj = time_recorded(taught, Q, kinds, limits, rests_s=rests)
+    scale = traj.limits["time_scale"]
+    assert check_limits(traj, limits) == []
+    assert_passes_poses(traj, Q, np.arange(len(Q)), kinds)
+    np.testing.assert_allclose(traj.pose_times_s, np.rint(taught * scale / DT) * DT, atol=2 * DT)
+    held = traj.q[: int(np.rint(rests[0, 1] * scale / DT)) + 1]
+    np.testing.assert_array_equal(held, np.broadcast_to(Q[0], held.shape))
+    last = len(Q) - 2
+    assert box_excursion(traj, Q, 0) < 0.01 and box_excursion(traj, Q, last) < 0.01
+    swinging = time_recorded(taught, Q, kinds, limits)
+    assert box_excursion(swinging, Q, 0) > 0.04
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_recorded_timing_with_rests_longer_than_their_moves_still_holds(kin, limits, seed):
+    """Rests longer than the taught time to the next pose (an edited program): each move keeps part of
+    its time, the stretch converges, the limits hold and every pose is passed."""
+    rng = np.random.default_rng(100 + seed)
+    Q, kinds, taught, _ = rest_then_move(kin, rng)
+    rests = rng.uniform(0.0, 2.0 * np.diff(taught).max(), size=(len(Q), 2))
+    traj = time_recorded(taught, Q, kinds, limits, rests_s=rests)
+    assert check_limits(traj, limits) == []
+    assert_passes_poses(traj, Q, np.arange(len(Q)), kinds)
+    assert traj.limits["time_scale"] < 20
+
+
+def test_rests_from_extraction_reads_the_stops_rule():
+    """A pause's stop is taught at its middle (half the stillness each side), the start's and the end's
+    at one end; vias, marks without a pause and malformed entries rest 0."""
+    extraction = {"stops": [{"pose": 0, "sources": ["start", "pause"], "still_s": 3.0},
+                            {"pose": 2, "sources": ["pause", "mark"], "still_s": 1.0},
+                            {"pose": 3, "sources": ["mark"], "still_s": 0.0},
+                            {"pose": 4, "sources": ["end", "pause"], "still_s": 0.8},
+                            {"pose": 9, "sources": ["pause"], "still_s": 1.0},
+                            {"pose": "x", "still_s": 1.0}, {"still_s": 2.0},
+                            {"pose": 1, "sources": ["pause"], "still_s": float("nan")}]}
+    np.testing.assert_array_equal(rests_from_extraction(extraction, 5),
+                                  [[0, 3], [0, 0], [0.5, 0.5], [0, 0], [0.8, 0]])
+    np.testing.assert_array_equal(rests_from_extraction({}, 3), np.zeros((3, 2)))
+    np.testing.assert_array_equal(rests_from_extraction(None, 2), np.zeros((2, 2)))
+
+
+def test_recorded_timing_refuses_what_no_stretch_can_fix_before_making_samples(kin, limits):
+    """Poses taught 1 us apart (a hand-edited program) needed a stretch without end and took the
+    machine's memory (a 24 GB process); now one WtpError. So does a timing longer than two hours."""
+    Q = np.array([kin.home, kin.home + 0.1, kin.home + 0.2])
+    with pytest.raises(WtpError, match="slowed more than"):
+        time_recorded([0.0, 1.0, 1.0 + 1e-6], Q, ["stop", "via", "stop"], limits)
+    with pytest.raises(WtpError, match="would last 8000 s"):
+        time_recorded([0.0, 4000.0, 8000.0], Q, ["stop", "via", "stop"], limits)
+    with pytest.raises(WtpError, match="would last"):
+        time_recorded([0.0, 30.0, 60.0], Q, ["stop", "via", "stop"], limits, speed=0.001)
+
+
+def test_recorded_timing_refuses_bad_rests(kin, limits):
+    Q, kinds = program(kin, 1, 4)
+    times = np.arange(4.0)
+    for bad in ([[0, 0]] * 3, [[0, -1]] * 4, [[0, np.inf]] * 4, "x"):
+        with pytest.raises(WtpError, match="rests_s"):
+            time_recorded(times, Q, kinds, limits, rests_s=bad)
 
 
 # --- the path ------------------------------------------------------------------------------

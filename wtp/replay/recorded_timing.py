@@ -1,7 +1,8 @@
 """The taught timing: a C2 spline in time through the poses at their taught times (zero velocity at stops).
 
-It reproduces the teaching's pace, not its every wiggle. Taught times are rounded to the nearest
-sample.
+It reproduces the teaching's pace, not its every wiggle: the arm rests at a stop as long as the
+hand held it still there, then moves through the vias at their taught times. Taught times are
+rounded to the nearest sample.
 """
 
 from __future__ import annotations
@@ -31,12 +32,20 @@ from wtp.replay.trajectory import (
 
 _NDOF = NDOF
 
+MAX_TIME_SCALE = 20.0
+"""The taught pace is slowed at most this much to hold the limits (more means poses taught too close in time)."""
+MAX_DURATION_S = 7200.0
+"""The longest recorded timing [s] (two hours of samples: a one-hour teach at half speed)."""
+MOVE_KEPT_S = 0.05
+"""The move next to a rest keeps at least this much of its taught time [s] (or a tenth of it, if shorter)."""
+
 
 # --- recorded timing -------------------------------------------------------------------------
 
 
 def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimits | None = None,
-                  speed: float = 1.0, dt: float = DT_S, *, max_stretch_rounds: int = 10) -> JointTrajectory:
+                  speed: float = 1.0, dt: float = DT_S, *, rests_s: Any = None,
+                  max_stretch_rounds: int = 10) -> JointTrajectory:
     """The taught timing: per stop-to-stop segment, `CubicSpline(t, Q_segment, bc_type="clamped")`
     through the poses at their taught times (zero velocity at the stops), sampled every dt.
 
@@ -44,13 +53,22 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
     follows the spline, not the taught samples. Times are made relative to the first pose, divided
     by `speed` (0, 1] and rounded to the nearest sample (at least one sample apart).
 
+    `rests_s` (K, 2): how long the arm stood still at each pose before and after its taught time
+    [s] (0 for vias; `rests_from_extraction` reads them from a program). The arm holds the stop for
+    those times and the spline runs from the end of one stop's rest to the start of the next's (a
+    rest leaves the move next to it MOVE_KEPT_S of its taught time at least). Without them a spline
+    from a stop taught in the middle of a long pause to the brisk vias after it swings through poses
+    nobody taught (15 degrees on a joint, seen on a 3 s hold before a 2 s turn).
+
     If `limits` is given, the poses and the sampled trajectory must be inside the position limits
     (else a WtpError), and where the taught pace exceeds the velocity or acceleration limits
     (the spline can be brisker than the hand was), the whole timing is stretched uniformly until
     the samples hold them: the replay is never faster than taught and never over the limits. The
     limits are scaled by `speed` as every method's (`scale_limits`), so a reduced speed is the
     speed-1 trajectory slowed down by 1 / speed (up to the rounding of the pose times).
-    `limits["time_scale"]` is that stretch (1.0: none).
+    `limits["time_scale"]` is that stretch (1.0: none); a stretch beyond MAX_TIME_SCALE (poses taught
+    too close in time) and a timing longer than MAX_DURATION_S are refused (WtpError) before any
+    sample is made.
     """
     speed = check_speed(speed)
     check_dt(dt)
@@ -72,23 +90,33 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
                            f"pose {k - 1} at {taught[k - 1]:.3f} s")
     relative = (taught - taught[0]) / speed
     stops = [k for k, kind in enumerate(kinds) if kind == "stop"]
+    rests = _rests_within_gaps(_check_rests(rests_s, kinds) / speed, relative, stops)
     scale = 1.0
     for _ in range(max_stretch_rounds + 1):
         n = np.rint(relative * scale / dt).astype(np.int64)
         for k in range(1, len(n)):
             n[k] = max(n[k], n[k - 1] + 1)
+        if n[-1] * dt > MAX_DURATION_S:
+            raise WtpError(f"the taught timing would last {n[-1] * dt:.0f} s (at most {MAX_DURATION_S:.0f} s): "
+                           f"raise --speed or use --timing toppra")
         pieces = []
         for a, b in zip(stops[:-1], stops[1:]):
-            tk = (n[a:b + 1] - n[a]) * dt
-            t = np.arange(n[b] - n[a] + 1) * dt
             if np.all(np.linalg.norm(Q[a:b + 1] - Q[a], axis=1) <= DUPLICATE_TOLERANCE_RAD):
-                hold = np.broadcast_to(Q[a], (len(t), _NDOF)).copy()
-                pieces.append((hold, np.zeros_like(hold), np.zeros_like(hold)))
+                pieces.append(_hold(Q[a], n[b] - n[a] + 1))
                 continue
-            spline = CubicSpline(tk, Q[a:b + 1], axis=0, bc_type="clamped")
+            # the motion leaves stop a when its rest ends and reaches stop b when b's rest begins
+            leave = min(n[a] + int(np.rint(rests[a, 1] * scale / dt)), n[a + 1] - 1)
+            arrive = max(n[b] - int(np.rint(rests[b, 0] * scale / dt)), n[b - 1] + 1, leave + 1)
+            knots = np.concatenate([[leave], n[a + 1:b], [arrive]])
+            t = np.arange(arrive - leave + 1) * dt
+            spline = CubicSpline((knots - leave) * dt, Q[a:b + 1], axis=0, bc_type="clamped")
             q, qd, qdd = spline(t), spline(t, 1), spline(t, 2)
             q[0], q[-1], qd[0], qd[-1] = Q[a], Q[b], 0.0, 0.0
+            if leave > n[a]:
+                pieces.append(_hold(Q[a], leave - n[a] + 1))
             pieces.append((q, qd, qdd))
+            if n[b] > arrive:
+                pieces.append(_hold(Q[b], n[b] - arrive + 1))
         if limits is None or not pieces:
             break
         qd_all = np.concatenate([p[1] for p in pieces])
@@ -97,6 +125,9 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
         if max(rv, ra) <= 1.0:
             break
         scale *= max(rv, math.sqrt(ra)) * 1.001
+        if scale > MAX_TIME_SCALE:
+            raise WtpError(f"the taught timing would have to be slowed more than {MAX_TIME_SCALE:g}x to hold the "
+                           f"joint limits (poses taught too close in time): use --timing toppra")
     else:
         raise WtpError(f"the taught timing could not be stretched within the limits in {max_stretch_rounds} rounds")
     used: dict = {"speed": speed, "time_scale": scale}
@@ -108,3 +139,63 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
             if "position" in problem:
                 raise WtpError(f"the taught timing's spline leaves the joint limits: {problem}")
     return traj
+
+
+def rests_from_extraction(extraction: dict, n_poses: int) -> np.ndarray:
+    """(K, 2) rests [s] before and after each pose's taught time, from a program's `extraction`
+    ("stops": pose, sources, still_s): a pause's stop is taught at its middle, the start's and the
+    end's at its one end. Zeros where the extraction says nothing (an older or hand-written program)."""
+    rests = np.zeros((n_poses, 2))
+    for stop in extraction.get("stops", []) if isinstance(extraction, dict) else []:
+        try:
+            k, still, sources = int(stop["pose"]), float(stop.get("still_s", 0.0)), stop.get("sources", [])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if not (0 <= k < n_poses and math.isfinite(still) and still > 0 and isinstance(sources, list)):
+            continue
+        if "start" in sources:
+            rests[k, 1] = still
+        elif "end" in sources:
+            rests[k, 0] = still
+        else:
+            rests[k] = 0.5 * still
+    return rests
+
+
+def _check_rests(rests_s: Any, kinds: Sequence[str]) -> np.ndarray:
+    """The (K, 2) rests as floats, zero at vias; a WtpError naming what is wrong otherwise."""
+    if rests_s is None:
+        return np.zeros((len(kinds), 2))
+    try:
+        rests = np.array(rests_s, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise WtpError(f"rests_s must be ({len(kinds)}, 2) times [s]: {e}") from e
+    if rests.shape != (len(kinds), 2):
+        raise WtpError(f"rests_s must have shape ({len(kinds)}, 2), got {rests.shape}")
+    if not np.all(np.isfinite(rests)) or np.any(rests < 0):
+        raise WtpError("rests_s must be finite and >= 0")
+    rests[[k for k, kind in enumerate(kinds) if kind != "stop"]] = 0.0
+    return rests
+
+
+def _rests_within_gaps(rests: np.ndarray, relative: np.ndarray, stops: list[int]) -> np.ndarray:
+    """The rests cut so that each move next to one keeps min(MOVE_KEPT_S, a tenth) of its taught time
+    (both rests of a move between two stops together): a rest longer than its gap, from an edited
+    program, would leave a move of one sample that no stretch slows down."""
+    rests = rests.copy()
+
+    def room(gap: float) -> float:
+        return gap - min(MOVE_KEPT_S, 0.1 * gap)
+
+    for a, b in zip(stops[:-1], stops[1:]):
+        rests[a, 1] = min(rests[a, 1], room(relative[a + 1] - relative[a]))
+        rests[b, 0] = min(rests[b, 0], room(relative[b] - relative[b - 1]))
+        both = rests[a, 1] + rests[b, 0]
+        if b == a + 1 and both > room(relative[b] - relative[a]):
+            rests[[a, b], [1, 0]] *= room(relative[b] - relative[a]) / both
+    return rests
+
+
+def _hold(q: np.ndarray, samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    hold = np.broadcast_to(q, (samples, _NDOF)).copy()
+    return hold, np.zeros_like(hold), np.zeros_like(hold)

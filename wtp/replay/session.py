@@ -100,7 +100,8 @@ def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: flo
     if timing == "ruckig":
         return timing_module.time_ruckig(Q, kinds, limits, speed=speed, tcp=tcp_positions(kinematics))
     times = np.array([pose.time_s for pose in program.poses])
-    return timing_module.time_recorded(times - times[0], Q, kinds, limits, speed=speed)
+    rests = timing_module.rests_from_extraction(program.extraction, len(program.poses))
+    return timing_module.time_recorded(times - times[0], Q, kinds, limits, speed=speed, rests_s=rests)
 
 
 def tcp_positions(kinematics: Kinematics):

@@ -16,13 +16,13 @@ This module is the one door to the timing methods; each lives in its own module:
   holds them. Passes through every pose exactly, stops at the stops.
 - `wtp.replay.ruckig_timing`: `time_ruckig`, jerk-limited moves (Ruckig, community edition,
   offline), and `soft_start`, the reduced-speed move to the first pose before a replay.
-- `wtp.replay.recorded_timing`: `time_recorded`, the taught timing.
+- `wtp.replay.recorded_timing`: `time_recorded`, the taught timing (`rests_from_extraction`: how long it rests at each stop).
 """
 
 from __future__ import annotations
 
 from wtp.replay.path import JointPath, PathSegment, joint_path
-from wtp.replay.recorded_timing import time_recorded
+from wtp.replay.recorded_timing import rests_from_extraction, time_recorded
 from wtp.replay.ruckig_timing import soft_start, time_ruckig
 from wtp.replay.toppra_timing import GRID_STEP_RAD, RETIME_ITERATIONS, RETIME_TARGET, time_toppra
 from wtp.replay.trajectory import (
@@ -52,6 +52,7 @@ __all__ = [
     "joint_path",
     "scale_limits",
     "soft_start",
+    "rests_from_extraction",
     "time_recorded",
     "time_ruckig",
     "time_toppra",
