@@ -7,6 +7,7 @@ import json
 import os
 import shutil
 import tempfile
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -228,6 +229,26 @@ def test_report_help_shows_expect():
 
 # --------------------------------------------------------------------------------------------
 # One session per folder: names, the re-teach rule, run ids, paths
+
+
+def test_a_tool_file_named_from_the_working_folder_is_found_from_any_other(tmp_path, monkeypatch):
+    """A program naming its tool file relative to the working folder, taught there: replay and report run
+    from another folder (program.json and teach.mcap keep the tool file's absolute path)."""
+    teach_dir, elsewhere = tmp_path / "bench", tmp_path / "elsewhere"
+    teach_dir.mkdir()
+    elsewhere.mkdir()
+    shutil.copy(Path(__file__).parent.parent / "tools" / "hollow_cylinder.toml", teach_dir / "my_tool.toml")
+    program(teach_dir, extra="").write_text(TINY.format(name="tiny", extra="", duration=0.4).replace(
+        'tool = "hollow_cylinder"', 'tool = "my_tool.toml"'))
+    monkeypatch.chdir(teach_dir)
+    result = runner.invoke(app, ["teach", "tiny.toml", "--out", "run"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((teach_dir / "run" / "program.json").read_text())["tool"]["file"] == str(
+        (teach_dir / "my_tool.toml").resolve())
+    monkeypatch.chdir(elsewhere)
+    for command in ("replay", "report"):
+        result = runner.invoke(app, [command, str(teach_dir / "run")])
+        assert result.exit_code == 0, (command, result.output)
 
 
 @pytest.mark.parametrize("name", ["/some/absolute/path", "", "../../x", "a/b", ".hidden", "x" * 65])

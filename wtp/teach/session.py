@@ -289,7 +289,7 @@ class TeachSession:
         sc = self.scenario
         return TaughtProgram(
             poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[0]),
-            tool={"name": self.tool.name, "file": str(self.tool.source), "mass_kg": self.tool.mass_kg,
+            tool={"name": self.tool.name, "file": self._tool_file, "mass_kg": self.tool.mass_kg,
                   "true_mass_kg": self.true_tool.mass_kg},
             settings={"program": str(Path(sc.source).resolve()), "program_as_given": sc.source,
                       "program_name": sc.name, "compensation": self.mode.value,
@@ -373,10 +373,15 @@ class TeachSession:
         self.live.publish(t, self.cell.q_measured, self._command.qd_estimate, self.cell.actuator_torques(), p_tcp,
                           quaternion_xyzw, self._fill_wrenches(), link_poses)
 
+    @property
+    def _tool_file(self) -> str:
+        """The tool file as an absolute path: replay, report and recover find it from any working folder."""
+        return str(Path(self.tool.source).resolve())
+
     def _metadata(self) -> dict:
         sc = self.scenario
         metadata = {"run_id": self.run_id, "program": str(Path(sc.source).resolve()), "name": sc.name,
-                    "tool": self.tool.source, "compensation": self.mode.value, "motion": self.motion,
+                    "tool": self._tool_file, "compensation": self.mode.value, "motion": self.motion,
                     "seed": str(self.seed), "control_dt_s": str(self.dt)}
         commanded = self.controller.commanded
         if commanded is not None:  # the servo model the motion estimate ran with: the report's offline re-run uses it
