@@ -131,10 +131,11 @@ def read_frame(value: object, source: str, key: str) -> tuple[np.ndarray, np.nda
         raise ConfigError(source, key, "give at most one of quaternion_wxyz and rpy_deg")
     if "quaternion_wxyz" in table:
         q = read_array(table["quaternion_wxyz"], (4,), source, f"{key}.quaternion_wxyz")
-        norm = float(np.linalg.norm(q))
-        if norm < 1e-9:
+        scale = float(np.max(np.abs(q)))  # scaled first: the norm of [1e300, 1e300, 0, 0] overflows to inf
+        if scale < 1e-9:  # then its norm is below 2e-9
             raise ConfigError(source, f"{key}.quaternion_wxyz", "quaternion has zero norm")
-        return position, quat_wxyz_to_matrix(q / norm)
+        q = q / scale
+        return position, quat_wxyz_to_matrix(q / np.linalg.norm(q))
     if "rpy_deg" in table:
         rpy = read_array(table["rpy_deg"], (3,), source, f"{key}.rpy_deg")
         return position, rpy_to_matrix(np.radians(rpy))

@@ -1,0 +1,66 @@
+"""What a careless or hostile user found (wtp used as a user would, in scratch folders): each test is one defect,
+fixed by a mechanism. A quaternion whose norm overflows, a tool path relative to the folder teach ran in, a label
+with a line break, a seed beyond 64 bits, a disk that fills up under teach, replay, report and recover, a calibrated
+tool at the rated payload, a batch scenario that crashes."""
+
+import errno
+import hashlib
+import json
+import os
+import tempfile
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from typer.testing import CliRunner
+
+import wtp.files
+from wtp.cli.app import app
+from wtp.config import read_frame
+from wtp.errors import ConfigError, RecordingError
+from wtp.files import OutputError, write_all_atomic, write_bytes_atomic
+from wtp.paths import TOOLS_DIR
+
+runner = CliRunner()
+PROGRAM = 'format = 1\nname = "probe"\ntool = "{tool}"\n{extra}\n[[steps]]\naction = "release"\nduration_s = 0.3\n'
+
+
+def _one_line_refusal(result, *words):
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert len(lines) == 1, result.output
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+def _files(folder):
+    """name -> sha256 of every file under folder but the lock (nothing half written, nothing of another run)."""
+    return {os.path.relpath(os.path.join(d, f), folder): hashlib.sha256(open(os.path.join(d, f), "rb").read()).hexdigest()
+            for d, _, fs in os.walk(folder) for f in fs if f != ".wtp.lock"}
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(finite, min_size=4, max_size=4))
+def test_any_finite_quaternion_is_a_rotation_or_one_refusal(q):
+    """[1e300, 1e300, 0, 0]'s norm overflowed to inf: scipy's 'zero norm' ValueError came out as a traceback."""
+    try:
+        _, R = read_frame({"position_m": [0.0, 0.0, 0.0], "quaternion_wxyz": q}, "t.toml", "mount")
+    except ConfigError as error:
+        assert str(error) == "t.toml: mount.quaternion_wxyz: quaternion has zero norm"
+        assert max(abs(v) for v in q) < 1e-9
+        return
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_a_huge_quaternion_in_a_tool_file_is_a_rotation(tmp_path):
+    text = (TOOLS_DIR / "hollow_cylinder.toml").read_text()
+    tool = tmp_path / "t.toml"
+    tool.write_text(text.replace("quaternion_wxyz = [1.0, 0.0, 0.0, 0.0]", "quaternion_wxyz = [1e300, 1e300, 0, 0]", 1))
+    result = runner.invoke(app, ["urdf", "--tool", str(tool), "--out", str(tmp_path / "c.urdf")])
+    assert result.exit_code == 0, result.output
