@@ -80,3 +80,34 @@ def test_a_tool_beside_the_program_is_found_from_another_folder(tmp_path, monkey
     monkeypatch.chdir(tmp_path)
     result = runner.invoke(app, ["replay", "my programs/run"])
     assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize("label, char", [("a\nb", "U+000A"), ("nul\x00", "U+0000"), ("tab\tx", "U+0009"),
+                                         ("line\u2028sep", "U+2028")])
+def test_a_label_with_a_control_character_is_refused(tmp_path, label, char):
+    """A NUL in a label reached matplotlib ("Glyph 0 missing" on stderr) and a line break split the KRL comment."""
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra="") +
+                       f'[[steps]]\naction = "mark"\nlabel = {json.dumps(label)}\n')
+    result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
+    _one_line_refusal(result, str(program), "steps[1].label", char)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_label_of_markup_and_unicode_is_kept(tmp_path):
+    program = tmp_path / "p.toml"
+    label = "[red]pïck[/red] [/x] [expect] ✓"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra="") +
+                       f'[[steps]]\naction = "mark"\nlabel = {json.dumps(label)}\n')
+    result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    program = json.loads((tmp_path / "out" / "program.json").read_text())
+    assert label in [pose.get("label") for pose in program["poses"]]
+
+
+@pytest.mark.parametrize("seed", [2**63, 99999999999999999999])
+def test_a_seed_beyond_64_bits_is_refused_as_on_the_command_line(tmp_path, seed):
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra=f"seed = {seed}"))
+    result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
+    _one_line_refusal(result, str(program), "seed", str(2**63 - 1))

@@ -10,7 +10,7 @@ from typing import NoReturn
 
 import typer
 
-from wtp.names import (COMPENSATION_MODES, EXPORT_FORMATS, MOTION_SOURCES, OPERATORS, SWEEP_ENGINES,
+from wtp.names import (COMPENSATION_MODES, EXPORT_FORMATS, MAX_SEED, MOTION_SOURCES, OPERATORS, SWEEP_ENGINES,
                        TIMING_METHODS)
 
 app = typer.Typer(
@@ -22,9 +22,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,  # help text is shown as written: "[expect]" and "[s]" are not markup
 )
-
-MAX_SEED = 2**63 - 1
-
 
 def _fail(message: str, code: int = 2) -> NoReturn:
     typer.secho(f"wtp: {' '.join(str(message).split())}", err=True, fg=typer.colors.RED)

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,7 +62,7 @@ from wtp.config import (check_keys, is_number, read_array, read_header, read_str
 from wtp.errors import ConfigError
 from wtp.model.robot import Kinematics
 from wtp.model.tool import Tool, check_mass, load_tool, with_mass_scaled
-from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MOTION_SOURCES, TIMING_METHODS
+from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
 from wtp.operators.hand import HandParams
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
 from wtp.control.safety import SafetyParams
@@ -192,6 +193,8 @@ def scenario_from_dict(data: dict, path: Path) -> Scenario:
     seed = data.get("seed", 0)
     if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
         raise ConfigError(src, "seed", f"expected a non-negative integer, got {seed!r}")
+    if seed > MAX_SEED:  # as --seed: program.json, the recordings' metadata and a study's table hold it in 64 bits
+        raise ConfigError(src, "seed", f"must be at most {MAX_SEED} (2^63 - 1), got {seed}")
     true_tool = read_table(data.get("true_tool", {}), src, "true_tool")
     check_keys(true_tool, ("mass_scale",), src, "true_tool")
     mass_scale = float(read_array(true_tool.get("mass_scale", 1.0), (), src, "true_tool.mass_scale"))
@@ -335,6 +338,10 @@ def _read_step(table: dict, src: str, index: int) -> Step:
         raise ConfigError(src, key, "a push needs force_N and/or torque_Nm")
     if "label" in table:
         fields["label"] = read_string(table["label"], src, f"{key}.label")
+        control = next((c for c in fields["label"] if unicodedata.category(c) in ("Cc", "Zl", "Zp")), None)
+        if control is not None:  # a label is one line of text: the plots, the KRL comments and the tables show it
+            raise ConfigError(src, f"{key}.label", f"contains the control character U+{ord(control):04X}; a label "
+                                                   f"is one line of printable text")
     if "at" in table:
         fields["at"] = read_string(table["at"], src, f"{key}.at")
         if action != "push" or fields["at"] not in PUSH_POINTS:
