@@ -111,3 +111,63 @@ def test_a_seed_beyond_64_bits_is_refused_as_on_the_command_line(tmp_path, seed)
     program.write_text(PROGRAM.format(tool="hollow_cylinder", extra=f"seed = {seed}"))
     result = runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")])
     _one_line_refusal(result, str(program), "seed", str(2**63 - 1))
+
+
+def _no_space(monkeypatch, module, name_start):
+    """tempfile.mkstemp in `module` fails with ENOSPC for the temporary file of the target named name_start..."""
+    real = tempfile.mkstemp
+
+    def mkstemp(*args, prefix="", **kwargs):
+        if prefix.startswith(f".{name_start}"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(*args, prefix=prefix, **kwargs)
+
+    monkeypatch.setattr(module.tempfile, "mkstemp", mkstemp)
+
+
+def test_write_all_atomic_leaves_every_target_as_it_was_on_a_failure(tmp_path, monkeypatch):
+    for name in ("a.png", "b.png", "report.json"):
+        (tmp_path / name).write_bytes(b"old " + name.encode())
+    recording = tmp_path / ".r.mcap.x.part"
+    recording.write_bytes(b"new recording")
+    before = _files(tmp_path)
+    _no_space(monkeypatch, wtp.files, "report.json")
+    with pytest.raises(OutputError, match="report.json: No space left"):
+        write_all_atomic([(tmp_path / "a.png", b"new a"), (tmp_path / "b.png", b"new b"),
+                          (tmp_path / "report.json", b"{}")], staged=[(recording, tmp_path / "r.mcap")])
+    del before[recording.name]
+    assert _files(tmp_path) == before  # no new file, no temporary file, the staged recording removed
+    monkeypatch.undo()
+    recording.write_bytes(b"new recording")
+    write_all_atomic([(tmp_path / "a.png", b"new a")], staged=[(recording, tmp_path / "r.mcap")])
+    assert sorted(_files(tmp_path)) == ["a.png", "b.png", "r.mcap", "report.json"]
+    assert (tmp_path / "r.mcap").read_bytes() == b"new recording"
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory):
+    """A session taught, replayed and reported (a short one), copied fresh into each test's folder."""
+    folder = tmp_path_factory.mktemp("session") / "run"
+    program = folder.parent / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra="") +
+                       '[[steps]]\naction = "move"\noffset_m = [0.05, 0.0, 0.0]\nduration_s = 0.6\n'
+                       '[[steps]]\naction = "hold"\nduration_s = 0.4\n')
+    for args in (["teach", str(program), "--out", str(folder)], ["replay", str(folder)], ["report", str(folder)]):
+        assert runner.invoke(app, args).exit_code == 0, args
+    return folder
+
+
+def _copy(folder, tmp_path):
+    import shutil
+
+    return shutil.copytree(folder, tmp_path / "run", ignore=shutil.ignore_patterns(".wtp.lock"))
+
+
+def test_a_report_on_a_full_disk_leaves_the_earlier_report_whole(replayed, tmp_path, monkeypatch):
+    """The plots were written one by one: a full disk left new plots beside the earlier report.json and page."""
+    folder = _copy(replayed, tmp_path)
+    assert runner.invoke(app, ["replay", str(folder), "--speed", "0.5"]).exit_code == 0  # other plots to draw
+    before = _files(folder)
+    _no_space(monkeypatch, wtp.files, "report.html")
+    _one_line_refusal(runner.invoke(app, ["report", str(folder)]), "report.html", "No space left")
+    assert _files(folder) == before

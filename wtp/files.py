@@ -4,6 +4,8 @@
   created exclusively (`O_EXCL`: never through a planted link, never onto another writer's
   file), and renames it into place; on any failure (a full disk, a read-only folder) the
   temporary file is removed and an `OutputError` names the file.
+- `write_all_atomic` writes several files that belong together as one: all written under temporary
+  names first, then renamed; a failure while writing leaves every one of them as it was.
 - `output_folder` makes the folder a run writes into (one line if it cannot: a file in the way,
   no permission).
 - `FolderLock` is an advisory lock (`fcntl.flock`) on `DIR/.wtp.lock`, held while a command
@@ -66,6 +68,44 @@ def write_bytes_atomic(path: Path, data: bytes, check: Callable[[Path], None] | 
             temp.unlink(missing_ok=True)
         except OSError:
             pass  # nothing was created, or the folder turned read-only: the original error says more
+
+
+def write_all_atomic(files: list[tuple[Path, bytes]], staged: list[tuple[Path, Path]] = ()) -> None:
+    """Write several files as one: each to a fresh temporary file beside its target first, then (all of them
+    written) each renamed into place, in the order given. A failure while writing (a full disk) removes the
+    temporary files and leaves every target as it was, so a set that belongs together (a report's plots,
+    page and report.json) is never half new, half an earlier run's; renaming needs no space.
+
+    `staged`: (temporary file, target) pairs already written by the caller (a recording), renamed first with
+    the others, or removed with them on a failure."""
+    staged = [(Path(temp), Path(path)) for temp, path in staged]
+    try:
+        for path, data in files:
+            path = Path(path)
+            try:
+                fd, temp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+            except OSError as e:
+                raise OutputError(f"cannot write {path}: {os_problem(e)}") from None
+            staged.append((Path(temp_name), path))
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+                    f.flush()
+                    os.fsync(f.fileno())
+                os.chmod(temp_name, 0o644)
+            except OSError as e:
+                raise OutputError(f"cannot write {path}: {os_problem(e)}") from None
+        for temp, path in staged:
+            try:
+                os.replace(temp, path)
+            except OSError as e:
+                raise OutputError(f"cannot write {path}: {os_problem(e)}") from None
+    finally:
+        for temp, _ in staged:
+            try:
+                temp.unlink(missing_ok=True)
+            except OSError:
+                pass
 
 
 def write_text_atomic(path: Path, text: str, check: Callable[[Path], None] | None = None) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp import __version__
-from wtp.files import FolderLock, output_folder, write_bytes_atomic, write_json_atomic, write_text_atomic
+from wtp.files import FolderLock, output_folder, write_all_atomic
 from wtp.names import JOINT_NAMES
 from wtp.report.checks import DEFINITIONS, PLOT_NAMES, REPORT_FORMAT, REPORT_VERSION
 from wtp.report.compensation import compensation_section
@@ -195,17 +195,17 @@ def _write_report(directory: Path, video, drawer: PlotDrawer) -> dict:
                                    "fps": video.fps, "note": note or None}
     figures = clean(report.figures)
     html = render_html(figures, plots, report.series.get("expect"), gif)
-    json.dumps(figures, allow_nan=False)  # fails here, before anything is written, if something slipped through
+    text = json.dumps(figures, indent=2, allow_nan=False) + "\n"  # fails here, before anything is written, if
+    # something slipped through
     plot_dir = output_folder(directory / "plots", "the plots folder")
-    for name, png in plots.items():
-        write_bytes_atomic(plot_dir / f"{name}.png", png)
+    files = [(plot_dir / f"{name}.png", png) for name, png in plots.items()]
+    files += [(plot_dir / GIF_NAME, gif)] if gif is not None else []
+    files += [(directory / "report.html", html.encode()),
+              (directory / "report.json", text.encode())]
+    write_all_atomic(files)  # all or nothing: a full disk leaves the earlier report whole, not half replaced
     for name in PLOT_NAMES:  # a plot of an earlier report that this one has not drawn (e.g. no replay now)
         if name not in plots:
             (plot_dir / f"{name}.png").unlink(missing_ok=True)
-    if gif is not None:
-        write_bytes_atomic(plot_dir / GIF_NAME, gif)
-    else:  # an animation of an earlier run is not left beside this report
+    if gif is None:  # an animation of an earlier run is not left beside this report
         (plot_dir / GIF_NAME).unlink(missing_ok=True)
-    write_text_atomic(directory / "report.html", html)
-    write_json_atomic(directory / "report.json", figures)
     return figures
