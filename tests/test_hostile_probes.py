@@ -171,3 +171,55 @@ def test_a_report_on_a_full_disk_leaves_the_earlier_report_whole(replayed, tmp_p
     _no_space(monkeypatch, wtp.files, "report.html")
     _one_line_refusal(runner.invoke(app, ["report", str(folder)]), "report.html", "No space left")
     assert _files(folder) == before
+
+
+@pytest.mark.parametrize("target", ["trajectory.json", "replay.mcap.part"])
+def test_a_replay_on_a_full_disk_leaves_the_earlier_replay_whole(replayed, tmp_path, monkeypatch, target):
+    """A full disk after the recording was renamed left the new replay.mcap beside the old trajectory.json (two
+    runs); one while recording left replay.mcap.part behind; one in the writer thread named no file."""
+    folder = _copy(replayed, tmp_path)
+    before = _files(folder)
+    if target == "trajectory.json":
+        _no_space(monkeypatch, wtp.files, target)
+    else:
+        from wtp.recording.writer import Recorder
+
+        real = Recorder._write_chunk
+
+        def full(self, job):
+            if self.path.name != "teach.mcap":
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return real(self, job)
+
+        monkeypatch.setattr(Recorder, "_write_chunk", full)
+    _one_line_refusal(runner.invoke(app, ["replay", str(folder), "--speed", "0.5"]), target, "No space left")
+    assert _files(folder) == before
+
+
+def test_a_complete_replay_removes_an_earlier_interrupted_ones_recording(replayed, tmp_path):
+    folder = _copy(replayed, tmp_path)
+    (folder / "replay.interrupted.mcap").write_bytes(b"an earlier, interrupted replay's")
+    assert runner.invoke(app, ["replay", str(folder)]).exit_code == 0
+    assert not (folder / "replay.interrupted.mcap").exists()
+
+
+def test_the_writer_threads_error_is_the_one_raised(tmp_path, monkeypatch):
+    """A full disk in the background writer was reported as 'an earlier write failed', without the reason."""
+    from test_recording import _record, _ticks
+    from wtp.recording.channels import RecordingParams
+    from wtp.recording.writer import Recorder
+
+    recorder = Recorder(tmp_path / "teach.mcap", params=RecordingParams(background_writes=True))
+
+    def full(data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(recorder, "_write", full)
+    data = _ticks(1600)
+    for k in range(600):  # the first chunk goes to the writer thread at 500 ticks
+        _record(recorder, data, k)
+    recorder._jobs.join()  # the thread has failed by the next flush (a replay's ticks are slow: it always has)
+    with pytest.raises(RecordingError, match="No space left on device"):
+        for k in range(600, 1600):
+            _record(recorder, data, k)
+    recorder.close()  # the file stays teach.mcap.part, as after any failed write

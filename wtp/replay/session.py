@@ -18,19 +18,23 @@ The folder is locked while replaying (wtp.files.FolderLock); program.json, teach
 teach.mcap must be of one teach session (their run ids); both outputs carry that run id and a
 replay id of their own. Ctrl-C, SIGTERM or SIGHUP end the replay at a tick's end: its partial
 recording is kept as DIR/replay.interrupted.mcap, and replay.mcap and trajectory.json stay as
-they were (an earlier complete replay, or none).
+they were (an earlier complete replay, or none). A replay that fails (a full disk) leaves them so
+too and nothing half written beside them: the recording is finished under a temporary name and
+renamed with trajectory.json once both are written; a complete replay removes an earlier
+interrupted one's replay.interrupted.mcap.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from wtp.files import FolderLock, new_run_id, write_json_atomic
-from wtp.errors import WtpError
+from wtp.files import FolderLock, new_run_id, write_all_atomic
+from wtp.errors import RecordingError, WtpError
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
 from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint
 from wtp.jit import compile_seconds, quaternion_xyzw
@@ -155,6 +159,7 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
         recorder.scene(cell, kinematics, trajectory.q, program.poses)
     wall_start, compiled_before = time.perf_counter(), compile_seconds()
     measurement, at_rest = cell.read(), np.zeros(7)
+    failed = True
     try:
         for k in range(n):  # the replay drives the arm through the Plant protocol (wtp.cell.plant)
             j = min(k, q_ref.shape[0] - 1)
@@ -173,9 +178,10 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
                 on_tick(measurement.time_s)
             if interrupts:
                 break
+        failed = False
     finally:
         if recorder is not None:
-            recorder.close(interrupted=bool(interrupts))
+            recorder.finish(interrupted=bool(interrupts), failed=failed)
     if interrupts:
         kept = f"its partial recording is {directory / INTERRUPTED_NAME}" if record else "nothing was written"
         raise Interrupted(f"replay interrupted ({signal_name(interrupts[0])}) at {cell.time:.2f} s: {kept}; "
@@ -187,7 +193,11 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     summary["speed"] = speed
     summary["time_optimal_duration_s"] = optimal.duration_s
     summary["jerk_limits_rad_s3"] = (np.asarray(kinematics.limits.jerk) * speed ** 3).tolist()
-    write_json_atomic(directory / "trajectory.json", summary)
+    text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+    # replay.mcap and trajectory.json replace the earlier ones together, or neither does (a full disk)
+    write_all_atomic([(directory / "trajectory.json", text.encode())],
+                     staged=[(recorder.staged, directory / "replay.mcap")] if recorder is not None else [])
+    (directory / INTERRUPTED_NAME).unlink(missing_ok=True)  # an earlier, interrupted replay's: superseded now
     return ReplayResult(out_dir=directory, timing=timing, duration_s=trajectory.duration_s,
                         soft_start_s=start.duration_s, time_s=log_t, q=log_q, q_reference=log_ref,
                         tcp_position=log_p, tcp_quaternion_xyzw=log_quat, program_start_s=program_start_s,
@@ -205,6 +215,7 @@ class ReplayRecorder:
 
         channels = tuple(c for c in replay_channels() if not c.topic.startswith("/wrench/") or c.topic == "/wrench/raw")
         path.with_name(path.name + PART_SUFFIX).unlink(missing_ok=True)  # a killed replay's (or a planted link)
+        self.staged = path.with_name(f".{path.name}.{identity['replay_id'][:12]}.part")  # complete, not yet in place
         self.recorder = Recorder(path, channels, RecordingParams(tick_rate_hz=1.0 / control_dt),
                                  metadata={"program": str(program.settings.get("program", "")), "timing": timing,
                                            **identity})
@@ -238,12 +249,38 @@ class ReplayRecorder:
                    self.wrench, link_poses, q_reference=q_ref, qd_reference=qd_ref, qdd_reference=qdd_ref,
                    tcp_reference=(p_ref, quaternion_xyzw(R_ref, np.empty(4))))
 
-    def close(self, interrupted: bool = False) -> None:
-        """Finish the recording as replay.mcap, or, when interrupted, as replay.interrupted.mcap."""
-        if interrupted:
-            self.recorder.path = self.recorder.path.with_name(INTERRUPTED_NAME)
-        self.recorder.close()
+    def finish(self, interrupted: bool = False, failed: bool = False) -> None:
+        """Finish the recording under `staged` (the caller renames it to replay.mcap with trajectory.json), or,
+        when interrupted, as replay.interrupted.mcap; when the replay failed (or this fails: a full disk), remove it:
+        nothing half written is left, replay.mcap is as before."""
+        self.recorder.path = self.recorder.path.with_name(INTERRUPTED_NAME) if interrupted else self.staged
+        if failed:
+            try:
+                self.recorder.close()
+            except (OSError, WtpError):
+                pass  # the replay's own error says more
+            self.discard()
+            return
+        try:
+            self.recorder.close()
+        except BaseException as error:
+            self.discard()
+            if isinstance(error, OSError):  # the recorder's writer thread's, without a file name
+                raise RecordingError(self.recorder.part_path, f"cannot write: {error.strerror or error}") from None
+            raise
+
+    def discard(self) -> None:
+        for path in (self.recorder.part_path, self.staged):
+            path.unlink(missing_ok=True)
 
 
 def _open_recorder(directory: Path, program: TaughtProgram, timing: str, identity: dict) -> ReplayRecorder:
-    return ReplayRecorder(directory / "replay.mcap", program, timing, SimParams().control_dt, identity)
+    from wtp.recording.channels import PART_SUFFIX
+
+    path = directory / "replay.mcap"
+    try:
+        return ReplayRecorder(path, program, timing, SimParams().control_dt, identity)
+    except OSError as error:  # its header did not fit on the disk: nothing of it is left
+        part = path.with_name(path.name + PART_SUFFIX)
+        part.unlink(missing_ok=True)
+        raise RecordingError(part, f"cannot write: {error.strerror or error}") from None
