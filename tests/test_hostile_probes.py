@@ -203,6 +203,29 @@ def test_a_complete_replay_removes_an_earlier_interrupted_ones_recording(replaye
     assert not (folder / "replay.interrupted.mcap").exists()
 
 
+def test_a_recover_that_fails_can_be_run_again(replayed, tmp_path, monkeypatch):
+    """A full disk while writing program.json left teach.mcap without program.json, and no .part: `wtp recover` said
+    'no interrupted teach session to recover', replay 'program.json: no such file', teach 'holds a session'."""
+    import wtp.teach.program
+
+    folder = tmp_path / "killed"
+    folder.mkdir()
+    os.link(replayed / "teach.mcap", folder / "teach.mcap.part")  # what a killed session leaves (here: whole)
+    real = wtp.teach.program.write_program
+
+    def full(path, program):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(wtp.teach.program, "write_program", full)
+    _one_line_refusal(runner.invoke(app, ["recover", str(folder)]), "program.json", "No space left")
+    assert sorted(_files(folder)) == ["teach.mcap.part"]
+    monkeypatch.setattr(wtp.teach.program, "write_program", real)
+    result = runner.invoke(app, ["recover", str(folder)])
+    assert result.exit_code == 0, result.output
+    assert sorted(_files(folder)) == ["program.json", "teach.json", "teach.mcap"]
+    assert runner.invoke(app, ["replay", str(folder)]).exit_code == 0
+
+
 def test_the_writer_threads_error_is_the_one_raised(tmp_path, monkeypatch):
     """A full disk in the background writer was reported as 'an earlier write failed', without the reason."""
     from test_recording import _record, _ticks

@@ -11,6 +11,7 @@ then be replayed and reported as any other.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,7 +56,9 @@ def recover_session(directory: Path) -> Recovered:
         if (directory / "teach.mcap").exists():
             raise WtpError(f"{directory} holds both teach.mcap and {INTERRUPTED_TEACH}: they are of different "
                            f"sessions; move one away first")
-        recording = read_recording(recover_recording(part))
+        # the summary is written in place and the .part renamed last, once program.json and teach.json are
+        # written: a failure on the way (a full disk) leaves the .part, and `wtp recover` can be run again
+        recording = read_recording(recover_recording(part, rename=False))
         meta = recording.metadata
         if recording.n_ticks < 2:
             raise WtpError(f"{directory / 'teach.mcap'}: fewer than two ticks were saved; nothing was taught")
@@ -88,11 +91,21 @@ def recover_session(directory: Path) -> Recovered:
                       "motion": meta.get("motion"), "seed": meta.get("seed"), "control_dt_s": dt,
                       "ended_by": "recovered"},
             extraction=extraction, run_id=run_id)
-        program_path = directory / "program.json"
-        write_program(program_path, program)
-        write_json_atomic(directory / "teach.json", {
-            "run_id": run_id, "ended_by": "recovered", "duration_s": float(t[-1] - t[0]) + dt,
-            "marks": len(marks), "poses": len(poses), "compensation": meta.get("compensation"),
-            "motion": meta.get("motion"), "events": recording.events})
-        return Recovered(recording=recording.path, program=program_path, poses=len(poses),
+        program_path, summary_path = directory / "program.json", directory / "teach.json"
+        written: list[Path] = []
+        try:
+            write_program(program_path, program)
+            written.append(program_path)
+            write_json_atomic(summary_path, {
+                "run_id": run_id, "ended_by": "recovered", "duration_s": float(t[-1] - t[0]) + dt,
+                "marks": len(marks), "poses": len(poses), "compensation": meta.get("compensation"),
+                "motion": meta.get("motion"), "events": recording.events})
+            written.append(summary_path)
+            final = directory / "teach.mcap"
+            os.replace(part, final)
+        except BaseException:
+            for path in written:  # neither is left beside the .part without its recording
+                path.unlink(missing_ok=True)
+            raise
+        return Recovered(recording=final, program=program_path, poses=len(poses),
                          duration_s=float(t[-1] - t[0]), run_id=run_id)

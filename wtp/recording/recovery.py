@@ -19,12 +19,14 @@ from wtp.recording.framing import MAGIC, chunk_message_counts, summary_section
 
 __all__ = ["recover_recording"]
 
-def recover_recording(part_path: str | os.PathLike) -> Path:
+def recover_recording(part_path: str | os.PathLike, rename: bool = True) -> Path:
     """Turns an unfinished recording NAME.part (its process died before `close()`) into NAME.
 
     Keeps the header, schemas, channels, metadata and every complete chunk with all its message
     indexes; drops a torn tail; writes the summary; renames atomically. Returns the final path,
-    or raises a RecordingError when the file is not an unfinished MCAP recording.
+    or raises a RecordingError when the file is not an unfinished MCAP recording. `rename=False`:
+    the summary is written but the file keeps its NAME.part (a readable recording), for a caller
+    that renames it once what it derives from it is written; recovering it again gives the same file.
     """
     part_path = Path(part_path)
     if not part_path.name.endswith(PART_SUFFIX) or not part_path.is_file():
@@ -108,5 +110,7 @@ def recover_recording(part_path: str | os.PathLike) -> Path:
                                  {ch.id: counts.get(ch.id, 0) for ch in channels}, time_range, metadata_indexes))
         f.flush()
         os.fsync(f.fileno())
+    if not rename:
+        return part_path
     os.replace(part_path, final)
     return final
