@@ -246,3 +246,17 @@ def test_the_writer_threads_error_is_the_one_raised(tmp_path, monkeypatch):
         for k in range(600, 1600):
             _record(recorder, data, k)
     recorder.close()  # the file stays teach.mcap.part, as after any failed write
+
+
+def test_a_teach_on_a_full_disk_says_how_to_recover(tmp_path, monkeypatch):
+    from wtp.recording.writer import Recorder
+
+    def full(self, job):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Recorder, "_write_chunk", full)
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra="").replace("0.3\n", "2.5\n"))
+    line = _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")]),
+                             "teach.mcap.part", "No space left")
+    assert f"wtp recover {tmp_path / 'out'}" in line

@@ -11,9 +11,10 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from wtp.console import PipeSafeConsole
-from wtp.errors import Interrupted, SimulationDiverged, WtpError
+from wtp.errors import Interrupted, RecordingError, SimulationDiverged, WtpError
 from wtp.report.checks import check_expect_keys
 from wtp.signals import signal_name
+from wtp.teach.outputs import INTERRUPTED_TEACH
 from wtp.teach.scenario import load_scenario
 from wtp.teach.script_targets import missed_lines
 from wtp.teach.session import TeachResult, TeachSession
@@ -69,6 +70,16 @@ def _teach(session: TeachSession, out: Path, operator: str, console: Console, re
         else:
             result = session.run(out, max_duration_s=MAX_INTERACTIVE_S, replace=replace)
         print_summary(console, session, result)
+    except (RecordingError, OSError) as error:  # the disk filled up (or went away) while teaching
+        part = Path(out) / INTERRUPTED_TEACH
+        if isinstance(error, OSError) and error.filename is not None or not part.is_file():
+            raise
+        problem = error.problem if isinstance(error, RecordingError) else f"cannot write: {error.strerror or error}"
+        if part.stat().st_size == 0:  # not even its header was written: no session to recover
+            part.unlink()
+            raise RecordingError(part, f"{problem}; nothing was recorded") from None
+        raise RecordingError(part, f"{problem}; what was recorded before it is kept there: make room, then run "
+                                   f"`wtp recover {out}`") from None
     except KeyboardInterrupt:  # a second Ctrl-C after the session ended: its outputs are complete
         raise Interrupted(f"interrupted; what was taught is in {out}") from None
     if result.ended_by == "diverged":
