@@ -144,6 +144,17 @@ def test_write_all_atomic_leaves_every_target_as_it_was_on_a_failure(tmp_path, m
     assert (tmp_path / "r.mcap").read_bytes() == b"new recording"
 
 
+def test_a_checked_write_names_the_target_not_its_temporary_file(tmp_path):
+    """`wtp calibrate` said '/tmp/x/.cal.toml.fgr1zmti.part: mass_kg: ...' about the file it did not write."""
+    def check(path):
+        raise ConfigError(path, "mass_kg", "too heavy")
+
+    with pytest.raises(ConfigError) as caught:
+        write_bytes_atomic(tmp_path / "cal.toml", b"x", check=check)
+    assert str(caught.value) == f"{tmp_path / 'cal.toml'}: mass_kg: too heavy (not written)"
+    assert os.listdir(tmp_path) == []
+
+
 @pytest.fixture(scope="module")
 def replayed(tmp_path_factory):
     """A session taught, replayed and reported (a short one), copied fresh into each test's folder."""
@@ -260,3 +271,32 @@ def test_a_teach_on_a_full_disk_says_how_to_recover(tmp_path, monkeypatch):
     line = _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")]),
                              "teach.mcap.part", "No space left")
     assert f"wtp recover {tmp_path / 'out'}" in line
+
+
+def test_a_calibration_at_the_rated_payload_is_written(monkeypatch, tmp_path):
+    """The 7 kg heavy gripper was estimated 7.00004 kg on about half the seeds: the file was refused, naming a
+    temporary file; within the estimate's uncertainty it is the payload. Beyond it, one line naming OUT."""
+    from types import SimpleNamespace
+
+    import wtp.calibration.toolfile as toolfile
+    from wtp.errors import CalibrationError
+    from wtp.model.tool import load_tool
+
+    result = SimpleNamespace(uncertainty=SimpleNamespace(mass_kg=0.002, com_m=[1e-4] * 3, inertia_kgm2=[1e-5] * 6))
+    tool = load_tool("zoo/heavy_gripper")
+    raw = {"name": "g", "mount": {"position_m": [0.0, 0.0, 0.0]}, "tcp": {"position_m": [0.0, 0.0, 0.1]},
+           "grasp": {"position_m": [0.0, 0.0, 0.05]}}
+    for mass, written in ((6.999, 6.999), (7.0015, 7.0), (7.1, None)):
+        monkeypatch.setattr(toolfile, "_identified_parameters",
+                            lambda _, m=mass: (m, np.array([0.0, 0.0, 0.05]), np.asarray(tool.inertia_com_kgm2)))
+        monkeypatch.setattr(toolfile, "summary_lines", lambda _: [])
+        result.raw_file, result.source, result.static, result.method = raw, "g.toml", True, "static"
+        result.conditioning = SimpleNamespace(condition_number=1.0)
+        out = tmp_path / f"{mass}.toml"
+        if written is None:
+            with pytest.raises(CalibrationError, match=f"^{out}: the identified mass, 7.1 kg"):
+                toolfile.write_tool_file(result, out)
+            assert not out.exists()
+        else:
+            toolfile.write_tool_file(result, out)
+            assert load_tool(out).mass_kg == written

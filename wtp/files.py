@@ -26,7 +26,7 @@ import uuid
 from pathlib import Path
 from typing import Callable
 
-from wtp.errors import WtpError
+from wtp.errors import ConfigError, WtpError
 
 LOCK_NAME = ".wtp.lock"
 
@@ -59,7 +59,12 @@ def write_bytes_atomic(path: Path, data: bytes, check: Callable[[Path], None] | 
             os.fsync(f.fileno())
         os.chmod(temp, 0o644)  # mkstemp's 0600 is for the temporary name only
         if check is not None:
-            check(temp)
+            try:
+                check(temp)
+            except ConfigError as e:  # it names the temporary file, which is about to go: name the target
+                if e.path != str(temp):
+                    raise
+                raise ConfigError(path, e.key, f"{e.problem} (not written)") from None
         os.replace(temp, path)
     except OSError as e:
         raise OutputError(f"cannot write {path}: {os_problem(e)}") from None

@@ -33,6 +33,7 @@ def tool_file_dict(result: CalibrationResult) -> dict:
     mass, COM and inertia (tool frame, via the mount transform), its 3-sigma `[uncertainty]`."""
     raw = result.raw_file
     mass, com, inertia = _identified_parameters(result)
+    mass = _within_payload(mass, float(result.uncertainty.mass_kg))
     how = ("static poses, inertia kept from the file" if result.static else
            f"dynamic excitation, {'least squares' if result.method == 'ls' else 'total least squares'}")
     description = (f"{raw.get('description', '')} | identified by wtp calibrate ({how}; "
@@ -45,6 +46,21 @@ def tool_file_dict(result: CalibrationResult) -> dict:
     out["uncertainty"] = {"mass_kg": float(u.mass_kg), "com_m": [float(v) for v in u.com_m],
                           "inertia_kgm2": [float(v) for v in u.inertia_kgm2]}
     return out
+
+
+def _within_payload(mass_kg: float, uncertainty_kg: float) -> float:
+    """The mass to write: a tool at the rated payload (the zoo's heavy gripper) is often estimated a few grams
+    above it; within the estimate's 3-sigma uncertainty that is the payload (a file above it would not load).
+    Farther above, the tool is too heavy for the arm: a CalibrationError, nothing written."""
+    from wtp.model.tool import RATED_PAYLOAD_KG
+
+    if mass_kg <= RATED_PAYLOAD_KG:
+        return mass_kg
+    if mass_kg <= RATED_PAYLOAD_KG + uncertainty_kg:
+        return RATED_PAYLOAD_KG
+    raise CalibrationError(f"the identified mass, {mass_kg:.6g} kg (3 sigma {uncertainty_kg:.3g} kg), is above the "
+                           f"LWR 4+'s rated payload of {RATED_PAYLOAD_KG:g} kg: the tool is too heavy for the arm; "
+                           f"no tool file written")
 
 
 def _plain(value):
@@ -77,5 +93,13 @@ def write_tool_file(result: CalibrationResult, out: str | Path) -> Path:
     out = Path(out)
     header = [f"Identified by `wtp calibrate` from {result.source}.",
               *(f"{line}" for line in summary_lines(result))]
-    write_text_atomic(out, _toml_text(tool_file_dict(result), header), check=load_tool)
+    try:
+        data = tool_file_dict(result)
+    except CalibrationError as error:
+        raise CalibrationError(f"{out}: {error}") from None
+    estimated, written = _identified_parameters(result)[0], data["mass_kg"]
+    if written != estimated:
+        header.append(f"mass estimated {estimated:.6g} kg, above the rated payload by less than its uncertainty: "
+                      f"written as {written:g} kg")
+    write_text_atomic(out, _toml_text(data, header), check=load_tool)
     return out
