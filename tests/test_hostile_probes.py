@@ -300,3 +300,21 @@ def test_a_calibration_at_the_rated_payload_is_written(monkeypatch, tmp_path):
         else:
             toolfile.write_tool_file(result, out)
             assert load_tool(out).mass_kg == written
+
+
+def test_a_crash_in_a_batch_scenario_is_one_line_in_the_table(tmp_path, monkeypatch):
+    """An unexpected error showed 'ValueError: Traceback (most recent call last):' in the table and as JUnit's message."""
+    import wtp.batch.runner as batch_runner
+    import wtp.teach.session
+
+    class Crash:
+        def __init__(self, *args, **kwargs):
+            raise ValueError("Found zero norm\nquaternions")
+
+    monkeypatch.setattr(wtp.teach.session, "TeachSession", Crash)
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra=""))
+    result = batch_runner.run_scenario(program, tmp_path / "out")
+    first, *rest = result.error.splitlines()
+    assert first == "ValueError: Found zero norm quaternions"
+    assert rest[0].startswith("Traceback") and "test_hostile_probes.py" in "\n".join(rest)  # where, for JUnit

@@ -99,9 +99,10 @@ def run_scenario(program: str, out_root: str) -> ScenarioResult:
     except Interrupted as stop:
         return interrupted(str(stop))
     except Exception as error:  # a scenario that cannot run is a failed scenario, with its reason
-        detail = str(error) if isinstance(error, WtpError) else traceback.format_exc(limit=6)
-        return ScenarioResult(name, str(program), str(out_dir), False, time.perf_counter() - start,
-                              [], f"{type(error).__name__}: {detail}")
+        detail = f"{type(error).__name__}: {' '.join(str(error).split())}"  # the table's and JUnit's one line
+        if not isinstance(error, WtpError):  # a bug: where it happened, below that line (JUnit's text)
+            detail += "\n" + traceback.format_exc(limit=6)
+        return ScenarioResult(name, str(program), str(out_dir), False, time.perf_counter() - start, [], detail)
 
 
 def resolve_programs(programs: list[Path | str]) -> list[Path]:
