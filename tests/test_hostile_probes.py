@@ -318,3 +318,21 @@ def test_a_crash_in_a_batch_scenario_is_one_line_in_the_table(tmp_path, monkeypa
     first, *rest = result.error.splitlines()
     assert first == "ValueError: Found zero norm quaternions"
     assert rest[0].startswith("Traceback") and "test_hostile_probes.py" in "\n".join(rest)  # where, for JUnit
+
+
+@pytest.mark.parametrize("start_s", [0.1, 0.2, 0.29])  # the tare window: the last 0.2 s of 0.3 s
+def test_a_sensor_fault_before_the_initial_tare_is_stop_and_hold(tmp_path, start_s):
+    """A NaN sample in the settling time's tare window: 'reading_at_rest must be finite' (no file, no key), and a
+    teach.mcap left without program.json. It is a sensor fault like any other: the arm holds, the session ends."""
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra="").replace("0.3\n", "2.0\n") +
+                       f'[sensor]\nfaults = [{{kind = "nan", start_s = {start_s}, duration_s = 0.05}}]\n')
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["teach", str(program), "--out", str(out)])
+    assert result.exit_code == 2 and result.stderr.strip().splitlines() == [
+        f"wtp: the session ended on a sensor fault; what was taught is in {out}"], result.output
+    summary = json.loads((out / "teach.json").read_text())
+    assert summary["ended_by"] == "fault"
+    assert [e["kind"] for e in summary["events"]] == ["fault", "info"]
+    assert "initial tare not done" in summary["events"][1]["message"]
+    assert runner.invoke(app, ["replay", str(out)]).exit_code == 0

@@ -175,6 +175,7 @@ class ContactEstimator:
         self._recent_index = 0
         self._recent_count = 0
         self.tared = self.compensator.mode is CompensationMode.NONE
+        self.tare_refused = False  # the initial tare's window held a sample that was not finite
         self.settling = True
 
     def step(self, t: float, reading: np.ndarray, motion, update: bool = True) -> Event | None:
@@ -190,12 +191,17 @@ class ContactEstimator:
             if t >= self.settle_s - TARE_WINDOW_S:
                 self._keep_for_initial_tare(reading, motion.g_S)
         else:
-            if not self.tared:
+            if not self.tared and not self.tare_refused:
                 n = self._settle_count
-                event = self._tare(self._settle_readings[:n], self._settle_gravity[:n], t,
-                                   "initial tare, tool on, at rest")
-                self.tared = True
-            if update:
+                if np.all(np.isfinite(self._settle_readings[:n])):
+                    event = self._tare(self._settle_readings[:n], self._settle_gravity[:n], t,
+                                       "initial tare, tool on, at rest")
+                    self.tared = True
+                else:  # a sensor fault in the window (latched: the arm holds and the session ends)
+                    event = Event(t, "info", None, f"initial tare not done: a sensor sample of the last "
+                                                   f"{TARE_WINDOW_S} s of the settling time was not finite")
+                    self.tare_refused = True
+            if update and self.tared:
                 if motion is not self._motion:
                     self._motion = motion
                     self._update = self.compensator.bound_update(motion.a_S, motion.alpha_S, motion.omega_S,
