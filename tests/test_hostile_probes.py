@@ -336,3 +336,28 @@ def test_a_sensor_fault_before_the_initial_tare_is_stop_and_hold(tmp_path, start
     assert [e["kind"] for e in summary["events"]] == ["fault", "info"]
     assert "initial tare not done" in summary["events"][1]["message"]
     assert runner.invoke(app, ["replay", str(out)]).exit_code == 0
+
+
+def test_a_session_that_fails_keeps_its_recording_for_recover(tmp_path, monkeypatch):
+    """Any error inside the session (here the controller's, at t = 1 s) closed the recording as teach.mcap without a
+    program.json: a folder that replay, report, teach and recover all refused. It stays teach.mcap.part."""
+    from wtp.control.controller import Controller
+    from wtp.errors import CompensationError
+
+    real = Controller.step
+
+    def failing(self, measurement):
+        if measurement.time_s >= 1.0:
+            raise CompensationError("the compensator broke")
+        return real(self, measurement)
+
+    monkeypatch.setattr(Controller, "step", failing)
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra="").replace("0.3\n", "2.5\n"))
+    out = tmp_path / "out"
+    line = _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(out)]), "the compensator broke")
+    assert f"wtp recover {out}" in line
+    assert sorted(_files(out)) == ["teach.mcap.part"]
+    monkeypatch.undo()
+    assert runner.invoke(app, ["recover", str(out)]).exit_code == 0
+    assert sorted(_files(out)) == ["program.json", "teach.json", "teach.mcap"]

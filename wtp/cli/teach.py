@@ -60,6 +60,8 @@ def run_teach(program: Path, out: Path | None, operator: str, compensation: str 
 
 def _teach(session: TeachSession, out: Path, operator: str, console: Console, replace: bool) -> TeachResult:
     scenario = session.scenario
+    part = Path(out) / INTERRUPTED_TEACH
+    part_before = part.exists()  # an earlier session's, which the folder rule refuses
     try:
         if operator == "scripted":
             with Progress(TextColumn("[bold]teach[/bold] {task.description}"), BarColumn(),
@@ -70,16 +72,22 @@ def _teach(session: TeachSession, out: Path, operator: str, console: Console, re
         else:
             result = session.run(out, max_duration_s=MAX_INTERACTIVE_S, replace=replace)
         print_summary(console, session, result)
-    except (RecordingError, OSError) as error:  # the disk filled up (or went away) while teaching
-        part = Path(out) / INTERRUPTED_TEACH
-        if isinstance(error, OSError) and error.filename is not None or not part.is_file():
+    except (WtpError, OSError) as error:  # the session failed (the disk filled up): its recording is the .part
+        if part_before or not part.is_file() or isinstance(error, Interrupted):
             raise
-        problem = error.problem if isinstance(error, RecordingError) else f"cannot write: {error.strerror or error}"
+        if isinstance(error, RecordingError):
+            where, problem = error.path, error.problem
+        elif isinstance(error, OSError):
+            where = error.filename or part
+            problem = f"cannot write: {error.strerror or error}"
+        else:
+            where, problem = None, str(error)
+        line = f"{where}: {problem}" if where else problem
         if part.stat().st_size == 0:  # not even its header was written: no session to recover
             part.unlink()
-            raise RecordingError(part, f"{problem}; nothing was recorded") from None
-        raise RecordingError(part, f"{problem}; what was recorded before it is kept there: make room, then run "
-                                   f"`wtp recover {out}`") from None
+            raise WtpError(f"{line}; nothing was recorded") from None
+        raise WtpError(f"{line}; what was recorded until then is kept in {part}: run `wtp recover {out}` (after "
+                       f"making room, if the disk is full)") from None
     except KeyboardInterrupt:  # a second Ctrl-C after the session ended: its outputs are complete
         raise Interrupted(f"interrupted; what was taught is in {out}") from None
     if result.ended_by == "diverged":

@@ -179,6 +179,10 @@ class TeachSession:
                 self._compile_seconds_at_start = compile_seconds()
                 return self._teach(out_dir, mcap_path, log, marks, events, duration, wall_start, on_tick,
                                    interrupts)
+            except BaseException:  # a session that fails keeps its recording as teach.mcap.part, for `wtp recover`
+                if self.recorder is not None:  # (never a teach.mcap without its program.json)
+                    self.recorder.path = self.recorder.part_path
+                raise
             finally:
                 gc.unfreeze()
                 try:
