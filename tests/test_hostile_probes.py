@@ -361,3 +361,13 @@ def test_a_session_that_fails_keeps_its_recording_for_recover(tmp_path, monkeypa
     monkeypatch.undo()
     assert runner.invoke(app, ["recover", str(out)]).exit_code == 0
     assert sorted(_files(out)) == ["program.json", "teach.json", "teach.mcap"]
+
+
+@pytest.mark.parametrize("scale, problem", [(1e-9, "at least 0.01 kg"), (7.0, "rated payload")])
+def test_a_true_tool_scale_out_of_bounds_names_the_program_key(tmp_path, scale, problem):
+    """mass_scale = 1e-9 said 'tools/hollow_cylinder.toml: mass_kg: must be at least 0.01 kg', blaming the tool file."""
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra=f"[true_tool]\nmass_scale = {scale}"))
+    _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")]),
+                      f"{program}: true_tool.mass_scale", problem)
+    assert not (tmp_path / "out").exists()

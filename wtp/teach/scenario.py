@@ -242,9 +242,9 @@ def load_program_tools(scenario: Scenario) -> tuple[Tool, Tool]:
         raise ConfigError(scenario.source, "tool", str(error)) from None
     if scenario.true_mass_scale == 1.0:
         return tool, tool
-    true_tool = with_mass_scaled(tool, scenario.true_mass_scale)
-    check_mass(true_tool.mass_kg, scenario.source, "true_tool.mass_scale")
-    return tool, true_tool
+    # checked before the scaled tool is built: that one's own check would name the tool file, not the program's key
+    check_mass(tool.mass_kg * scenario.true_mass_scale, scenario.source, "true_tool.mass_scale")
+    return tool, with_mass_scaled(tool, scenario.true_mass_scale)
 
 
 def check_setup(scenario: Scenario, kinematics: Kinematics) -> list[str]:
