@@ -371,3 +371,16 @@ def test_a_true_tool_scale_out_of_bounds_names_the_program_key(tmp_path, scale, 
     _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")]),
                       f"{program}: true_tool.mass_scale", problem)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("name, content, says", [
+    ("teach.mcap", b"", "teach.mcap: not a readable recording: cannot read its metadata (the file is empty)"),
+    ("teach.json", b"[1, 2]", "teach.json: expected a JSON object, got list"),  # was: 'from different runs'
+])
+@pytest.mark.parametrize("command", ["replay", "report"])
+def test_a_damaged_session_file_is_named_with_what_is_wrong(replayed, tmp_path, name, content, says, command):
+    folder = _copy(replayed, tmp_path)
+    (folder / name).write_bytes(content)
+    before = _files(folder)
+    _one_line_refusal(runner.invoke(app, [command, str(folder)]), says)
+    assert _files(folder) == before

@@ -84,8 +84,9 @@ def run_id_of(path: Path, key: str = "run_id") -> str | None:
                 for record in make_reader(f).iter_metadata():
                     if record.name == "wtp.recording":
                         return record.metadata.get(key)
-        except (OSError, McapError, ValueError, EOFError) as e:
-            raise WtpError(f"{path}: cannot read its metadata ({e})") from None
+        except (OSError, McapError, ValueError, EOFError) as e:  # EOFError of an empty file says nothing
+            why = str(e) or ("the file is empty" if path.stat().st_size == 0 else type(e).__name__)
+            raise WtpError(f"{path}: not a readable recording: cannot read its metadata ({why})") from None
         return None
     import json
 
@@ -93,7 +94,9 @@ def run_id_of(path: Path, key: str = "run_id") -> str | None:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise WtpError(f"{path}: cannot read ({e})") from None
-    value = data.get(key) if isinstance(data, dict) else None
+    if not isinstance(data, dict):  # a JSON list or number: not a session file (not "another run")
+        raise WtpError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    value = data.get(key)
     return value if isinstance(value, str) else None
 
 
