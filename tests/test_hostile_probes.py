@@ -1,7 +1,8 @@
 """What a careless or hostile user found (wtp used as a user would, in scratch folders): each test is one defect,
 fixed by a mechanism. A quaternion whose norm overflows, a tool path relative to the folder teach ran in, a label
 with a line break, a seed beyond 64 bits, a disk that fills up under teach, replay, report and recover, a calibrated
-tool at the rated payload, a batch scenario that crashes."""
+tool at the rated payload, a batch scenario that crashes, a sensor fault before the initial tare, a session that fails,
+a true tool scaled below 0.01 kg, an empty teach.mcap."""
 
 import errno
 import hashlib
@@ -15,6 +16,7 @@ from hypothesis import given, settings, strategies as st
 from typer.testing import CliRunner
 
 import wtp.files
+from test_hostile_input import _one_line_refusal
 from wtp.cli.app import app
 from wtp.config import read_frame
 from wtp.errors import ConfigError, RecordingError
@@ -23,16 +25,6 @@ from wtp.paths import TOOLS_DIR
 
 runner = CliRunner()
 PROGRAM = 'format = 1\nname = "probe"\ntool = "{tool}"\n{extra}\n[[steps]]\naction = "release"\nduration_s = 0.3\n'
-
-
-def _one_line_refusal(result, *words):
-    lines = result.output.strip().splitlines()
-    assert result.exit_code == 2, result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert len(lines) == 1, result.output
-    for word in words:
-        assert word in lines[0], lines[0]
-    return lines[0]
 
 
 def _files(folder):
