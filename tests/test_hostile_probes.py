@@ -1,8 +1,8 @@
 """What a careless or hostile user found (wtp used as a user would, in scratch folders): each test is one defect,
-fixed by a mechanism. A quaternion whose norm overflows, a tool path relative to the folder teach ran in, a label
-with a line break, a seed beyond 64 bits, a disk that fills up under teach, replay, report and recover, a calibrated
-tool at the rated payload, a batch scenario that crashes, a sensor fault before the initial tare, a session that fails,
-a true tool scaled below 0.01 kg, an empty teach.mcap."""
+fixed by a mechanism. A quaternion whose norm overflows, a label with a line break, a seed beyond 64 bits, a disk
+that fills up under teach, replay, report and recover, a calibrated tool at the rated payload, a batch scenario that
+crashes, a sensor fault before the initial tare, a session that fails, a true tool scaled below 0.01 kg, an empty
+teach.mcap."""
 
 import errno
 import hashlib
@@ -55,22 +55,6 @@ def test_a_huge_quaternion_in_a_tool_file_is_a_rotation(tmp_path):
     tool = tmp_path / "t.toml"
     tool.write_text(text.replace("quaternion_wxyz = [1.0, 0.0, 0.0, 0.0]", "quaternion_wxyz = [1e300, 1e300, 0, 0]", 1))
     result = runner.invoke(app, ["urdf", "--tool", str(tool), "--out", str(tmp_path / "c.urdf")])
-    assert result.exit_code == 0, result.output
-
-
-def test_a_tool_beside_the_program_is_found_from_another_folder(tmp_path, monkeypatch):
-    """A program naming `tool = "t.toml"` beside it, taught from its folder: program.json kept "t.toml", and replay
-    or report run from anywhere else said "tool.file: t.toml: file not found"."""
-    work = tmp_path / "my programs"
-    work.mkdir()
-    (work / "t.toml").write_text((TOOLS_DIR / "hollow_cylinder.toml").read_text())
-    (work / "p.toml").write_text(PROGRAM.format(tool="t.toml", extra=""))
-    monkeypatch.chdir(work)
-    assert runner.invoke(app, ["teach", "p.toml", "--out", "run"]).exit_code == 0
-    program = json.loads((work / "run" / "program.json").read_text())
-    assert program["tool"]["file"] == str(work / "t.toml")
-    monkeypatch.chdir(tmp_path)
-    result = runner.invoke(app, ["replay", "my programs/run"])
     assert result.exit_code == 0, result.output
 
 

@@ -187,9 +187,7 @@ def scenario_from_dict(data: dict, path: Path) -> Scenario:
     tool_name = read_string(require(data, "tool", src, ""), src, "tool")
     tool_path = Path(tool_name)
     if tool_path.suffix and not tool_path.is_absolute():
-        # beside the program, else from here; absolute: program.json names it for replay and report, which may run
-        # from another folder
-        tool_path = ((path.parent / tool_path) if (path.parent / tool_path).exists() else tool_path).absolute()
+        tool_path = (path.parent / tool_path) if (path.parent / tool_path).exists() else tool_path
     seed = data.get("seed", 0)
     if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
         raise ConfigError(src, "seed", f"expected a non-negative integer, got {seed!r}")
