@@ -517,10 +517,9 @@ class Recorder:
         self._flush(wait=True)
 
     def _flush(self, wait: bool = False) -> None:
+        self._wait_for_writer()  # the last chunk must be out (reused buffers); its error first, if it failed
         if self._failed:
-            self._wait_for_writer()  # the writer thread's own error (a full disk), if it is what stopped the recording
             raise RecordingError(self.part_path, "an earlier write failed: the recording stopped there")
-        self._wait_for_writer()  # the row buffers of the layouts are reused: the last chunk must be out
         job = self._encode_chunk()
         if job is None:
             return
