@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.optimize import least_squares
 
 from wtp.config import check_keys, read_array, require
 from wtp.errors import ConfigError, WtpError
@@ -127,6 +126,8 @@ def identify_servo(dt: float, q_ref: np.ndarray, qd_ref: np.ndarray, q_measured:
     if not (q_ref.shape == qd_ref.shape == q_measured.shape and q_ref.ndim == 2 and q_ref.shape[0] >= 50):
         raise WtpError(f"identify_servo: need matching (n >= 50, joints) arrays, got {q_ref.shape}, "
                        f"{qd_ref.shape}, {q_measured.shape}")
+
+    from scipy.optimize import least_squares  # ~0.3 s to import: only where a servo is identified, not in a report
 
     def residual(x):
         q, _, _ = simulate_servo(ServoModel(float(x[0]), float(x[1])), dt, q_ref, qd_ref, q_measured[0])
