@@ -265,8 +265,8 @@ def test_plots_of_a_helper_killed_while_drawing_are_drawn_by_the_others(reported
 
 
 def test_wtp_report_leaves_matplotlib_and_scipy_signal_to_its_helpers(reported, tmp_path):
-    """`wtp report` (helpers forked): its own process imports neither (the slowest imports), and the report is
-    the one written without helpers (the band-pass computed by a helper is the same, bit for bit)."""
+    """`wtp report` (helpers forked): its own process imports neither matplotlib nor scipy.signal (the slowest
+    imports), and the report is the one written without helpers."""
     import subprocess
     import sys
 

@@ -20,7 +20,7 @@ def run_report_cli(directory: Path, check: bool = False, program: Path | None = 
                    video: bool = False) -> int:
     """`wtp report`: write, print; with `check`, compare with the program's [expect] (or PROGRAM's). Exit code.
     `video`: the replay's animation too (wtp.report.video)."""
-    # the plots' helper process first, before the heavy imports below: it imports matplotlib and scipy.signal meanwhile
+    # the plots' helper processes first, before the heavy imports below: the first imports matplotlib meanwhile
     drawer = PlotDrawer(parallel=True)
     collecting = gc.isenabled()
     gc.disable()  # the imports and the reading make few cycles; collecting them cost ~0.1 s of the command's time

@@ -119,7 +119,7 @@ def build_report(directory: Path, drawer=None) -> Report:
     """Every figure and the plots' arrays, from the folder (nothing is written).
 
     `drawer` (a wtp.report.drawing.PlotDrawer): gets the tracking and replay plots as soon as their
-    sections exist, before the (slower) compensation section is computed, and computes its vibration band-pass."""
+    sections exist, before the (slower) compensation section is computed."""
     start = time.perf_counter()
     inputs = load_inputs(Path(directory))
     tracking, tracking_series = tracking_section(inputs)
@@ -128,8 +128,7 @@ def build_report(directory: Path, drawer=None) -> Report:
         early = {"tracking": tracking, "replay": replay}
         for name, key in plot_jobs(early, {"tracking": tracking_series, "replay": replay_series}):
             drawer.draw(name, early, {"tracking": tracking_series, "replay": replay_series}[key])
-    compensation, compensation_series = compensation_section(
-        inputs, band_pass=drawer.band_motion_m if drawer is not None else None)
+    compensation, compensation_series = compensation_section(inputs)
     figures = {
         "format": REPORT_FORMAT,
         "version": REPORT_VERSION,

@@ -186,9 +186,7 @@ def offline_compensation(recording, motion: dict, phi: np.ndarray, delta_phi: np
     return results
 
 
-def compensation_section(inputs: Inputs, band_pass=None) -> tuple[dict, dict]:
-    """`band_pass`: computes wtp.teach.vibration.band_motion_m (`wtp report`: a plot helper, which imported the
-    slow scipy.signal meanwhile; default: band_motion_m here)."""
+def compensation_section(inputs: Inputs) -> tuple[dict, dict]:
     from wtp.teach.vibration import band_motion_m, hands_off_at_rest, vibration_rms_um
     from wtp.control.compensation import inertial_vector, parameter_uncertainty
     from wtp.replay.session import tools_of
@@ -275,7 +273,7 @@ def compensation_section(inputs: Inputs, band_pass=None) -> tuple[dict, dict]:
     active = (t >= active_s - 1e-6) & (t < fault_s)
     swallowed = np.linalg.norm(recorded[:, :3] - rec.wrenches["contact"][:, :3], axis=1)
     pushed = np.linalg.norm(recorded[:, :3], axis=1)
-    band = (band_pass or band_motion_m)(t[active], rec.tcp_position[active])
+    band = band_motion_m(t[active], rec.tcp_position[active])
     section = {
         "mode": mode,
         "motion": motion_source,

@@ -1,16 +1,14 @@
 """Which plots a report draws, and drawing them: here, or in helper processes while this one computes.
 
 `PlotDrawer(parallel=True)` forks one helper process before matplotlib is imported here; the helper
-imports it (wtp.report.plots) while this process reads the folder and computes the figures, forks
-the other helpers (nothing is imported twice), so that both cores draw at the end, and imports
-scipy.signal while they draw. Each plot is handed, as soon as its arrays exist (`draw`), to the
-helper holding the least among those that said they are ready: the tracking and replay plots while
-the compensation section is still being computed. The first helper also runs the report's
-vibration band-pass (`band_motion_m`): this process imports neither matplotlib nor scipy.signal,
-the two slowest imports of a report. A helper receives and sends in
-threads of its own, so that neither side waits for the other to read. `results()` waits for them.
-A plot a helper failed to deliver (it died, or raised) is given to another or, failing that, drawn
-here; a band-pass it failed is computed here. The results do not depend on where they were made.
+imports it (wtp.report.plots) while this process reads the folder and computes the figures, then
+forks the other helpers (nothing is imported twice), so that both cores draw at the end: this
+process never imports matplotlib, the slowest import of a report. Each plot is handed, as soon as
+its arrays exist (`draw`), to the helper holding the least among those that said they are ready:
+the tracking and replay plots while the compensation section is still being computed. A helper
+receives and sends in threads of its own, so that neither side waits for the other to read.
+`results()` waits for them. A plot a helper failed to deliver (it died, or raised) is given to
+another or, failing that, drawn here. The results do not depend on where they were made.
 
 The helpers ignore Ctrl-C (the parent handles it and stops them) and exit when the parent's end of
 their pipe closes, also if the parent was killed. They write nothing.
@@ -27,8 +25,6 @@ import threading
 from multiprocessing.connection import wait
 
 __all__ = ["PlotDrawer", "can_fork_helper", "plot_jobs", "render_plots"]
-
-_PENDING = object()
 
 HELPERS = 3
 """Helper processes of a parallel PlotDrawer (the others are forked by the first once matplotlib is imported).
@@ -99,7 +95,6 @@ class PlotDrawer:
         self._done: dict[str, bytes] = {}
         self._helpers: list[_Helper] = []
         self._process = None  # the first helper (the others are its children)
-        self._band = _PENDING  # the band-pass asked of the first helper
         if parallel and can_fork_helper():
             context = multiprocessing.get_context("fork")
             pipes = [context.Pipe() for _ in range(HELPERS)]
@@ -130,25 +125,6 @@ class PlotDrawer:
             return {name: self._done[name] for name in self._order}
         finally:
             self.close()
-
-    def band_motion_m(self, t, p):
-        """wtp.teach.vibration.band_motion_m(t, p), computed by the first helper (the same function on the same
-        arrays: the same bits), else here."""
-        first = next((h for h in self._helpers if self._process is not None and h.pid == self._process.pid), None)
-        if first is not None:
-            self._band = _PENDING
-            try:
-                first.conn.send(("band", t, p))
-            except (OSError, EOFError, ValueError):
-                self._lost(first)
-            while self._band is _PENDING and first in self._helpers:
-                self._receive(block=True)
-            band, self._band = self._band, _PENDING
-            if band is not _PENDING and not isinstance(band, tuple):  # ("failed",): computed here, where the
-                return band                                           # error (if any) reaches the caller
-        from wtp.teach.vibration import band_motion_m
-
-        return band_motion_m(t, p)
 
     def close(self) -> None:
         """Stops the helpers (idempotent)."""
@@ -190,8 +166,6 @@ class PlotDrawer:
                     message = helper.conn.recv()
                     if message[0] == "ready":
                         helper.pid, helper.ready = message[1], True
-                    elif message[0] == "band":
-                        self._band = message[1]
                     elif message[0] == "png":
                         self._done[message[1]] = message[2]
                         helper.holding.remove(message[1])
@@ -218,8 +192,8 @@ def _stop(pid: int) -> None:
 
 
 def _serve_first(pipes) -> None:
-    """The first helper: imports the plotting (the slow part, while the parent computes), forks the others, imports
-    scipy.signal, serves; at the end waits for the others, so that none is left behind."""
+    """The first helper: imports the plotting (the slow part, while the parent computes), forks the others, serves;
+    at the end waits for the others, so that none is left behind."""
     for here, _ in pipes:
         here.close()  # so that each pipe closes when the parent's end does
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -244,10 +218,6 @@ def _serve_first(pipes) -> None:
             if pid is not None:
                 children.append(pid)
             there.close()  # here (in a helper that could not fork, the parent sees that pipe close)
-        try:  # the others draw meanwhile
-            import scipy.signal  # noqa: F401  (for the band-pass)
-        except Exception:  # noqa: BLE001  (the band-pass fails here and is computed by the parent)
-            pass
         _serve(pipes[0][1])
     finally:
         for pid in children:
@@ -285,25 +255,12 @@ def _serve(conn) -> None:
 
 
 def _receive_into(conn, inbox, outbox) -> None:
-    """Puts each plot job in the inbox; runs a band-pass at once (the parent waits for it)."""
+    """Puts each plot job in the inbox."""
     try:
         while True:
-            job = conn.recv()
-            if job[0] == "band":
-                outbox.put(("band", _band_pass(*job[1:])))
-            else:
-                inbox.put(job)
+            inbox.put(conn.recv())
     except (OSError, EOFError):  # the parent closed its end: the helper ends
         inbox.put(None)
-
-
-def _band_pass(t, p):
-    try:
-        from wtp.teach.vibration import band_motion_m
-
-        return band_motion_m(t, p)
-    except Exception:  # noqa: BLE001  (the parent computes it again and sees the error)
-        return ("failed",)
 
 
 def _send_from(conn, outbox) -> None:

@@ -3,8 +3,8 @@
 The band holds the admittance loop's oscillations (a tool over-compensated by the motion
 estimate rings at 10-30 Hz) and none of a hand's guiding motion (a person's moves sit below
 ~5 Hz). The band-pass is a 4th-order Butterworth applied forwards and backwards (zero phase,
-`scipy.signal.sosfiltfilt`) to the whole path; the RMS of the filtered 3-D displacement's norm
-is then taken over the samples of interest (guided, or hands off and at rest).
+`scipy.signal.sosfiltfilt`, computed by wtp.teach.bandpass to the same bits) to the whole path;
+the RMS of the filtered 3-D displacement's norm is then taken over the samples of interest (guided, or hands off and at rest).
 
 Hands off, only the samples where the arm rests count (`hands_off_at_rest`): from REST_SETTLE_S after
 the hands let go or the TCP last travelled, to REST_SETTLE_S before the hands take it again. A
@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from wtp.teach.bandpass import butterworth_bandpass_sos, zero_phase
+
 VIBRATION_BAND_HZ = (8.0, 40.0)
 _MIN_SAMPLES = 64  # below this the band-pass has too little to work on
 REST_SETTLE_S = 0.3
@@ -33,12 +35,9 @@ def band_motion_m(t: np.ndarray, p: np.ndarray, band_hz: tuple[float, float] = V
     """The zero-phase band-pass of positions p (n, 3) [m] sampled at times t (n,) [s]; None if too short."""
     if t.shape[0] < _MIN_SAMPLES:
         return None
-    from scipy.signal import butter, sosfiltfilt  # ~0.4 s to import: only where a band-pass is computed
-
     rate = 1.0 / float(np.median(np.diff(t)))
     high = min(band_hz[1], 0.45 * rate)
-    sos = butter(4, [band_hz[0], high], btype="bandpass", fs=rate, output="sos")
-    return sosfiltfilt(sos, p, axis=0)
+    return zero_phase(butterworth_bandpass_sos(4, band_hz[0], high, rate), p)
 
 
 def vibration_rms_um(band: np.ndarray | None, mask: np.ndarray) -> float | None:
