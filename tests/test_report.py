@@ -285,6 +285,18 @@ def test_wtp_report_leaves_matplotlib_and_scipy_signal_to_its_helpers(reported, 
     assert helped == serial and helped["compensation"]["vibration_guided_um"] is not None
 
 
+def test_loading_a_program_imports_no_kinematics():
+    """wtp.teach.scenario (which `wtp report` imports before its early plots) leaves Pinocchio and MuJoCo to the
+    compensation section, so that the helpers get the tracking plots while this process imports them."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from wtp.teach.scenario import load_scenario; load_scenario('pick_and_place'); "
+            "print(sorted(m for m in ('pinocchio', 'mujoco', 'wtp.model.robot') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+
+
 def test_a_plot_that_fails_in_the_helper_is_drawn_here(reported, monkeypatch):
     """A plot the helper cannot draw (it raises there) is drawn by the parent: the same pixels; a plot that fails
     everywhere raises in the parent, and no helper process is left behind."""

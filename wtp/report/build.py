@@ -16,7 +16,6 @@ from wtp import __version__
 from wtp.files import FolderLock, output_folder, write_all_atomic
 from wtp.names import JOINT_NAMES
 from wtp.report.checks import DEFINITIONS, PLOT_NAMES, REPORT_FORMAT, REPORT_VERSION
-from wtp.report.compensation import compensation_section
 from wtp.report.drawing import PlotDrawer, plot_jobs
 from wtp.report.figures import clean
 from wtp.report.inputs import Inputs, load_inputs, teach_program_file
@@ -128,6 +127,9 @@ def build_report(directory: Path, drawer=None) -> Report:
         early = {"tracking": tracking, "replay": replay}
         for name, key in plot_jobs(early, {"tracking": tracking_series, "replay": replay_series}):
             drawer.draw(name, early, {"tracking": tracking_series, "replay": replay_series}[key])
+    # imported only now, after the early plots were handed over: the control modules, Pinocchio, MuJoCo
+    from wtp.report.compensation import compensation_section
+
     compensation, compensation_series = compensation_section(inputs)
     figures = {
         "format": REPORT_FORMAT,

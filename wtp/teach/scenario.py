@@ -52,21 +52,23 @@ import re
 import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 
 from wtp.control.admittance import AdmittanceParams
 from wtp.config import (check_keys, is_number, read_array, read_header, read_string, read_table, read_toml, require,
                         resolve_named_file)
 from wtp.errors import ConfigError
-from wtp.model.robot import Kinematics
 from wtp.model.tool import Tool, check_mass, load_tool, with_mass_scaled
 from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
 from wtp.operators.hand import HandParams
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
 from wtp.control.safety import SafetyParams
 from wtp.cell.sensor import EncoderParams, FTSensorParams, SensorFault
+
+if TYPE_CHECKING:  # Pinocchio and MuJoCo (~0.2 s to import) only where a set-up is checked against the arm
+    from wtp.model.robot import Kinematics
 
 FORMAT_VERSION = 1
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,63}")
@@ -291,6 +293,8 @@ def check_setup(scenario: Scenario, kinematics: Kinematics) -> list[str]:
 
 
 def _joint_origins(kinematics: Kinematics, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]:
+    import pinocchio as pin
+
     model, data = kinematics.model, kinematics.data
     pin.forwardKinematics(model, data, q)
     return [data.oMi[model.getJointId(name)].translation.copy() for name in names]
