@@ -58,4 +58,5 @@ EXPORT_FORMATS = ("csv", "ros2", "ros2-yaml", "krl")
 """What `wtp export` writes: CSV, a ROS 2 JointTrajectory as MCAP or YAML, a KUKA KRL program."""
 
 MAX_SEED = 2**63 - 1
-"""The largest seed (`--seed`, a program's `seed`): a signed 64-bit integer, as JSON readers, parquet and numpy hold it."""
+"""The largest seed (`--seed`, a program's `seed`): a signed 64-bit integer, as JSON readers, parquet and numpy
+hold it."""

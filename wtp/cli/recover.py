@@ -86,7 +86,8 @@ def recover_session(directory: Path) -> Recovered:
         dt = float(meta.get("control_dt_s", t[1] - t[0]))
         program = TaughtProgram(
             poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[start]),
-            tool={"name": tool.name, "file": str(Path(tool.source).resolve()), "mass_kg": tool.mass_kg, "true_mass_kg": true_mass_kg},
+            tool={"name": tool.name, "file": str(Path(tool.source).resolve()), "mass_kg": tool.mass_kg,
+                  "true_mass_kg": true_mass_kg},
             settings={"program": meta.get("program"), "program_name": name, "compensation": meta.get("compensation"),
                       "motion": meta.get("motion"), "seed": meta.get("seed"), "control_dt_s": dt,
                       "ended_by": "recovered"},

@@ -16,7 +16,8 @@ This module is the one door to the timing methods; each lives in its own module:
   holds them. Passes through every pose exactly, stops at the stops.
 - `wtp.replay.ruckig_timing`: `time_ruckig`, jerk-limited moves (Ruckig, community edition,
   offline), and `soft_start`, the reduced-speed move to the first pose before a replay.
-- `wtp.replay.recorded_timing`: `time_recorded`, the taught timing (`rests_from_extraction`: how long it rests at each stop).
+- `wtp.replay.recorded_timing`: `time_recorded`, the taught timing (`rests_from_extraction`: how long
+  it rests at each stop).
 """
 
 from __future__ import annotations
@@ -50,9 +51,9 @@ __all__ = [
     "TorqueModel",
     "check_limits",
     "joint_path",
+    "rests_from_extraction",
     "scale_limits",
     "soft_start",
-    "rests_from_extraction",
     "time_recorded",
     "time_ruckig",
     "time_toppra",

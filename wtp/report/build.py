@@ -196,8 +196,8 @@ def _write_report(directory: Path, video, drawer: PlotDrawer) -> dict:
                                    "fps": video.fps, "note": note or None}
     figures = clean(report.figures)
     html = render_html(figures, plots, report.series.get("expect"), gif)
-    text = json.dumps(figures, indent=2, allow_nan=False) + "\n"  # fails here, before anything is written, if
-    # something slipped through
+    # fails here, before anything is written, if a non-finite number slipped through
+    text = json.dumps(figures, indent=2, allow_nan=False) + "\n"
     plot_dir = output_folder(directory / "plots", "the plots folder")
     files = [(plot_dir / f"{name}.png", png) for name, png in plots.items()]
     files += [(plot_dir / GIF_NAME, gif)] if gif is not None else []

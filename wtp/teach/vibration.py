@@ -4,7 +4,8 @@ The band holds the admittance loop's oscillations (a tool over-compensated by th
 estimate rings at 10-30 Hz) and none of a hand's guiding motion (a person's moves sit below
 ~5 Hz). The band-pass is a 4th-order Butterworth applied forwards and backwards (zero phase,
 `scipy.signal.sosfiltfilt`, computed by wtp.teach.bandpass to the same bits) to the whole path;
-the RMS of the filtered 3-D displacement's norm is then taken over the samples of interest (guided, or hands off and at rest).
+the RMS of the filtered 3-D displacement's norm is then taken over the samples of interest
+(guided, or hands off and at rest).
 
 Hands off, only the samples where the arm rests count (`hands_off_at_rest`): from REST_SETTLE_S after
 the hands let go or the TCP last travelled, to REST_SETTLE_S before the hands take it again. A
