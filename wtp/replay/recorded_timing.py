@@ -17,6 +17,7 @@ from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
 from wtp.replay.trajectory import (
     DT_S,
+    MAX_DURATION_S,
     DUPLICATE_TOLERANCE_RAD,
     NDOF,
     JointTrajectory,
@@ -34,8 +35,6 @@ _NDOF = NDOF
 
 MAX_TIME_SCALE = 20.0
 """The taught pace is slowed at most this much to hold the limits (more means poses taught too close in time)."""
-MAX_DURATION_S = 7200.0
-"""The longest recorded timing [s] (two hours of samples: a one-hour teach at half speed)."""
 MOVE_KEPT_S = 0.05
 """The move next to a rest keeps at least this much of its taught time [s] (or a tenth of it, if shorter)."""
 

@@ -60,9 +60,11 @@ from wtp.replay.trajectory import (
     JointTrajectory,
     assemble,
     check_dt,
+    check_duration,
     check_joint_vector,
     check_limits_object,
     check_speed,
+    duration_lower_bound,
     scale_limits,
 )
 
@@ -306,7 +308,9 @@ def time_ruckig(Q: Any, kinds: Sequence[str], limits: JointLimits, speed: float 
     m = REFERENCE_MARGIN
     reference_limits = replace(scaled, velocity=scaled.velocity * m, acceleration=scaled.acceleration * m,
                                jerk=scaled.jerk * m)
-    rounds, reference_used = toppra_segments(path, reference_limits, dt, jerk_limited=True)
+    check_duration(duration_lower_bound(path.poses, path.kinds, scaled), "ruckig", speed, at_least=True)
+    rounds, reference_used = toppra_segments(path, reference_limits, dt, jerk_limited=True, method="ruckig",
+                                             speed=speed)
     mover = _Mover(scaled, dt)
     pieces, knot_times, t0 = [], {}, 0.0
     joint_max, tcp_max, moves = 0.0, 0.0, 0

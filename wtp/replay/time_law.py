@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from wtp.replay.path import PathSegment
+from wtp.replay.trajectory import check_duration
 
 TABLE_STEP_S = 0.0005
 """Time step of the table from which a filtered law's pose times are first interpolated [s]."""
@@ -118,6 +119,8 @@ class TimedSegment:
 
     def __init__(self, segment: PathSegment, law, knot_grid_index: np.ndarray, dt: float):
         self.segment, self.law, self.dt = segment, law, float(dt)
+        # before any table or sample of the law is made (a long segment at a low speed override)
+        check_duration(law.duration, "toppra", None, at_least=True)
         self.n_samples = max(1, int(math.ceil(law.duration / dt - 1e-9)))
         self.duration = self.n_samples * self.dt
         self.rate = law.duration / self.duration

@@ -72,8 +72,10 @@ from wtp.replay.trajectory import (
     TorqueModel,
     assemble,
     check_dt,
+    check_duration,
     check_limits_object,
     check_speed,
+    duration_lower_bound,
     limit_ratios,
     scale_limits,
 )
@@ -427,9 +429,12 @@ def _path_speed_cap(cap: np.ndarray):
 
 
 def toppra_segments(path: JointPath, scaled: JointLimits, dt: float, torque: TorqueModel | None = None, *,
-                    grid_step_rad: float = GRID_STEP_RAD, jerk_limited: bool = False) -> tuple[list[_Round], dict]:
+                    grid_step_rad: float = GRID_STEP_RAD, jerk_limited: bool = False, method: str = "toppra",
+                    speed: float = 1.0) -> tuple[list[_Round], dict]:
     """Every stop-to-stop segment of `path` timed by TOPP-RA under the (already scaled) limits, with
-    the jerk bound if `jerk_limited`; and the `limits` entry of the trajectory (what was used)."""
+    the jerk bound if `jerk_limited`; and the `limits` entry of the trajectory (what was used).
+    Refused (WtpError) once the segments would last over MAX_DURATION_S, before more are sampled;
+    `method` and `speed` (the override the limits were scaled by) only word that refusal."""
     vlim, alim = np.asarray(scaled.velocity, float), np.asarray(scaled.acceleration, float)
     jlim = np.asarray(scaled.jerk, float) if jerk_limited else None
     tlim = None if torque is None else np.asarray(torque.torque_limits, float)
@@ -439,7 +444,13 @@ def toppra_segments(path: JointPath, scaled: JointLimits, dt: float, torque: Tor
     if tlim is not None:
         used["torque"] = tlim.tolist()
     nominal = _toppra_constraints(vlim, alim, torque, tlim) if path.segments else []
-    rounds = [_time_segment(seg, grid_step_rad, dt, vlim, alim, jlim, torque, tlim, nominal) for seg in path.segments]
+    rounds, elapsed = [], 0.0
+    for seg in path.segments:
+        # A segment's law is refused past MAX_DURATION_S before it is sampled (`TimedSegment`); the
+        # segments together too, before the next one is timed.
+        rounds.append(_time_segment(seg, grid_step_rad, dt, vlim, alim, jlim, torque, tlim, nominal))
+        elapsed += rounds[-1].timed.duration
+        check_duration(elapsed, method, speed, at_least=True)
     factors = [r.factors for r in rounds] or [(1.0, 1.0, 1.0, None)]
     used["retime"] = {"velocity": min(f[0] for f in factors), "acceleration": min(f[1] for f in factors),
                       "torque": min(f[2] for f in factors), "rounds": max((r.rounds for r in rounds), default=0),
@@ -479,8 +490,10 @@ def time_toppra(Q: Any, kinds: Sequence[str], limits: JointLimits, speed: float 
     if not (math.isfinite(grid_step_rad) and grid_step_rad > 0):
         raise WtpError(f"grid_step_rad must be positive, got {grid_step_rad!r}")
     path = joint_path(Q, kinds, limits)
-    rounds, used = toppra_segments(path, scale_limits(limits, speed), dt, torque, grid_step_rad=grid_step_rad,
-                                   jerk_limited=jerk_limited)
+    scaled = scale_limits(limits, speed)
+    check_duration(duration_lower_bound(path.poses, path.kinds, scaled), "toppra", speed, at_least=True)
+    rounds, used = toppra_segments(path, scaled, dt, torque, grid_step_rad=grid_step_rad, jerk_limited=jerk_limited,
+                                   speed=speed)
     used = {"speed": speed, **used, "jerk_limited": bool(jerk_limited)}
     pieces, knot_times, t0 = [], {}, 0.0
     for r in rounds:

@@ -43,6 +43,10 @@ POSITION_TOLERANCE_RAD = 1e-9
 """Position limits are checked strictly, up to this round-off [rad]."""
 NDOF = len(JOINT_NAMES)
 _NDOF = NDOF
+MAX_DURATION_S = 7200.0
+"""The longest trajectory of any timing [s] (two hours of samples, 3.6 million: a one-hour teach at
+half speed). Checked before the samples are made (`check_duration`): a long program at `--speed
+0.01` would otherwise sample tens of millions of points and exhaust memory."""
 
 
 # --- the result ------------------------------------------------------------------------------
@@ -168,6 +172,42 @@ def check_speed(speed: float, name: str = "speed") -> float:
     return float(speed)
 
 
+def check_duration(duration_s: float, method: str, speed: float | None, *, at_least: bool = False) -> None:
+    """A WtpError unless `duration_s` [s] (the timing's duration, or with `at_least` a lower bound
+    of it) is within MAX_DURATION_S; the message says what to change (`speed`: the override, None
+    if not known here)."""
+    if duration_s <= MAX_DURATION_S:
+        return
+    if speed is None:
+        advice = "raise --speed, or replay a shorter program"
+    elif speed < 1.0:
+        advice = f"raise --speed (now {speed:g})"
+    else:
+        advice = "split the program: it is too long to replay even at full speed"
+    value = f"{duration_s:.0f}" if duration_s < 1e12 else f"{duration_s:.3g}"
+    raise WtpError(f"the {method} timing would last {'at least ' if at_least else ''}{value} s, over the "
+                   f"{MAX_DURATION_S:.0f} s a replay may last: {advice}")
+
+
+def duration_lower_bound(Q: np.ndarray, kinds: Any, scaled: JointLimits) -> float:
+    """A lower bound [s] of any timing through the poses `Q` (K, 7) at rest at their stops under the
+    (already scaled) velocity and acceleration limits: per stop-to-stop segment, the slowest joint's
+    rest-to-rest time over the distance it must at least travel (the sum of its moves between the
+    poses). Costs O(K): it is checked before any timing is solved or sampled."""
+    Q = np.asarray(Q, float)
+    if len(Q) < 2:
+        return 0.0
+    v, a = np.asarray(scaled.velocity, float), np.asarray(scaled.acceleration, float)
+    stops = [0] + [k for k in range(1, len(Q) - 1) if kinds[k] == "stop"] + [len(Q) - 1]
+    total = 0.0
+    for i, j in zip(stops[:-1], stops[1:]):
+        travel = np.sum(np.abs(np.diff(Q[i:j + 1], axis=0)), axis=0)
+        bang = 2.0 * np.sqrt(travel / a)  # never reaching the velocity limit
+        cruise = travel / v + v / a
+        total += float(np.max(np.where(travel >= v * v / a, cruise, bang)))
+    return total
+
+
 def check_joint_vector(q: Any, what: str, limits: JointLimits | None) -> np.ndarray:
     """(7,) finite joint positions inside the position limits, or a WtpError naming `what`."""
     try:
@@ -287,6 +327,7 @@ def assemble(method: str, dt: float, q_start: np.ndarray, pieces: list, pose_tim
         hold = np.asarray(q_start, dtype=float)[None, :]
         return JointTrajectory(method, dt, hold, np.zeros_like(hold), np.zeros_like(hold),
                                np.where(np.isnan(pose_times), np.nan, 0.0), used)
+    check_duration(sum(len(p[0]) - 1 for p in pieces) * dt, method, float(used.get("speed", 1.0)))
     q = [p[0][:-1] for p in pieces] + [pieces[-1][0][-1:]]
     qd = [p[1][:-1] for p in pieces] + [pieces[-1][1][-1:]]
     qdd = [p[2][:-1] for p in pieces] + [pieces[-1][2][-1:]]
