@@ -190,6 +190,24 @@ def _load(tool_file) -> tuple[dict, object, str]:
     return raw, tool_from_dict(raw, str(path)), str(path)
 
 
+def _check_true_mass(mass_kg: float, scale: float) -> None:
+    """A CalibrationError naming --true-mass-scale unless the simulated true tool is one the arm can
+    carry: checked before any simulation (a tool above the payload was simulated for the whole
+    excitation and only refused when its file was written)."""
+    from wtp.model.tool import MIN_MASS_KG, RATED_PAYLOAD_KG
+
+    if not (math.isfinite(scale) and scale > 0):
+        raise CalibrationError(f"--true-mass-scale must be a positive number, got {scale!r}")
+    true_mass = mass_kg * scale
+    if true_mass > RATED_PAYLOAD_KG:
+        raise CalibrationError(f"--true-mass-scale {scale:g}: the simulated true tool would weigh {true_mass:.4g} kg "
+                               f"({mass_kg:g} kg x {scale:g}), above the LWR 4+'s rated payload of "
+                               f"{RATED_PAYLOAD_KG:g} kg; at most {math.floor(RATED_PAYLOAD_KG / mass_kg * 1e4) / 1e4:g} for this tool")
+    if true_mass < MIN_MASS_KG:
+        raise CalibrationError(f"--true-mass-scale {scale:g}: the simulated true tool would weigh {true_mass:.4g} kg "
+                               f"({mass_kg:g} kg x {scale:g}), below the {MIN_MASS_KG:g} kg the sensor resolves")
+
+
 def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, duration_s: float = 10.0,
               method: str = "ls", true_tool=None, true_mass_scale: float = 1.0,
               excitation_params: ExcitationParams | None = None, static_params: StaticParams | None = None,
@@ -225,6 +243,7 @@ def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, dur
     started = time.perf_counter()
     raw, file_tool, source = _load(tool_file)
     if true_tool is None:
+        _check_true_mass(file_tool.mass_kg, true_mass_scale)
         true_tool = file_tool if true_mass_scale == 1.0 else with_mass_scaled(file_tool, true_mass_scale)
     params = sim_params or SimParams(seed=seed)
     kinematics = Kinematics(file_tool)

@@ -27,6 +27,16 @@ from wtp.jit import checked, kernel
 
 EPISODE_GAP_S = 0.5
 """A limit that bites again within this time [s] after it let go continues its episode."""
+TCP_SPEED_CAP_MAX_M_S = 2.0
+"""The highest TCP speed cap a program may set [m/s]: the arm moves with the operator's hand, and
+2 m/s is the hand speed ISO 13855 assumes (ISO 10218-1's reduced speed for teaching is 0.25 m/s;
+the brisk shipped programs use 1.2). A cap above it caps nothing (100 m/s was accepted)."""
+TCP_ANGULAR_SPEED_CAP_MAX_RAD_S = 2.0 * math.pi
+"""The highest TCP angular speed cap [rad/s]: a turn a second, about twice the LWR's fastest joint
+(A4, 204 deg/s); the brisk shipped programs use 3.0."""
+WORKSPACE_EXTENT_MAX_M = 2.5
+"""Every coordinate of the workspace box within this of the base [m]: the flange reaches 1.18 m
+from it and a tool file's TCP at most 1 m beyond the sensor, so a wall farther out bounds nothing."""
 
 
 @dataclass
@@ -78,9 +88,23 @@ class SafetyParams:
             object.__setattr__(self, name, param_vector("safety", name, getattr(self, name), 3))
         if np.any(self.workspace_min_m >= self.workspace_max_m):
             raise ConfigError("safety", "workspace_min_m", "must be below workspace_max_m on every axis")
+        for name in ("workspace_min_m", "workspace_max_m"):
+            far = np.flatnonzero(np.abs(getattr(self, name)) > WORKSPACE_EXTENT_MAX_M)
+            if len(far):
+                raise ConfigError("safety", name, f"{'xyz'[far[0]]} = {getattr(self, name)[far[0]]:g} m is farther than "
+                                  f"{WORKSPACE_EXTENT_MAX_M:g} m from the base, beyond the arm's reach with any tool: "
+                                  "a wall there bounds nothing")
         for name in ("tcp_speed_max_m_s", "tcp_angular_speed_max_rad_s", "contact_force_max_N",
                      "contact_torque_max_Nm", "sensor_stale_s"):
             object.__setattr__(self, name, param_number("safety", name, getattr(self, name), 0.0, low_open=True))
+        for name, high, unit, why in (
+                ("tcp_speed_max_m_s", TCP_SPEED_CAP_MAX_M_S, "m/s",
+                 "the hand speed of ISO 13855; ISO 10218-1's reduced speed for teaching is 0.25 m/s"),
+                ("tcp_angular_speed_max_rad_s", TCP_ANGULAR_SPEED_CAP_MAX_RAD_S, "rad/s",
+                 "a turn a second, twice the LWR's fastest joint")):
+            if getattr(self, name) > high:
+                raise ConfigError("safety", name, f"{getattr(self, name):g} {unit} is above {high:.3g} {unit} ({why}): "
+                                  "a cap above what a hand-guided arm should do caps nothing")
         margin = param_number("safety", "joint_margin_deg", self.joint_margin_deg, 0.0)
         if not margin < 30:
             raise ConfigError("safety", "joint_margin_deg", f"must be in [0, 30), got {self.joint_margin_deg!r}")

@@ -22,6 +22,7 @@ import numpy as np
 
 from wtp.errors import WtpError
 from wtp.export.source import ExportSource
+from wtp.names import MAX_LABEL_CHARS
 
 AXES = ("A1", "A2", "E1", "A3", "A4", "A5", "A6")
 """KRL axis of wtp's joint1..joint7 (the LWR 4+ on a KR C: the third joint is E1)."""
@@ -41,8 +42,9 @@ def check_program_name(name: str) -> str:
 
 
 def _comment(text: str) -> str:
-    """Text made safe for one KRL comment line: printable ASCII only, at most 60 characters."""
-    return "".join(c if " " <= c <= "~" else "?" for c in text)[:60]
+    """Text made safe for one KRL comment line: printable ASCII only, at most MAX_LABEL_CHARS characters
+    (a label read from a program is never longer)."""
+    return "".join(c if " " <= c <= "~" else "?" for c in text)[:MAX_LABEL_CHARS]
 
 
 def _percent(peak: np.ndarray, limit: np.ndarray) -> list[int]:

@@ -61,7 +61,7 @@ from wtp.config import (check_keys, is_number, read_array, read_header, read_str
                         resolve_named_file)
 from wtp.errors import ConfigError
 from wtp.model.tool import Tool, check_mass, load_tool, with_mass_scaled
-from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
+from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_LABEL_CHARS, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
 from wtp.operators.hand import HandParams
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
 from wtp.control.safety import SafetyParams
@@ -344,6 +344,9 @@ def _read_step(table: dict, src: str, index: int) -> Step:
         if control is not None:  # a label is one line of text: the plots, the KRL comments and the tables show it
             raise ConfigError(src, f"{key}.label", f"contains the control character U+{ord(control):04X}; a label "
                                                    f"is one line of printable text")
+        if len(fields["label"]) > MAX_LABEL_CHARS:
+            raise ConfigError(src, f"{key}.label", f"is {len(fields['label'])} characters long; at most "
+                                                   f"{MAX_LABEL_CHARS} (it becomes a KRL comment and a plot label)")
     if "at" in table:
         fields["at"] = read_string(table["at"], src, f"{key}.at")
         if action != "push" or fields["at"] not in PUSH_POINTS:

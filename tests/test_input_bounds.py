@@ -1,0 +1,153 @@
+"""Bounds a careless or hostile user could get past: refused in one line naming the file (or the
+option) and the key, exit 2, before anything runs.
+
+- `wtp calibrate --true-mass-scale S` that puts the true tool above the arm's payload simulated the
+  whole excitation and only refused when writing.
+- a program's `[safety]` speed caps and workspace box beyond anything a hand-guided LWR does
+  (`tcp_speed_max_m_s = 100` was accepted: no cap at all).
+- a 5000-character mark label became a 5000-character KRL comment and plot label.
+"""
+
+import glob
+import json
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from test_hostile_input import _one_line_refusal
+from wtp.cli.app import app
+from wtp.control.safety import SafetyParams  # TEMP
+from wtp.errors import ConfigError
+from wtp.model.tool import RATED_PAYLOAD_KG, load_tool
+MAX_LABEL_CHARS = 60; TCP_SPEED_CAP_MAX_M_S = 2.0; TCP_ANGULAR_SPEED_CAP_MAX_RAD_S = 6.283; WORKSPACE_EXTENT_MAX_M = 2.5
+from wtp.paths import PROGRAMS_DIR
+from wtp.teach.program import load_program
+from wtp.teach.scenario import load_scenario
+
+runner = CliRunner()
+PROGRAM = ('format = 1\nname = "probe"\ntool = "hollow_cylinder"\n{extra}\n'
+           '[[steps]]\naction = "mark"\nlabel = "{label}"\n[[steps]]\naction = "release"\nduration_s = 0.3\n')
+
+
+# --- calibrate: the true tool within the payload, before any simulation ----------------------
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(tool=st.sampled_from(["hollow_cylinder", "gripper", "zoo/heavy_gripper", "zoo/touch_probe"]),
+       over=st.floats(1.0001, 50.0))
+def test_calibrate_refuses_a_true_tool_above_the_payload_before_simulating(tmp_path_factory, monkeypatch, tool, over):
+    """Any scale that puts the simulated tool above 7 kg: exit 2, one line naming --true-mass-scale and
+    the mass it would have, no simulation started, nothing written."""
+    import wtp.cell.sim as sim
+
+    def no_cell(*args, **kwargs):
+        raise AssertionError("simulated a tool the arm cannot carry")
+
+    monkeypatch.setattr(sim, "Cell", no_cell)
+    mass = load_tool(tool).mass_kg
+    scale = over * RATED_PAYLOAD_KG / mass
+    out = tmp_path_factory.mktemp("cal") / "id.toml"
+    line = _one_line_refusal(runner.invoke(app, ["calibrate", tool, "--out", str(out), "--true-mass-scale",
+                                                 repr(scale)]), "--true-mass-scale", "rated payload")
+    assert f"{mass * scale:.4g} kg" in line
+    assert not out.exists()
+
+
+def test_calibrate_refuses_a_true_tool_below_what_the_sensor_resolves(tmp_path):
+    line = _one_line_refusal(runner.invoke(app, ["calibrate", "gripper", "--out", str(tmp_path / "x.toml"),
+                                                 "--true-mass-scale", "1e-6"]), "--true-mass-scale", "kg")
+    assert "below" in line
+
+
+# --- safety caps a hand-guided arm should never need -----------------------------------------
+
+
+def _teach_refusal(tmp_path, extra, *words, label="m"):
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(extra=extra, label=label))
+    out = tmp_path / "out"
+    line = _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(out)]), str(program), *words)
+    assert not out.exists()
+    return line
+
+
+@settings(max_examples=8, deadline=None)
+@given(key=st.sampled_from(["tcp_speed_max_m_s", "tcp_angular_speed_max_rad_s"]), factor=st.floats(1.001, 1e6))
+def test_a_speed_cap_above_what_the_arm_should_do_is_refused(tmp_path_factory, key, factor):
+    """Caps above 2 m/s (ISO 13855's hand speed) or a turn a second are no caps: refused naming the
+    file and `safety.KEY`."""
+    high = TCP_SPEED_CAP_MAX_M_S if key == "tcp_speed_max_m_s" else TCP_ANGULAR_SPEED_CAP_MAX_RAD_S
+    _teach_refusal(tmp_path_factory.mktemp("cap"), f"[safety]\n{key} = {high * factor!r}", f"safety.{key}", "above")
+
+
+@pytest.mark.parametrize("value", ["0.0", "-0.25", "nan"])
+def test_a_speed_cap_of_zero_or_less_stays_refused(tmp_path, value):
+    _teach_refusal(tmp_path, f"[safety]\ntcp_speed_max_m_s = {value}", "safety.tcp_speed_max_m_s")
+
+
+@pytest.mark.parametrize("key, value, axis", [("workspace_max_m", "[1e6, 0.8, 1.3]", "x"),
+                                              ("workspace_min_m", "[-0.3, -0.8, -3.0]", "z")])
+def test_a_workspace_wall_beyond_any_reach_is_refused(tmp_path, key, value, axis):
+    line = _teach_refusal(tmp_path, f"[safety]\n{key} = {value}", f"safety.{key}", f"{WORKSPACE_EXTENT_MAX_M:g} m")
+    assert f"{axis} = " in line
+
+
+def test_every_shipped_program_is_within_the_bounds():
+    """None of the shipped programs is refused by the new bounds (their caps: 0.25 m/s, 1.2 m/s brisk)."""
+    files = [f for f in glob.glob(str(PROGRAMS_DIR / "**" / "*.toml"), recursive=True) if "/studies/" not in f]
+    assert len(files) >= 40
+    for f in files:
+        scenario = load_scenario(f)
+        assert scenario.safety.tcp_speed_max_m_s <= TCP_SPEED_CAP_MAX_M_S
+        assert all(len(s.label or "") <= MAX_LABEL_CHARS for s in scenario.steps)
+
+
+def test_the_bounds_hold_on_the_params_themselves():
+    """Whoever builds SafetyParams (a study's axis, a test) meets the same bounds."""
+    with pytest.raises(ConfigError, match="tcp_speed_max_m_s"):
+        SafetyParams(tcp_speed_max_m_s=100.0)
+    with pytest.raises(ConfigError, match="tcp_angular_speed_max_rad_s"):
+        SafetyParams(tcp_angular_speed_max_rad_s=100.0)
+    SafetyParams(tcp_speed_max_m_s=TCP_SPEED_CAP_MAX_M_S, tcp_angular_speed_max_rad_s=2 * math.pi)
+
+
+# --- label lengths ---------------------------------------------------------------------------
+
+
+@settings(max_examples=6, deadline=None)
+@given(n=st.integers(MAX_LABEL_CHARS + 1, 5000), char=st.sampled_from(["a", "ü", "字", "[", " "]))
+def test_a_label_too_long_is_refused_naming_the_step(tmp_path_factory, n, char):
+    label = ("x" + char * n)[:n]
+    line = _teach_refusal(tmp_path_factory.mktemp("label"), "", "steps[0].label", f"at most {MAX_LABEL_CHARS}",
+                          label=label)
+    assert len(line) < 400
+
+
+def test_a_label_at_the_bound_is_kept(tmp_path):
+    scenario_file = tmp_path / "p.toml"
+    scenario_file.write_text(PROGRAM.format(extra="", label="é" * MAX_LABEL_CHARS))
+    assert load_scenario(scenario_file).steps[0].label == "é" * MAX_LABEL_CHARS
+
+
+def test_a_program_json_edited_to_a_long_label_is_refused_naming_the_pose(tmp_path):
+    """program.json is read with the same bound (a hand-edited one), naming `poses[i].label`."""
+    import numpy as np
+
+    from test_export import _random_program
+    from wtp.teach.program import write_program
+
+    path = tmp_path / "program.json"
+    write_program(path, _random_program(np.random.default_rng(0), 4))
+    data = json.loads(path.read_text())
+    for pose in data["poses"]:
+        pose["label"] = None
+    data["poses"][1]["label"] = "b" * MAX_LABEL_CHARS
+    path.write_text(json.dumps(data))
+    assert load_program(path).poses[1].label == "b" * MAX_LABEL_CHARS
+    data["poses"][1]["label"] = "b" * 5000
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match=r"poses\[1\]\.label.*at most 60"):
+        load_program(path)
