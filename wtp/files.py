@@ -21,8 +21,11 @@ import errno
 import fcntl
 import json
 import os
+import signal
 import tempfile
+import threading
 import uuid
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
 
@@ -40,13 +43,42 @@ def os_problem(error: OSError) -> str:
     return error.strerror or str(error)
 
 
+_HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextmanager
+def signals_held():
+    """Ctrl-C, SIGTERM and SIGHUP inside the block are delivered when it ends (to whatever handles
+    them then: a session's deferral, the command's one-line refusal, the default end), so that an
+    atomic write is never cut between its temporary file and its rename, nor a set of renames
+    half done, and no temporary file is left behind. Main thread only (elsewhere: no effect)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    previous = {signum: signal.signal(signum, lambda signum, frame: received.append(signum))
+                for signum in _HELD_SIGNALS}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+        for signum in dict.fromkeys(received):
+            signal.raise_signal(signum)
+
+
 def write_bytes_atomic(path: Path, data: bytes, check: Callable[[Path], None] | None = None) -> None:
     """Write bytes to path atomically (no half-written file under the final name, ever).
 
     The bytes go to a fresh temporary file in the same folder (created exclusively), `check(temp)`
-    may inspect it before it is renamed onto `path` (an exception keeps `path` as it was).
+    may inspect it before it is renamed onto `path` (an exception keeps `path` as it was). A signal
+    meanwhile is delivered once it is done (`signals_held`).
     """
-    path = Path(path)
+    with signals_held():
+        _write_bytes_atomic(Path(path), data, check)
+
+
+def _write_bytes_atomic(path: Path, data: bytes, check: Callable[[Path], None] | None) -> None:
     try:
         fd, temp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
     except OSError as e:
@@ -82,7 +114,13 @@ def write_all_atomic(files: list[tuple[Path, bytes]], staged: list[tuple[Path, P
     page and report.json) is never half new, half an earlier run's; renaming needs no space.
 
     `staged`: (temporary file, target) pairs already written by the caller (a recording), renamed first with
-    the others, or removed with them on a failure."""
+    the others, or removed with them on a failure. A signal meanwhile is delivered once it is done
+    (`signals_held`): the renames are all done or none."""
+    with signals_held():
+        _write_all_atomic(files, staged)
+
+
+def _write_all_atomic(files: list[tuple[Path, bytes]], staged) -> None:
     staged = [(Path(temp), Path(path)) for temp, path in staged]
     try:
         for path, data in files:

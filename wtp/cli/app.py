@@ -47,6 +47,55 @@ def _one_line_errors():
         _fail("out of memory")
 
 
+@contextmanager
+def _ends_on_signals(command: str, outputs: tuple[Path, ...] = (), kept: str = "nothing was written"):
+    """Ctrl-C, SIGTERM and SIGHUP end the command at once with one line saying what was interrupted and what
+    was written (`kept` if none of `outputs` changed, else the ones that did), exit 128 + the signal's
+    number. A run's own handling (a teach or replay session defers them to a tick's end) takes over inside
+    it. Before, a signal while loading or compiling, or during a report, ended the process with nothing
+    said (SIGTERM) or click's "Aborted!" and exit 1 (Ctrl-C).
+
+    The process ends from the handler (os._exit) rather than by an exception: raised at an arbitrary
+    point, one became an ImportError inside numba's import (a traceback) or was swallowed by a ctypes
+    callback of llvmlite (the report went on). Nothing is half written: every output is written under a
+    temporary name with the signals held until its rename (wtp.files.signals_held), the folder lock goes
+    with the process, and the report's plot helpers end when its pipes close."""
+    import os
+    import sys
+
+    from wtp.signals import ENDING_SIGNALS, exit_code, signal_name
+
+    def stamp(path: Path):
+        try:
+            status = os.stat(path)
+        except OSError:
+            return None
+        return status.st_ino, status.st_mtime_ns, status.st_size
+
+    before = {path: stamp(path) for path in outputs}
+
+    def end(signum, frame):
+        written = [str(path) for path in outputs if stamp(path) not in (None, before[path])]
+        what = f"{', '.join(written)} had been written whole" if written else kept
+        try:
+            sys.stdout.flush()
+        except (OSError, ValueError):
+            pass
+        typer.secho(f"wtp: {command} interrupted ({signal_name(signum)}): {what}", err=True, fg=typer.colors.RED)
+        sys.stderr.flush()
+        os._exit(exit_code(signum))
+
+    try:
+        previous = {signum: signal.signal(signum, end) for signum in ENDING_SIGNALS}
+    except ValueError:  # not the main thread: the signals keep their handlers
+        previous = {}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+
+
 def _seed(value: int | None) -> int | None:
     if value is not None and not 0 <= value <= MAX_SEED:
         _fail(f"--seed must be between 0 and {MAX_SEED}, got {value}")
@@ -82,9 +131,11 @@ def teach(
                                                       "and report) and teach anew. Without it wtp refuses."),
 ) -> None:
     """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
-    from wtp.cli.teach import run_teach
+    session = tuple(out / name for name in ("teach.mcap", "program.json", "teach.json")) if out else ()
+    with _one_line_errors(), _ends_on_signals("teach", session, "before the session started: nothing was taught "
+                                                                 "or written"):
+        from wtp.cli.teach import run_teach
 
-    with _one_line_errors():
         run_teach(program, out, operator.value, compensation.value if compensation else None,
                   motion.value if motion else None, _seed(seed), live_port=port if live else None, replace=force)
 
@@ -102,9 +153,10 @@ def replay(
     seed: int = typer.Option(0, "--seed", help="Seed of the sensor and encoder noise."),
 ) -> None:
     """Re-time the taught poses and replay them on the arm; write DIR/replay.mcap and DIR/trajectory.json."""
-    from wtp.cli.replay import run_replay_cli
+    with _one_line_errors(), _ends_on_signals("replay", (directory / "replay.mcap", directory / "trajectory.json"),
+                                              f"nothing was written ({directory}'s earlier replay is as it was)"):
+        from wtp.cli.replay import run_replay_cli
 
-    with _one_line_errors():
         run_replay_cli(directory, timing.value, speed, torque, _seed(seed), jerk_limited=jerk_limited)
 
 
@@ -120,9 +172,10 @@ def report(
                                                       "short animation embedded in report.html."),
 ) -> None:
     """Write DIR/report.json, DIR/report.html and DIR/plots/*.png: tracking, compensation, replay timing, performance."""
-    from wtp.cli.report import run_report_cli
+    with _one_line_errors(), _ends_on_signals("report", (directory / "report.json", directory / "report.html"),
+                                              f"nothing was written ({directory}'s earlier report is as it was)"):
+        from wtp.cli.report import run_report_cli
 
-    with _one_line_errors():
         code = run_report_cli(directory, check=check, program=program, video=video)
     if code:
         raise typer.Exit(code)
@@ -247,9 +300,10 @@ def recover(
 ) -> None:
     """Turn an interrupted session's DIR/teach.mcap.part into DIR/teach.mcap, DIR/program.json and DIR/teach.json
     (the poses taught until then), ready for replay and report."""
-    from wtp.cli.recover import recover_session
+    with _one_line_errors(), _ends_on_signals("recover", tuple(directory / name for name in (
+            "teach.mcap", "program.json", "teach.json")), "nothing was written: run it again"):
+        from wtp.cli.recover import recover_session
 
-    with _one_line_errors():
         result = recover_session(directory)
     typer.echo(f"recovered {result.duration_s:.2f} s of teaching: {result.recording}, {result.program} "
                f"({result.poses} significant poses)")

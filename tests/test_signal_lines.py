@@ -1,0 +1,107 @@
+"""A signal outside a session (while teach loads and compiles, during a report, while a file is written)
+ends the command with one line saying what was interrupted and what was written, exit 128 + the signal's
+number, and leaves nothing half written.
+
+Before, SIGTERM ended the process with nothing said and Ctrl-C gave click's "Aborted!" with exit 1.
+The signal is sent by the child itself at a chosen point (a patched step), so the test does not race
+the interpreter's start-up.
+"""
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from typer.testing import CliRunner
+
+from wtp.cli.app import app
+
+runner = CliRunner()
+QUICK = 'format = 1\nname = "quick"\ntool = "hollow_cylinder"\n[[steps]]\naction = "release"\nduration_s = 0.2\n'
+
+
+def _listing(folder):
+    """relative path -> sha256 of every file under folder but the lock."""
+    out = {}
+    for d, _, files in os.walk(folder):
+        for f in files:
+            if f != ".wtp.lock":
+                path = os.path.join(d, f)
+                out[os.path.relpath(path, folder)] = hashlib.sha256(open(path, "rb").read()).hexdigest()
+    return out
+
+
+def _run_signalled(args, patch: str, signum: int, cwd):
+    """`wtp ARGS` in a child whose `patch` ("module:attribute" or "module:Class.attribute") sends itself
+    `signum` when called, then does what it did."""
+    module_name, attribute = patch.split(":")
+    owner_path, name = attribute.rpartition(".")[0], attribute.rpartition(".")[2]
+    code = textwrap.dedent(f"""
+        import importlib, os, sys
+        module = importlib.import_module({module_name!r})
+        if {owner_path!r}:
+            module = getattr(module, {owner_path!r})
+        real = getattr(module, {name!r})
+        def signalled(*args, **kwargs):
+            os.kill(os.getpid(), {int(signum)})
+            return real(*args, **kwargs)
+        setattr(module, {name!r}, signalled)
+        from wtp.cli.app import app
+        sys.argv = ["wtp"] + {list(map(str, args))!r}
+        app()
+    """)
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+def _one_line(result, signum, *words):
+    lines = [line for line in result.stderr.splitlines() if not line.startswith("wtp: compiling")]
+    assert result.returncode == 128 + signum, result.stderr
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def reported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("signals")
+    (root / "quick.toml").write_text(QUICK)
+    folder = root / "run"
+    for args in (["teach", str(root / "quick.toml"), "--out", str(folder)], ["replay", str(folder)],
+                 ["report", str(folder)]):
+        assert runner.invoke(app, args).exit_code == 0
+    return folder
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_while_teach_loads_says_nothing_was_taught(tmp_path, signum):
+    (tmp_path / "quick.toml").write_text(QUICK)
+    result = _run_signalled(["teach", "quick.toml", "--out", "out"], "wtp.teach.session:TeachSession.__init__",
+                            signum, tmp_path)
+    _one_line(result, signum, "teach interrupted", "nothing was taught")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_report_keeps_the_earlier_report_whole(reported, signum):
+    """Before the report's files are written: the earlier ones stay, byte for byte; no temporary file."""
+    before = _listing(reported)
+    result = _run_signalled(["report", str(reported)], "wtp.report.build:write_all_atomic", signum, reported.parent)
+    _one_line(result, signum, "report interrupted", "nothing was written")
+    assert _listing(reported) == before
+
+
+def test_a_signal_while_the_report_is_renamed_into_place_waits_for_the_whole_set(reported):
+    """A signal inside the write of the set (between temporary files and renames) is delivered once all are
+    renamed: the line says they were written whole, and no temporary file is left."""
+    before = _listing(reported)
+    result = _run_signalled(["report", str(reported)], "wtp.files:_write_all_atomic", signal.SIGTERM,
+                            reported.parent)
+    line = _one_line(result, signal.SIGTERM, "report interrupted", "written whole")
+    assert "report.json" in line
+    after = _listing(reported)
+    assert set(after) == set(before) and not [f for f in after if f.endswith(".part")]
+    assert after["report.json"] != before["report.json"]  # the new report, whole (its run id, its time)
