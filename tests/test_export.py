@@ -14,12 +14,13 @@ from typer.testing import CliRunner
 from wtp.cli.app import app
 from wtp.export.krl import AXES
 from wtp.export.source import arm_limits
-from wtp.names import JOINT_NAMES
+from wtp.names import JOINT_NAMES, MAX_LABEL_CHARS
 from wtp.replay.timing import time_ruckig, time_toppra
 from wtp.teach.program import SignificantPose, TaughtProgram, write_program
 
 runner = CliRunner()
-HOSTILE_LABELS = ["pick", "place; DEF x()\r\nEND", "[red]ünï[/red]", "a" * 200, None]
+HOSTILE_LABELS = ["pick", "place; DEF x()\r\nEND", "[red]ünï[/red]", "a" * MAX_LABEL_CHARS, None]
+"""The longest label a program may hold (a longer one is refused when program.json is read)."""
 
 
 def _random_program(rng, n_poses: int) -> TaughtProgram:
