@@ -200,9 +200,10 @@ def _check_true_mass(mass_kg: float, scale: float) -> None:
         raise CalibrationError(f"--true-mass-scale must be a positive number, got {scale!r}")
     true_mass = mass_kg * scale
     if true_mass > RATED_PAYLOAD_KG:
+        largest = math.floor(RATED_PAYLOAD_KG / mass_kg * 1e4) / 1e4  # rounded down: it is allowed
         raise CalibrationError(f"--true-mass-scale {scale:g}: the simulated true tool would weigh {true_mass:.4g} kg "
                                f"({mass_kg:g} kg x {scale:g}), above the LWR 4+'s rated payload of "
-                               f"{RATED_PAYLOAD_KG:g} kg; at most {math.floor(RATED_PAYLOAD_KG / mass_kg * 1e4) / 1e4:g} for this tool")
+                               f"{RATED_PAYLOAD_KG:g} kg; at most {largest:g} for this tool")
     if true_mass < MIN_MASS_KG:
         raise CalibrationError(f"--true-mass-scale {scale:g}: the simulated true tool would weigh {true_mass:.4g} kg "
                                f"({mass_kg:g} kg x {scale:g}), below the {MIN_MASS_KG:g} kg the sensor resolves")

@@ -91,9 +91,9 @@ class SafetyParams:
         for name in ("workspace_min_m", "workspace_max_m"):
             far = np.flatnonzero(np.abs(getattr(self, name)) > WORKSPACE_EXTENT_MAX_M)
             if len(far):
-                raise ConfigError("safety", name, f"{'xyz'[far[0]]} = {getattr(self, name)[far[0]]:g} m is farther than "
-                                  f"{WORKSPACE_EXTENT_MAX_M:g} m from the base, beyond the arm's reach with any tool: "
-                                  "a wall there bounds nothing")
+                axis, value = "xyz"[far[0]], getattr(self, name)[far[0]]
+                raise ConfigError("safety", name, f"{axis} = {value:g} m is farther than {WORKSPACE_EXTENT_MAX_M:g} m "
+                                  "from the base, beyond the arm's reach with any tool: a wall there bounds nothing")
         for name in ("tcp_speed_max_m_s", "tcp_angular_speed_max_rad_s", "contact_force_max_N",
                      "contact_torque_max_Nm", "sensor_stale_s"):
             object.__setattr__(self, name, param_number("safety", name, getattr(self, name), 0.0, low_open=True))

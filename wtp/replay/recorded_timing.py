@@ -17,8 +17,8 @@ from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
 from wtp.replay.trajectory import (
     DT_S,
-    MAX_DURATION_S,
     DUPLICATE_TOLERANCE_RAD,
+    MAX_DURATION_S,
     NDOF,
     JointTrajectory,
     assemble,
