@@ -105,3 +105,19 @@ def test_a_signal_while_the_report_is_renamed_into_place_waits_for_the_whole_set
     after = _listing(reported)
     assert set(after) == set(before) and not [f for f in after if f.endswith(".part")]
     assert after["report.json"] != before["report.json"]  # the new report, whole (its run id, its time)
+
+
+def test_a_signal_while_the_interpreter_exits_after_a_command_says_so(tmp_path):
+    """After a command has ended, the interpreter's shutdown (threads, numba's and MuJoCo's teardown) takes a
+    moment: a SIGTERM then was the default handler's silent end (the probe's teach at 4.8 s); now one line
+    and 143. The signal is sent from an atexit hook, i.e. during the shutdown."""
+    code = textwrap.dedent(f"""
+        import atexit, os, signal, sys, time
+        atexit.register(lambda: (os.kill(os.getpid(), signal.SIGTERM), time.sleep(5)))
+        from wtp.cli.app import app
+        sys.argv = ["wtp", "urdf", "--out", {str(tmp_path / "cell.urdf")!r}]
+        app()
+    """)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    _one_line(result, signal.SIGTERM, "SIGTERM while exiting", "the command had ended")
+    assert (tmp_path / "cell.urdf").exists()

@@ -13,7 +13,37 @@ import typer
 from wtp.names import (COMPENSATION_MODES, EXPORT_FORMATS, MAX_SEED, MOTION_SOURCES, OPERATORS, SWEEP_ENGINES,
                        TIMING_METHODS)
 
-app = typer.Typer(
+class _Command(typer.Typer):
+    """The `wtp` console script (and `python -m wtp.cli`). Once a command has ended, a signal while the
+    interpreter shuts down (its threads, numba's and MuJoCo's teardown: a second or so after a teach)
+    ends it with one line and 128 + the signal's number, not silently by the default handler. Tests'
+    CliRunner calls the click command, not this, so their process keeps its handlers."""
+
+    def __call__(self, *args, **kwargs):
+        try:
+            return super().__call__(*args, **kwargs)
+        finally:
+            _end_on_signals_while_exiting()
+
+
+def _end_on_signals_while_exiting() -> None:
+    import os
+    import sys
+
+    from wtp.signals import ENDING_SIGNALS, exit_code, signal_name
+
+    def end(signum, frame):
+        typer.secho(f"wtp: {signal_name(signum)} while exiting: the command had ended, its outputs are as it "
+                    f"left them", err=True, fg=typer.colors.RED)
+        sys.stderr.flush()
+        os._exit(exit_code(signum))
+
+    for signum in ENDING_SIGNALS:
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, end)
+
+
+app = _Command(
     name="wtp",
     help="Walk-through programming of a simulated KUKA LWR 4+ with a compensated tool: "
     "teach by hand-guiding, re-time, replay, report.",
