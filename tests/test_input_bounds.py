@@ -151,3 +151,15 @@ def test_a_program_json_edited_to_a_long_label_is_refused_naming_the_pose(tmp_pa
     path.write_text(json.dumps(data))
     with pytest.raises(ConfigError, match=r"poses\[1\]\.label.*at most 60"):
         load_program(path)
+
+
+@pytest.mark.parametrize("name, problem", [("t" * (MAX_LABEL_CHARS + 1), f"at most {MAX_LABEL_CHARS}"),
+                                           ("two\\nlines", r"control character U\+000A")])
+def test_a_tool_name_too_long_or_of_two_lines_is_refused(tmp_path, name, problem):
+    """A tool's name is shown in one-line warnings and summaries: one line, MAX_LABEL_CHARS at most."""
+    text = open(load_tool("gripper").source).read()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("\n".join(f'name = "{name}"' if line.startswith("name") else line for line in text.splitlines()))
+    with pytest.raises(ConfigError, match=problem) as e:
+        load_tool(bad)
+    assert e.value.key == "name" and str(bad) in str(e.value)

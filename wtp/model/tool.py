@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +23,7 @@ import numpy as np
 from wtp.config import (check_keys, is_number, read_array, read_frame, read_toml,
                         require, resolve_named_file, short, shape_words, read_string, read_table)
 from wtp.errors import ConfigError
+from wtp.names import MAX_LABEL_CHARS
 from wtp.paths import TOOLS_DIR
 
 __all__ = [
@@ -170,6 +172,11 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     name = read_string(require(data, "name", source, ""), source, "name")
     if not name:
         raise ConfigError(source, "name", "must not be empty")
+    control = next((c for c in name if unicodedata.category(c) in ("Cc", "Zl", "Zp")), None)
+    if control is not None:  # it is shown in one-line warnings, the summaries and the identified file's header
+        raise ConfigError(source, "name", f"contains the control character U+{ord(control):04X}; a name is one line")
+    if len(name) > MAX_LABEL_CHARS:
+        raise ConfigError(source, "name", f"is {len(name)} characters long; at most {MAX_LABEL_CHARS}")
     description = read_string(data.get("description", ""), source, "description")
 
     mass = float(read_array(require(data, "mass_kg", source, ""), (), source, "mass_kg"))
