@@ -103,3 +103,37 @@ def test_recorded_timing_keeps_its_bound(kin):
     Q = np.array([kin.home, kin.home + 0.1])
     with pytest.raises(WtpError, match="would last"):
         time_recorded([0.0, MAX_DURATION_S + 10], Q, ["stop", "stop"], kin.limits)
+
+
+def test_replay_of_a_program_json_edited_long_is_refused_in_one_line(tmp_path):
+    """`wtp replay DIR --speed 0.01` of a program.json edited to 300 stops far apart (hours at that speed):
+    exit 2, one line with the duration, the bound and --speed, for every timing; nothing written."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from test_hostile_input import _one_line_refusal
+    from wtp.cli.app import app
+
+    runner = CliRunner()
+    program = tmp_path / "quick.toml"
+    program.write_text('format = 1\nname = "quick"\ntool = "hollow_cylinder"\n[[steps]]\naction = "release"\n'
+                       'duration_s = 0.2\n')
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["teach", str(program), "--out", str(out)]).exit_code == 0
+    data = json.loads((out / "program.json").read_text())
+    first = data["poses"][0]
+    poses = []
+    for i in range(300):
+        pose = dict(first, index=i, kind="stop", time_s=float(i), label=None)
+        pose["q"] = [q + (0.8 if i % 2 else 0.0) * (j == 0) for j, q in enumerate(first["q"])]
+        poses.append(pose)
+    data["poses"] = poses
+    (out / "program.json").write_text(json.dumps(data))
+    before = sorted(p.name for p in out.iterdir())
+    for timing in (["--timing", "toppra"], ["--timing", "toppra", "--jerk-limited"], ["--timing", "ruckig"],
+                   ["--timing", "recorded"]):
+        result = runner.invoke(app, ["replay", str(out), "--speed", "0.01", *timing])
+        line = _one_line_refusal(result, "would last", f"{MAX_DURATION_S:.0f} s")
+        assert "--speed" in line
+    assert sorted(p.name for p in out.iterdir()) == before
