@@ -121,3 +121,11 @@ def test_a_signal_while_the_interpreter_exits_after_a_command_says_so(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     _one_line(result, signal.SIGTERM, "SIGTERM while exiting", "the command had ended")
     assert (tmp_path / "cell.urdf").exists()
+
+
+def test_a_signal_during_calibrate_says_nothing_was_written(tmp_path):
+    """calibrate was ended silently by SIGTERM (the excitation takes tens of seconds): now one line."""
+    result = _run_signalled(["calibrate", "gripper", "--out", "id.toml", "--duration", "4"],
+                            "wtp.calibration.session:_check_true_mass", signal.SIGTERM, tmp_path)
+    _one_line(result, signal.SIGTERM, "calibrate interrupted", "nothing was written")
+    assert not (tmp_path / "id.toml").exists()

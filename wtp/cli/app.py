@@ -301,9 +301,9 @@ def calibrate(
                                                       "the input tool file)."),
 ) -> None:
     """Identify the tool's mass, centre of mass, inertia and the sensor offset in the simulated cell; write OUT."""
-    from wtp.cli.calibrate import run_calibration_cli
+    with _one_line_errors(), _ends_on_signals("calibrate", (out,), f"nothing was written ({out} is as it was)"):
+        from wtp.cli.calibrate import run_calibration_cli
 
-    with _one_line_errors():
         run_calibration_cli(tool, out, static, _seed(seed), duration, method, true_mass_scale, echo=typer.echo,
                             replace=force)
 
@@ -354,9 +354,11 @@ def export(
                                                  "trajectory_ros2.mcap, trajectory_ros2.yaml, wtp_program.src)."),
 ) -> None:
     """Export the replayed program: the re-timed trajectory (and the significant poses with their labels)."""
-    from wtp.cli.export import run_export
+    from wtp.cli.export import DEFAULT_NAMES, run_export
 
-    with _one_line_errors():
+    target = out if out is not None else directory / DEFAULT_NAMES[fmt.value]
+    outputs = (target.with_suffix(".src"), target.with_suffix(".dat")) if fmt.value == "krl" else (target,)
+    with _one_line_errors(), _ends_on_signals("export", outputs):
         written = run_export(directory, fmt.value, out)
     for path in written:
         typer.echo(f"wrote {path}")

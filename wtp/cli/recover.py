@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp.errors import WtpError
-from wtp.files import FolderLock, write_json_atomic
+from wtp.files import FolderLock, signals_held, write_json_atomic
 from wtp.teach.outputs import INTERRUPTED_TEACH
 
 
@@ -94,19 +94,20 @@ def recover_session(directory: Path) -> Recovered:
             extraction=extraction, run_id=run_id)
         program_path, summary_path = directory / "program.json", directory / "teach.json"
         written: list[Path] = []
-        try:
-            write_program(program_path, program)
-            written.append(program_path)
-            write_json_atomic(summary_path, {
-                "run_id": run_id, "ended_by": "recovered", "duration_s": float(t[-1] - t[0]) + dt,
-                "marks": len(marks), "poses": len(poses), "compensation": meta.get("compensation"),
-                "motion": meta.get("motion"), "events": recording.events})
-            written.append(summary_path)
-            final = directory / "teach.mcap"
-            os.replace(part, final)
-        except BaseException:
-            for path in written:  # neither is left beside the .part without its recording
-                path.unlink(missing_ok=True)
-            raise
+        with signals_held():  # a signal ends the command once the three are in place, never between them
+            try:
+                write_program(program_path, program)
+                written.append(program_path)
+                write_json_atomic(summary_path, {
+                    "run_id": run_id, "ended_by": "recovered", "duration_s": float(t[-1] - t[0]) + dt,
+                    "marks": len(marks), "poses": len(poses), "compensation": meta.get("compensation"),
+                    "motion": meta.get("motion"), "events": recording.events})
+                written.append(summary_path)
+                final = directory / "teach.mcap"
+                os.replace(part, final)
+            except BaseException:
+                for path in written:  # neither is left beside the .part without its recording
+                    path.unlink(missing_ok=True)
+                raise
         return Recovered(recording=final, program=program_path, poses=len(poses),
                          duration_s=float(t[-1] - t[0]), run_id=run_id)
