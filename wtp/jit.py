@@ -10,6 +10,7 @@ stderr once; `compile_seconds` tells how long, so that loop timings can leave it
 
 from __future__ import annotations
 
+import inspect
 import math
 import sys
 import time
@@ -56,6 +57,16 @@ def compile_seconds() -> float:
 def kernel(function):
     """Compile `function` with numba (nopython, cached on disk)."""
     return njit(cache=True)(function)
+
+
+def prepare(function, *arguments) -> None:
+    """Load kernel `function`'s machine code for arguments of these types now, from numba's cache (compiled on
+    a miss): otherwise numba does it at the first call, 5-40 ms that a control loop's first ticks must not wait."""
+    parameters = list(inspect.signature(function.py_func).parameters.values())
+    starred = next((k for k, p in enumerate(parameters) if p.kind is p.VAR_POSITIONAL), None)
+    if starred is not None:  # numba takes a *args parameter's values as one tuple
+        arguments = (*arguments[:starred], tuple(arguments[starred:]))
+    function.compile(tuple(function.typeof_pyval(argument) for argument in arguments))
 
 
 _FLOAT64 = np.dtype(np.float64)  # numpy's one native float64 dtype (others, e.g. byte-swapped, take the slow path)

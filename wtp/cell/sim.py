@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from wtp.errors import SimulationDiverged
-from wtp.jit import kernel, matvec, rmatvec
+from wtp.jit import kernel, matvec, prepare, rmatvec
 from wtp.model.robot import FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
 from wtp.names import JOINT_NAMES
 from wtp.cell.physics import c_functions, call2, call3, call_skip, skip_collisions_if_none_possible
@@ -170,6 +170,8 @@ class Cell:
             v["qpos"], v["qvel"], self._kp, self._kv, self._M, v["qfrc_bias"], self._torque_limit, v["ctrl"],
             v["p_grasp"], v["tool_com"], self._operator_force_W, self._operator_torque_W, v["xfrc_tool"],
             _FROM_VELOCITY_STAGE, *self._truth_sources(), *self._truth_buffers())
+        if self._c_tick is not None:
+            prepare(_physics_tick, *self._c_tick)
         self.reset()
 
     def _bind_views(self) -> None:

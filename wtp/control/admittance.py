@@ -32,7 +32,7 @@ from scipy.linalg import expm
 from wtp.config import param_vector
 from wtp.control.compensation import _soft_threshold
 from wtp.errors import ConfigError
-from wtp.jit import checked, kernel
+from wtp.jit import checked, kernel, prepare
 
 PAPER_MASS = (0.3, 0.3, 0.3, 0.005, 0.005, 0.005)
 PAPER_DAMPING = (60.0, 60.0, 60.0, 0.2, 0.2, 0.2)
@@ -136,6 +136,7 @@ class Admittance:
         on their contents then (for a loop that refills the same buffers every tick, as the controller does)."""
         arguments, twist = self._arguments(F_c_S, R_world_sensor, p_sensor_W, p_tcp_W, F_unthresholded_S,
                                            threshold_S), self.twist
+        prepare(_admittance_step, *arguments)
 
         def update() -> np.ndarray:
             _admittance_step(*arguments)

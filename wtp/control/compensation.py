@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 
 from wtp.errors import CompensationError
-from wtp.jit import checked, kernel, matmul
+from wtp.jit import checked, kernel, matmul, prepare
 from wtp.names import COMPENSATION_MODES
 
 if TYPE_CHECKING:
@@ -482,6 +482,7 @@ class Compensator:
         a reading and uses the buffers' contents then (for a loop that refills the same buffers every tick,
         as the controller's motion estimate does)."""
         motion, buffers, model, F_c = self._motion_inputs(a, alpha, omega, g), self._buffers, self._model, self.F_c
+        prepare(_compensate, model, np.zeros(6), self._offset, self._f_min, *motion, *buffers)
 
         def update(reading: Vector) -> np.ndarray:
             if not self._ready:

@@ -203,12 +203,16 @@ class ContactEstimator:
                     self.tare_refused = True
             if update and self.tared:
                 if motion is not self._motion:
-                    self._motion = motion
-                    self._update = self.compensator.bound_update(motion.a_S, motion.alpha_S, motion.omega_S,
-                                                                 motion.g_S)
+                    self.bind(motion)
                 self._update(reading)
         self._remember(reading, motion.g_S)
         return event
+
+    def bind(self, motion) -> None:
+        """The compensator's update bound to this motion source's buffers (`step` does it when the source
+        changes); binding loads its kernel, which a loop does before its first tick."""
+        self._motion = motion
+        self._update = self.compensator.bound_update(motion.a_S, motion.alpha_S, motion.omega_S, motion.g_S)
 
     def retare(self, t: float) -> Event | None:
         """Re-tare on the mean of the last TARE_WINDOW_S of readings (the caller decides that the arm rested).
@@ -289,6 +293,7 @@ class Controller:
                                self.compensator.F_nc, self.estimator.qd)
         self.contact = ContactEstimator(self.compensator, self.dt, self.settle_s)
         self.motion_source = {"kalman": self.estimator, "command": self.commanded}.get(self.motion, self.reference)
+        self.contact.bind(self.motion_source)
         self._hold_twist = np.zeros(6)
         ik, compensator = self.ik, self.compensator
         # the admittance and the caps on the same buffers every tick: bound (checked) once
@@ -297,6 +302,8 @@ class Controller:
             compensator.F_c_unthresholded, compensator.F_th)
         self._limit_twist = self.safety.bound_limit_twist(self.admittance.twist, compensator.F_c, ik.p_tcp)
         self._commanded_update = None if self.commanded is None else self.commanded.bound_update(ik.q, ik.qd)
+        if self.motion in ("kalman", "command"):  # the estimator's kernel, loaded before the first tick
+            self.estimator.prepare(joints_only=self.motion == "command")
         self._qd_ref_previous = np.zeros(7)
         self._qdd_ref = np.zeros(7)
         # the TCP reference speed over the last TARE_WINDOW_S (a ring buffer): a re-tare needs a rest

@@ -40,7 +40,7 @@ import pinocchio as pin
 from scipy.linalg import solve_discrete_are
 
 from wtp.errors import EstimationError
-from wtp.jit import checked, kernel
+from wtp.jit import checked, kernel, prepare
 from wtp.model.chain import ChainKinematics, frame_motion
 from wtp.model.robot import Kinematics
 from wtp.cell.sensor import EncoderParams
@@ -342,6 +342,18 @@ class KalmanMotionEstimator(SensorFrameKinematics):
                            self._next_state, self.order * self.delay_ticks, self.chain.joints, self.chain.work,
                            self._frame, self.gravity_world, self._motion)
 
+    def prepare(self, joints_only: bool = False) -> None:
+        """Load the kernel of `update` (or of `update_joints`) now, not at its first call (wtp.jit.prepare)."""
+        if not self.compiled:
+            return
+        reading = np.zeros(self.nq)
+        if joints_only:
+            prepare(_filter_step, self.transition, self._stacked, reading, self._next_state)
+        else:
+            prepare(_filter_and_motion, self.transition, self._stacked, reading, self._next_state,
+                    self.order * self.delay_ticks, self.chain.joints, self.chain.work, self._frame,
+                    self.gravity_world, self._motion)
+
     def update_joints(self, q_measured: np.ndarray) -> None:
         """One tick of the joint filters only (q, qd, qdd; the sensor-frame buffers are left alone)."""
         if not self.compiled:
@@ -414,6 +426,7 @@ class CommandedMotionEstimator(SensorFrameKinematics):
         the encoders' reading and uses the buffers' contents then (for a loop that refills the same buffers
         every tick, as the controller's inversion does)."""
         (start, end), nq = self._arguments(q_ref, qd_ref), self.nq
+        prepare(_commanded_step, *start, np.zeros(nq), *end)
 
         def update(q_measured: np.ndarray) -> None:
             _commanded_step(*start, checked(q_measured, (nq,), "q_measured", EstimationError), *end)

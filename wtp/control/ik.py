@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wtp.errors import ConfigError, NumericalError
-from wtp.jit import checked, gram, kernel, matvec, rmatvec, smallest_eigenvalue
+from wtp.jit import checked, gram, kernel, matvec, prepare, rmatvec, smallest_eigenvalue
 from wtp.model.chain import ChainKinematics, frame_jacobian
 from wtp.model.robot import Kinematics
 
@@ -135,6 +135,16 @@ class DifferentialIK:
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
         self.J = np.zeros((6, n))
+        self._jacobian_arguments = (self.chain.joints, self.chain.work, self.q, self._frame, self.J, self._placement,
+                                    self._also_frames, self.frame_positions)
+        p = params  # `step`'s arguments after the twist (params is frozen; the buffers are updated in place)
+        self._step_arguments = (
+            self.q, self.qd, self.home, self.lower, self.upper, self.speed_max, self._two_brake,
+            self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max, p.singular_threshold,
+            p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp, p.workspace_min_m, p.workspace_max_m,
+            self.achieved_twist, self.at_margin)
+        prepare(frame_jacobian, *self._jacobian_arguments)
+        prepare(_inversion_step, self.J, np.zeros(6), *self._step_arguments)
 
     def reset(self, q: np.ndarray) -> None:
         self.q[:] = q
@@ -148,22 +158,16 @@ class DifferentialIK:
 
     def jacobian(self) -> np.ndarray:
         """The frame's world-aligned Jacobian at the current q_ref; also fills p_tcp and frame_positions."""
-        frame_jacobian(self.chain.joints, self.chain.work, self.q, self._frame, self.J, self._placement,
-                       self._also_frames, self.frame_positions)
+        frame_jacobian(*self._jacobian_arguments)
         self._evaluated = True
         return self.J
 
     def step(self, twist: np.ndarray) -> np.ndarray:
         """One tick: solve for qd under the limits, integrate q, return qd."""
-        p = self.params
         J = self.J if self._evaluated else self.jacobian()
         self._evaluated = False
         self.min_singular_value, self.speed_scale, solved, self.at_wall, self.joints_at_margin, self.tcp_speed = \
-            _inversion_step(
-            J, checked(twist, (6,), "twist"), self.q, self.qd, self.home, self.lower, self.upper, self.speed_max,
-            self._two_brake, self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max,
-            p.singular_threshold, p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp,
-            p.workspace_min_m, p.workspace_max_m, self.achieved_twist, self.at_margin)
+            _inversion_step(J, checked(twist, (6,), "twist"), *self._step_arguments)
         if not solved:
             raise NumericalError("IK: the damped normal matrix is not positive definite")
         return self.qd

@@ -22,7 +22,7 @@ import numpy as np
 
 from wtp.config import param_number, param_vector
 from wtp.errors import ConfigError
-from wtp.jit import checked, kernel
+from wtp.jit import checked, kernel, prepare
 
 
 EPISODE_GAP_S = 0.5
@@ -161,6 +161,7 @@ class SafetyMonitor:
         """`limit_twist` on these buffers, checked once here: each call of the function returned caps the
         twist's contents then (for a loop that refills the same buffers every tick, as the controller does)."""
         arguments, note = self._cap_arguments(twist, F_c_S, p_tcp_W), self._note_caps
+        prepare(_cap_twist, *arguments)
 
         def limit_twist() -> None:
             note(*_cap_twist(*arguments))

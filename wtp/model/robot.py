@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from wtp.config import frozen_array
-from wtp.jit import quaternion_xyzw
+from wtp.jit import prepare, quaternion_xyzw
 from wtp.names import FRAME_NAMES, JOINT_NAMES
 from wtp.paths import LWR_DIR
 from wtp.model.tool import Tool
@@ -202,6 +202,10 @@ class Kinematics:
             out[row, :3] = placement.translation
             quaternion_xyzw(placement.rotation, out[row, 3:])
         return out
+
+    def prepare_fill_poses(self, out: np.ndarray) -> None:
+        """Load the kernel of `fill_poses` for `out` now, not at its first call (wtp.jit.prepare)."""
+        prepare(quaternion_xyzw, self.data.oMf[0].rotation, out[0, 3:])
 
     def frame_pose(self, q: np.ndarray, frame: str) -> tuple[np.ndarray, np.ndarray]:
         """`update(q)` then `pose(frame)`."""

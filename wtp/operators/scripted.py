@@ -7,6 +7,7 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
+from wtp.jit import prepare
 from wtp.operators.hand import HandCommand, HandParams, minimum_jerk, spring_wrench
 
 __all__ = ["ScriptedOperator", "TAKES_TIME"]
@@ -48,6 +49,15 @@ class ScriptedOperator:
         self._move_ticks = 0
         self._holding_target = False  # the last move's target is still held (hold steps after it)
         self._busy_until_s = -np.inf  # before this time [s] no step begins or ends
+
+    def prepare(self, R_tcp: np.ndarray, p_tcp: np.ndarray, p_grasp: np.ndarray, v_grasp: np.ndarray,
+                omega: np.ndarray) -> None:
+        """Load the hand's kernel for the buffers `update` will be given, for a move and a hold (wtp.jit.prepare)."""
+        h = self.hand
+        for rotation in (self._rotation, _NO_ROTATION):
+            prepare(spring_wrench, 0.0, 0.0, p_tcp.copy(), p_tcp.copy(), R_tcp.copy(), rotation, self.grasp_T, R_tcp,
+                    p_grasp, v_grasp, omega, h.stiffness_N_m, h.damping_N_s_m, h.force_max_N, h.stiffness_Nm_rad,
+                    h.damping_Nm_s_rad, h.torque_max_Nm, self._force, self._torque)
 
     def update(self, t: float, R_tcp: np.ndarray, p_tcp: np.ndarray, p_grasp: np.ndarray,
                v_grasp: np.ndarray, omega: np.ndarray) -> HandCommand:

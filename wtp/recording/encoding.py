@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 from mcap.opcode import Opcode
 
-from wtp.jit import kernel
+from wtp.jit import kernel, prepare
 from wtp.recording.channels import ChannelSpec, Layout, RecordingParams
 
 __all__ = ["NUMBER_WORDS", "EncodedChunk", "NumberFormatter", "PendingMessage", "RowLayout", "format_timestamps",
-           "json_template", "jsonable", "render_messages", "timestamp_dict"]
+           "json_template", "jsonable", "prepare_rendering", "render_messages", "timestamp_dict"]
 
 _WORD = np.dtype("<u4")  # 4 ASCII characters in memory order, whatever the machine's byte order
 
@@ -269,6 +269,12 @@ class RowLayout:
                 self.slots):
             return None
         return self.render(time_ns, timestamps, None)
+
+
+def prepare_rendering(values: np.ndarray) -> None:
+    """Load the compiled pass of `RowLayout.render_values` for (n, k) blocks laid out as `values` now (wtp.jit.prepare)."""
+    prepare(_format_into_rows, values, _INTEGER_WORDS, _DOT3_WORDS, _DIGIT4_WORDS, _DIGIT2_WORDS,
+            np.zeros((1, NUMBER_WORDS), dtype=_WORD), np.zeros(0, dtype=np.intp))
 
 
 def render_messages(layout_for, name: str, parts: Sequence[tuple[int, str]], time_ns: np.ndarray,

@@ -32,7 +32,7 @@ from wtp.recording.channels import (EVENT_KINDS, FIELD_WIDTHS, KEYFRAME_KINDS, M
                                     PART_SUFFIX, REQUIRED_TOPICS, SCHEMAS, TEACH_CHANNELS, ChannelSpec, Layout,
                                     RecordingError, RecordingParams, field_width)
 from wtp.recording.encoding import (EncodedChunk, NumberFormatter, PendingMessage, RowLayout, format_timestamps,
-                                    json_template, jsonable, render_messages, timestamp_dict)
+                                    json_template, jsonable, prepare_rendering, render_messages, timestamp_dict)
 from wtp.recording.framing import MAGIC, chunk_header, summary_section
 
 __all__ = ["Recorder", "chunk_compressor"]
@@ -127,6 +127,11 @@ class Recorder:
         self._n_tf = 0
         self._tf_phase = 0
         self._tf_formatter = NumberFormatter(len(self._tf_poses), n_frames * 7)
+        # the chunks' number formatting, loaded now rather than at the first flush, inside the loop
+        rows = min(2, capacity)  # (one row would be C- and F-contiguous: two give the layout of a chunk's block)
+        prepare_rendering(self._rows[:rows] if self._dense_is_row else self._rows[:rows][:, self._dense_columns])
+        if n_frames:
+            prepare_rendering(self._tf_poses[:rows].reshape(rows, -1))
 
         self._n = 0
         self._ticks = 0

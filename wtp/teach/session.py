@@ -29,7 +29,7 @@ import pinocchio as pin
 from wtp.control.compensation import CompensationMode
 from wtp.control.controller import REST_SPEED_M_S, TARE_WINDOW_S, Command, Controller, ControllerParams, Event
 from wtp.files import FolderLock, new_run_id, output_folder, write_json_atomic
-from wtp.jit import compile_seconds
+from wtp.jit import compile_seconds, prepare
 from wtp.teach.keyframes import extract_significant_poses
 from wtp.teach.program import TaughtProgram, write_program
 from wtp.teach.tick_log import RECORDED_FIELDS, SessionLog, fill_tick, recorded_offsets
@@ -173,6 +173,7 @@ class TeachSession:
                     self.recorder.scene(cell_scene(self.cell.model), t=0.0)
                     self._recorder_row, self._recorded_offsets = self._recorder_row_layout(self.recorder)
                 self._bind_tick_sources()
+                self._prepare_kernels(log)
                 gc.collect()
                 gc.freeze()  # the set-up's objects leave the collector's generations: shorter pauses in the loop
                 wall_start = time.perf_counter()
@@ -352,6 +353,18 @@ class TeachSession:
         self._tick_sources = (command.qd_estimate, cell.actuator_torques(), cell.ft_reading, command.F_nc, command.F_c,
                               command.F_c_unthresholded, truth.operator_S, truth.q, truth.qd, self._hand_views[1],
                               self._reference, command.q, command.qd, self._recorder_row, self._recorded_offsets)
+
+    def _prepare_kernels(self, log: SessionLog) -> None:
+        """Load the kernels of `_operate` and `_record` before the first tick, as the controller and the cell
+        load theirs when they are made (wtp.jit.prepare)."""
+        tcp = self.kin_meas.data.oMf[self._tcp_frame_id]
+        prepare(fill_tick, 0, *log.columns, 0.0, 0.0, False, False, 1.0, self._q_measured, tcp.rotation,
+                tcp.translation, *self._tick_sources)
+        self.kin_meas.prepare_fill_poses(self._link_poses)
+        prepare_operator = getattr(self.operator, "prepare", None)
+        if prepare_operator is not None:
+            _, linear, angular = self._grasp_velocity
+            prepare_operator(*self._hand_views, linear, angular)
 
     @staticmethod
     def _recorder_row_layout(recorder: Recorder) -> tuple[np.ndarray, np.ndarray]:
