@@ -271,10 +271,17 @@ class RowLayout:
         return self.render(time_ns, timestamps, None)
 
 
-def prepare_rendering(values: np.ndarray) -> None:
-    """Load the compiled pass of `RowLayout.render_values` for (n, k) blocks laid out as `values` now (wtp.jit.prepare)."""
-    prepare(_format_into_rows, values, _INTEGER_WORDS, _DOT3_WORDS, _DIGIT4_WORDS, _DIGIT2_WORDS,
-            np.zeros((1, NUMBER_WORDS), dtype=_WORD), np.zeros(0, dtype=np.intp))
+def prepare_rendering(rows: np.ndarray, columns: np.ndarray | None, tf_poses: np.ndarray) -> None:
+    """Load the compiled pass of `RowLayout.render_values` now, not at a recorder's first flush inside a loop,
+    for the blocks it renders: its (n, width) rows (those `columns` of them, if not None) and its /tf poses
+    (n, frames, 7) (wtp.jit.prepare)."""
+    two = min(2, len(rows))  # one row would be C- and F-contiguous: two give a chunk's block its layout
+    blocks = [rows[:two] if columns is None else rows[:two][:, columns]]
+    if tf_poses.shape[1]:
+        blocks.append(tf_poses[:two].reshape(two, -1))
+    for values in blocks:
+        prepare(_format_into_rows, values, _INTEGER_WORDS, _DOT3_WORDS, _DIGIT4_WORDS, _DIGIT2_WORDS,
+                np.zeros((1, NUMBER_WORDS), dtype=_WORD), np.zeros(0, dtype=np.intp))
 
 
 def render_messages(layout_for, name: str, parts: Sequence[tuple[int, str]], time_ns: np.ndarray,

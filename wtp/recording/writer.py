@@ -100,9 +100,8 @@ class Recorder:
         self._rows = np.zeros((capacity, self.row_width))
         self._time_s = np.zeros(capacity)
         # Numbers of the per-tick channels in message order (usually the row itself).
-        self._dense_columns = np.concatenate(
-            [np.arange(self.row_layout[name].start, self.row_layout[name].stop)
-             for _, spec in self._dense for name in spec.fields if name is not None])
+        self._dense_columns = np.concatenate([np.arange(self.row_layout[name].start, self.row_layout[name].stop)
+                                              for _, spec in self._dense for name in spec.fields if name is not None])
         self._dense_is_row = np.array_equal(self._dense_columns, np.arange(self.row_width))
         self._formatter = NumberFormatter(capacity, len(self._dense_columns))
         view = self._field_view
@@ -127,11 +126,7 @@ class Recorder:
         self._n_tf = 0
         self._tf_phase = 0
         self._tf_formatter = NumberFormatter(len(self._tf_poses), n_frames * 7)
-        # the chunks' number formatting, loaded now rather than at the first flush, inside the loop
-        rows = min(2, capacity)  # (one row would be C- and F-contiguous: two give the layout of a chunk's block)
-        prepare_rendering(self._rows[:rows] if self._dense_is_row else self._rows[:rows][:, self._dense_columns])
-        if n_frames:
-            prepare_rendering(self._tf_poses[:rows].reshape(rows, -1))
+        prepare_rendering(self._rows, None if self._dense_is_row else self._dense_columns, self._tf_poses)
 
         self._n = 0
         self._ticks = 0
