@@ -132,8 +132,9 @@ def test_a_label_at_the_bound_is_kept(tmp_path):
     assert load_scenario(scenario_file).steps[0].label == "é" * MAX_LABEL_CHARS
 
 
-def test_a_program_json_edited_to_a_long_label_is_refused_naming_the_pose(tmp_path):
-    """program.json is read with the same bound (a hand-edited one), naming `poses[i].label`."""
+def test_a_program_json_with_a_long_label_is_still_read(tmp_path):
+    """program.json is a format earlier sessions wrote when a program's labels had no bound: a longer
+    label is read as it was written (the KRL export cuts its comment at MAX_LABEL_CHARS)."""
     import numpy as np
 
     from test_export import _random_program
@@ -144,13 +145,9 @@ def test_a_program_json_edited_to_a_long_label_is_refused_naming_the_pose(tmp_pa
     data = json.loads(path.read_text())
     for pose in data["poses"]:
         pose["label"] = None
-    data["poses"][1]["label"] = "b" * MAX_LABEL_CHARS
-    path.write_text(json.dumps(data))
-    assert load_program(path).poses[1].label == "b" * MAX_LABEL_CHARS
     data["poses"][1]["label"] = "b" * 5000
     path.write_text(json.dumps(data))
-    with pytest.raises(ConfigError, match=r"poses\[1\]\.label.*at most 60"):
-        load_program(path)
+    assert load_program(path).poses[1].label == "b" * 5000
 
 
 @pytest.mark.parametrize("name, problem", [("t" * (MAX_LABEL_CHARS + 1), f"at most {MAX_LABEL_CHARS}"),

@@ -58,10 +58,11 @@ EXPORT_FORMATS = ("csv", "ros2", "ros2-yaml", "krl")
 """What `wtp export` writes: CSV, a ROS 2 JointTrajectory as MCAP or YAML, a KUKA KRL program."""
 
 MAX_LABEL_CHARS = 60
-"""The longest mark label (a program's `steps[i].label`, program.json's `poses[i].label`): it becomes a
-KRL comment (`wtp export --format krl` keeps 60 characters), a plot's annotation and a table's cell,
-so a label is refused when longer rather than cut where it is shown (5000 characters were accepted).
-A tool file's `name` has the same bound (a program's `name` is at most 64: it names a folder)."""
+"""The longest mark label of a program (`steps[i].label`): it becomes a KRL comment (`wtp export --format
+krl` keeps 60 characters), a plot's annotation and a table's cell, so a label is refused when longer
+rather than cut where it is shown (5000 characters were accepted). program.json's `poses[i].label` is
+read as written: earlier sessions wrote longer ones. A tool file's `name` has the same bound (a
+program's `name` is at most 64: it names a folder)."""
 
 MAX_SEED = 2**63 - 1
 """The largest seed (`--seed`, a program's `seed`): a signed 64-bit integer, as JSON readers, parquet and numpy

@@ -19,7 +19,7 @@ import numpy as np
 
 from wtp.errors import ConfigError, ProgramError
 from wtp.files import write_text_atomic
-from wtp.names import JOINT_NAMES, MAX_LABEL_CHARS, N_JOINTS, POSE_KINDS
+from wtp.names import JOINT_NAMES, N_JOINTS, POSE_KINDS
 
 __all__ = ["FORMAT", "KINDS", "VERSION", "SignificantPose", "TaughtProgram", "load_program", "pose_kinds_array",
            "program_from_dict", "program_to_dict", "write_program"]
@@ -241,8 +241,6 @@ def program_from_dict(data: object, source: str) -> TaughtProgram:
         label = raw.get("label")
         if label is not None and (not isinstance(label, str) or not label):
             raise ConfigError(source, f"{key}.label", f"expected a non-empty string or null, got {label!r}")
-        if label is not None and len(label) > MAX_LABEL_CHARS:
-            raise ConfigError(source, f"{key}.label", f"is {len(label)} characters long; at most {MAX_LABEL_CHARS}")
         poses.append(SignificantPose(index=n, kind=kind, time_s=time, q=q, tcp_position_m=position,
                                      tcp_quaternion_xyzw=quaternion, label=label))
     for n in (0, len(poses) - 1):
