@@ -162,6 +162,82 @@ def test_pushing_hard_in_the_closed_loop_keeps_the_true_tcp_inside_the_box(tmp_p
     assert 0 < overpowered <= 12  # both kinds of run were exercised
 
 
+class RampPush:
+    """An operator who ramps a push at the grasp (world axes) up over `ramp_s` from `start_s`, holds it to `end_s`."""
+
+    end_reason = "script"
+
+    def __init__(self, wrench, start_s, ramp_s, end_s):
+        self.wrench, self.start_s, self.ramp_s, self.end_s = wrench, start_s, ramp_s, end_s
+
+    def update(self, t, R_tcp, p_tcp, p_grasp, omega, v):
+        share = min(max((t - self.start_s) / self.ramp_s, 0.0), 1.0)
+        return HandCommand(force_W=self.wrench[:3] * share, torque_W=self.wrench[3:] * share, hands_on=share > 0,
+                           done=t >= self.end_s)
+
+
+def test_a_hand_that_keeps_pushing_a_joint_into_its_margin_does_not_bend_the_arm_past_it(tmp_path):
+    """16 short sessions (random tools up to 7 kg, every compensation mode and motion source): one joint starts
+    0.5 deg outside its margin and the operator's push, ramped up over 0.1 s like a hand's and then held, drives it
+    into its limit. The servo yields to the push, so the reference alone held at the margin leaves the true joint
+    inside it by the deflection (up to 0.05 deg here without the fix); the margin on the measured joints keeps
+    the simulator's true joint within 0.006 deg of the margin while the push builds and within 0.002 deg once it
+    is steady. Pushes that saturate a motor are left out (the arm cannot resist them; the other test bounds them)."""
+    rng = np.random.default_rng(41)
+    margin_deg = 5.0
+    margin = np.radians(margin_deg)
+    worst_building, worst_steady, pushed_to_margin, steady_ticks = np.inf, np.inf, 0, 0
+    for run in range(16):
+        tool_file = tmp_path / f"tool{run}.toml"
+        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
+        kin = Kinematics(load_tool(tool_file))
+        lower, upper = kin.limits.position_lower + margin, kin.limits.position_upper - margin
+        start_q = np.clip(kin.home + rng.normal(scale=0.3, size=7), lower + 0.1, upper - 0.1)
+        joint, up = int(rng.integers(7)), bool(rng.random() < 0.5)
+        start_q[joint] = upper[joint] - np.radians(0.5) if up else lower[joint] + np.radians(0.5)
+        # the wrench whose joint torque is that joint's column of J^T: it drives the joint towards the limit
+        column = kin.jacobian(start_q, "grasp")[:, joint] * (1.0 if up else -1.0)
+        force = column[:3] / max(np.linalg.norm(column[:3]), 1e-9) * rng.uniform(10.0, 60.0)
+        torque = column[3:] / max(np.linalg.norm(column[3:]), 1e-9) * rng.uniform(0.2, 3.0)
+        wrench = np.concatenate([force, torque])
+        scenario = scenario_from_dict({
+            "format": 1, "name": f"ramp{run}", "tool": str(tool_file), "seed": run,
+            "teach": {"compensation": MODES[run % 4], "motion": ("command", "kalman", "reference")[run % 3],
+                      "start_q": start_q.tolist(), "settle_s": 0.1},
+            "safety": {"joint_margin_deg": margin_deg, "workspace_min_m": [-2.0, -2.0, -2.0],
+                       "workspace_max_m": [2.0, 2.0, 2.0]},
+            "steps": [{"action": "release", "duration_s": 0.9}]}, tmp_path / f"ramp{run}.toml")
+        session = TeachSession(scenario, operator_factory=lambda s: RampPush(wrench, 0.15, 0.1, 1.0))
+        torque_peak = np.zeros(7)
+        step = session.cell.step
+
+        def step_and_watch():
+            step()
+            np.maximum(torque_peak, np.abs(session.cell.actuator_torques()), out=torque_peak)
+
+        session.cell.step = step_and_watch
+        session.run(None)
+        if np.any(torque_peak >= session.cell.limits.torque * (1 - 1e-9)):
+            continue
+        log, limits = session.log, session.cell.limits
+        t, q_true = log.view("time_s"), log.view("q_true")[:, joint]
+        distance = np.degrees(limits.position_upper[joint] - q_true if up else q_true - limits.position_lower[joint])
+        reached = distance < margin_deg + 0.05
+        if not reached.any():
+            continue
+        pushed_to_margin += 1
+        arrival = t[np.argmax(reached)]
+        steady = t >= arrival + 0.15
+        worst_building = min(worst_building, float(distance.min()))
+        if steady.any():
+            steady_ticks += int(steady.sum())
+            worst_steady = min(worst_steady, float(distance[steady].min()))
+    print(f"{pushed_to_margin} of 16 pushed to the margin; closest {worst_building:.4f} deg, "
+          f"steady {worst_steady:.4f} deg over {steady_ticks} ticks")
+    assert pushed_to_margin >= 8 and steady_ticks > 1000
+    assert worst_building >= margin_deg - 0.006 and worst_steady >= margin_deg - 0.002
+
+
 # --- a diverging simulation ------------------------------------------------------------
 
 

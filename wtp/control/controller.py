@@ -287,7 +287,7 @@ class Controller:
         self.ik = DifferentialIK(self.kinematics, IKParams(
             joint_margin_rad=math.radians(safety.joint_margin_deg), tcp_speed_max_m_s=safety.tcp_speed_max_m_s,
             tcp_angular_speed_max_rad_s=safety.tcp_angular_speed_max_rad_s, workspace_min_m=safety.workspace_min_m,
-            workspace_max_m=safety.workspace_max_m), self.dt, also_frames=("ft_sensor",))
+            workspace_max_m=safety.workspace_max_m), self.dt, also_frames=("ft_sensor",), servo=servo.discrete(self.dt))
         self.safety = SafetyMonitor(safety, self.dt)
         self.command = Command(self.ik.q, self.ik.qd, self.compensator.F_c, self.compensator.F_c_unthresholded,
                                self.compensator.F_nc, self.estimator.qd)
@@ -355,7 +355,7 @@ class Controller:
             events.append(tare)
         twist = self._hold_twist if contact.settling else self._control(hold)
         ik = self.ik
-        ik.step(twist)
+        ik.step(twist, measurement.q)  # the margins hold on the measured joints too (the arm's deflection)
         self.admittance.accept(ik.achieved_twist)
         if ik.joints_at_margin:
             safety.report_joint_margin(ik.at_margin, JOINT_NAMES)

@@ -34,11 +34,15 @@ Limits, in this order:
    limited as above, and scaled down uniformly until every limit and cap holds (a uniform
    scale towards zero keeps every joint, margin and cap limit that already held).
    Steps 4 and 5 only slow joints down, possibly faster than the acceleration limit.
-q_ref is integrated with the trapezoidal rule, q += (qd_prev + qd) dt / 2, which makes the
-servo's Hermite interpolation a constant acceleration over each tick. (With q += qd dt the
-interpolated reference overshoots mid-tick and decelerates at the tick's end, so the arm's
-acceleration at the sampling instants has the opposite sign of its mean: the compensation then
-feeds the tool's inertia back with the wrong sign.)
+The margins hold on the measured joints too. The servo resists the operator's push with no more
+than its stiffness, so a hand pushing a joint held at its margin bends the arm past the reference
+(a few hundredths of a degree; more when the push saturates a motor). The inversion predicts where
+the servo's model (wtp.control.servo_model) puts the arm for the references it sent. The measured
+joints minus that prediction, low-passed over DEFLECTION_FILTER_S, is the push's deflection: the
+servo's lag is not in it. That deflection moves the margin towards the reference by as much, at
+most half the margin. A reference already closer to that margin than its deflection moves back
+out at (the shortfall) / RECEDE_S. The recede goes through the acceleration limit, and the caps and
+the box take precedence over it. Step 4's brake never speeds a joint up.
 The twist actually achieved, J qd, is returned for the admittance to take as its state.
 """
 
@@ -53,6 +57,12 @@ from wtp.errors import ConfigError, NumericalError
 from wtp.jit import checked, gram, kernel, matvec, prepare, rmatvec, smallest_eigenvalue
 from wtp.model.chain import ChainKinematics, frame_jacobian
 from wtp.model.robot import Kinematics
+
+DEFLECTION_FILTER_S = 0.01
+"""Time constant [s] of the low-pass on the arm's deflection from its reference (measured - reference joints)."""
+
+RECEDE_S = 0.03
+"""A reference inside its deflection-corrected margin moves back out at (the shortfall) / RECEDE_S [rad/s]."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +101,8 @@ class DifferentialIK:
         q: the new joint reference [rad]; qd: its velocity [rad/s]; achieved_twist: J qd.
         at_margin: per joint, True where the margin stopped it this tick.
         at_wall: the workspace box slowed the achieved motion this tick.
+        deflection: (7,) the measured joints minus where the servo's model puts the arm, low-passed [rad].
+        servo_state: (7, 2) that prediction (position [rad], velocity [rad/s]) for the current reference's instant.
         joints_at_margin: how many joints the margins stopped this tick.
         tcp_speed: the achieved linear speed of the frame |J qd| [m/s].
         p_tcp: the reference TCP position at the tick's start [m] (world).
@@ -103,7 +115,7 @@ class DifferentialIK:
     """
 
     def __init__(self, kinematics: Kinematics, params: IKParams, dt: float, frame: str = "tcp",
-                 also_frames: tuple[str, ...] = ()):
+                 also_frames: tuple[str, ...] = (), servo: tuple[np.ndarray, np.ndarray] | None = None):
         self.kinematics = kinematics
         self.params = params
         self.dt = dt
@@ -135,16 +147,23 @@ class DifferentialIK:
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
         self.J = np.zeros((6, n))
+        self.deflection = np.zeros(n)
+        self.servo_state = np.zeros((n, 2))
+        # one tick of the servo: [q, qd] <- Phi [q, qd] + Gamma [q0, qd0, q1, qd1] (default: it tracks exactly)
+        phi, gamma = servo if servo is not None else (np.zeros((2, 2)), np.array([[0, 0, 1.0, 0], [0, 0, 0, 1.0]]))
+        self._servo = np.ascontiguousarray(np.hstack([phi, gamma]), dtype=float)
         self._jacobian_arguments = (self.chain.joints, self.chain.work, self.q, self._frame, self.J, self._placement,
                                     self._also_frames, self.frame_positions)
         p = params  # `step`'s arguments after the twist (params is frozen; the buffers are updated in place)
         self._step_arguments = (
             self.q, self.qd, self.home, self.lower, self.upper, self.speed_max, self._two_brake,
-            self.velocity_step_max, self.dt, p.nullspace_gain, p.damping_max, p.singular_threshold,
+            self.velocity_step_max, self.dt, self._servo, self.servo_state, self.deflection,
+            min(dt / DEFLECTION_FILTER_S, 1.0), 1.0 / RECEDE_S,
+            0.5 * params.joint_margin_rad, p.nullspace_gain, p.damping_max, p.singular_threshold,
             p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp, p.workspace_min_m, p.workspace_max_m,
             self.achieved_twist, self.at_margin)
         prepare(frame_jacobian, *self._jacobian_arguments)
-        prepare(_inversion_step, self.J, np.zeros(6), *self._step_arguments)
+        prepare(_inversion_step, self.J, np.zeros(6), self.q, *self._step_arguments)
 
     def reset(self, q: np.ndarray) -> None:
         self.q[:] = q
@@ -154,6 +173,9 @@ class DifferentialIK:
         self.at_wall = False
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
+        self.deflection.fill(0.0)
+        self.servo_state[:, 0] = q
+        self.servo_state[:, 1] = 0.0
         self._evaluated = False
 
     def jacobian(self) -> np.ndarray:
@@ -162,22 +184,27 @@ class DifferentialIK:
         self._evaluated = True
         return self.J
 
-    def step(self, twist: np.ndarray) -> np.ndarray:
-        """One tick: solve for qd under the limits, integrate q, return qd."""
+    def step(self, twist: np.ndarray, q_measured: np.ndarray | None = None) -> np.ndarray:
+        """One tick: solve for qd under the limits, integrate q, return qd.
+
+        q_measured: (7,) the measured joints [rad] at the instant of the current reference q (the
+        margins hold on them too); default: the reference itself (no deflection).
+        """
         J = self.J if self._evaluated else self.jacobian()
         self._evaluated = False
+        q_measured = self.q if q_measured is None else checked(q_measured, self.q.shape, "q_measured")
         self.min_singular_value, self.speed_scale, solved, self.at_wall, self.joints_at_margin, self.tcp_speed = \
-            _inversion_step(J, checked(twist, (6,), "twist"), *self._step_arguments)
+            _inversion_step(J, checked(twist, (6,), "twist"), q_measured, *self._step_arguments)
         if not solved:
             raise NumericalError("IK: the damped normal matrix is not positive definite")
         return self.qd
 
 
 @kernel
-def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
-                    nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
+def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
+                    servo, servo_state, deflection, deflection_gain, recede_rate, deflection_max, nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
                     workspace_min, workspace_max, achieved_twist, at_margin):
-    """The module docstring's step, in place on q, qd, achieved_twist, at_margin.
+    """The module docstring's step, in place on q, qd, achieved_twist, at_margin, servo_state, deflection.
 
     Returns (smallest singular value of J, common speed scale, solved, stopped at the box, joints at their
     margin, the achieved linear TCP speed [m/s]); solved is False when the damped normal matrix was not
@@ -195,14 +222,23 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
     for i in range(n):
         z[i] = pull * (home[i] - q[i])
 
-    # towards a margin no faster than the joint can brake to a stop there
+    # towards a margin no faster than the joint can brake to a stop there; the margin moved in by the arm's
+    # deflection (fastest < 0: the reference must move back out at least that fast); brake_*: never < 0
     fastest_up = np.empty(n)
     fastest_down = np.empty(n)
+    brake_up = np.empty(n)
+    brake_down = np.empty(n)
     for i in range(n):
-        room_up = max(upper[i] - q[i], 0.0)
-        room_down = max(q[i] - lower[i], 0.0)
-        fastest_up[i] = min(math.sqrt(room_up * two_brake[i]), room_up / dt)
-        fastest_down[i] = min(math.sqrt(room_down * two_brake[i]), room_down / dt)
+        offset = q_measured[i] - servo_state[i, 0]
+        if math.isfinite(offset):  # an encoder that reads NaN must not disable the margins
+            deflection[i] += deflection_gain * (offset - deflection[i])
+        shift = min(abs(deflection[i]), deflection_max)
+        room_up = upper[i] - q[i] - (shift if deflection[i] > 0.0 else 0.0)
+        room_down = q[i] - lower[i] - (shift if deflection[i] < 0.0 else 0.0)
+        fastest_up[i] = _fastest_towards(room_up, two_brake[i], dt, recede_rate)
+        fastest_down[i] = _fastest_towards(room_down, two_brake[i], dt, recede_rate)
+        brake_up[i] = max(fastest_up[i], 0.0)
+        brake_down[i] = max(fastest_down[i], 0.0)
     free = np.empty(n, dtype=np.bool_)
     fixed_qd = np.zeros(n)
     for i in range(n):
@@ -236,7 +272,7 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
 
     # 3. acceleration limits, 4. the margin brake again and the TCP speed caps
     _limit_acceleration(qd, velocity_step_max, new_qd)
-    _brake_at_margins(fastest_up, fastest_down, new_qd, at_margin)
+    _brake_at_margins(brake_up, brake_down, new_qd, at_margin)
     matvec(J, new_qd, achieved_twist)
     _scale(_cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), new_qd, achieved_twist)
 
@@ -266,24 +302,88 @@ def _inversion_step(J, twist, q, qd, home, lower, upper, speed_max, two_brake, v
         scale = 1.0
         for i in range(n):
             scale = min(scale, speed_max[i] / max(abs(new_qd[i]), 1e-300))
-            if new_qd[i] > fastest_up[i]:
-                scale = min(scale, fastest_up[i] / new_qd[i])
-            elif new_qd[i] < -fastest_down[i]:
-                scale = min(scale, fastest_down[i] / -new_qd[i])
+            if new_qd[i] > brake_up[i]:
+                scale = min(scale, brake_up[i] / new_qd[i])
+            elif new_qd[i] < -brake_down[i]:
+                scale = min(scale, brake_down[i] / -new_qd[i])
         matvec(J, new_qd, achieved_twist)
         scale = min(scale, _cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max))
         scale = min(scale, _box_scale(stop, achieved_twist, dt, workspace_min, workspace_max))
         _scale(scale, new_qd, achieved_twist)
 
+    # 6. a reference inside its deflection-corrected margin moves back out, within the acceleration limit and as
+    #    far as the TCP caps and the box allow (the uniform scalings above would slow the recede with the rest)
+    _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_speed_max, tcp_angular_speed_max,
+            workspace_min, workspace_max, new_qd, achieved_twist, at_margin)
+
     held = 0
     for i in range(n):
-        q[i] = min(max(q[i] + (qd[i] + new_qd[i]) * (0.5 * dt), lower[i]), upper[i])
+        q_next = min(max(q[i] + (qd[i] + new_qd[i]) * (0.5 * dt), lower[i]), upper[i])
+        x, v = servo_state[i, 0], servo_state[i, 1]  # the servo's model over the tick to the new reference
+        servo_state[i, 0] = servo[0, 0] * x + servo[0, 1] * v + servo[0, 2] * q[i] + servo[0, 3] * qd[i] \
+            + servo[0, 4] * q_next + servo[0, 5] * new_qd[i]
+        servo_state[i, 1] = servo[1, 0] * x + servo[1, 1] * v + servo[1, 2] * q[i] + servo[1, 3] * qd[i] \
+            + servo[1, 4] * q_next + servo[1, 5] * new_qd[i]
+        q[i] = q_next
         qd[i] = new_qd[i]
         if at_margin[i]:
             held += 1
     tcp_speed = math.sqrt(achieved_twist[0] * achieved_twist[0] + achieved_twist[1] * achieved_twist[1]
                           + achieved_twist[2] * achieved_twist[2])
     return sigma_min, speed_scale, True, at_wall, held, tcp_speed
+
+
+@kernel
+def _fastest_towards(room, two_brake, dt, recede_rate):
+    """The fastest speed [rad/s] towards a margin `room` [rad] away that still stops there: sqrt(2 a room),
+    and no more than the room in one tick; with the margin passed (room < 0), minus the recede speed."""
+    if room < 0.0:
+        return room * recede_rate
+    return min(math.sqrt(room * two_brake), room / dt)
+
+
+@kernel
+def _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_speed_max, tcp_angular_speed_max,
+            workspace_min, workspace_max, new_qd, achieved_twist, at_margin):
+    """Per joint whose margin is passed (fastest < 0), new_qd moved to the recede speed (as far as its acceleration
+    limit allows), then the whole move scaled by the largest s in [0, 1] that keeps the achieved twist within the
+    caps and the box as well as it was (bisection: the s that keep them are an interval that holds 0)."""
+    n, m = new_qd.shape[0], achieved_twist.shape[0]
+    push = np.zeros(n)
+    pushed = False
+    for i in range(n):
+        target = new_qd[i]
+        if fastest_down[i] < 0.0:
+            target = max(target, min(-fastest_down[i], qd[i] + velocity_step_max[i]))
+        if fastest_up[i] < 0.0:
+            target = min(target, max(fastest_up[i], qd[i] - velocity_step_max[i]))
+        if target != new_qd[i]:
+            push[i] = target - new_qd[i]
+            at_margin[i] = True
+            pushed = True
+    if not pushed:
+        return
+    extra = matvec(J, push, np.empty(m))
+    cap_before = min(_cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), 1.0)
+    box_before = min(_box_scale(stop, achieved_twist, dt, workspace_min, workspace_max), 1.0)
+    trial = np.empty(m)
+    low, high, s = 0.0, 1.0, 1.0
+    for _ in range(40):
+        for i in range(m):
+            trial[i] = achieved_twist[i] + s * extra[i]
+        if (_cap_scale(trial, tcp_speed_max, tcp_angular_speed_max) >= cap_before
+                and _box_scale(stop, trial, dt, workspace_min, workspace_max) >= box_before):
+            if s == high:
+                break
+            low = s
+        else:
+            high = s
+        s = 0.5 * (low + high)
+    s = low if s != high else s
+    for i in range(n):
+        new_qd[i] += s * push[i]
+    for i in range(m):
+        achieved_twist[i] += s * extra[i]
 
 
 @kernel
