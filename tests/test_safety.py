@@ -117,6 +117,20 @@ class SteadyPush:
         return HandCommand(force_W=self.wrench[:3] * on, torque_W=self.wrench[3:] * on, hands_on=on, done=t >= self.end_s)
 
 
+def run_saturating(session) -> tuple[dict, bool]:
+    """Run the session without outputs: its summary, and whether a motor's torque reached its limit on the way."""
+    torque_peak = np.zeros(7)
+    step = session.cell.step
+
+    def step_and_watch():
+        step()
+        np.maximum(torque_peak, np.abs(session.cell.actuator_torques()), out=torque_peak)
+
+    session.cell.step = step_and_watch
+    summary = session.run(None).summary
+    return summary, bool(np.any(torque_peak >= session.cell.limits.torque * (1 - 1e-9)))
+
+
 def test_pushing_hard_in_the_closed_loop_keeps_the_true_tcp_inside_the_box(tmp_path):
     """24 short teach sessions (every compensation mode; random tools up to 7 kg; start poses with joints at their
     margins; box walls 0-20 mm away; a steady push up to 400 N / 20 N m): the simulator's true TCP never passes a
@@ -141,16 +155,7 @@ def test_pushing_hard_in_the_closed_loop_keeps_the_true_tcp_inside_the_box(tmp_p
                        "joint_margin_deg": margin_deg},
             "steps": [{"action": "release", "duration_s": 0.4}]}, tmp_path / f"push{run}.toml")
         session = TeachSession(scenario, operator_factory=lambda s: SteadyPush(wrench, 0.1, 0.5))
-        torque_peak = np.zeros(7)
-        step = session.cell.step
-
-        def step_and_watch():
-            step()
-            np.maximum(torque_peak, np.abs(session.cell.actuator_torques()), out=torque_peak)
-
-        session.cell.step = step_and_watch
-        summary = session.run(None).summary
-        saturated = bool(np.any(torque_peak >= session.cell.limits.torque * (1 - 1e-9)))
+        summary, saturated = run_saturating(session)
         overpowered += saturated
         worst_wall = min(worst_wall, summary["workspace_margin_min_mm"])
         worst_joint[saturated] = min(worst_joint[saturated], summary["joint_limit_distance_min_deg"])
@@ -208,16 +213,7 @@ def test_a_hand_that_keeps_pushing_a_joint_into_its_margin_does_not_bend_the_arm
                        "workspace_max_m": [2.0, 2.0, 2.0]},
             "steps": [{"action": "release", "duration_s": 0.9}]}, tmp_path / f"ramp{run}.toml")
         session = TeachSession(scenario, operator_factory=lambda s: RampPush(wrench, 0.15, 0.1, 1.0))
-        torque_peak = np.zeros(7)
-        step = session.cell.step
-
-        def step_and_watch():
-            step()
-            np.maximum(torque_peak, np.abs(session.cell.actuator_torques()), out=torque_peak)
-
-        session.cell.step = step_and_watch
-        session.run(None)
-        if np.any(torque_peak >= session.cell.limits.torque * (1 - 1e-9)):
+        if run_saturating(session)[1]:
             continue
         log, limits = session.log, session.cell.limits
         t, q_true = log.view("time_s"), log.view("q_true")[:, joint]
