@@ -234,6 +234,53 @@ def test_a_hand_that_keeps_pushing_a_joint_into_its_margin_does_not_bend_the_arm
     assert worst_building >= margin_deg - 0.006 and worst_steady >= margin_deg - 0.002
 
 
+def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it(tmp_path):
+    """20 short sessions (random tools up to 7 kg, every compensation mode and motion source): the TCP starts
+    1-3 mm from one wall of the box and the operator's push (10-60 N), ramped up over 0.1 s and then held, drives
+    it into the wall. The servo yields to the push, so a box kept on the reference alone leaves the true TCP
+    outside by the arm's deflection (0.77 mm here without the fix); the box moved in by the deflection keeps
+    the simulator's true TCP within 0.1 mm of the wall once the push has been steady for 0.3 s (mostly within
+    0.02 mm), and within 0.3 mm while it builds and the arm arrives at the wall. Left out: pushes that saturate a motor (the arm cannot resist them), and postures that
+    drive a joint to its speed limit for a slow TCP (near a singularity the box's one-tick linear prediction is
+    off by micrometres per tick; the random-push test above bounds those)."""
+    rng = np.random.default_rng(43)
+    worst_mm, worst_steady_mm, at_wall, sessions = np.inf, np.inf, 0, 0
+    for run in range(20):
+        tool_file = tmp_path / f"tool{run}.toml"
+        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
+        kin = Kinematics(load_tool(tool_file))
+        margin = np.radians(5.0)
+        start_q = np.clip(kin.home + rng.normal(scale=0.3, size=7), kin.limits.position_lower + margin + 0.2,
+                          kin.limits.position_upper - margin - 0.2)
+        p0 = kin.frame_pose(start_q, "tcp")[1]
+        low, high = p0 - 1.0, p0 + 1.0
+        axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
+        (high if sign > 0 else low)[axis] = p0[axis] + sign * rng.uniform(0.001, 0.003)
+        force = np.zeros(3)
+        force[axis] = sign * rng.uniform(10.0, 60.0)
+        force += rng.normal(scale=5.0, size=3)  # not square to the wall
+        wrench = np.concatenate([force, rng.normal(scale=0.3, size=3)])
+        scenario = scenario_from_dict({
+            "format": 1, "name": f"wall{run}", "tool": str(tool_file), "seed": run,
+            "teach": {"compensation": MODES[run % 4], "motion": ("command", "kalman", "reference")[run % 3],
+                      "start_q": start_q.tolist(), "settle_s": 0.1},
+            "safety": {"workspace_min_m": low.tolist(), "workspace_max_m": high.tolist()},
+            "steps": [{"action": "release", "duration_s": 0.9}]}, tmp_path / f"wall{run}.toml")
+        session = TeachSession(scenario, operator_factory=lambda s: RampPush(wrench, 0.15, 0.1, 1.0))
+        summary, saturated = run_saturating(session)
+        if saturated or summary["max_joint_speed_ratio"] >= 0.9:
+            continue
+        sessions += 1
+        tcp, t = session.log.view("tcp_true"), session.log.view("time_s")
+        inside_mm = np.minimum((tcp - low).min(axis=1), (high - tcp).min(axis=1)) * 1e3
+        worst_mm = min(worst_mm, float(inside_mm.min()))
+        worst_steady_mm = min(worst_steady_mm, float(inside_mm[t >= 0.55].min()))
+        at_wall += inside_mm[t >= 0.55].min() < 0.05
+    print(f"{sessions} of 20 sessions kept, {at_wall} held at the wall; closest approach {worst_mm:.4f} mm, "
+          f"steady {worst_steady_mm:.4f} mm")
+    assert sessions >= 10 and at_wall >= 7
+    assert worst_mm >= -0.3 and worst_steady_mm >= -0.1
+
 # --- a diverging simulation ------------------------------------------------------------
 
 

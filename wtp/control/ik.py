@@ -28,8 +28,9 @@ Limits, in this order:
    c = p + J qd_prev dt / 2 (trapezoidal rule), plus a full tick at the new speed, c + J qd dt,
    must stay inside the box. Keeping that every tick keeps the reference TCP inside at every tick
    (by induction: qd = 0 always satisfies it), and the servo, critically damped, approaches its
-   reference without overshoot, so the arm's TCP stays inside up to its deflection under the
-   operator's push. When the box bites, the achieved twist with its into-wall components cut to
+   reference without overshoot. The box is moved in by the TCP's deflection under the operator's
+   push (J times the joints' deflection, below, at most TCP_DEFLECTION_MAX_M), so the arm's true
+   TCP stays inside too; a reference past that box moves back in at (the distance) / RECEDE_S. When the box bites, the achieved twist with its into-wall components cut to
    what the box allows is solved again with the same joints held (the TCP slides along the wall),
    limited as above, and scaled down uniformly until every limit and cap holds (a uniform
    scale towards zero keeps every joint, margin and cap limit that already held).
@@ -62,7 +63,10 @@ DEFLECTION_FILTER_S = 0.01
 """Time constant [s] of the low-pass on the arm's deflection from its reference (measured - reference joints)."""
 
 RECEDE_S = 0.03
-"""A reference inside its deflection-corrected margin moves back out at (the shortfall) / RECEDE_S [rad/s]."""
+"""A reference inside its deflection-corrected margin (or box) moves back out at (the shortfall) / RECEDE_S."""
+
+TCP_DEFLECTION_MAX_M = 0.01
+"""The box moves in by the TCP's deflection (J times the joints') up to this much [m] per axis."""
 
 
 @dataclass(frozen=True)
@@ -280,16 +284,28 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
     carried = np.empty(m)  # the TCP's motion over this tick if the joints stop at its end, / (dt / 2)
     matvec(J, qd, carried)
     stop = np.empty(3)  # where the reference TCP reaches this tick if the joints stop at its end
+    box_min, box_max = np.empty(3), np.empty(3)  # the box moved in by the push's deflection of the TCP (J deflection)
     for i in range(3):
         stop[i] = p_tcp[i] + carried[i] * (0.5 * dt)
+        bent = 0.0
+        for j in range(n):
+            bent += J[i, j] * deflection[j]
+        bent = min(max(bent, -TCP_DEFLECTION_MAX_M), TCP_DEFLECTION_MAX_M)
+        box_min[i] = workspace_min[i] - min(bent, 0.0)
+        box_max[i] = workspace_max[i] - max(bent, 0.0)
     at_wall = False
-    if _box_scale(stop, achieved_twist, dt, workspace_min, workspace_max) < 1.0:
+    outside = False  # the reference is past the box moved in by the deflection: it recedes
+    for i in range(3):
+        outside = outside or stop[i] < box_min[i] or stop[i] > box_max[i]
+    if outside or _box_scale(stop, achieved_twist, dt, box_min, box_max) < 1.0:
         at_wall = True
         # slide along the wall: the into-wall components cut to what the box allows, solved again with
         # the same joints held (those the margins stopped)
         target = achieved_twist.copy()
-        for i in range(3):
-            target[i] = min(max(target[i], (workspace_min[i] - stop[i]) / dt), (workspace_max[i] - stop[i]) / dt)
+        for i in range(3):  # past a wall (the deflection's box), back inside at (the distance) / RECEDE_S
+            low, high = box_min[i] - stop[i], box_max[i] - stop[i]
+            target[i] = min(max(target[i], low * recede_rate if low > 0.0 else low / dt),
+                            high * recede_rate if high < 0.0 else high / dt)
         for i in range(n):
             free[i] = not at_margin[i]
             fixed_qd[i] = new_qd[i]
@@ -308,13 +324,13 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
                 scale = min(scale, brake_down[i] / -new_qd[i])
         matvec(J, new_qd, achieved_twist)
         scale = min(scale, _cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max))
-        scale = min(scale, _box_scale(stop, achieved_twist, dt, workspace_min, workspace_max))
+        scale = min(scale, _box_scale(stop, achieved_twist, dt, box_min, box_max))
         _scale(scale, new_qd, achieved_twist)
 
     # 6. a reference inside its deflection-corrected margin moves back out, within the acceleration limit and as
     #    far as the TCP caps and the box allow (the uniform scalings above would slow the recede with the rest)
     _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_speed_max, tcp_angular_speed_max,
-            workspace_min, workspace_max, new_qd, achieved_twist, at_margin)
+            box_min, box_max, new_qd, achieved_twist, at_margin)
 
     held = 0
     for i in range(n):
@@ -347,7 +363,8 @@ def _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_sp
             workspace_min, workspace_max, new_qd, achieved_twist, at_margin):
     """Per joint whose margin is passed (fastest < 0), new_qd moved to the recede speed (as far as its acceleration
     limit allows), then the whole move scaled by the largest s in [0, 1] that keeps the achieved twist within the
-    caps and the box as well as it was (bisection: the s that keep them are an interval that holds 0)."""
+    caps and the box as well as it was, or no further past the box (bisection: the s that keep them are an
+    interval that holds 0)."""
     n, m = new_qd.shape[0], achieved_twist.shape[0]
     push = np.zeros(n)
     pushed = False
@@ -365,14 +382,14 @@ def _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_sp
         return
     extra = matvec(J, push, np.empty(m))
     cap_before = min(_cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), 1.0)
-    box_before = min(_box_scale(stop, achieved_twist, dt, workspace_min, workspace_max), 1.0)
+    beyond_before = _beyond_box(stop, achieved_twist, dt, workspace_min, workspace_max)
     trial = np.empty(m)
     low, high, s = 0.0, 1.0, 1.0
     for _ in range(40):
         for i in range(m):
             trial[i] = achieved_twist[i] + s * extra[i]
         if (_cap_scale(trial, tcp_speed_max, tcp_angular_speed_max) >= cap_before
-                and _box_scale(stop, trial, dt, workspace_min, workspace_max) >= box_before):
+                and _beyond_box(stop, trial, dt, workspace_min, workspace_max) <= beyond_before):
             if s == high:
                 break
             low = s
@@ -417,6 +434,16 @@ def _cap_scale(twist, speed_max, angular_speed_max):
     if angular > angular_speed_max:
         scale = min(scale, angular_speed_max / angular)
     return scale
+
+
+@kernel
+def _beyond_box(stop, twist, dt, workspace_min, workspace_max):
+    """How far [m] stop + v dt is past the box on its worst axis (0 inside)."""
+    beyond = 0.0
+    for i in range(3):
+        end = stop[i] + twist[i] * dt
+        beyond = max(beyond, workspace_min[i] - end, end - workspace_max[i])
+    return beyond
 
 
 @kernel
