@@ -240,9 +240,10 @@ def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it
     it into the wall. The servo yields to the push, so a box kept on the reference alone leaves the true TCP
     outside by the arm's deflection (0.77 mm here without the fix); the box moved in by the deflection keeps
     the simulator's true TCP within 0.1 mm of the wall once the push has been steady for 0.3 s (mostly within
-    0.02 mm), and within 0.3 mm while it builds and the arm arrives at the wall. Left out: pushes that saturate a motor (the arm cannot resist them), and postures that
-    drive a joint to its speed limit for a slow TCP (near a singularity the box's one-tick linear prediction is
-    off by micrometres per tick; the random-push test above bounds those)."""
+    0.02 mm), and within 0.3 mm while it builds and the arm arrives at the wall. Left out: pushes that saturate
+    a motor (the arm cannot resist them), and postures that drive a joint to its speed limit for a slow TCP (near
+    a singularity the box's one-tick linear prediction is off by micrometres per tick; the random-push test
+    above bounds those)."""
     rng = np.random.default_rng(43)
     worst_mm, worst_steady_mm, at_wall, sessions = np.inf, np.inf, 0, 0
     for run in range(20):

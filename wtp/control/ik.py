@@ -30,7 +30,8 @@ Limits, in this order:
    (by induction: qd = 0 always satisfies it), and the servo, critically damped, approaches its
    reference without overshoot. The box is moved in by the TCP's deflection under the operator's
    push (J times the joints' deflection, below, at most TCP_DEFLECTION_MAX_M), so the arm's true
-   TCP stays inside too; a reference past that box moves back in at (the distance) / RECEDE_S. When the box bites, the achieved twist with its into-wall components cut to
+   TCP stays inside too; a reference past that box moves back in at (the distance) / RECEDE_S.
+   When the box bites, the achieved twist with its into-wall components cut to
    what the box allows is solved again with the same joints held (the TCP slides along the wall),
    limited as above, and scaled down uniformly until every limit and cap holds (a uniform
    scale towards zero keeps every joint, margin and cap limit that already held).
@@ -44,6 +45,11 @@ servo's lag is not in it. That deflection moves the margin towards the reference
 most half the margin. A reference already closer to that margin than its deflection moves back
 out at (the shortfall) / RECEDE_S. The recede goes through the acceleration limit, and the caps and
 the box take precedence over it. Step 4's brake never speeds a joint up.
+q_ref is integrated with the trapezoidal rule, q += (qd_prev + qd) dt / 2, which makes the
+servo's Hermite interpolation a constant acceleration over each tick. (With q += qd dt the
+interpolated reference overshoots mid-tick and decelerates at the tick's end, so the arm's
+acceleration at the sampling instants has the opposite sign of its mean: the compensation then
+feeds the tool's inertia back with the wrong sign.)
 The twist actually achieved, J qd, is returned for the admittance to take as its state.
 """
 
@@ -60,7 +66,7 @@ from wtp.model.chain import ChainKinematics, frame_jacobian
 from wtp.model.robot import Kinematics
 
 DEFLECTION_FILTER_S = 0.01
-"""Time constant [s] of the low-pass on the arm's deflection from its reference (measured - reference joints)."""
+"""Time constant [s] of the low-pass on the arm's deflection (measured joints - the servo model's prediction)."""
 
 RECEDE_S = 0.03
 """A reference inside its deflection-corrected margin (or box) moves back out at (the shortfall) / RECEDE_S."""
@@ -206,7 +212,8 @@ class DifferentialIK:
 
 @kernel
 def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
-                    servo, servo_state, deflection, deflection_gain, recede_rate, deflection_max, nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
+                    servo, servo_state, deflection, deflection_gain, recede_rate, deflection_max, nullspace_gain,
+                    damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
                     workspace_min, workspace_max, achieved_twist, at_margin):
     """The module docstring's step, in place on q, qd, achieved_twist, at_margin, servo_state, deflection.
 
