@@ -1,10 +1,10 @@
-"""The tick loop never waits for machine code: every kernel it calls is loaded before its first tick.
+"""The tick loops never wait for machine code: every kernel they call is loaded before their first tick.
 
 numba loads a kernel from its cache (or compiles it) at the first call: 5-40 ms each, 14 of them,
 which stalled a session's first ticks and the first tick after the tare by up to ~0.1 s. The
 loop's owners (controller, cell, hand, log, recorder) load theirs when they are made
 (`wtp.jit.prepare`). Only a fresh process shows what a first session loads, so each case runs
-in one.
+in one. The replay's loop is the part of `_replay` between its two `compile_seconds()` readings.
 """
 
 from __future__ import annotations
@@ -98,6 +98,45 @@ def test_no_kernel_is_loaded_inside_the_tick_loop(tmp_path, motion, compensation
     outcome = json.loads(run.stdout.strip().splitlines()[-1])
     assert outcome["ended_by"] == "script" and outcome["duration_s"] > 2.3  # the whole script ran
     assert outcome["loaded"] == []
+
+
+_REPLAY_PROBE = textwrap.dedent("""
+    import json, sys
+    from pathlib import Path
+    from numba.core import dispatcher
+    import wtp.replay.session as replay_session
+
+    in_loop, loaded = [False], []
+    compile_for = dispatcher.Dispatcher.compile
+    def compile(self, signature):
+        known = len(self.overloads)
+        entry = compile_for(self, signature)
+        if in_loop[0] and len(self.overloads) > known:
+            loaded.append(f"{self.py_func.__module__}.{self.py_func.__qualname__}")
+        return entry
+    dispatcher.Dispatcher.compile = compile
+    seconds = replay_session.compile_seconds
+    def loop_edge():  # read once before the loop's first tick and once after its last
+        in_loop[0] = not in_loop[0]
+        return seconds()
+    replay_session.compile_seconds = loop_edge
+    result = replay_session.run_replay(Path(sys.argv[1]), timing=sys.argv[2])
+    print(json.dumps({"loaded": loaded, "ticks": int(result.time_s.shape[0])}))
+""")
+
+
+@pytest.mark.parametrize("timing", ["toppra", "recorded"])
+def test_no_kernel_is_loaded_inside_the_replay_loop(tmp_path, timing):
+    program = tmp_path / "every_step.toml"
+    program.write_text(_EVERY_STEP)
+    taught = subprocess.run([sys.executable, "-m", "wtp.cli", "teach", str(program), "--out", str(tmp_path / "run")],
+                            capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert taught.returncode == 0, taught.stderr[-2000:]
+    run = subprocess.run([sys.executable, "-c", _REPLAY_PROBE, str(tmp_path / "run"), timing], capture_output=True,
+                         text=True, cwd=tmp_path, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    outcome = json.loads(run.stdout.strip().splitlines()[-1])
+    assert outcome["ticks"] > 400 and outcome["loaded"] == []
 
 
 def test_prepare_loads_the_signature_a_call_then_uses():

@@ -233,6 +233,7 @@ class ReplayRecorder:
         path = np.array([kinematics.frame_pose(q_path[i], "tcp")[1] for i in rows])
         self.recorder.scene(cell_scene(cell.model), t=0.0)
         self.recorder.scene(program_scene(path, poses, "program path: the TCP along the replayed trajectory"), t=0.0)
+        kinematics.prepare_fill_poses(self.link_poses)  # the /tf kernel, loaded before the loop
 
     def tick(self, cell: Cell, kinematics: Kinematics, R: np.ndarray, p: np.ndarray, quaternion: np.ndarray,
              q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> None:
