@@ -111,8 +111,9 @@ class DifferentialIK:
         q: the new joint reference [rad]; qd: its velocity [rad/s]; achieved_twist: J qd.
         at_margin: per joint, True where the margin stopped it this tick.
         at_wall: the workspace box slowed the achieved motion this tick.
-        deflection: (7,) the measured joints minus where the servo's model puts the arm, low-passed [rad].
-        servo_state: (7, 2) that prediction (position [rad], velocity [rad/s]) for the current reference's instant.
+        servo_state: (7, 3) where the servo's model puts the arm at the current reference's instant (position
+            [rad], velocity [rad/s]), and the deflection: the measured joints minus that position, low-passed [rad].
+        deflection: (7,) that last column.
         joints_at_margin: how many joints the margins stopped this tick.
         tcp_speed: the achieved linear speed of the frame |J qd| [m/s].
         p_tcp: the reference TCP position at the tick's start [m] (world).
@@ -157,8 +158,8 @@ class DifferentialIK:
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
         self.J = np.zeros((6, n))
-        self.deflection = np.zeros(n)
-        self.servo_state = np.zeros((n, 2))
+        self.servo_state = np.zeros((n, 3))
+        self.deflection = self.servo_state[:, 2]
         # one tick of the servo: [q, qd] <- Phi [q, qd] + Gamma [q0, qd0, q1, qd1] (default: it tracks exactly)
         phi, gamma = servo if servo is not None else (np.zeros((2, 2)), np.array([[0, 0, 1.0, 0], [0, 0, 0, 1.0]]))
         self._servo = np.ascontiguousarray(np.hstack([phi, gamma]), dtype=float)
@@ -167,7 +168,7 @@ class DifferentialIK:
         p = params  # `step`'s arguments after the twist (params is frozen; the buffers are updated in place)
         self._step_arguments = (
             self.q, self.qd, self.home, self.lower, self.upper, self.speed_max, self._two_brake,
-            self.velocity_step_max, self.dt, self._servo, self.servo_state, self.deflection,
+            self.velocity_step_max, self.dt, self._servo, self.servo_state,
             min(dt / DEFLECTION_FILTER_S, 1.0), 1.0 / RECEDE_S,
             0.5 * params.joint_margin_rad, p.nullspace_gain, p.damping_max, p.singular_threshold,
             p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp, p.workspace_min_m, p.workspace_max_m,
@@ -183,9 +184,8 @@ class DifferentialIK:
         self.at_wall = False
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
-        self.deflection.fill(0.0)
         self.servo_state[:, 0] = q
-        self.servo_state[:, 1] = 0.0
+        self.servo_state[:, 1:] = 0.0
         self._evaluated = False
 
     def jacobian(self) -> np.ndarray:
@@ -212,10 +212,10 @@ class DifferentialIK:
 
 @kernel
 def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
-                    servo, servo_state, deflection, deflection_gain, recede_rate, deflection_max, nullspace_gain,
+                    servo, servo_state, deflection_gain, recede_rate, deflection_max, nullspace_gain,
                     damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
                     workspace_min, workspace_max, achieved_twist, at_margin):
-    """The module docstring's step, in place on q, qd, achieved_twist, at_margin, servo_state, deflection.
+    """The module docstring's step, in place on q, qd, achieved_twist, at_margin, servo_state.
 
     Returns (smallest singular value of J, common speed scale, solved, stopped at the box, joints at their
     margin, the achieved linear TCP speed [m/s]); solved is False when the damped normal matrix was not
@@ -235,10 +235,10 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
 
     # towards a margin no faster than the joint can brake to a stop there; the margin moved in by the arm's
     # deflection (fastest < 0: the reference must move back out at least that fast); brake_*: never < 0
-    fastest_up = np.empty(n)
-    fastest_down = np.empty(n)
-    brake_up = np.empty(n)
-    brake_down = np.empty(n)
+    speeds = np.empty((4, n))  # one allocation for the four (a tick's kernel calls are counted in microseconds)
+    fastest_up, fastest_down, brake_up, brake_down = speeds[0], speeds[1], speeds[2], speeds[3]
+    passed = False  # a margin moved in by the deflection is passed: the reference recedes (step 6)
+    deflection = servo_state[:, 2]
     for i in range(n):
         offset = q_measured[i] - servo_state[i, 0]
         if math.isfinite(offset):  # an encoder that reads NaN must not disable the margins
@@ -250,6 +250,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
         fastest_down[i] = _fastest_towards(room_down, two_brake[i], dt, recede_rate)
         brake_up[i] = max(fastest_up[i], 0.0)
         brake_down[i] = max(fastest_down[i], 0.0)
+        passed = passed or fastest_up[i] < 0.0 or fastest_down[i] < 0.0
     free = np.empty(n, dtype=np.bool_)
     fixed_qd = np.zeros(n)
     for i in range(n):
@@ -291,7 +292,8 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
     carried = np.empty(m)  # the TCP's motion over this tick if the joints stop at its end, / (dt / 2)
     matvec(J, qd, carried)
     stop = np.empty(3)  # where the reference TCP reaches this tick if the joints stop at its end
-    box_min, box_max = np.empty(3), np.empty(3)  # the box moved in by the push's deflection of the TCP (J deflection)
+    box = np.empty((2, 3))  # the box moved in by the push's deflection of the TCP (J deflection)
+    box_min, box_max = box[0], box[1]
     for i in range(3):
         stop[i] = p_tcp[i] + carried[i] * (0.5 * dt)
         bent = 0.0
@@ -336,8 +338,9 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
 
     # 6. a reference inside its deflection-corrected margin moves back out, within the acceleration limit and as
     #    far as the TCP caps and the box allow (the uniform scalings above would slow the recede with the rest)
-    _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_speed_max, tcp_angular_speed_max,
-            box_min, box_max, new_qd, achieved_twist, at_margin)
+    if passed:
+        _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_speed_max, tcp_angular_speed_max,
+                box_min, box_max, new_qd, achieved_twist, at_margin)
 
     held = 0
     for i in range(n):
