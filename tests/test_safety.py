@@ -117,6 +117,38 @@ class SteadyPush:
         return HandCommand(force_W=self.wrench[:3] * on, torque_W=self.wrench[3:] * on, hands_on=on, done=t >= self.end_s)
 
 
+def test_the_inversion_keeps_a_deflected_arm_inside_its_margins(arms):
+    """500 random set-ups (tool, start pose with joints at their margins, a steady deflection of the measured arm
+    from the servo's prediction of up to 0.1 deg per joint, as a hand that keeps pushing causes, and a twist that
+    keeps pushing), 0.32 s each: the reference never leaves the joint range less its margins and its speed never
+    exceeds the limit; a joint at its margin for 0.15 s has its measured position inside the margin to 2 % of
+    its deflection (the reference recedes with a 30 ms time constant; without the deflection stage the measured
+    arm stays past the margin by the whole deflection)."""
+    rng = np.random.default_rng(77)
+    worst_past, settled = 0.0, 0
+    for case in range(500):
+        kin = arms[case % len(arms)]
+        ik = DifferentialIK(kin, IKParams(joint_margin_rad=np.radians(5.0)), DT)
+        q0 = random_start(rng, ik.lower, ik.upper, kin.home)
+        bend = np.radians(rng.uniform(-0.1, 0.1, size=7))
+        twist = rng.normal(scale=[0.05] * 3 + [0.3] * 3)
+        ik.reset(q0)
+        first_at_margin = np.full(7, -1)
+        for tick in range(160):
+            ik.step(twist, ik.servo_state[:, 0] + bend)  # the measured arm: the servo's prediction, bent
+            assert np.all(ik.q >= ik.lower) and np.all(ik.q <= ik.upper)
+            assert np.all(np.abs(ik.qd) <= ik.speed_max * (1 + 1e-9))
+            first_at_margin[(first_at_margin < 0) & ik.at_margin] = tick
+        measured = ik.servo_state[:, 0] + bend
+        past = np.maximum(ik.lower - measured, measured - ik.upper) / np.abs(bend)
+        long_held = (first_at_margin >= 0) & (first_at_margin < 160 - 75) & ik.at_margin
+        if long_held.any():
+            settled += int(long_held.sum())
+            worst_past = max(worst_past, float(np.max(past[long_held])))
+    print(f"{settled} joints held at a margin for 0.15 s or more; the worst past it by {worst_past:.4f} of its "
+          f"deflection")
+    assert settled > 200 and worst_past <= 0.02
+
 def run_saturating(session) -> tuple[dict, bool]:
     """Run the session without outputs: its summary, and whether a motor's torque reached its limit on the way."""
     torque_peak = np.zeros(7)
