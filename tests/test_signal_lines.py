@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -83,6 +84,18 @@ def test_a_signal_while_teach_loads_says_nothing_was_taught(tmp_path, signum):
                             signum, tmp_path)
     _one_line(result, signum, "teach interrupted", "nothing was taught")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("out", [["--out", "mine"], []])
+def test_a_signal_while_teach_prints_its_summary_names_the_session_it_wrote(tmp_path, out):
+    """After the session, while its summary prints: the line names the session's files as written whole, in the
+    folder given or in the default runs/NAME (it said "nothing was taught" for the default)."""
+    (tmp_path / "quick.toml").write_text(QUICK)
+    result = _run_signalled(["teach", "quick.toml", *out], "wtp.cli.teach:print_summary", signal.SIGTERM, tmp_path)
+    folder = tmp_path / (out[1] if out else "runs/quick")
+    line = _one_line(result, signal.SIGTERM, "teach interrupted", "written whole")
+    for name in ("teach.mcap", "program.json", "teach.json"):
+        assert str(Path(out[1] if out else "runs/quick") / name) in line and (folder / name).is_file()
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])

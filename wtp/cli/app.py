@@ -89,7 +89,10 @@ def _ends_on_signals(command: str, outputs: tuple[Path, ...] = (), kept: str = "
     point, one became an ImportError inside numba's import (a traceback) or was swallowed by a ctypes
     callback of llvmlite (the report went on). Nothing is half written: every output is written under a
     temporary name with the signals held until its rename (wtp.files.signals_held), the folder lock goes
-    with the process, and the report's plot helpers end when its pipes close."""
+    with the process, and the report's plot helpers end when its pipes close.
+
+    Yields `watch(*paths)`, which adds outputs known only later (teach's default folder comes from the
+    program's name)."""
     import os
     import sys
 
@@ -104,8 +107,11 @@ def _ends_on_signals(command: str, outputs: tuple[Path, ...] = (), kept: str = "
 
     before = {path: stamp(path) for path in outputs}
 
+    def watch(*paths: Path) -> None:
+        before.update((path, stamp(path)) for path in paths if path not in before)
+
     def end(signum, frame):
-        written = [str(path) for path in outputs if stamp(path) not in (None, before[path])]
+        written = [str(path) for path, stamped in list(before.items()) if stamp(path) not in (None, stamped)]
         what = f"{', '.join(written)} had been written whole" if written else kept
         try:
             sys.stdout.flush()
@@ -120,7 +126,7 @@ def _ends_on_signals(command: str, outputs: tuple[Path, ...] = (), kept: str = "
     except ValueError:  # not the main thread: the signals keep their handlers
         previous = {}
     try:
-        yield
+        yield watch
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, signal.SIG_DFL if handler is None else handler)
@@ -161,13 +167,14 @@ def teach(
                                                       "and report) and teach anew. Without it wtp refuses."),
 ) -> None:
     """Hand-guide the arm through a program; record OUT/teach.mcap and OUT/program.json."""
-    session = tuple(out / name for name in ("teach.mcap", "program.json", "teach.json")) if out else ()
-    with _one_line_errors(), _ends_on_signals("teach", session, "before the session started: nothing was taught "
-                                                                 "or written"):
+    with _one_line_errors(), _ends_on_signals("teach", (), "before the session started: nothing was taught "
+                                                           "or written") as watch:
         from wtp.cli.teach import run_teach
 
         run_teach(program, out, operator.value, compensation.value if compensation else None,
-                  motion.value if motion else None, _seed(seed), live_port=port if live else None, replace=force)
+                  motion.value if motion else None, _seed(seed), live_port=port if live else None, replace=force,
+                  on_out=lambda folder: watch(*(folder / name for name in ("teach.mcap", "program.json",
+                                                                           "teach.json"))))
 
 
 @app.command()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from rich.console import Console
@@ -24,15 +25,18 @@ MAX_INTERACTIVE_S = 3600.0  # an interactive session ends by itself after an hou
 
 def run_teach(program: Path, out: Path | None, operator: str, compensation: str | None, motion: str | None,
               seed: int | None, console: Console | None = None, live_port: int | None = None,
-              replace: bool = False) -> TeachResult:
+              replace: bool = False, on_out: Callable[[Path], None] | None = None) -> TeachResult:
     """Load the program, teach, write the outputs, print the summary; `live_port`: serve it live (wtp.recording.live).
 
     `replace`: OUT may hold an earlier session, which is removed first (wtp.teach.outputs);
-    otherwise that is refused. A signal ends the session cleanly and raises Interrupted."""
+    otherwise that is refused. A signal ends the session cleanly and raises Interrupted.
+    `on_out(folder)`: told the output folder once it is known (the default, runs/NAME, needs the program)."""
     console = console or PipeSafeConsole()
     scenario = load_scenario(program)
     check_expect_keys(scenario.expect, scenario.source)
     out = out or Path("runs") / scenario.name
+    if on_out is not None:
+        on_out(out)
     factory = None
     if operator == "keyboard":
         from wtp.operators.keyboard import keyboard_operator_factory
