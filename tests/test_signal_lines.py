@@ -99,6 +99,57 @@ def test_a_signal_while_teach_prints_its_summary_names_the_session_it_wrote(tmp_
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_command_starts_gives_one_line(tmp_path, signum):
+    """While `wtp` imports typer and its commands (0.1-0.3 s after it starts): one line and 128 + the signal's
+    number. Ctrl-C there was a KeyboardInterrupt traceback and SIGTERM a silent end. The signal is sent when
+    typer is imported, by an import hook of the child."""
+    (tmp_path / "quick.toml").write_text(QUICK)
+    code = textwrap.dedent(f"""
+        import importlib.abc, os, sys
+        class SignalAtTyper(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path, target=None):
+                if name == "typer":
+                    os.kill(os.getpid(), {int(signum)})
+                return None
+        sys.meta_path.insert(0, SignalAtTyper())
+        sys.argv = ["wtp", "teach", "quick.toml", "--out", "out"]
+        from wtp.cli import main
+        main()
+    """)
+    result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    _one_line(result, signum, "interrupted", "while starting", "nothing was done")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_command_gets_the_signal_handlers_back_when_it_starts(tmp_path):
+    """The start-up handlers last until a command's body begins (`command_started`, in every command's
+    `_one_line_errors`): there the signals have their handlers from before, and batch, sweep and demo keep
+    their own handling."""
+    code = textwrap.dedent(f"""
+        import signal, sys
+        import wtp.cli as cli
+        import wtp.cli.startup as startup
+        seen = []
+        real = startup.command_started
+        def watched():
+            seen.append(signal.getsignal(signal.SIGINT).__name__)
+            real()
+            seen.append(signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+        startup.command_started = watched
+        sys.argv = ["wtp", "urdf", "--out", {str(tmp_path / "cell.urdf")!r}]
+        try:
+            cli.main()
+        except SystemExit:
+            pass
+        print(*seen)
+    """)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split()[-2:] == ["_end", "True"], result.stdout  # the start-up handler, then Python's own
+    assert (tmp_path / "cell.urdf").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_during_report_keeps_the_earlier_report_whole(reported, signum):
     """Before the report's files are written: the earlier ones stay, byte for byte; no temporary file."""
     before = _listing(reported)

@@ -1,5 +1,5 @@
 """`python -m wtp.cli` runs the `wtp` command."""
 
-from wtp.cli.app import app
+from wtp.cli import main
 
-app()
+main()

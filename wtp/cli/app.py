@@ -61,9 +61,11 @@ def _fail(message: str, code: int = 2) -> NoReturn:
 @contextmanager
 def _one_line_errors():
     """A command's failures as one line on stderr: exit 2 for bad input or an unwritable output, 128 + the
-    signal's number when a signal ended the run (130 for Ctrl-C)."""
+    signal's number when a signal ended the run (130 for Ctrl-C). Every command's body starts with it."""
+    from wtp.cli.startup import command_started
     from wtp.errors import Interrupted, WtpError
 
+    command_started()
     try:
         yield
     except Interrupted as interrupted:
@@ -369,11 +371,3 @@ def export(
         written = run_export(directory, fmt.value, out)
     for path in written:
         typer.echo(f"wrote {path}")
-
-
-def main() -> None:
-    app()
-
-
-if __name__ == "__main__":
-    main()
