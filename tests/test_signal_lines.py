@@ -171,6 +171,24 @@ def test_a_signal_while_the_report_is_renamed_into_place_waits_for_the_whole_set
     assert after["report.json"] != before["report.json"]  # the new report, whole (its run id, its time)
 
 
+def test_a_signal_while_recover_writes_waits_for_the_whole_session(tmp_path):
+    """recover writes program.json and teach.json and renames teach.mcap.part with the signals held: a SIGTERM
+    at the first write ends the command once all three are in place (the line names them), with no .part left,
+    and the session replays."""
+    (tmp_path / "quick.toml").write_text(QUICK)
+    folder = tmp_path / "run"
+    assert runner.invoke(app, ["teach", str(tmp_path / "quick.toml"), "--out", str(folder)]).exit_code == 0
+    (folder / "program.json").unlink()
+    (folder / "teach.json").unlink()
+    (folder / "teach.mcap").rename(folder / "teach.mcap.part")  # what a killed session leaves (its chunks whole)
+    result = _run_signalled(["recover", str(folder)], "wtp.teach.program:write_program", signal.SIGTERM, tmp_path)
+    line = _one_line(result, signal.SIGTERM, "recover interrupted", "written whole")
+    for name in ("teach.mcap", "program.json", "teach.json"):
+        assert name in line and (folder / name).is_file()
+    assert not [p.name for p in folder.iterdir() if p.name.endswith(".part")]
+    assert runner.invoke(app, ["replay", str(folder)]).exit_code == 0
+
+
 def test_a_signal_while_the_interpreter_exits_after_a_command_says_so(tmp_path):
     """After a command has ended, the interpreter's shutdown (threads, numba's and MuJoCo's teardown) takes a
     moment: a SIGTERM then was the default handler's silent end (the probe's teach at 4.8 s); now one line
