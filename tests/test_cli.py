@@ -25,6 +25,17 @@ def test_help_is_fast_because_heavy_imports_are_lazy():
     assert out.stdout.strip() == "[]"
 
 
+def test_an_entry_script_of_an_earlier_install_still_runs_the_command():
+    """The console script is `wtp.cli:main`; an editable install made before that keeps a script that does
+    `from wtp.cli import app; app()`, which must still run the command (not fail on the submodule's name)."""
+    code = "import sys; from wtp.cli import app; sys.argv = ['wtp', '--help']; sys.exit(app())"
+    old = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert old.returncode == 0 and "teach" in old.stdout, old.stderr
+    code = "import sys; from wtp.cli import main; sys.argv = ['wtp', '--help']; main()"
+    new = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert new.returncode == 0 and new.stdout == old.stdout, new.stderr
+
+
 def test_demo_runs_teach_replay_report(tmp_path):
     """`wtp demo` teaches pick_and_place, replays it, reports, and prints the path of report.html."""
     result = runner.invoke(app, ["demo", "--out", str(tmp_path)])
