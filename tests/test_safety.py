@@ -122,7 +122,7 @@ def test_the_inversion_keeps_a_deflected_arm_inside_its_margins(arms):
     from the servo's prediction of up to 0.1 deg per joint, as a hand that keeps pushing causes, and a twist that
     keeps pushing), 0.32 s each: the reference never leaves the joint range less its margins and its speed never
     exceeds the limit; a joint at its margin for 0.15 s has its measured position inside the margin to 2 % of
-    its deflection (the reference recedes with a 30 ms time constant; without the deflection stage the measured
+    its deflection (the reference recedes with a 10 ms time constant; without the deflection stage the measured
     arm stays past the margin by the whole deflection)."""
     rng = np.random.default_rng(77)
     worst_past, settled = 0.0, 0
@@ -218,7 +218,7 @@ def test_a_hand_that_keeps_pushing_a_joint_into_its_margin_does_not_bend_the_arm
     0.5 deg outside its margin and the operator's push, ramped up over 0.1 s like a hand's and then held, drives it
     into its limit. The servo yields to the push, so the reference alone held at the margin leaves the true joint
     inside it by the deflection (up to 0.05 deg here without the fix); the margin on the measured joints keeps
-    the simulator's true joint within 0.006 deg of the margin while the push builds and within 0.002 deg once it
+    the simulator's true joint within 0.004 deg of the margin while the push builds and within 0.001 deg once it
     is steady. Pushes that saturate a motor are left out (the arm cannot resist them; the other test bounds them)."""
     rng = np.random.default_rng(41)
     margin_deg = 5.0
@@ -263,7 +263,7 @@ def test_a_hand_that_keeps_pushing_a_joint_into_its_margin_does_not_bend_the_arm
     print(f"{pushed_to_margin} of 16 pushed to the margin; closest {worst_building:.4f} deg, "
           f"steady {worst_steady:.4f} deg over {steady_ticks} ticks")
     assert pushed_to_margin >= 8 and steady_ticks > 1000
-    assert worst_building >= margin_deg - 0.006 and worst_steady >= margin_deg - 0.002
+    assert worst_building >= margin_deg - 0.004 and worst_steady >= margin_deg - 0.001
 
 
 def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it(tmp_path):
@@ -271,8 +271,8 @@ def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it
     1-3 mm from one wall of the box and the operator's push (10-60 N), ramped up over 0.1 s and then held, drives
     it into the wall. The servo yields to the push, so a box kept on the reference alone leaves the true TCP
     outside by the arm's deflection (0.77 mm here without the fix); the box moved in by the deflection keeps
-    the simulator's true TCP within 0.1 mm of the wall once the push has been steady for 0.3 s (mostly within
-    0.02 mm), and within 0.3 mm while it builds and the arm arrives at the wall. Left out: pushes that saturate
+    the simulator's true TCP within 0.05 mm of the wall once the push has been steady for 0.3 s, and
+    within 0.2 mm while it builds and the arm arrives at the wall. Left out: pushes that saturate
     a motor (the arm cannot resist them), and postures that drive a joint to its speed limit for a slow TCP (near
     a singularity the box's one-tick linear prediction is off by micrometres per tick; the random-push test
     above bounds those)."""
@@ -312,7 +312,7 @@ def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it
     print(f"{sessions} of 20 sessions kept, {at_wall} held at the wall; closest approach {worst_mm:.4f} mm, "
           f"steady {worst_steady_mm:.4f} mm")
     assert sessions >= 10 and at_wall >= 7
-    assert worst_mm >= -0.3 and worst_steady_mm >= -0.1
+    assert worst_mm >= -0.2 and worst_steady_mm >= -0.05
 
 # --- a diverging simulation ------------------------------------------------------------
 

@@ -44,7 +44,10 @@ joints minus that prediction, low-passed over DEFLECTION_FILTER_S, is the push's
 servo's lag is not in it. That deflection moves the margin towards the reference by as much, at
 most half the margin. A reference already closer to that margin than its deflection moves back
 out at (the shortfall) / RECEDE_S. The recede goes through the acceleration limit, and the caps and
-the box take precedence over it. Step 4's brake never speeds a joint up.
+the box take precedence over it. Step 4's brake never speeds a joint up. The shift only ever
+tightens a margin. Because the lag is predicted, the recede's own motion reaches the deflection
+only through the model's error: about 1 ms of lag here (damping 1.2 identified, the simulated servo
+critically damped), a loop gain of about 0.1 at RECEDE_S.
 q_ref is integrated with the trapezoidal rule, q += (qd_prev + qd) dt / 2, which makes the
 servo's Hermite interpolation a constant acceleration over each tick. (With q += qd dt the
 interpolated reference overshoots mid-tick and decelerates at the tick's end, so the arm's
@@ -65,10 +68,10 @@ from wtp.jit import checked, gram, kernel, matvec, prepare, rmatvec, smallest_ei
 from wtp.model.chain import ChainKinematics, frame_jacobian
 from wtp.model.robot import Kinematics
 
-DEFLECTION_FILTER_S = 0.01
+DEFLECTION_FILTER_S = 0.005
 """Time constant [s] of the low-pass on the arm's deflection (measured joints - the servo model's prediction)."""
 
-RECEDE_S = 0.03
+RECEDE_S = 0.01
 """A reference inside its deflection-corrected margin (or box) moves back out at (the shortfall) / RECEDE_S."""
 
 TCP_DEFLECTION_MAX_M = 0.01
