@@ -20,14 +20,10 @@ from numba import njit
 
 from wtp.jit import prepare
 
-_PROBE = textwrap.dedent("""
-    import json, sys, tempfile
-    from pathlib import Path
+_WATCH_COMPILES = textwrap.dedent("""
     from numba.core import dispatcher
-    import wtp.teach.session as session_module
-    from wtp.teach.scenario import load_scenario
 
-    in_loop, loaded = [False], []
+    in_loop, loaded = [False], []  # loaded: the kernels compiled or loaded from the cache while in_loop[0]
     compile_for = dispatcher.Dispatcher.compile
     def compile(self, signature):
         known = len(self.overloads)
@@ -36,6 +32,14 @@ _PROBE = textwrap.dedent("""
             loaded.append(f"{self.py_func.__module__}.{self.py_func.__qualname__}")
         return entry
     dispatcher.Dispatcher.compile = compile
+""")
+
+_PROBE = _WATCH_COMPILES + textwrap.dedent("""
+    import json, sys, tempfile
+    from pathlib import Path
+    import wtp.teach.session as session_module
+    from wtp.teach.scenario import load_scenario
+
     teach, finish = session_module.TeachSession._teach, session_module.TeachSession._finish
     def loop(self, *args, **kwargs):
         in_loop[0] = True
@@ -100,21 +104,11 @@ def test_no_kernel_is_loaded_inside_the_tick_loop(tmp_path, motion, compensation
     assert outcome["loaded"] == []
 
 
-_REPLAY_PROBE = textwrap.dedent("""
+_REPLAY_PROBE = _WATCH_COMPILES + textwrap.dedent("""
     import json, sys
     from pathlib import Path
-    from numba.core import dispatcher
     import wtp.replay.session as replay_session
 
-    in_loop, loaded = [False], []
-    compile_for = dispatcher.Dispatcher.compile
-    def compile(self, signature):
-        known = len(self.overloads)
-        entry = compile_for(self, signature)
-        if in_loop[0] and len(self.overloads) > known:
-            loaded.append(f"{self.py_func.__module__}.{self.py_func.__qualname__}")
-        return entry
-    dispatcher.Dispatcher.compile = compile
     seconds = replay_session.compile_seconds
     def loop_edge():  # read once before the loop's first tick and once after its last
         in_loop[0] = not in_loop[0]
