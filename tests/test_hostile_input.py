@@ -185,3 +185,56 @@ def test_a_study_is_not_taken_for_a_program(tmp_path, command):
     listing = runner.invoke(app, ["teach", "no_such_program", "--out", str(out)])
     line = _one_line_refusal(listing, "no program named", "pick_and_place")
     assert "studies/" not in line
+
+
+@pytest.fixture
+def not_files(tmp_path):
+    """Paths a careless hand gives where a file belongs: a device that never ends, a named pipe nobody writes,
+    a folder, and a file longer than any program or tool."""
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    big = tmp_path / "huge.toml"
+    with open(big, "wb") as f:
+        f.truncate(65 * 2**20)  # sparse: 65 MB on the page, nothing on the disk
+    (tmp_path / "folder.toml").mkdir()
+    return {"/dev/zero": "a device, pipe or socket", str(fifo): "a device, pipe or socket",
+            str(tmp_path / "folder.toml"): "a folder", str(big): "65 MB long"}
+
+
+def _alarm(seconds):
+    """A test that would otherwise wait forever on a pipe fails after `seconds` instead."""
+    import signal
+
+    def fail(*_):
+        raise TimeoutError("waited on an input that never ends")
+
+    signal.signal(signal.SIGALRM, fail)
+    signal.alarm(seconds)
+
+
+def test_a_device_a_pipe_a_folder_or_a_huge_file_as_input_is_one_line(tmp_path, not_files):
+    """`wtp teach /dev/zero` read until the kernel killed it (24 GB); a named pipe waited forever for a writer.
+    As a program, a tool (in a program), a study and a program.json: one line naming the path, exit 2, no output."""
+    _alarm(60)
+    try:
+        for path, problem in not_files.items():
+            out = tmp_path / "out"
+            _one_line_refusal(runner.invoke(app, ["teach", path, "--out", str(out)]), path, problem)
+            program = tmp_path / "with_tool.toml"
+            program.write_text(PROGRAM.replace('"hollow_cylinder"', json.dumps(path)).format(extra=""))
+            _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(out)]), path, problem)
+            _one_line_refusal(runner.invoke(app, ["sweep", path, "--out", str(out)]), path, problem)
+            assert not out.exists()
+            folder = tmp_path / "taught"
+            folder.mkdir(exist_ok=True)
+            link = folder / "program.json"
+            link.unlink(missing_ok=True)
+            link.symlink_to(path)
+            (folder / "teach.json").write_text("{}")
+            (folder / "teach.mcap").write_bytes(b"")
+            result = runner.invoke(app, ["replay", str(folder)])
+            assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1, result.output
+            assert "program.json" in result.output and "Traceback" not in result.output
+    finally:
+        import signal
+        signal.alarm(0)

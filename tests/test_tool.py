@@ -290,7 +290,7 @@ def test_bad_file_rejected(tmp_path, case):
 def test_missing_file_rejected(tmp_path):
     """A missing file raises a ConfigError naming it."""
     path = tmp_path / "nowhere.toml"
-    with pytest.raises(ConfigError, match="nowhere.toml: file not found"):
+    with pytest.raises(ConfigError, match="nowhere.toml: no such file"):
         load_tool(path)
 
 

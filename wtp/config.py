@@ -13,23 +13,17 @@ from pathlib import Path
 import numpy as np
 
 from wtp.errors import ConfigError
+from wtp.files import read_input_text
 
 FRAME_KEYS = ("position_m", "quaternion_wxyz", "rpy_deg")
 
 
 def read_toml(path: Path) -> dict:
-    """The parsed TOML file, or a ConfigError naming it (missing, unreadable, bad syntax)."""
+    """The parsed TOML file, or a ConfigError naming it (missing, unreadable, not a file, too long, bad syntax)."""
     try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(path, "", "file not found") from None
+        return tomllib.loads(read_input_text(path))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(path, "", f"TOML syntax error: {e}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(path, "", "not UTF-8 text") from None
-    except OSError as e:
-        raise ConfigError(path, "", f"cannot read: {e.strerror}") from None
 
 
 def resolve_named_file(path: str | Path, folder: Path, what: str, elsewhere: dict[str, str] | None = None) -> Path:

@@ -13,6 +13,8 @@
   operating system releases it when the process ends, however it ends.
 - `new_run_id` is the identity of one teach session, written into each of its outputs so that a
   set of files from two different runs is recognised and refused.
+- `read_input_bytes` reads a file the user named (a program, a tool, program.json): a regular file of
+  a bounded size, so that /dev/zero, a named pipe or a folder is one line, not a hang or a full memory.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import fcntl
 import json
 import os
 import signal
+import stat
 import tempfile
 import threading
 import uuid
@@ -36,6 +39,52 @@ LOCK_NAME = ".wtp.lock"
 
 class OutputError(WtpError):
     """An output file or folder cannot be written (full disk, no permission, a file in the way)."""
+
+
+INPUT_BYTES_MAX = 64 * 1024 * 1024
+"""A configuration or program file is at most this long [bytes]: the largest a person writes or a session
+writes (program.json of a 2 h session is a few MB); above it, it is not one (a disk image, a log)."""
+
+
+def read_input_bytes(path: Path, limit: int | None = INPUT_BYTES_MAX) -> bytes:
+    """The bytes of an input file, or a ConfigError (file, "", the problem) when it is missing, unreadable,
+    not a regular file (a folder, a device such as /dev/zero, a named pipe: opened without waiting for a
+    writer) or longer than `limit` bytes (None: any length, for what a long replay writes)."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise ConfigError(path, "", "no such file") from None
+    except OSError as e:
+        raise ConfigError(path, "", f"cannot read: {os_problem(e)}") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = "a folder" if stat.S_ISDIR(info.st_mode) else "a device, pipe or socket"
+            raise ConfigError(path, "", f"is {kind}, not a file")
+        if limit is not None and info.st_size > limit:
+            raise ConfigError(path, "", f"is {_megabytes(info.st_size)} long; an input file is at most {_megabytes(limit)}")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            data = f.read() if limit is None else f.read(limit + 1)
+    except OSError as e:
+        raise ConfigError(path, "", f"cannot read: {os_problem(e)}") from None
+    finally:
+        os.close(fd)
+    if limit is not None and len(data) > limit:  # it grew while being read
+        raise ConfigError(path, "", f"is longer than {_megabytes(limit)}; an input file is at most that")
+    return data
+
+
+def _megabytes(n: int) -> str:
+    return f"{n / 2**20:.3g} MB"
+
+
+def read_input_text(path: Path, limit: int | None = INPUT_BYTES_MAX) -> str:
+    """`read_input_bytes` decoded as UTF-8 (a ConfigError when it is not)."""
+    try:
+        return read_input_bytes(path, limit).decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(path, "", "not UTF-8 text") from None
 
 
 def os_problem(error: OSError) -> str:

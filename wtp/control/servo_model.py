@@ -28,6 +28,7 @@ from scipy.linalg import expm
 
 from wtp.config import check_keys, read_array, require
 from wtp.errors import ConfigError, WtpError
+from wtp.files import read_input_text
 from wtp.paths import LWR_DIR
 
 __all__ = ["SERVO_MODEL_FILE", "ServoModel", "identify_servo", "load_servo_model", "simulate_servo"]
@@ -79,8 +80,10 @@ def load_servo_model(path: str | Path = SERVO_MODEL_FILE) -> ServoModel:
     """The identified servo model from its TOML file (keys natural_hz, damping_ratio)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        data = tomllib.loads(read_input_text(path))
+    except ConfigError as error:
+        raise ConfigError(str(path), "", f"cannot read the servo model: {error.problem}") from None
+    except tomllib.TOMLDecodeError as error:
         raise ConfigError(str(path), "", f"cannot read the servo model: {error}") from None
     check_keys(data, ("natural_hz", "damping_ratio", "identified"), str(path), "")
     try:

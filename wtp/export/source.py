@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from wtp.config import is_number, numeric_tree
-from wtp.errors import WtpError
+from wtp.errors import ConfigError, WtpError
+from wtp.files import read_input_text
 from wtp.model.robot import JointLimits, compile_cell
 from wtp.names import JOINT_NAMES
 from wtp.replay.trajectory import CHECK_TOLERANCE, POSITION_TOLERANCE_RAD, check_taught_poses
@@ -73,8 +74,10 @@ def load_export_source(directory: Path) -> ExportSource:
                        "first)")
     program = load_program(program_path)
     try:
-        data = json.loads(trajectory_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        data = json.loads(read_input_text(trajectory_path, limit=None))
+    except ConfigError as error:
+        raise WtpError(f"{trajectory_path}: not readable JSON: {error.problem}") from None
+    except json.JSONDecodeError as error:
         raise WtpError(f"{trajectory_path}: not readable JSON: {error}") from None
     check_taught_poses(program.poses, arm_limits(), program_path)  # a KRL .dat carries them to the cell
     return _from_dict(data, trajectory_path, directory, tuple(program.poses))

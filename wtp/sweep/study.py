@@ -70,6 +70,7 @@ from wtp.config import (check_keys, is_number, read_array, read_header, read_str
 from wtp.control.admittance import PAPER_DAMPING, PAPER_MASS
 from wtp.cell.sensor import FTSensorParams
 from wtp.errors import ConfigError
+from wtp.files import read_input_text
 from wtp.model.tool import tool_from_dict
 from wtp.paths import PROGRAMS_DIR, TOOLS_DIR
 from wtp.report.checks import check_expect_keys
@@ -321,7 +322,7 @@ def _read_source(name: str, study_path: Path, folder: Path, what: str, src: str,
             p = study_path.parent / p
         else:
             p = resolve_named_file(p, folder, what)
-        text = p.read_text(encoding="utf-8")
+        text = read_input_text(p)
         data = tomllib.loads(text)
     except ConfigError as error:
         raise ConfigError(src, key, f"{error.path}: {error.problem}") from None

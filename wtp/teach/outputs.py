@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from wtp.errors import WtpError
-from wtp.files import OutputError, os_problem
+from wtp.errors import ConfigError, WtpError
+from wtp.files import OutputError, os_problem, read_input_text
 
 TEACH_FILES = ("teach.mcap", "program.json", "teach.json")
 REPLAY_FILES = ("replay.mcap", "trajectory.json", "replay.interrupted.mcap")
@@ -91,8 +91,10 @@ def run_id_of(path: Path, key: str = "run_id") -> str | None:
     import json
 
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as e:
+        data = json.loads(read_input_text(path, limit=None))  # a regular file (trajectory.json may be long)
+    except ConfigError as e:
+        raise WtpError(f"{path}: cannot read ({e.problem})") from None
+    except ValueError as e:
         raise WtpError(f"{path}: cannot read ({e})") from None
     if not isinstance(data, dict):  # a JSON list or number: not a session file (not "another run")
         raise WtpError(f"{path}: expected a JSON object, got {type(data).__name__}")

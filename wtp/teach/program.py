@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp.errors import ConfigError, ProgramError
-from wtp.files import write_text_atomic
+from wtp.files import read_input_text, write_text_atomic
 from wtp.names import JOINT_NAMES, N_JOINTS, POSE_KINDS
 
 __all__ = ["FORMAT", "KINDS", "VERSION", "SignificantPose", "TaughtProgram", "load_program", "pose_kinds_array",
@@ -171,12 +171,7 @@ def write_program(path: str | Path, program: TaughtProgram) -> None:
 def load_program(path: str | Path) -> TaughtProgram:
     """Reads and validates program.json; any problem is a ConfigError naming the file and the key."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(path, "", "no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(path, "", f"cannot read: {e}") from None
+    text = read_input_text(path)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
