@@ -91,6 +91,12 @@ BAD = {
                       "10.0001 m from the sensor origin; at most 0.3 m"),
     "inertia_1e12": (_inertia("[[1e12, 0.0, 0.0], [0.0, 1e12, 0.0], [0.0, 0.0, 1e12]]"), "inertia.about_com_kgm2",
                      "principal moment 1e+12 kg m^2 is above mass * (1 m)^2"),
+    # a point mass: MuJoCo's and Pinocchio's inertia checks raised ValueError (a traceback) at 1e-15 and below
+    "inertia_1e-300": (_inertia("[[1e-300, 0.0, 0.0], [0.0, 1e-300, 0.0], [0.0, 0.0, 1e-300]]"),
+                       "inertia.about_com_kgm2", "principal moment 1e-300 kg m^2 is below mass * (0.1 mm)^2"),
+    "thin_as_a_hair": (_inertia("[[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 5e-9]]"), "inertia.about_com_kgm2",
+                       "principal moment 5e-09 kg m^2 is below mass * (0.1 mm)^2 = 1e-08 kg m^2"),
+    "tiny_geometry": (_geometry('shape = "box"\nsize_m = [1e-9, 1e-9, 1e-9]'), "geometry", "is below mass"),
     "inertia_components_1e300": (BASE.replace(INERTIA, "[inertia]\nixx = 1e300\niyy = 1e300\nizz = 1e300\n"),
                                  "inertia", "is above mass"),
     "huge_geometry": (_geometry('shape = "box"\nsize_m = [3.0, 3.0, 3.0]'), "geometry", "is above mass"),
@@ -332,3 +338,26 @@ def _dict_of(tool: Tool, **overrides) -> dict:
     }
     data.update(overrides)
     return data
+
+
+@pytest.mark.parametrize("mass", [0.01, 7.0])
+def test_the_thinnest_tool_a_file_may_hold_builds_and_simulates(tmp_path, mass):
+    """At the bound (every principal moment mass * (0.1 mm)^2, the lightest and the heaviest tool) the tool loads,
+    Pinocchio builds its model and MuJoCo steps it without a warning."""
+    import warnings
+
+    from wtp.cell.sim import Cell, SimParams
+    from wtp.model.robot import Kinematics
+    from wtp.model.tool import GYRATION_MIN_M
+
+    moment = 1.0000001 * mass * GYRATION_MIN_M ** 2
+    text = BASE.replace("mass_kg = 1.0", f"mass_kg = {mass!r}").replace(
+        INERTIA, f"[inertia]\nabout_com_kgm2 = [[{moment!r}, 0.0, 0.0], [0.0, {moment!r}, 0.0], [0.0, 0.0, {moment!r}]]\n")
+    tool = load_tool(_write(tmp_path, text, "thin.toml"))
+    Kinematics(tool)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cell = Cell(tool, SimParams())
+        for _ in range(20):
+            cell.step()
+    assert np.all(np.isfinite(cell.q_measured))

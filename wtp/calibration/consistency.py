@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from wtp.model.tool import GYRATION_MIN_M
+
 __all__ = ["CONSISTENCY_MARGIN", "com_inertia", "consistency_problems", "project_consistent"]
 
 CONSISTENCY_MARGIN = 1e-6
@@ -38,6 +40,9 @@ def consistency_problems(phi: np.ndarray) -> list[str]:
     if moments[0] <= slack:
         problems.append(f"inertia about the COM is not positive definite (principal moments "
                         f"{', '.join(f'{v:.3g}' for v in moments)} kg m^2)")
+    elif moments[0] < 1.001 * m * GYRATION_MIN_M ** 2:
+        problems.append(f"smallest principal moment {moments[0]:.3g} kg m^2 is below mass * "
+                        f"({1e3 * GYRATION_MIN_M:g} mm)^2 (thinner than any tool)")
     if moments[2] >= moments[0] + moments[1] - slack:
         problems.append(f"principal moments break the triangle inequality ({moments[2]:.3g} > "
                         f"{moments[0]:.3g} + {moments[1]:.3g})")
@@ -87,14 +92,15 @@ def _phi_jacobian(theta: np.ndarray) -> np.ndarray:
 
 
 def _with_margin(phi: np.ndarray) -> np.ndarray:
-    """phi with the COM second moment's eigenvalues raised to >= 2 CONSISTENCY_MARGIN x its trace
-    (a projection converges onto the boundary of the consistent set; this steps just inside)."""
+    """phi with the COM second moment's eigenvalues raised to >= 2 CONSISTENCY_MARGIN x its trace and
+    to what `load_tool` asks of the smallest principal moment (a projection converges onto the boundary of the consistent set; this steps just inside)."""
     from wtp.control.compensation import inertial_vector_from_parameters
 
     m, c, I_c = com_inertia(phi)
     second_moment = 0.5 * np.trace(I_c) * np.eye(3) - I_c
     w, U = np.linalg.eigh(0.5 * (second_moment + second_moment.T))
-    w = np.maximum(w, 2.5 * CONSISTENCY_MARGIN * max(float(w.sum()), 1e-300))
+    # a principal moment is the sum of two of w: each w at least half the tool file's smallest moment too
+    w = np.maximum(w, max(2.5 * CONSISTENCY_MARGIN * max(float(w.sum()), 1e-300), 0.51 * m * GYRATION_MIN_M ** 2))
     second_moment = (U * w) @ U.T
     return inertial_vector_from_parameters(m, c, np.trace(second_moment) * np.eye(3) - second_moment)
 

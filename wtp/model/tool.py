@@ -47,6 +47,10 @@ COM_DISTANCE_MAX_M = 0.3
 well inside it: 7 kg at 0.3 m already loads the wrist with 21 N m)."""
 MOUNT_DISTANCE_MAX_M = 0.3
 """The tool frame's origin (`[mount] position_m`) at most this far from the sensor origin."""
+GYRATION_MIN_M = 1e-4
+"""Every principal moment about the centre of mass at least mass * GYRATION_MIN_M^2 (a radius of gyration
+of 0.1 mm: no tool is that thin about any axis; MuJoCo refuses moments of 1e-15 kg m^2 and below)."""
+
 REACH_MAX_M = 1.0
 """TCP and grasp at most this far from the sensor origin; every part of a tool within this radius,
 so no principal moment about the centre of mass can exceed mass * REACH_MAX_M^2."""
@@ -227,8 +231,8 @@ def check_plausible(tool: Tool, mass_key: str = "mass_kg", inertia_key: str = "i
     """A ConfigError (file, key, the limit) unless the tool is one the arm can carry and the simulator integrate.
 
     Mass within [MIN_MASS_KG, RATED_PAYLOAD_KG]; centre of mass, mount, TCP and grasp within their
-    distances from the sensor origin; the largest principal moment about the centre of mass at
-    most mass * REACH_MAX_M^2 (symmetry, positive definiteness and the triangle inequality are the
+    distances from the sensor origin; the principal moments about the centre of mass between
+    mass * GYRATION_MIN_M^2 and mass * REACH_MAX_M^2 (symmetry, positive definiteness and the triangle inequality are the
     Tool's own checks). `mass_key` names where the mass came from (e.g. a program's scale).
     """
     src, m = tool.source, tool.mass_kg
@@ -238,7 +242,12 @@ def check_plausible(tool: Tool, mass_key: str = "mass_kg", inertia_key: str = "i
                               ("tcp.position_m", tool.tcp_sensor_position_m, REACH_MAX_M),
                               ("grasp.position_m", tool.grasp_sensor_position_m, REACH_MAX_M)):
         _check_distance(point, limit, src, key)
-    largest = float(np.max(np.linalg.eigvalsh(tool.inertia_com_kgm2)))
+    moments = np.linalg.eigvalsh(tool.inertia_com_kgm2)
+    smallest, least = float(moments[0]), m * GYRATION_MIN_M ** 2
+    if smallest < least:
+        raise ConfigError(src, inertia_key, f"principal moment {smallest:.6g} kg m^2 is below mass * "
+                          f"({1e3 * GYRATION_MIN_M:g} mm)^2 = {least:.6g} kg m^2 (no {m:.6g} kg tool is that thin)")
+    largest = float(moments[-1])
     bound = m * REACH_MAX_M ** 2
     if largest > bound:
         raise ConfigError(src, inertia_key, f"principal moment {largest:.6g} kg m^2 is above mass * ({REACH_MAX_M:g} m)^2 "
