@@ -49,6 +49,7 @@ def _listing(folder):
     ("safety", "contact_force_max_N", "[]"),
     ("safety", "sensor_stale_s", "true"),     # a bool is no number of seconds
     ("safety", "joint_margin_deg", '"x"'),
+    ("safety", "joint_margin_deg", "29"),     # passed the program's check, then the inversion's: no file named
     ("hand", "stiffness_N_m", "inf"),
     ("hand", "damping_Nm_s_rad", "true"),
     # finite but implausible: accepted before, then the arm never moved or rang (a typo, refused now)

@@ -63,6 +63,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wtp.control.safety import JOINT_MARGIN_MAX_DEG
 from wtp.errors import ConfigError, NumericalError
 from wtp.jit import checked, gram, kernel, matvec, prepare, rmatvec, smallest_eigenvalue
 from wtp.model.chain import ChainKinematics, frame_jacobian
@@ -103,8 +104,9 @@ class IKParams:
             raise ConfigError("ik", "workspace_min_m", "must be below workspace_max_m on every axis")
         if not (self.damping_max > 0 and self.singular_threshold > 0 and self.nullspace_gain >= 0):
             raise ConfigError("ik", "damping_max/singular_threshold/nullspace_gain", "must be positive")
-        if not (0 <= self.joint_margin_rad < 0.5 and 0 < self.speed_fraction <= 1):
-            raise ConfigError("ik", "joint_margin_rad/speed_fraction", "margin in [0, 0.5) rad, fraction in (0, 1]")
+        if not (0 <= self.joint_margin_rad < math.radians(JOINT_MARGIN_MAX_DEG) and 0 < self.speed_fraction <= 1):
+            raise ConfigError("ik", "joint_margin_rad/speed_fraction",
+                              f"margin in [0, {JOINT_MARGIN_MAX_DEG:g}) deg, fraction in (0, 1]")
 
 
 class DifferentialIK:

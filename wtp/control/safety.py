@@ -27,6 +27,9 @@ from wtp.jit import checked, kernel, prepare
 
 EPISODE_GAP_S = 0.5
 """A limit that bites again within this time [s] after it let go continues its episode."""
+JOINT_MARGIN_MAX_DEG = 28.0
+"""The widest joint-limit margin [deg]: the LWR's narrowest joints (A2, A4, A6: +-120 deg) keep at least 184 deg
+of their range inside it, and the inversion still brakes at half a margin in (wtp.control.ik)."""
 TCP_SPEED_CAP_MAX_M_S = 2.0
 """The highest TCP speed cap a program may set [m/s]: the arm moves with the operator's hand, and
 2 m/s is the hand speed ISO 13855 assumes (ISO 10218-1's reduced speed for teaching is 0.25 m/s;
@@ -106,8 +109,9 @@ class SafetyParams:
                 raise ConfigError("safety", name, f"{getattr(self, name):g} {unit} is above {high:.3g} {unit} ({why}): "
                                   "a cap above what a hand-guided arm should do caps nothing")
         margin = param_number("safety", "joint_margin_deg", self.joint_margin_deg, 0.0)
-        if not margin < 30:
-            raise ConfigError("safety", "joint_margin_deg", f"must be in [0, 30), got {self.joint_margin_deg!r}")
+        if not margin < JOINT_MARGIN_MAX_DEG:
+            raise ConfigError("safety", "joint_margin_deg",
+                              f"must be in [0, {JOINT_MARGIN_MAX_DEG:g}), got {self.joint_margin_deg!r}")
         object.__setattr__(self, "joint_margin_deg", margin)
 
 
