@@ -360,3 +360,46 @@ def test_a_damaged_session_file_is_named_with_what_is_wrong(replayed, tmp_path, 
     before = _files(folder)
     _one_line_refusal(runner.invoke(app, [command, str(folder)]), says)
     assert _files(folder) == before
+
+
+def test_a_plots_link_is_refused_and_teach_force_removes_the_link_not_what_it_points_to(replayed, tmp_path):
+    """DIR/plots as a link to a shared folder: the report wrote its plots through it (outside DIR), and
+    `teach --force` then deleted every PNG in that folder, the user's own too."""
+    folder = _copy(replayed, tmp_path)
+    elsewhere = tmp_path / "shared_plots"
+    elsewhere.mkdir()
+    (elsewhere / "keep.png").write_bytes(b"the user's")
+    import shutil
+
+    shutil.rmtree(folder / "plots")
+    (folder / "plots").symlink_to(elsewhere)
+    before = _files(folder)
+    _one_line_refusal(runner.invoke(app, ["report", str(folder)]), "plots", "is a link")
+    assert _files(folder) == before and os.listdir(elsewhere) == ["keep.png"]
+    program = tmp_path / "again.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra=""))
+    assert runner.invoke(app, ["teach", str(program), "--out", str(folder), "--force"]).exit_code == 0
+    assert not (folder / "plots").exists() and os.listdir(elsewhere) == ["keep.png"]
+
+
+def test_teach_force_and_a_new_replay_leave_no_report_or_export_of_the_earlier_run(replayed, tmp_path):
+    """The exports in DIR (no run id in them) and the report outlived a new replay, and the exports a teach --force:
+    a KRL program of the earlier trajectory sat beside the new one's trajectory.json."""
+    folder = _copy(replayed, tmp_path)
+    for fmt in ("csv", "krl", "ros2", "ros2-yaml"):
+        assert runner.invoke(app, ["export", str(folder), "--format", fmt]).exit_code == 0, fmt
+    exports = ["trajectory.csv", "trajectory_ros2.mcap", "trajectory_ros2.yaml", "wtp_program.dat", "wtp_program.src"]
+    assert all((folder / name).is_file() for name in exports)
+    (folder / "plots" / "mine.txt").write_text("not a plot: stays")
+    assert runner.invoke(app, ["replay", str(folder), "--speed", "0.5"]).exit_code == 0
+    left = _files(folder)
+    assert not [name for name in exports + ["report.json", "report.html"] if name in left], left
+    assert os.listdir(folder / "plots") == ["mine.txt"]
+    for fmt in ("csv", "krl"):
+        assert runner.invoke(app, ["export", str(folder), "--format", fmt]).exit_code == 0, fmt
+    program = tmp_path / "again.toml"
+    program.write_text(PROGRAM.format(tool="hollow_cylinder", extra=""))
+    result = runner.invoke(app, ["teach", str(program), "--out", str(folder)])
+    assert result.exit_code == 2 and "trajectory.csv" in result.output  # an export alone counts as a session
+    assert runner.invoke(app, ["teach", str(program), "--out", str(folder), "--force"]).exit_code == 0
+    assert sorted(_files(folder)) == ["plots/mine.txt", "program.json", "teach.json", "teach.mcap"]

@@ -156,17 +156,24 @@ def _write_bytes_atomic(path: Path, data: bytes, check: Callable[[Path], None] |
             pass  # nothing was created, or the folder turned read-only: the original error says more
 
 
-def write_all_atomic(files: list[tuple[Path, bytes]], staged: list[tuple[Path, Path]] = ()) -> None:
+def write_all_atomic(files: list[tuple[Path, bytes]], staged: list[tuple[Path, Path]] = (),
+                     superseded: list[Path] = ()) -> None:
     """Write several files as one: each to a fresh temporary file beside its target first, then (all of them
     written) each renamed into place, in the order given. A failure while writing (a full disk) removes the
     temporary files and leaves every target as it was, so a set that belongs together (a report's plots,
     page and report.json) is never half new, half an earlier run's; renaming needs no space.
 
     `staged`: (temporary file, target) pairs already written by the caller (a recording), renamed first with
-    the others, or removed with them on a failure. A signal meanwhile is delivered once it is done
-    (`signals_held`): the renames are all done or none."""
+    the others, or removed with them on a failure. `superseded`: files made from what these replace (a
+    report from the earlier replay), removed once the renames are done. A signal meanwhile is delivered
+    once it is done (`signals_held`): the renames and removals are all done or none."""
     with signals_held():
         _write_all_atomic(files, staged)
+        try:
+            for path in superseded:
+                Path(path).unlink(missing_ok=True)
+        except OSError as e:
+            raise OutputError(f"cannot remove {path}, made from the earlier run: {os_problem(e)}") from None
 
 
 def _write_all_atomic(files: list[tuple[Path, bytes]], staged) -> None:
@@ -222,6 +229,16 @@ def output_folder(path: Path, what: str = "--out") -> Path:
     except OSError as e:
         raise OutputError(f"{what} {path}: cannot create the folder: {os_problem(e)}") from None
     return path
+
+
+def own_sub_folder(path: Path, what: str) -> Path:
+    """`output_folder` for a folder wtp keeps inside the user's (DIR/plots): a link there is refused, since
+    writing through it would put files outside the folder the user chose."""
+    path = Path(path)
+    if path.is_symlink():
+        raise OutputError(f"{what} {path}: is a link (to {os.readlink(path)}); wtp writes only inside "
+                          f"{path.parent}: remove the link, or copy the plots where they are wanted after the report")
+    return output_folder(path, what)
 
 
 class FolderLocked(WtpError):

@@ -57,6 +57,10 @@ SWEEP_ENGINES = ("local", "dask", "ray")
 EXPORT_FORMATS = ("csv", "ros2", "ros2-yaml", "krl")
 """What `wtp export` writes: CSV, a ROS 2 JointTrajectory as MCAP or YAML, a KUKA KRL program."""
 
+EXPORT_DEFAULT_NAMES = {"csv": "trajectory.csv", "ros2": "trajectory_ros2.mcap", "ros2-yaml": "trajectory_ros2.yaml",
+                        "krl": "wtp_program.src"}
+"""`wtp export`'s file in DIR per format when no --out is given (krl also writes the .dat beside the .src)."""
+
 MAX_LABEL_CHARS = 60
 """The longest mark label of a program (`steps[i].label`): it becomes a KRL comment (`wtp export --format
 krl` keeps 60 characters), a plot's annotation and a table's cell, so a label is refused when longer

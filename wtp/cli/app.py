@@ -10,8 +10,8 @@ from typing import NoReturn
 
 import typer
 
-from wtp.names import (COMPENSATION_MODES, EXPORT_FORMATS, MAX_SEED, MOTION_SOURCES, OPERATORS, SWEEP_ENGINES,
-                       TIMING_METHODS)
+from wtp.names import (COMPENSATION_MODES, EXPORT_DEFAULT_NAMES, EXPORT_FORMATS, MAX_SEED, MOTION_SOURCES, OPERATORS,
+                       SWEEP_ENGINES, TIMING_METHODS)
 
 class _Command(typer.Typer):
     """The `wtp` console script (and `python -m wtp.cli`). Once a command has ended, a signal while the
@@ -363,9 +363,9 @@ def export(
                                                  "trajectory_ros2.mcap, trajectory_ros2.yaml, wtp_program.src)."),
 ) -> None:
     """Export the replayed program: the re-timed trajectory (and the significant poses with their labels)."""
-    from wtp.cli.export import DEFAULT_NAMES, run_export
+    from wtp.cli.export import run_export
 
-    target = out if out is not None else directory / DEFAULT_NAMES[fmt.value]
+    target = out if out is not None else directory / EXPORT_DEFAULT_NAMES[fmt.value]
     outputs = (target.with_suffix(".src"), target.with_suffix(".dat")) if fmt.value == "krl" else (target,)
     with _one_line_errors(), _ends_on_signals("export", outputs):
         written = run_export(directory, fmt.value, out)

@@ -7,11 +7,7 @@ from pathlib import Path
 from wtp.errors import WtpError
 from wtp.export.source import load_export_source
 from wtp.files import prepare_output_file, write_bytes_atomic, write_text_atomic
-from wtp.names import EXPORT_FORMATS
-
-DEFAULT_NAMES = {"csv": "trajectory.csv", "ros2": "trajectory_ros2.mcap", "ros2-yaml": "trajectory_ros2.yaml",
-                 "krl": "wtp_program.src"}
-"""Default output file in DIR per format (krl also writes the .dat beside the .src)."""
+from wtp.names import EXPORT_DEFAULT_NAMES, EXPORT_FORMATS
 
 
 def run_export(directory: Path, fmt: str, out: Path | None = None) -> list[Path]:
@@ -19,7 +15,7 @@ def run_export(directory: Path, fmt: str, out: Path | None = None) -> list[Path]
     if fmt not in EXPORT_FORMATS:
         raise WtpError(f"unknown format {fmt!r}; choose one of {', '.join(EXPORT_FORMATS)}")
     source = load_export_source(directory)
-    out = prepare_output_file(Path(out) if out is not None else Path(directory) / DEFAULT_NAMES[fmt])
+    out = prepare_output_file(Path(out) if out is not None else Path(directory) / EXPORT_DEFAULT_NAMES[fmt])
     try:
         if fmt == "csv":
             from wtp.export.table import csv_text

@@ -36,7 +36,7 @@ import numpy as np
 from wtp.files import FolderLock, new_run_id, write_all_atomic
 from wtp.errors import RecordingError, WtpError
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
-from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint
+from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint, made_from_replay
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
@@ -194,9 +194,11 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     summary["time_optimal_duration_s"] = optimal.duration_s
     summary["jerk_limits_rad_s3"] = (np.asarray(kinematics.limits.jerk) * speed ** 3).tolist()
     text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    # replay.mcap and trajectory.json replace the earlier ones together, or neither does (a full disk)
+    # replay.mcap and trajectory.json replace the earlier ones together, or neither does (a full disk); the report
+    # and the exports of the earlier replay go with them
     write_all_atomic([(directory / "trajectory.json", text.encode())],
-                     staged=[(recorder.staged, directory / "replay.mcap")] if recorder is not None else [])
+                     staged=[(recorder.staged, directory / "replay.mcap")] if recorder is not None else [],
+                     superseded=made_from_replay(directory))
     (directory / INTERRUPTED_NAME).unlink(missing_ok=True)  # an earlier, interrupted replay's: superseded now
     return ReplayResult(out_dir=directory, timing=timing, duration_s=trajectory.duration_s,
                         soft_start_s=start.duration_s, time_s=log_t, q=log_q, q_reference=log_ref,

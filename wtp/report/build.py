@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp import __version__
-from wtp.files import FolderLock, output_folder, write_all_atomic
+from wtp.files import FolderLock, own_sub_folder, write_all_atomic
 from wtp.names import JOINT_NAMES
 from wtp.report.checks import DEFINITIONS, PLOT_NAMES, REPORT_FORMAT, REPORT_VERSION
 from wtp.report.drawing import PlotDrawer, plot_jobs
@@ -198,7 +198,7 @@ def _write_report(directory: Path, video, drawer: PlotDrawer) -> dict:
     html = render_html(figures, plots, report.series.get("expect"), gif)
     # fails here, before anything is written, if a non-finite number slipped through
     text = json.dumps(figures, indent=2, allow_nan=False) + "\n"
-    plot_dir = output_folder(directory / "plots", "the plots folder")
+    plot_dir = own_sub_folder(directory / "plots", "the plots folder")
     files = [(plot_dir / f"{name}.png", png) for name, png in plots.items()]
     files += [(plot_dir / GIF_NAME, gif)] if gif is not None else []
     files += [(directory / "report.html", html.encode()),

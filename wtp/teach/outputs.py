@@ -1,9 +1,10 @@
 """The files of one taught session in its folder, and the rule for teaching into a folder that holds one.
 
 A session's folder holds what `wtp teach` writes (teach.mcap, program.json, teach.json), what
-`wtp replay` adds (replay.mcap, trajectory.json) and what `wtp report` adds (report.json,
-report.html, plots/). Every one of them carries the session's run id; replay and report refuse
-a set whose ids differ.
+`wtp replay` adds (replay.mcap, trajectory.json), what `wtp report` adds (report.json,
+report.html, plots/) and what `wtp export` writes there by default (trajectory.csv, ..., wtp_program.src).
+Every one but the exports carries the session's run id; replay and report refuse a set whose ids
+differ. A new replay removes the report and the exports made from the earlier one (`made_from_replay`).
 
 Re-teach rule: teaching into a folder that already holds a session (or the `.part` recording of
 an interrupted one) is refused, unless the caller replaces it (`wtp teach --force`; `wtp batch`
@@ -17,12 +18,14 @@ from pathlib import Path
 
 from wtp.errors import ConfigError, WtpError
 from wtp.files import OutputError, os_problem, read_input_text
+from wtp.names import EXPORT_DEFAULT_NAMES
 
 TEACH_FILES = ("teach.mcap", "program.json", "teach.json")
 REPLAY_FILES = ("replay.mcap", "trajectory.json", "replay.interrupted.mcap")
 REPORT_FILES = ("report.json", "report.html")
+EXPORT_FILES = (*EXPORT_DEFAULT_NAMES.values(), "wtp_program.dat")
 PART_FILES = ("teach.mcap.part", "replay.mcap.part")
-SESSION_FILES = TEACH_FILES + REPLAY_FILES + REPORT_FILES + PART_FILES
+SESSION_FILES = TEACH_FILES + REPLAY_FILES + REPORT_FILES + EXPORT_FILES + PART_FILES
 INTERRUPTED_TEACH = "teach.mcap.part"
 
 
@@ -34,7 +37,8 @@ def existing_session_files(folder: Path) -> list[str]:
     """The names of the session files present in `folder` (plots/ counts as one)."""
     folder = Path(folder)
     found = [name for name in SESSION_FILES if (folder / name).exists() or (folder / name).is_symlink()]
-    if (folder / "plots").is_dir() and any((folder / "plots").glob("*.png")):
+    plots = folder / "plots"
+    if plots.is_symlink() or (plots.is_dir() and any(plots.glob("*.png"))):
         found.append("plots/")
     return found
 
@@ -53,13 +57,26 @@ def claim_teach_folder(folder: Path, replace: bool) -> None:
                                  f"replace it, or choose another --out")
     try:
         for name in found:
-            if name == "plots/":
+            if name == "plots/" and (folder / "plots").is_symlink():
+                (folder / "plots").unlink()  # the link, not what it points to: that is not this session's
+            elif name == "plots/":
                 for png in (folder / "plots").glob("*.png"):
                     png.unlink()
             else:
                 (folder / name).unlink()  # a planted link is removed, not followed
     except OSError as e:
         raise OutputError(f"cannot replace the session in {folder}: {os_problem(e)}") from None
+
+
+def made_from_replay(folder: Path) -> list[Path]:
+    """The files in `folder` that were made from its current replay (the report, its plots, the exports): a new
+    replay supersedes them. The plots of a plots/ that is a link are not this folder's (and not listed)."""
+    folder = Path(folder)
+    made = [folder / name for name in REPORT_FILES + EXPORT_FILES]
+    plots = folder / "plots"
+    if plots.is_dir() and not plots.is_symlink():
+        made += sorted(p for p in plots.iterdir() if p.suffix in (".png", ".gif"))
+    return made
 
 
 def interrupted_teach_hint(folder: Path) -> str | None:
