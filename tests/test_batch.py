@@ -2,6 +2,8 @@
 
 import xml.etree.ElementTree as ET
 
+import pytest
+
 from typer.testing import CliRunner
 
 from wtp.cli.app import app
@@ -47,3 +49,25 @@ def test_a_missing_program_is_a_clear_error(tmp_path):
     result = runner.invoke(app, ["batch", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "runs")])
     assert result.exit_code == 2
     assert "nope.toml" in result.output
+
+
+@pytest.mark.parametrize("bad, words", [
+    ("format = 1\nname = \"typo\"\ntool = \"hollow_cylinder\"\n[[steps]]\naction = \"relase\"\nduration_s = 0.1\n",
+     ["steps[0].action", "unknown action"]),
+    ("format = 1\nname = \"unknown_key\"\ntool = \"hollow_cylinder\"\n[expect]\n\"teach.no_such_figure\" = "
+     "{max = 1.0}\n[[steps]]\naction = \"release\"\nduration_s = 0.1\n", ["teach.no_such_figure"]),
+    ("root:x:0:0:root:/root:/bin/bash\n", ["TOML syntax error"]),
+])
+def test_a_program_that_does_not_load_stops_the_batch_before_anything_runs(tmp_path, bad, words):
+    """It was a failed row (exit 1) after the others had run, its JUnit text a Python traceback for some: now one
+    line naming the file and the key, exit 2, no folder made."""
+    good = tmp_path / "good.toml"
+    good.write_text(SHORT_HOLD.format(name="good", bound=1.0))
+    broken = tmp_path / "broken.toml"
+    broken.write_text(bad)
+    result = runner.invoke(app, ["batch", str(good), str(broken), "--out", str(tmp_path / "runs"),
+                                 "--junit", str(tmp_path / "runs" / "junit.xml")])
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2 and len(lines) == 1, result.output
+    assert str(broken) in lines[0] and all(word in lines[0] for word in words), lines[0]
+    assert not (tmp_path / "runs").exists()

@@ -31,7 +31,7 @@ from multiprocessing.connection import wait
 from pathlib import Path
 
 from wtp.config import resolve_named_file
-from wtp.errors import ConfigError, WtpError
+from wtp.errors import WtpError
 from wtp.files import FolderLock, output_folder, write_text_atomic
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
 from wtp.signals import Interrupted, signal_name
@@ -106,7 +106,9 @@ def run_scenario(program: str, out_root: str) -> ScenarioResult:
 
 
 def resolve_programs(programs: list[Path | str]) -> list[Path]:
-    """Each program as a file (a bare NAME is programs/NAME.toml); refuses missing files and shared names."""
+    """Each program as a file (a bare NAME is programs/NAME.toml); refuses missing files, programs that do not
+    load (a ConfigError naming the file and the key: nothing runs) and shared names."""
+    from wtp.report.checks import check_expect_keys
     from wtp.teach.scenario import load_scenario
 
     if not programs:
@@ -119,10 +121,9 @@ def resolve_programs(programs: list[Path | str]) -> list[Path]:
         paths.append(path)
     owners: dict[str, Path] = {}
     for path in paths:
-        try:
-            name = load_scenario(path).name
-        except ConfigError:
-            name = path.stem  # it fails in its worker, with its own message; its folder is named after the file
+        scenario = load_scenario(path)
+        check_expect_keys(scenario.expect, scenario.source)
+        name = scenario.name
         if name in owners:
             raise WtpError(f"{owners[name]} and {path} are both named {name!r}: their outputs would share one folder; "
                            f"rename one")

@@ -1,8 +1,8 @@
 """`wtp batch` on the terminal: live progress (plain lines when not a terminal), then a summary table.
 
-Everything that could stop the batch late is checked before it starts: `--jobs` at least 1, the
-`--junit` file's folder (made if missing), the `--out` folder, the programs and their names. Ctrl-C, SIGTERM or
-SIGHUP stop the scenarios (wtp.batch.runner); the table and the JUnit file are still written,
+Everything that could stop the batch late is checked before it starts: `--jobs` at least 1, the programs
+(each loads, its [expect] keys exist) and their names, the `--junit` file's folder (made if missing), the
+`--out` folder. Ctrl-C, SIGTERM or SIGHUP stop the scenarios (wtp.batch.runner); the table and the JUnit file are still written,
 the stopped scenarios marked interrupted, and the command exits 128 + the signal's number.
 """
 
@@ -30,9 +30,9 @@ def run_batch_cli(programs: list[Path] | None, out: Path, jobs: int | None, juni
     console = console or PipeSafeConsole()
     if jobs is not None and jobs < 1:
         raise WtpError(f"--jobs must be at least 1, got {jobs}")
+    programs = resolve_programs(programs or default_programs())  # a bad name or file is refused before the header
     if junit is not None:  # its folder made now (CI writes it into --out): a bad path fails before the batch runs
         prepare_output_file(junit, "--junit")
-    programs = resolve_programs(programs or default_programs())  # a bad name is refused before the header
     jobs = jobs or default_jobs()
     start = time.perf_counter()
 
