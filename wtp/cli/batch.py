@@ -2,8 +2,9 @@
 
 Everything that could stop the batch late is checked before it starts: `--jobs` at least 1, the programs
 (each loads, its [expect] keys exist) and their names, the `--junit` file's folder (made if missing), the
-`--out` folder. Ctrl-C, SIGTERM or SIGHUP stop the scenarios (wtp.batch.runner); the table and the JUnit file are still written,
-the stopped scenarios marked interrupted, and the command exits 128 + the signal's number.
+`--out` folder. Ctrl-C, SIGTERM or SIGHUP stop the scenarios (wtp.batch.runner); the table and the
+JUnit file are still written, the stopped scenarios marked interrupted, and the command exits 128 +
+the signal's number.
 """
 
 from __future__ import annotations
