@@ -125,7 +125,11 @@ def test_a_random_sample_is_drawn_from_its_seed(tmp_path):
     ('seed = []', "axes.seed", "non-empty"),
     ('"teach.compensation" = [1979-05-27]', "axes.teach.compensation[0]", "finite numbers"),
     ('"sensor.noise_scale" = [nan]', "axes.sensor.noise_scale[0]", "finite numbers"),
-    ('seed = { min = 0, max = 99999, n = 99999 }', "axes", "at most 20000"),
+    ('seed = { min = 0, max = 99999, n = 99999 }', "axes.seed.n", "from 1 to 20000"),
+    # a billion values were made before the grid was counted: the process grew until the kernel killed it
+    ('seed = { min = 0, max = 1000000000, n = 1000000000 }', "axes.seed.n", "from 1 to 20000"),
+    ('seed = { min = 0, max = 999, n = 200 }\n"sensor.noise_scale" = { min = 0.1, max = 1, n = 200 }', "axes",
+     "the grid has 40000 cases; at most 20000"),
 ])
 def test_bad_axes_name_the_file_and_key(tmp_path, axes, key, words):
     """Each bad axis is a ConfigError naming the study file, the axis (and value) and what is wrong."""

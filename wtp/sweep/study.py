@@ -237,8 +237,9 @@ def _grid_values(axis: str, spec: object, src: str) -> list:
     if isinstance(spec, dict):
         low, high, log = _range(spec, src, key, ("min", "max", "n", "log"))
         n = require(spec, "n", src, key)
-        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
-            raise ConfigError(src, f"{key}.n", f"expected a positive integer, got {short(n)}")
+        if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_CASES):  # before any value exists
+            raise ConfigError(src, f"{key}.n", f"expected an integer from 1 to {MAX_CASES} (a study's most cases), "
+                                               f"got {short(n)}")
         values = (np.geomspace(low, high, n) if log else np.linspace(low, high, n)).tolist()
         if axis == "seed":
             values = sorted({int(round(v)) for v in values})
