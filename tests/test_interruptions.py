@@ -175,6 +175,27 @@ def test_a_signal_stops_the_batch_and_its_workers_and_writes_what_finished(tmp_p
         assert not os.path.exists(f"/proc/{pid}"), f"worker {pid} outlived the batch"
 
 
+def test_a_batch_stopped_while_a_scenario_reports_marks_it_interrupted(tmp_path):
+    """The signal came while the scenario drew its report (which ends at once on the batch's SIGTERM): it was a
+    FAILED row, "killed by SIGTERM", an <error type="error">; it is interrupted now."""
+    program = tmp_path / "quick.toml"
+    program.write_text(QUICK.replace('action = "release"', 'action = "move"\noffset_m = [0.05, 0.0, 0.0]')
+                       .replace("duration_s = 0.2", "duration_s = 0.5"))
+    out, junit = tmp_path / "runs", tmp_path / "batch.xml"
+    process = start(["batch", str(program), "--out", str(out), "--junit", str(junit)])
+    try:
+        wait_for(out / "quick" / "trajectory.json")  # the replay is over: the worker draws the report (seconds)
+        process.send_signal(signal.SIGINT)
+        stdout, err = process.communicate(timeout=90)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, (stdout, err)
+    assert "FAILED" not in stdout and "Traceback" not in stdout + err, stdout
+    case = next(ET.parse(junit).getroot().iter("testcase"))
+    assert case.find("error").get("type") == "interrupted", ET.tostring(case)
+
+
 def test_a_batch_whose_stdout_is_closed_still_runs(tmp_path):
     """`wtp batch ... | true`: standard output closes at once; the batch still runs, writes its outputs and JUnit
     (into --out, a folder that does not exist yet, as CI does), exits 0, and says once on stderr that it could not

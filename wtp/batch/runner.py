@@ -171,7 +171,7 @@ def _schedule(programs: list[str], out_root: str, jobs: int, on_result, stop: li
         ready = wait([w.connection for w in running] + [w.process.sentinel for w in running], timeout=timeout)
         for worker in list(running):
             if worker.connection in ready or worker.process.sentinel in ready:
-                finish(worker, _receive(worker, out_root))
+                finish(worker, _receive(worker, out_root, stopped=stop[0] if stop else None))
 
     while (waiting or running) and not stop:
         while waiting and len(running) < jobs and not stop:
@@ -199,8 +199,9 @@ def _schedule(programs: list[str], out_root: str, jobs: int, on_result, stop: li
     return results
 
 
-def _receive(worker: _Worker, out_root: str) -> ScenarioResult:
-    """The worker's result, or an error result if it died without one."""
+def _receive(worker: _Worker, out_root: str, stopped: int | None = None) -> ScenarioResult:
+    """The worker's result, or an error result if it died without one (an interrupted one if the batch was
+    stopped by signal `stopped` and had sent the worker its SIGTERM: replay and report end at once on it)."""
     try:
         if worker.connection.poll():
             return worker.connection.recv()
@@ -209,6 +210,9 @@ def _receive(worker: _Worker, out_root: str) -> ScenarioResult:
     worker.process.join()
     code = worker.process.exitcode
     how = f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
+    if stopped is not None and code == -signal.SIGTERM:
+        return _interrupted(worker.program, out_root, time.perf_counter() - worker.started,
+                            f"stopped ({signal_name(stopped)}) before it finished")
     name = Path(worker.program).stem
     return ScenarioResult(name, worker.program, str(Path(out_root) / name), False, time.perf_counter() - worker.started,
                           [], f"the worker process ended without a result ({how})")
