@@ -239,3 +239,15 @@ def test_a_device_a_pipe_a_folder_or_a_huge_file_as_input_is_one_line(tmp_path, 
     finally:
         import signal
         signal.alarm(0)
+
+
+@pytest.mark.parametrize("entry, key, words", [
+    # TOML reads an unquoted dotted name as tables: it was "unknown key; valid keys: max, min" for a valid figure
+    ("teach.hold_drift_mm = { max = 1.0 }", "expect.teach.hold_drift_mm", '"teach.hold_drift_mm" = { max'),
+    ('"teach.hold_drift_mm" = { max = 1.0, min = 2.0 }', "expect.teach.hold_drift_mm", "can never hold"),  # accepted
+])
+def test_an_expect_entry_that_cannot_mean_what_it_says_is_refused(tmp_path, entry, key, words):
+    path = tmp_path / "expect.toml"
+    path.write_text(PROGRAM.format(extra="") + f"[expect]\n{entry}\n")
+    _one_line_refusal(runner.invoke(app, ["teach", str(path), "--out", str(tmp_path / "out")]), str(path), key, words)
+    assert not (tmp_path / "out").exists()

@@ -7,6 +7,7 @@ R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (about the fixed x, then y, then z axis, as i
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -82,6 +83,29 @@ def read_table(value: object, source: str, key: str) -> dict:
     if not isinstance(value, dict):
         raise ConfigError(source, key, f"expected a table, got {short(value)}")
     return value
+
+
+def read_bound(value: object, source: str, key: str, extra_keys: tuple[str, ...] = ()) -> dict[str, float]:
+    """An [expect] entry {max = x} / {min = x} / both (min <= max) as floats; `extra_keys` are the caller's.
+
+    An unquoted figure name (teach.hold_drift_mm = {max = 1}) is a TOML table of tables: said so, with the fix."""
+    table = read_table(value, source, key)
+    nested, inner = [], table
+    while (name := next((n for n, v in inner.items() if isinstance(v, dict)), None)) is not None:
+        nested.append(name)
+        inner = inner[name]
+    if nested:
+        figure = ".".join([key.split(".", 1)[-1], *nested])
+        raise ConfigError(source, f"{key}.{'.'.join(nested)}", f'a figure\'s name has dots, so it is quoted: write '
+                                                               f'"{figure}" = {{ max = ... }}')
+    check_keys(table, ("max", "min", *extra_keys), source, key)
+    if "max" not in table and "min" not in table:
+        raise ConfigError(source, key, "give max and/or min")
+    bound = {side: float(read_array(table[side], (), source, f"{key}.{side}")) for side in ("max", "min")
+             if side in table}
+    if bound.get("min", -math.inf) > bound.get("max", math.inf):
+        raise ConfigError(source, key, f"min {bound['min']:g} is above max {bound['max']:g}: the check can never hold")
+    return bound
 
 
 def require(table: dict, key: str, source: str, prefix: str) -> object:

@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from wtp.config import (check_keys, is_number, read_array, read_header, read_string, read_table, read_toml,
+from wtp.config import (check_keys, is_number, read_array, read_bound, read_header, read_string, read_table, read_toml,
                         require, resolve_named_file, short)
 from wtp.control.admittance import PAPER_DAMPING, PAPER_MASS
 from wtp.cell.sensor import FTSensorParams
@@ -449,14 +449,9 @@ def _read_expect(value: object, figures: tuple[str, ...], src: str) -> dict[str,
     out = {}
     for key, bound in expect.items():
         where = f"expect.{key}"
-        bound = read_table(bound, src, where)
-        check_keys(bound, ("max", "min", "of"), src, where)
+        checked = read_bound(bound, src, where, extra_keys=("of",))
         if key != FAILED_CASES and key not in figures:
             raise ConfigError(src, where, f"not one of the study's figures ({', '.join(figures)}) nor {FAILED_CASES}")
-        if "max" not in bound and "min" not in bound:
-            raise ConfigError(src, where, "give max and/or min")
-        checked = {side: float(read_array(bound[side], (), src, f"{where}.{side}")) for side in ("max", "min")
-                   if side in bound}
         of = bound.get("of", "every")
         if key == FAILED_CASES and "of" in bound:
             raise ConfigError(src, f"{where}.of", "failed_cases is a count: no `of`")

@@ -57,8 +57,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wtp.control.admittance import AdmittanceParams
-from wtp.config import (check_keys, is_number, read_array, read_header, read_string, read_table, read_toml, require,
-                        resolve_named_file)
+from wtp.config import (check_keys, is_number, read_array, read_bound, read_header, read_string, read_table, read_toml,
+                        require, resolve_named_file)
 from wtp.errors import ConfigError
 from wtp.model.tool import Tool, check_mass, load_tool, with_mass_scaled
 from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_LABEL_CHARS, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
@@ -208,12 +208,7 @@ def scenario_from_dict(data: dict, path: Path) -> Scenario:
         raise ConfigError(src, "steps", f"the script lasts {script_s:g} s; at most {MAX_SCRIPT_S:g} s")
     expect = read_table(data.get("expect", {}), src, "expect")
     for key, bound in expect.items():
-        bound = read_table(bound, src, f"expect.{key}")
-        check_keys(bound, ("max", "min"), src, f"expect.{key}")
-        if not bound:
-            raise ConfigError(src, f"expect.{key}", "give max and/or min")
-        for k, v in bound.items():
-            read_array(v, (), src, f"expect.{key}.{k}")
+        read_bound(bound, src, f"expect.{key}")
     return Scenario(
         name=name, source=src, description=read_string(data.get("description", ""), src, "description"),
         tool_file=tool_path, seed=seed, true_mass_scale=mass_scale,
