@@ -311,6 +311,9 @@ class ProtocolOnly:
     def advance(self):
         self._cell.advance()
 
+    def brake(self):
+        self._cell.brake()
+
 
 def test_calibration_and_servo_identification_drive_the_arm_through_the_plant_protocol_only():
     from wtp.calibration.servo import identify_cell_servo

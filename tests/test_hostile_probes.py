@@ -306,7 +306,8 @@ def test_a_sensor_fault_before_the_initial_tare_is_stop_and_hold(tmp_path, start
     out = tmp_path / "out"
     result = runner.invoke(app, ["teach", str(program), "--out", str(out)])
     assert result.exit_code == 2 and result.stderr.strip().splitlines() == [
-        f"wtp: the session ended on a sensor fault; what was taught is in {out}"], result.output
+        f"wtp: the session ended on a fault (a sensor fault: stop and hold on the brakes); what was taught before it "
+        f"is in {out}"], result.output
     summary = json.loads((out / "teach.json").read_text())
     assert summary["ended_by"] == "fault"
     assert [e["kind"] for e in summary["events"]] == ["fault", "info"]

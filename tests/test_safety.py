@@ -199,6 +199,49 @@ def test_pushing_hard_in_the_closed_loop_keeps_the_true_tcp_inside_the_box(tmp_p
     assert 0 < overpowered <= 12  # both kinds of run were exercised
 
 
+def test_a_push_beyond_what_the_servo_holds_is_a_fault_and_the_brakes_hold_the_arm(tmp_path):
+    """16 sessions, random tools up to 7 kg, joints at their margins, walls 0-20 mm away, a steady push of 100-1500 N
+    and 5-100 N m (far beyond a person's): a push that overpowered the servo threw the arm through the box and
+    34-55 deg past its joint limits at 20 m/s, and the session ended "script", exit 0. Now each either holds the
+    margins, or ends on a fault (the arm overpowered, or the sensor saturated) and the brakes hold it: the true TCP
+    at most 5 mm past a wall, no joint more than 0.5 deg past its margin, no joint faster than twice its limit, less
+    than 3 mm of motion after the fault, and a program.json with every pose inside the joint limits."""
+    from wtp.replay.trajectory import check_taught_poses
+
+    rng = np.random.default_rng(5)
+    margin_deg, endings = 5.0, []
+    for run in range(16):
+        tool_file = tmp_path / f"tool{run}.toml"
+        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
+        kin = Kinematics(load_tool(tool_file))
+        margin = np.radians(margin_deg)
+        start_q = random_start(rng, kin.limits.position_lower + margin, kin.limits.position_upper - margin, kin.home)
+        low, high = box_near(rng, kin.frame_pose(start_q, "tcp")[1], gap_max=0.02)
+        f, t = rng.normal(size=3), rng.normal(size=3)
+        wrench = np.concatenate([f / np.linalg.norm(f) * np.exp(rng.uniform(np.log(100.0), np.log(1500.0))),
+                                 t / np.linalg.norm(t) * np.exp(rng.uniform(np.log(5.0), np.log(100.0)))])
+        scenario = scenario_from_dict({
+            "format": 1, "name": f"over{run}", "tool": str(tool_file), "seed": run,
+            "teach": {"compensation": MODES[run % 4], "start_q": start_q.tolist(), "settle_s": 0.1},
+            "safety": {"workspace_min_m": low.tolist(), "workspace_max_m": high.tolist(),
+                       "joint_margin_deg": margin_deg},
+            "steps": [{"action": "release", "duration_s": 0.9}]}, tmp_path / f"over{run}.toml")
+        out = tmp_path / f"out{run}"
+        summary = TeachSession(scenario, operator_factory=lambda s: SteadyPush(wrench, 0.1, 0.9)).run(out).summary
+        faults = [e["code"] for e in summary["events"] if e["kind"] == "fault"]
+        endings.append(faults[0] if faults else summary["ended_by"])
+        assert summary["ended_by"] == ("fault" if faults else "script"), (run, summary["ended_by"], faults)
+        assert summary["workspace_margin_min_mm"] >= -5.0, (run, summary["workspace_margin_min_mm"])
+        assert summary["joint_limit_distance_min_deg"] >= margin_deg - 0.5, (run, summary["joint_limit_distance_min_deg"])
+        assert summary["max_joint_speed_ratio"] <= 2.0, (run, summary["max_joint_speed_ratio"])
+        if faults:
+            assert summary["motion_after_fault_mm"] < 3.0, (run, summary["motion_after_fault_mm"])
+        program = load_program(out / "program.json")
+        check_taught_poses(program.poses, kin.limits, out / "program.json")  # replayable: raises if not
+    print("endings:", endings)
+    assert {"overpowered", "script"} <= set(endings)  # both kinds of session were exercised
+
+
 class RampPush:
     """An operator who ramps a push at the grasp (world axes) up over `ramp_s` from `start_s`, holds it to `end_s`."""
 
@@ -318,14 +361,14 @@ def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it
 
 
 def test_a_push_that_blows_up_the_physics_stops_teach_with_exit_2_and_keeps_what_came_before(tmp_path):
-    """10 kN m on the tool (sensor range and wrench caps lifted so nothing else stops it first): MuJoCo resets its
-    state mid-session; teach stops at that tick, exits 2 with one line saying so, and keeps a recording whose time
+    """1e8 N m on the tool (sensor range and wrench caps lifted; at 10 kN m the overpowered arm's fault and its
+    brakes now stop it before the physics blows up): MuJoCo resets its state mid-session; teach stops at that tick, exits 2 with one line saying so, and keeps a recording whose time
     only runs forward, program.json, and teach.json ending "diverged"."""
     program = tmp_path / "blow_up.toml"
     program.write_text('format = 1\nname = "blow_up"\ntool = "hollow_cylinder"\n'
                        "[sensor]\nrange = [1e6, 1e6, 1e6, 1e6, 1e6, 1e6]\n"
                        "[safety]\ncontact_force_max_N = 1e6\ncontact_torque_max_Nm = 1e6\n"
-                       '[[steps]]\naction = "push"\ntorque_Nm = [10000.0, 0.0, 0.0]\nduration_s = 1.0\n')
+                       '[[steps]]\naction = "push"\ntorque_Nm = [1e8, 0.0, 0.0]\nduration_s = 1.0\n')
     out = tmp_path / "out"
     # a subprocess with a time limit: before the check, the reset simulation ran on for ever
     result = subprocess.run([sys.executable, "-m", "wtp.cli", "teach", str(program), "--out", str(out)],

@@ -187,3 +187,34 @@ def test_can_collide_reads_the_geoms_filter_bits_and_pairs():
     colliding = model((1, 1), (1, 1))
     assert not skip_collisions_if_none_possible(colliding)
     assert not colliding.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+
+
+def test_the_brakes_hold_the_arm_against_a_push_its_servo_cannot_and_reset_releases_them():
+    """Unbraked, 600 N and 60 N m at the grasp overpower the servo (the arm runs away); braked at the same instant,
+    the arm stays within 0.05 deg for 1 s, and after `reset` it moves under its servo again. Inactive, the brakes
+    change nothing: two cells, one braked and released by reset, step bit for bit alike."""
+    from wtp.model.tool import load_tool
+
+    tool = load_tool("gripper")
+    push, twist = np.array([0.0, 600.0, -300.0]), np.array([30.0, 0.0, 50.0])
+    moved = {}
+    for braked in (False, True):
+        cell = Cell(tool, SimParams(seed=1))
+        q0 = cell.truth.q.copy()
+        if braked:
+            cell.brake()
+        cell.set_operator_wrench(push, twist)
+        for _ in range(500):
+            cell.step()
+        moved[braked] = float(np.degrees(np.max(np.abs(cell.truth.q - q0))))
+        assert cell.braked == braked
+    assert moved[False] > 5.0 and moved[True] < 0.05, moved
+    released, fresh = Cell(tool, SimParams(seed=1)), Cell(tool, SimParams(seed=1))
+    released.brake()
+    released.reset()
+    assert not released.braked
+    for cell in (released, fresh):
+        cell.set_operator_wrench(np.array([0.0, 0.0, -20.0]))
+        for _ in range(50):
+            cell.step()
+    np.testing.assert_array_equal(released.truth.q, fresh.truth.q)

@@ -9,12 +9,15 @@ it, and advances:
     plant.write(command)
     plant.advance()
 
+When the controller latches a fault (`command.brake`), the loop calls `plant.brake()` once: the
+arm stops and holds where it is (a real arm's protective stop with its holding brakes).
+
 `wtp.cell.sim.Cell` is the simulated plant (MuJoCo). Teaching, replay and calibration drive it
-through these methods only. A real arm's driver (KUKA FRI, a
-ros2_control hardware interface) implements the same four methods: `read` fills the sample of
-the cycle that has just begun, `write` hands (q_ref, qd_ref) to the arm's position interface,
-`advance` waits for the next cycle. Nothing of the simulator's truth or of the operator's hand
-is part of it: those stay on the simulation's side.
+through these methods only. A real arm's driver (KUKA FRI, a ros2_control hardware interface)
+implements the same methods (and `reset`): `read` fills the sample of the cycle that has just
+begun, `write` hands (q_ref, qd_ref) to the arm's position interface, `advance` waits for the
+next cycle, `brake` triggers the arm's protective stop. Nothing of the simulator's truth or of the
+operator's hand is part of it: those stay on the simulation's side.
 """
 
 from __future__ import annotations
@@ -96,4 +99,8 @@ class Plant(Protocol):
 
     def advance(self) -> None:
         """One control period on (simulated, or waited for on a real arm)."""
+        ...
+
+    def brake(self) -> None:
+        """Stop and hold the arm where it is (its holding brakes: a fault's stop), until `reset`."""
         ...

@@ -37,7 +37,7 @@ import numpy as np
 
 from wtp.errors import SimulationDiverged
 from wtp.jit import kernel, matvec, prepare, rmatvec
-from wtp.model.robot import FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
+from wtp.model.robot import BRAKE_PREFIX, FT_MEASURE_SITE, TOOL_BODY, JointLimits, compile_cell, home_configuration
 from wtp.names import JOINT_NAMES
 from wtp.cell.physics import c_functions, call2, call3, call_skip, skip_collisions_if_none_possible
 from wtp.cell.plant import JointReference, Measurement
@@ -144,6 +144,7 @@ class Cell:
         self._kp, self._kv = omega * omega, 2 * omega
         self._torque_limit = self.limits.torque
         self._M = np.zeros((m.nv, m.nv))
+        self._brake_ids = np.array([m.equality(BRAKE_PREFIX + n).id for n in JOINT_NAMES])
         self._tool_body = m.body(TOOL_BODY).id
         self._ft_site = m.site(FT_MEASURE_SITE).id
         self._grasp_site = m.site("grasp").id
@@ -233,6 +234,19 @@ class Cell:
     def advance(self) -> None:
         """`Plant.advance`: one control tick (`step`)."""
         self.step()
+
+    def brake(self) -> None:
+        """`Plant.brake`: the holding brakes fix every joint where it is now (the model's joint equalities,
+        `wtp.model.robot.BRAKE_PREFIX`), until `reset`; the servo goes on tracking its reference."""
+        m, d = self.model, self.data
+        ids = self._brake_ids
+        m.eq_data[ids, 0] = d.qpos[self._qadr] - m.qpos0[self._qadr]  # joint - its reference value = data[0]
+        d.eq_active[ids] = 1
+
+    @property
+    def braked(self) -> bool:
+        """The brakes hold the arm (since `brake`)."""
+        return bool(np.all(self.data.eq_active[self._brake_ids]))
 
     def reset(self, q: np.ndarray | None = None) -> None:
         """Put the arm at rest at q [rad] (default `home`), reference = q, no operator, and sample."""

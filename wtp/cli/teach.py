@@ -97,7 +97,10 @@ def _teach(session: TeachSession, out: Path, operator: str, console: Console, re
     if result.ended_by == "diverged":
         raise SimulationDiverged(f"{result.diverged}: the session stopped; what was taught before it is in {out}")
     if result.ended_by == "fault":
-        raise WtpError(f"the session ended on a sensor fault; what was taught is in {out}")
+        first = next((e for e in result.summary["events"] if e["kind"] == "fault"), None)
+        what = "the arm overpowered" if first is not None and first.get("code") == "overpowered" else "a sensor fault"
+        raise WtpError(f"the session ended on a fault ({what}: stop and hold on the brakes); what was taught before "
+                       f"it is in {out}")
     if result.ended_by == "interrupt":
         raise Interrupted(f"interrupted ({signal_name(result.signum)}); what was taught is in {out}", result.signum)
     return result

@@ -124,7 +124,9 @@ class Command:
         q: (7,) joint position reference for the end of the next tick [rad].
         qd: (7,) joint velocity reference [rad/s].
         events: the step's events (`Event`), in order; emptied at the next step.
-        controlling: the admittance is in charge (settled, and no sensor fault).
+        controlling: the admittance is in charge (settled, and no fault).
+        brake: a fault is latched (a sensor's, or the arm overpowered): the plant stops and holds the arm
+            where it is (`Plant.brake`), the reference holds too.
         F_c: (6,) contact wrench estimate, thresholded (eq. 12) [N, N m], sensor axes.
         F_c_unthresholded: (6,) the same before the threshold.
         F_nc: (6,) the model's non-contact load of the tool on the sensor.
@@ -132,13 +134,14 @@ class Command:
         min_singular_value: the smallest singular value of the TCP Jacobian at q_ref [-].
     """
 
-    __slots__ = ("q", "qd", "events", "controlling", "F_c", "F_c_unthresholded", "F_nc", "qd_estimate",
+    __slots__ = ("q", "qd", "events", "controlling", "brake", "F_c", "F_c_unthresholded", "F_nc", "qd_estimate",
                  "min_singular_value")
 
     def __init__(self, q, qd, F_c, F_c_unthresholded, F_nc, qd_estimate):
         self.q, self.qd = q, qd
         self.events: list[Event] = []
         self.controlling = False
+        self.brake = False
         self.F_c, self.F_c_unthresholded, self.F_nc = F_c, F_c_unthresholded, F_nc
         self.qd_estimate = qd_estimate
         self.min_singular_value = 1.0
@@ -331,6 +334,7 @@ class Controller:
         self.fault_time_s: float | None = None
         self.command.events.clear()
         self.command.controlling = False
+        self.command.brake = False
 
     @property
     def fault(self) -> str | None:
@@ -356,6 +360,9 @@ class Controller:
         twist = self._hold_twist if contact.settling else self._control(hold)
         ik = self.ik
         ik.step(twist, measurement.q)  # the margins hold on the measured joints too (the arm's deflection)
+        if ik.overpowered >= 0 and self.fault_time_s is None:
+            safety.report_overpowered(t, self._overpowered_where(ik.overpowered, measurement.q))
+            self.fault_time_s = t
         self.admittance.accept(ik.achieved_twist)
         if ik.joints_at_margin:
             safety.report_joint_margin(ik.at_margin, JOINT_NAMES)
@@ -366,8 +373,19 @@ class Controller:
         for kind, code, message, data in safety.take_events(t):
             events.append(Event(data["start_s"] if data else t, kind, code, message, data))
         command.controlling = not contact.settling and self.fault_time_s is None
+        command.brake = self.fault_time_s is not None
         command.min_singular_value = ik.min_singular_value
         return command
+
+    def _overpowered_where(self, index: int, q_measured: np.ndarray) -> str:
+        """Words for `DifferentialIK.overpowered`'s index: the joint and how far it is bent or past its limit, or the wall."""
+        ik = self.ik
+        if index >= 7:
+            return f"the TCP is past the workspace box's {'xyz'[index - 7]} wall"
+        limits = self.kinematics.limits
+        to_limit = min(limits.position_upper[index] - q_measured[index], q_measured[index] - limits.position_lower[index])
+        return (f"{JOINT_NAMES[index]} is bent {math.degrees(abs(ik.deflection[index])):.1f} deg from its servo's "
+                f"response, {math.degrees(to_limit):.1f} deg from its limit")
 
     def finish(self, t: float) -> tuple[Event, ...]:
         """At the session's end (time t [s]): the limit episodes still open, as events."""

@@ -78,6 +78,17 @@ RECEDE_S = 0.01
 TCP_DEFLECTION_MAX_M = 0.01
 """The box moves in by the TCP's deflection (J times the joints') up to this much [m] per axis."""
 
+OVERPOWERED_DEFLECTION_RAD = math.radians(2.0)
+"""A joint deflected this far from the servo's predicted response is overpowered: the push is more than the
+servo's torque holds (a hand-guiding push of 100 N deflects a joint by hundredths of a degree)."""
+OVERPOWERED_PAST_MARGIN_RAD = math.radians(0.5)
+"""Overpowered too: a measured joint half its margin (at least this much) past the margin line."""
+OVERPOWERED_PAST_WALL_M = 0.01
+"""Overpowered too: the TCP (the reference's plus J times the deflection) this far past a workspace wall [m]."""
+OVERPOWERED_SPEED_RATIO = 1.1
+"""Overpowered too: a measured joint speed (encoder difference over a tick) above its limit by this factor (the
+reference stays within `speed_fraction` of it)."""
+
 
 @dataclass(frozen=True)
 class IKParams:
@@ -162,8 +173,10 @@ class DifferentialIK:
         self.min_singular_value = 1.0
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
+        self.overpowered = -1  # the last step's: -1, a joint (0-6) or a box axis (7-9) (`_inversion_step`)
         self.J = np.zeros((6, n))
         self.servo_state = np.zeros((n, 3))
+        self.q_measured_last = kinematics.home.copy()  # the last tick's measured joints, for their speed [rad]
         self.deflection = self.servo_state[:, 2]
         # one tick of the servo: [q, qd] <- Phi [q, qd] + Gamma [q0, qd0, q1, qd1] (default: it tracks exactly)
         phi, gamma = servo if servo is not None else (np.zeros((2, 2)), np.array([[0, 0, 1.0, 0], [0, 0, 0, 1.0]]))
@@ -175,7 +188,8 @@ class DifferentialIK:
             self.q, self.qd, self.home, self.lower, self.upper, self.speed_max, self._two_brake,
             self.velocity_step_max, self.dt, self._servo, self.servo_state,
             min(dt / DEFLECTION_FILTER_S, 1.0), 1.0 / RECEDE_S,
-            0.5 * params.joint_margin_rad, p.nullspace_gain, p.damping_max, p.singular_threshold,
+            0.5 * params.joint_margin_rad, max(0.5 * params.joint_margin_rad, OVERPOWERED_PAST_MARGIN_RAD),
+            self.q_measured_last, OVERPOWERED_SPEED_RATIO / params.speed_fraction, p.nullspace_gain, p.damping_max, p.singular_threshold,
             p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp, p.workspace_min_m, p.workspace_max_m,
             self.achieved_twist, self.at_margin)
         prepare(frame_jacobian, *self._jacobian_arguments)
@@ -189,6 +203,8 @@ class DifferentialIK:
         self.at_wall = False
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
+        self.overpowered = -1
+        self.q_measured_last[:] = q
         self.servo_state[:, 0] = q
         self.servo_state[:, 1:] = 0.0
         self._evaluated = False
@@ -208,8 +224,8 @@ class DifferentialIK:
         J = self.J if self._evaluated else self.jacobian()
         self._evaluated = False
         q_measured = self.q if q_measured is None else checked(q_measured, self.q.shape, "q_measured")
-        self.min_singular_value, self.speed_scale, solved, self.at_wall, self.joints_at_margin, self.tcp_speed = \
-            _inversion_step(J, checked(twist, (6,), "twist"), q_measured, *self._step_arguments)
+        (self.min_singular_value, self.speed_scale, solved, self.at_wall, self.joints_at_margin, self.tcp_speed,
+         self.overpowered) = _inversion_step(J, checked(twist, (6,), "twist"), q_measured, *self._step_arguments)
         if not solved:
             raise NumericalError("IK: the damped normal matrix is not positive definite")
         return self.qd
@@ -217,14 +233,15 @@ class DifferentialIK:
 
 @kernel
 def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
-                    servo, servo_state, deflection_gain, recede_rate, deflection_max, nullspace_gain,
-                    damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
+                    servo, servo_state, deflection_gain, recede_rate, deflection_max, past_margin_max, q_measured_last,
+                    overspeed_ratio, nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
                     workspace_min, workspace_max, achieved_twist, at_margin):
     """The module docstring's step, in place on q, qd, achieved_twist, at_margin, servo_state.
 
     Returns (smallest singular value of J, common speed scale, solved, stopped at the box, joints at their
-    margin, the achieved linear TCP speed [m/s]); solved is False when the damped normal matrix was not
-    positive definite.
+    margin, the achieved linear TCP speed [m/s], overpowered); solved is False when the damped normal matrix
+    was not positive definite; overpowered is -1, or the joint (0-6) or the box axis (7-9: x, y, z) where the
+    measured arm shows a push the servo does not hold (OVERPOWERED_*).
     """
     n = q.shape[0]
     m = J.shape[0]
@@ -243,11 +260,18 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
     speeds = np.empty((4, n))  # one allocation for the four (a tick's kernel calls are counted in microseconds)
     fastest_up, fastest_down, brake_up, brake_down = speeds[0], speeds[1], speeds[2], speeds[3]
     passed = False  # a margin moved in by the deflection is passed: the reference recedes (step 6)
+    overpowered = -1
     deflection = servo_state[:, 2]
     for i in range(n):
         offset = q_measured[i] - servo_state[i, 0]
         if math.isfinite(offset):  # an encoder that reads NaN must not disable the margins
             deflection[i] += deflection_gain * (offset - deflection[i])
+            if overpowered < 0 and (abs(deflection[i]) > OVERPOWERED_DEFLECTION_RAD
+                                    or q_measured[i] > upper[i] + past_margin_max
+                                    or q_measured[i] < lower[i] - past_margin_max
+                                    or abs(q_measured[i] - q_measured_last[i]) > speed_max[i] * overspeed_ratio * dt):
+                overpowered = i
+            q_measured_last[i] = q_measured[i]
         shift = min(abs(deflection[i]), deflection_max)
         room_up = upper[i] - q[i] - (shift if deflection[i] > 0.0 else 0.0)
         room_down = q[i] - lower[i] - (shift if deflection[i] < 0.0 else 0.0)
@@ -263,7 +287,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
         at_margin[i] = False
     new_qd = np.empty(n)
     if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
-        return sigma_min, 1.0, False, False, 0, 0.0
+        return sigma_min, 1.0, False, False, 0, 0.0, overpowered
     speed_scale = 1.0
     while True:
         # 1. speed limits: all joints scaled by one factor (held joints only slow down)
@@ -285,7 +309,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
         if not over:
             break
         if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
-            return sigma_min, 1.0, False, False, 0, 0.0
+            return sigma_min, 1.0, False, False, 0, 0.0, overpowered
 
     # 3. acceleration limits, 4. the margin brake again and the TCP speed caps
     _limit_acceleration(qd, velocity_step_max, new_qd)
@@ -304,6 +328,9 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
         bent = 0.0
         for j in range(n):
             bent += J[i, j] * deflection[j]
+        if overpowered < 0 and (p_tcp[i] + bent > workspace_max[i] + OVERPOWERED_PAST_WALL_M
+                                or p_tcp[i] + bent < workspace_min[i] - OVERPOWERED_PAST_WALL_M):
+            overpowered = 7 + i
         bent = min(max(bent, -TCP_DEFLECTION_MAX_M), TCP_DEFLECTION_MAX_M)
         box_min[i] = workspace_min[i] - min(bent, 0.0)
         box_max[i] = workspace_max[i] - max(bent, 0.0)
@@ -361,7 +388,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
             held += 1
     tcp_speed = math.sqrt(achieved_twist[0] * achieved_twist[0] + achieved_twist[1] * achieved_twist[1]
                           + achieved_twist[2] * achieved_twist[2])
-    return sigma_min, speed_scale, True, at_wall, held, tcp_speed
+    return sigma_min, speed_scale, True, at_wall, held, tcp_speed, overpowered
 
 
 @kernel

@@ -1,5 +1,6 @@
 """What a real cell demands while hand-guiding: speed caps, a workspace box, a maximum contact
-wrench, and a latched stop-and-hold on a sensor fault (NaN, stale or saturated sample).
+wrench, and a latched stop-and-hold on a sensor fault (NaN, stale or saturated sample) or when the arm
+is overpowered (its measured motion shows a push its servo cannot hold: wtp.control.ik).
 
 The caps are checked at the TCP (the control point; ISO 10218-1's reduced speed is 250 mm/s
 there). They shape the admittance's twist here, and hold on the motion the joints actually make
@@ -147,15 +148,24 @@ class SafetyMonitor:
         elif saturated:
             kind = "saturated"
         if kind is not None and kind not in self._fault_kinds:
-            self._fault_kinds.add(kind)
-            reason = f"sensor fault at t = {t:.3f} s: " + {
+            self._latch(kind, f"sensor fault at t = {t:.3f} s: " + {
                 "nan": "the F/T sample is NaN",
                 "stale": f"no new F/T sample for {1e3 * (t - sample_time_s):.0f} ms (stale)",
-                "saturated": "the F/T sensor is saturated"}[kind]
-            self.events.append(("fault", kind, reason + ("; stop and hold" if self.fault is None else "; holding"), None))
-            if self.fault is None:
-                self.fault = reason
+                "saturated": "the F/T sensor is saturated"}[kind])
         return self.fault is None
+
+    def report_overpowered(self, t: float, what: str) -> None:
+        """Latch the fault "overpowered": the measured arm shows a push its servo does not hold (`what`: where)."""
+        if "overpowered" not in self._fault_kinds:
+            self._latch("overpowered", f"the arm is overpowered at t = {t:.3f} s: {what} (a push beyond what its servo "
+                                       f"holds)")
+
+    def _latch(self, kind: str, reason: str) -> None:
+        """A fault of `kind`, reported once: the first one latches the stop and hold (the arm's brakes)."""
+        self._fault_kinds.add(kind)
+        self.events.append(("fault", kind, reason + ("; stop and hold" if self.fault is None else "; holding"), None))
+        if self.fault is None:
+            self.fault = reason
 
     def limit_twist(self, twist: np.ndarray, F_c_S: np.ndarray, p_tcp_W: np.ndarray) -> None:
         """Cap the TCP twist in place: hold on excessive contact wrench, speed caps, workspace walls."""

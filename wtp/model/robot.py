@@ -90,11 +90,25 @@ def cell_spec(tool: Tool | None) -> mujoco.MjSpec:
         body.add_site(name="grasp", pos=tool.grasp_sensor_position_m, size=[0.004, 0, 0], group=3)
         body.add_site(name="tool_com", pos=tool.com_sensor_m, size=[0.004, 0, 0], group=3)
         _add_tool_visuals(body, tool)
+    _add_brakes(spec)
     for sensor_type in (mujoco.mjtSensor.mjSENS_FORCE, mujoco.mjtSensor.mjSENS_TORQUE,
                         mujoco.mjtSensor.mjSENS_ACCELEROMETER, mujoco.mjtSensor.mjSENS_GYRO,
                         mujoco.mjtSensor.mjSENS_FRAMEANGACC):
         spec.add_sensor(type=sensor_type, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=FT_MEASURE_SITE)
     return spec
+
+
+BRAKE_PREFIX = "brake_"
+"""The holding brakes: one joint equality per joint, named BRAKE_PREFIX + joint name, inactive until
+`wtp.cell.sim.Cell.brake` fixes each joint where it is (inactive, they change nothing in the physics)."""
+
+
+def _add_brakes(spec: mujoco.MjSpec) -> None:
+    """The holding brakes, stiff (solref 2 ms, the shortest two 1 ms physics steps allow): 300 N and 50 N m at
+    the tool move a braked arm by less than 0.01 deg."""
+    for name in JOINT_NAMES:
+        spec.add_equality(name=BRAKE_PREFIX + name, type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                          name1=name, active=False, solref=[0.002, 1.0], solimp=[0.99, 0.999, 0.001, 0.5, 2.0])
 
 
 def _add_tool_visuals(body: mujoco.MjsBody, tool: Tool) -> None:

@@ -7,8 +7,9 @@ controller (wtp.control.controller.Controller: one `step` per 500 Hz tick) and t
   feels the tool (the simulator's truth) and acts on it -> record the tick -> plant.advance().
 
 Before the script the arm rests `settle_s` hands off and the controller tares the sensor with the
-tool on (eq. 8-10; in mode `none` it was zeroed before the tool was mounted). On a sensor fault
-the arm stops and holds, and the session ends after `HOLD_AFTER_FAULT_S`, keeping what was taught.
+tool on (eq. 8-10; in mode `none` it was zeroed before the tool was mounted). On a fault (a sensor's,
+or the arm overpowered: wtp.control.ik) the arm stops and holds on its brakes (`Plant.brake`), and
+the session ends after `HOLD_AFTER_FAULT_S`, keeping what was taught before the fault.
 On Ctrl-C the session also ends cleanly: the recording is closed and program.json written. If the
 simulation diverges (wtp.cell.sim), the session stops at that tick and keeps what was recorded
 before it (ended_by "diverged", a "diverged" fault event).
@@ -203,6 +204,7 @@ class TeachSession:
         """
         ended_by = "script"
         plant, controller = self.cell, self.controller
+        braked = False
         try:
             while True:
                 measurement = plant.read()
@@ -213,6 +215,9 @@ class TeachSession:
                 command = controller.step(measurement)
                 tick_us = (time.perf_counter_ns() - tick_start) / 1e3
                 plant.write(command)
+                if command.brake and not braked:  # a fault: stop and hold, on the brakes
+                    plant.brake()
+                    braked = True
                 hand = self._operate(t)
                 self._record(log, t, hand, tick_us, controlling=command.controlling)
                 if command.events:
@@ -282,15 +287,19 @@ class TeachSession:
                            summary=summary, signum=self._signum, run_id=self.run_id, diverged=self.diverged)
 
     def _taught_program(self, log: SessionLog, marks, summary: dict) -> TaughtProgram:
-        """The significant poses of what was taught (from the end of the settling time on)."""
-        start = int(np.searchsorted(log.view("time_s"), self.settle_s - 1e-9))
+        """The significant poses of what was taught: from the end of the settling time on, up to a fault (what the
+        arm did after it, stopping on its brakes or pushed by a hand it could not hold, was not taught)."""
+        times = log.view("time_s")
+        start = int(np.searchsorted(times, self.settle_s - 1e-9))
         start = min(start, max(log.n - 1, 0))
+        fault_s = self.controller.fault_time_s
+        end = log.n if fault_s is None else max(int(np.searchsorted(times, fault_s, side="right")), start + 1)
         fk = lambda q: self.kin_meas.frame_pose(q, "tcp")[1]  # noqa: E731
-        t = log.view("time_s")[start:]
+        t = times[start:end]
         marks = [(time_s, label) for time_s, label in marks if t[0] <= time_s <= t[-1]]
         poses, extraction = extract_significant_poses(
-            t, log.view("q")[start:], log.view("tcp_position")[start:], log.view("tcp_quaternion_xyzw")[start:],
-            marks, fk=fk)
+            t, log.view("q")[start:end], log.view("tcp_position")[start:end],
+            log.view("tcp_quaternion_xyzw")[start:end], marks, fk=fk)
         sc = self.scenario
         return TaughtProgram(
             poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[0]),
