@@ -251,3 +251,25 @@ def test_an_expect_entry_that_cannot_mean_what_it_says_is_refused(tmp_path, entr
     path.write_text(PROGRAM.format(extra="") + f"[expect]\n{entry}\n")
     _one_line_refusal(runner.invoke(app, ["teach", str(path), "--out", str(tmp_path / "out")]), str(path), key, words)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("events", '"x"', "events: expected a list of events"),                      # AttributeError in the page
+    ("events", '[{"kind": 3}]', "events[0]: expected {time_s"),
+    ("workspace_margin_min_mm", '"far"', "workspace_margin_min_mm: expected a number or null"),  # --check passed it
+    ("stability", "[]", "stability: expected an object or null"),
+    ("stability", '{"damping_ratio": "low"}', "stability.damping_ratio: expected a number"),
+    ("ended_by", "7", "ended_by: expected a string"),
+])
+def test_a_teach_json_of_the_wrong_types_is_one_line_for_report(tmp_path, key, value, words):
+    """teach.json was read unchecked: an AttributeError traceback, or a --check that passed a string."""
+    program = tmp_path / "p.toml"
+    program.write_text(PROGRAM.format(extra=""))
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["teach", str(program), "--out", str(out)]).exit_code == 0
+    summary = json.loads((out / "teach.json").read_text())
+    summary[key] = json.loads(value)
+    (out / "teach.json").write_text(json.dumps(summary))
+    before = _listing(out)
+    _one_line_refusal(runner.invoke(app, ["report", str(out), "--check"]), "teach.json", words)
+    assert _listing(out) == before

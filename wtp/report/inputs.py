@@ -54,8 +54,7 @@ def load_inputs(directory: Path) -> Inputs:
         teach_summary = json.loads((directory / "teach.json").read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise WtpError(f"{directory / 'teach.json'}: cannot read ({e})") from None
-    if not isinstance(teach_summary, dict):
-        raise WtpError(f"{directory / 'teach.json'}: expected a JSON object")
+    check_teach_summary(teach_summary, directory / "teach.json")
     inputs = Inputs(directory=directory, program=program, teach_summary=teach_summary,
                     teach=read_recording(directory / "teach.mcap"))
     if inputs.teach.n_ticks < 2:
@@ -107,6 +106,38 @@ def teach_program_file(program) -> str | None:
     if stored and Path(stored).is_absolute() and not Path(stored).is_file() and given and Path(given).is_file():
         return given
     return stored
+
+
+def check_teach_summary(summary: object, path: Path) -> None:
+    """What the report reads of teach.json has the types a session writes, or a WtpError naming the file and the
+    key: every figure a number (or null), the strings strings, the events a list of {time_s, kind, message}, the
+    stability and script sections objects (or null)."""
+    from wtp.report.checks import NUMERIC_KEYS
+
+    if not isinstance(summary, dict):
+        raise WtpError(f"{path}: expected a JSON object")
+    for key in ("stability", "script"):
+        if summary.get(key) is not None and not isinstance(summary[key], dict):
+            raise WtpError(f"{path}: {key}: expected an object or null, got {summary[key]!r:.40}")
+    for key in sorted(k.split(".", 1)[1] for k in NUMERIC_KEYS if k.startswith("teach.")):  # "stability.x" too
+        *sections, name = key.split(".")
+        table = summary
+        for section in sections:
+            table = table.get(section) or {}
+        value = table.get(name)
+        if not (value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))):
+            raise WtpError(f"{path}: {key}: expected a number or null, got {value!r:.40}")
+    for key in ("ended_by", "compensation", "motion", "run_id"):
+        if key in summary and not isinstance(summary[key], str):
+            raise WtpError(f"{path}: {key}: expected a string, got {summary[key]!r:.40}")
+    events = summary.get("events", [])
+    if not isinstance(events, list):
+        raise WtpError(f"{path}: events: expected a list of events, got {events!r:.40}")
+    for i, event in enumerate(events):
+        if not (isinstance(event, dict) and isinstance(event.get("kind"), str) and isinstance(event.get("message"), str)
+                and isinstance(event.get("time_s"), (int, float)) and not isinstance(event.get("time_s"), bool)):
+            raise WtpError(f"{path}: events[{i}]: expected {{time_s: number, kind: string, message: string}}, "
+                           f"got {event!r:.60}")
 
 
 def _check_same_program(trajectory: dict, program, path: Path) -> None:
