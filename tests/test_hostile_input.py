@@ -145,6 +145,7 @@ def _edit(data: dict, path: tuple, value):
     (("samples", "q", 5, 3), 1e308, "samples.q"),
     (("samples", "qd", 5, 1), 1e3, "samples.qd"),      # far above the velocity limit
     (("samples", "q", 5, 2), True, "samples.q"),       # a bool is no joint position
+    (("dt_s",), 0, "dt_s"),
 ])
 @pytest.mark.parametrize("fmt", ["csv", "krl"])
 def test_export_corrupted_trajectory(tmp_path, path, value, key, fmt):
@@ -155,6 +156,37 @@ def test_export_corrupted_trajectory(tmp_path, path, value, key, fmt):
     before = _listing(tmp_path)
     result = runner.invoke(app, ["export", str(folder), "--format", fmt])
     _one_line_refusal(result, "trajectory.json", key)
+    assert _listing(tmp_path) == before
+
+
+@pytest.fixture(scope="module")
+def taught_and_replayed(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("session") / "run"
+    program = folder.parent / "p.toml"
+    program.write_text(PROGRAM.format(extra="") + '[[steps]]\naction = "move"\noffset_m = [0.05, 0.0, 0.0]\n'
+                                                  'duration_s = 0.5\n')
+    for args in (["teach", str(program), "--out", str(folder)], ["replay", str(folder)]):
+        assert runner.invoke(app, args).exit_code == 0, args
+    return folder
+
+
+@pytest.mark.parametrize("path, value, key", [
+    (("dt_s",), 0, "dt_s"),                            # a numpy RuntimeWarning, then a report
+    (("samples", "qd", 3, 0), float("nan"), "samples.qd"),
+    (("samples", "q", 5, 0), 10.0, "samples.q"),
+    (("joint_names",), None, "joint_names"),
+])
+def test_report_refuses_a_corrupted_trajectory_as_export_does(taught_and_replayed, tmp_path, path, value, key):
+    """One check of trajectory.json (wtp.replay.trajectory_file) for the exports and the report: the report read it
+    with its own, looser one and drew a report of dt_s = 0 and NaN samples."""
+    import shutil
+
+    folder = shutil.copytree(taught_and_replayed, tmp_path / "run", ignore=shutil.ignore_patterns(".wtp.lock"))
+    data = json.loads((folder / "trajectory.json").read_text())
+    _edit(data, path, value)
+    (folder / "trajectory.json").write_text(json.dumps(data))
+    before = _listing(tmp_path)
+    _one_line_refusal(runner.invoke(app, ["report", str(folder)]), "trajectory.json", key)
     assert _listing(tmp_path) == before
 
 

@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from wtp.config import is_number, numeric_tree
-from wtp.errors import ConfigError, WtpError
-from wtp.files import read_input_text
-from wtp.model.robot import JointLimits, compile_cell
-from wtp.names import JOINT_NAMES
-from wtp.replay.trajectory import CHECK_TOLERANCE, POSITION_TOLERANCE_RAD, check_taught_poses
+from wtp.errors import WtpError
+from wtp.model.robot import JointLimits
+from wtp.replay.trajectory import check_taught_poses
+from wtp.replay.trajectory_file import arm_limits, read_trajectory_file
 from wtp.teach.program import SignificantPose, load_program
 
 
@@ -50,15 +46,6 @@ class ExportSource:
         return np.arange(len(self.q)) * self.dt_s
 
 
-MAX_DT_S = 1.0
-"""The longest sample interval a trajectory.json may give (the replay writes ms)."""
-
-
-def arm_limits() -> JointLimits:
-    """The arm's joint limits from the MJCF model (they do not depend on the tool)."""
-    return JointLimits.from_model(compile_cell(None))
-
-
 def load_export_source(directory: Path) -> ExportSource:
     """Read and check DIR/trajectory.json and DIR/program.json; a WtpError says which command to run first."""
     directory = Path(directory)
@@ -73,73 +60,9 @@ def load_export_source(directory: Path) -> ExportSource:
         raise WtpError(f"{directory}: no trajectory.json: the program was not replayed (run `wtp replay {directory}` "
                        "first)")
     program = load_program(program_path)
-    try:
-        data = json.loads(read_input_text(trajectory_path, limit=None))
-    except ConfigError as error:
-        raise WtpError(f"{trajectory_path}: not readable JSON: {error.problem}") from None
-    except json.JSONDecodeError as error:
-        raise WtpError(f"{trajectory_path}: not readable JSON: {error}") from None
-    check_taught_poses(program.poses, arm_limits(), program_path)  # a KRL .dat carries them to the cell
-    return _from_dict(data, trajectory_path, directory, tuple(program.poses))
-
-
-def _array(value: object, shape: tuple, where: Path, key: str) -> np.ndarray:
-    array = None
-    if numeric_tree(value):
-        try:
-            array = np.array(value, dtype=float)
-        except ValueError:  # ragged
-            array = None
-    if array is None:
-        raise WtpError(f"{where}: {key}: expected an array of numbers") from None
-    if array.ndim != len(shape) or any(n is not None and n != m for n, m in zip(shape, array.shape)):
-        raise WtpError(f"{where}: {key}: expected shape {tuple('N' if n is None else n for n in shape)}, "
-                       f"got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise WtpError(f"{where}: {key}: non-finite number")
-    return array
-
-
-def _check_within(values: np.ndarray, low: np.ndarray, high: np.ndarray, where: Path, key: str, unit: str) -> None:
-    outside = np.argwhere((values < low) | (values > high))
-    if len(outside):
-        i, j = outside[0]
-        raise WtpError(f"{where}: {key}: sample {i}: {JOINT_NAMES[j]} = {values[i, j]:.4g} {unit} is outside its "
-                       f"limits [{low[j]:.4g}, {high[j]:.4g}] {unit}")
-
-
-def _from_dict(data: object, where: Path, directory: Path, poses: tuple[SignificantPose, ...]) -> ExportSource:
-    if not isinstance(data, dict):
-        raise WtpError(f"{where}: expected a JSON object")
-    try:
-        samples = data["samples"]
-        names = data["joint_names"]
-        method, dt = data["method"], data["dt_s"]
-        pose_times = data["pose_times_s"]
-        q, qd, qdd = samples["q"], samples["qd"], samples["qdd"]
-    except (KeyError, TypeError) as error:
-        raise WtpError(f"{where}: missing key {error}; run `wtp replay {directory}` again") from None
-    if names != list(JOINT_NAMES):
-        raise WtpError(f"{where}: joint_names: expected {list(JOINT_NAMES)}")
-    if not (isinstance(dt, (int, float)) and not isinstance(dt, bool) and math.isfinite(dt) and 0 < dt <= MAX_DT_S):
-        raise WtpError(f"{where}: dt_s: expected a number of seconds in (0, {MAX_DT_S:g}], got {dt!r}")
-    q = _array(q, (None, 7), where, "samples.q")
-    if len(q) < 2:
-        raise WtpError(f"{where}: samples.q: a trajectory needs at least 2 samples, got {len(q)}")
-    qd = _array(qd, q.shape, where, "samples.qd")
-    qdd = _array(qdd, q.shape, where, "samples.qdd")
+    trajectory = read_trajectory_file(trajectory_path, len(program.poses))
     limits = arm_limits()
-    _check_within(q, limits.position_lower - POSITION_TOLERANCE_RAD, limits.position_upper + POSITION_TOLERANCE_RAD,
-                  where, "samples.q", "rad")  # what a real cell is sent: refused, not clipped
-    _check_within(qd, -limits.velocity * CHECK_TOLERANCE, limits.velocity * CHECK_TOLERANCE, where, "samples.qd",
-                  "rad/s")
-    if not isinstance(pose_times, list) or len(pose_times) != len(poses):
-        raise WtpError(f"{where}: pose_times_s: expected one time per pose of program.json ({len(poses)}); "
-                       f"run `wtp replay {directory}` again")
-    if not all(t is None or (is_number(t) and math.isfinite(t)) for t in pose_times):
-        raise WtpError(f"{where}: pose_times_s: expected numbers or null")
-    times = np.array([math.nan if t is None else float(t) for t in pose_times])
-    speed = data.get("speed", 1.0)
-    return ExportSource(directory=directory, method=str(method), dt_s=float(dt), q=q, qd=qd, qdd=qdd,
-                        pose_times_s=times, poses=poses, limits=limits,
-                        speed=float(speed) if isinstance(speed, (int, float)) else 1.0)
+    check_taught_poses(program.poses, limits, program_path)  # a KRL .dat carries them to the cell
+    return ExportSource(directory=directory, method=trajectory.method, dt_s=trajectory.dt_s, q=trajectory.q,
+                        qd=trajectory.qd, qdd=trajectory.qdd, pose_times_s=trajectory.pose_times_s,
+                        poses=tuple(program.poses), limits=limits, speed=trajectory.speed)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -79,16 +78,15 @@ def load_inputs(directory: Path) -> Inputs:
     again = f"run `wtp replay {directory}` again"
     check_same_run(directory, (*TEACH_FILES, "replay.mcap", "trajectory.json"), advice=again)
     check_same_run(directory, ("replay.mcap", "trajectory.json"), key="replay_id", advice=again)
+    from wtp.replay.trajectory_file import read_trajectory_file
+
+    checked = read_trajectory_file(trajectory_path, len(program.poses))  # one check, the exports' too
+    inputs.trajectory = checked.data
     try:
-        inputs.trajectory = json.loads(trajectory_path.read_text(encoding="utf-8"))
-        samples = inputs.trajectory["samples"]
-        inputs.trajectory["pose_times_s"] = [math.nan if t is None else float(t)
-                                             for t in inputs.trajectory["pose_times_s"]]
-        for key in ("q", "qd", "qdd"):
-            samples[key] = np.array(samples[key], dtype=float).reshape(-1, 7)
+        inputs.trajectory["pose_times_s"] = checked.pose_times_s.tolist()
+        inputs.trajectory["samples"].update(q=checked.q, qd=checked.qd, qdd=checked.qdd)
         float(inputs.trajectory["duration_s"]), float(inputs.trajectory["soft_start"]["duration_s"])
-        inputs.trajectory["method"] = str(inputs.trajectory["method"])
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError) as e:
         raise WtpError(f"{trajectory_path}: not a trajectory file ({type(e).__name__}: {e})") from None
     _check_same_program(inputs.trajectory, program, trajectory_path)
     inputs.replay = read_recording(replay_path)
