@@ -206,3 +206,45 @@ def test_corrupt_program_is_refused(tmp_path):
     assert result.exit_code == 2
     assert "program.json" in result.output
     assert not (tmp_path / "replay.mcap").exists()
+
+
+def test_replay_and_report_use_the_tool_as_taught_when_its_file_changes_or_goes(tmp_path):
+    """The tool file edited after the teach (3 kg, TCP 0.30 m: `wtp calibrate --force` over it, say): replay and
+    report took the new one without a word, and the report showed ~150 mm of tracking error that was not there.
+    program.json keeps the file's text: both use it, and both say the file changed (or is gone)."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from wtp.cli.app import app
+    from wtp.paths import TOOLS_DIR
+
+    runner = CliRunner()
+    tool = tmp_path / "mytool.toml"
+    tool.write_text((TOOLS_DIR / "gripper.toml").read_text())
+    program = tmp_path / "p.toml"
+    program.write_text(f'format = 1\nname = "changed"\ntool = "{tool}"\n[[steps]]\naction = "move"\n'
+                       'offset_m = [0.05, 0.0, 0.0]\nduration_s = 0.6\n')
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["teach", str(program), "--out", str(out)]).exit_code == 0
+    assert json.loads((out / "program.json").read_text())["tool"]["toml"] == tool.read_text()
+    taught = runner.invoke(app, ["replay", str(out)])
+    assert taught.exit_code == 0 and "note:" not in taught.output
+    error_as_taught = json.loads((_report(runner, app, out)).read_text())["tracking"]["position_max_mm"]
+    tool.write_text(tool.read_text().replace("mass_kg = 2.0", "mass_kg = 3.0")
+                    .replace("position_m = [0.0, 0.0, 0.15]", "position_m = [0.0, 0.0, 0.30]"))
+    for gone in (False, True):
+        if gone:
+            tool.unlink()
+        replayed = runner.invoke(app, ["replay", str(out)])
+        assert replayed.exit_code == 0, replayed.output
+        assert ("is gone" if gone else "has changed since the teach") in " ".join(replayed.output.split())
+        report = json.loads(_report(runner, app, out).read_text())
+        assert any(("is gone" if gone else "has changed") in note for note in report["notes"])
+        assert report["tracking"]["position_max_mm"] < max(2 * error_as_taught, 2.0)
+
+
+def _report(runner, app, out):
+    result = runner.invoke(app, ["report", str(out)])
+    assert result.exit_code == 0, result.output
+    return out / "report.json"

@@ -21,10 +21,15 @@ FRAME_KEYS = ("position_m", "quaternion_wxyz", "rpy_deg")
 
 def read_toml(path: Path) -> dict:
     """The parsed TOML file, or a ConfigError naming it (missing, unreadable, not a file, too long, bad syntax)."""
+    return parse_toml(read_input_text(path), path)
+
+
+def parse_toml(text: str, source: str | Path) -> dict:
+    """TOML text read from `source`, parsed; a ConfigError naming it on a syntax error."""
     try:
-        return tomllib.loads(read_input_text(path))
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(path, "", f"TOML syntax error: {e}") from None
+        raise ConfigError(source, "", f"TOML syntax error: {e}") from None
 
 
 def resolve_named_file(path: str | Path, folder: Path, what: str, elsewhere: dict[str, str] | None = None) -> Path:

@@ -87,7 +87,7 @@ def recover_session(directory: Path) -> Recovered:
         program = TaughtProgram(
             poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[start]),
             tool={"name": tool.name, "file": str(Path(tool.source).resolve()), "mass_kg": tool.mass_kg,
-                  "true_mass_kg": true_mass_kg},
+                  "true_mass_kg": true_mass_kg, **({"toml": tool.text} if tool.text else {})},
             settings={"program": meta.get("program"), "program_name": name, "compensation": meta.get("compensation"),
                       "motion": meta.get("motion"), "seed": meta.get("seed"), "control_dt_s": dt,
                       "ended_by": "recovered"},

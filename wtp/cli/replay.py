@@ -9,6 +9,7 @@ from rich.progress import BarColumn, Progress, TextColumn
 
 from wtp.console import PipeSafeConsole, escape
 from wtp.replay.session import ReplayResult, run_replay
+from wtp.teach.program import load_program, tool_file_changed
 
 
 def run_replay_cli(directory: Path, timing: str, speed: float, torque: bool, seed: int,
@@ -26,4 +27,7 @@ def run_replay_cli(directory: Path, timing: str, speed: float, torque: bool, see
                   f"(+ soft start {result.soft_start_s:.2f} s), {result.realtime_factor:.1f}x real time")
     console.print(f"recording: {escape(str(directory / 'replay.mcap'))}   "
                   f"trajectory: {escape(str(directory / 'trajectory.json'))}")
+    changed = tool_file_changed(load_program(Path(directory) / "program.json"))
+    if changed is not None:
+        console.print(f"note: {escape(changed)}")
     return result

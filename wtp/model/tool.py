@@ -20,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from wtp.config import (check_keys, is_number, read_array, read_frame, read_toml,
-                        require, resolve_named_file, short, shape_words, read_string, read_table)
+from wtp.config import (check_keys, is_number, parse_toml, read_array, read_frame, require, resolve_named_file,
+                        short, shape_words, read_string, read_table)
 from wtp.errors import ConfigError
+from wtp.files import read_input_text
 from wtp.names import MAX_LABEL_CHARS
 from wtp.paths import TOOLS_DIR
 
@@ -113,6 +114,7 @@ class Tool:
         grasp_position_m: (3,) where the operator's hand acts, tool frame [m].
         uncertainty: parameter bounds for the adaptive threshold.
         description: free text.
+        text: the tool file's text as read (None: a tool built in code).
         com_sensor_m: (3,) COM in the ft_sensor frame [m] (derived).
         inertia_com_sensor_kgm2: (3, 3) inertia about the COM, sensor axes (derived).
         tcp_sensor_position_m: (3,) TCP in the ft_sensor frame [m] (derived).
@@ -132,6 +134,7 @@ class Tool:
     grasp_position_m: np.ndarray
     uncertainty: ParameterUncertainty
     description: str = ""
+    text: str | None = field(default=None, repr=False, compare=False)
     com_sensor_m: np.ndarray = field(init=False, repr=False)
     inertia_com_sensor_kgm2: np.ndarray = field(init=False, repr=False)
     tcp_sensor_position_m: np.ndarray = field(init=False, repr=False)
@@ -163,11 +166,13 @@ class Tool:
 def load_tool(path: str | Path) -> Tool:
     """Loads a tool file, or a bare name resolved in TOOLS_DIR ("gripper" -> tools/gripper.toml)."""
     p = resolve_named_file(path, TOOLS_DIR, "tool")
-    return tool_from_dict(read_toml(p), str(p))
+    text = read_input_text(p)
+    return tool_from_dict(parse_toml(text, p), str(p), text=text)
 
 
-def tool_from_dict(data: dict, source: str) -> Tool:
-    """Builds a Tool from the parsed TOML structure, validating as `load_tool` does."""
+def tool_from_dict(data: dict, source: str, text: str | None = None) -> Tool:
+    """Builds a Tool from the parsed TOML structure, validating as `load_tool` does (`text`: the file it came
+    from, kept as `Tool.text`: program.json carries it, so that a replay uses the tool as taught)."""
     check_keys(data, _TOP_KEYS, source, "")
     version = require(data, "format", source, "")
     if not (type(version) is int and version == FORMAT_VERSION):  # 1.0 and true are not the integer 1
@@ -209,7 +214,7 @@ def tool_from_dict(data: dict, source: str) -> Tool:
     tool = Tool(name=name, source=source, mass_kg=mass, com_m=com, inertia_com_kgm2=inertia,
                 mount_position_m=mount_p, mount_rotation=mount_R, tcp_position_m=tcp_p,
                 tcp_rotation=tcp_R, grasp_position_m=grasp_p, uncertainty=uncertainty,
-                description=description)
+                description=description, text=text)
     inertia_key = "geometry"
     if has_inertia:
         inertia_key = "inertia.about_com_kgm2" if "about_com_kgm2" in data["inertia"] else "inertia"

@@ -42,7 +42,8 @@ from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
 from wtp.cell.sim import Cell, SimParams
 from wtp.cell.plant import Reference
-from wtp.model.tool import Tool, load_tool, with_mass_scaled
+from wtp.config import parse_toml
+from wtp.model.tool import Tool, load_tool, tool_from_dict, with_mass_scaled
 from wtp.names import TIMING_METHODS
 from wtp.replay.trajectory import check_taught_poses
 
@@ -72,11 +73,16 @@ class ReplayResult:
 
 
 def tools_of(program: TaughtProgram, source: Path) -> tuple[Tool, Tool]:
-    """The tool file used while teaching, and the true tool (its mass as taught, if it differed)."""
+    """The tool as taught (program.json's copy of its file; a program.json of an earlier wtp: the file), and the
+    true tool (its mass as taught, if it differed)."""
+    text = program.tool.get("toml")
     try:
-        tool = load_tool(program.tool["file"])
+        if text is not None:
+            tool = tool_from_dict(parse_toml(text, f"{source}: tool.toml"), f"{source}: tool.toml", text=text)
+        else:
+            tool = load_tool(program.tool["file"])
     except WtpError as error:
-        raise WtpError(f"{source}: tool.file: {error}") from None
+        raise WtpError(f"{source}: tool.file: {error}" if text is None else str(error)) from None
     true_mass = program.tool.get("true_mass_kg", tool.mass_kg)
     true_tool = tool if true_mass == tool.mass_kg else with_mass_scaled(tool, true_mass / tool.mass_kg)
     return tool, true_tool

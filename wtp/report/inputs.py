@@ -32,7 +32,7 @@ class Inputs:
 
 def load_inputs(directory: Path) -> Inputs:
     """Reads the folder; a missing program.json, teach.json or teach.mcap is a WtpError naming it."""
-    from wtp.teach.program import load_program
+    from wtp.teach.program import load_program, tool_file_changed
     from wtp.recording.reader import read_recording
     from wtp.teach.scenario import load_scenario
 
@@ -48,6 +48,7 @@ def load_inputs(directory: Path) -> Inputs:
         if not (directory / name).is_file():
             raise WtpError(f"{directory / name}: missing (run `wtp teach PROGRAM --out {directory}` first)")
     program = load_program(directory / "program.json")
+    changed = tool_file_changed(program)
     run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
     try:
         teach_summary = json.loads((directory / "teach.json").read_text(encoding="utf-8"))
@@ -56,6 +57,8 @@ def load_inputs(directory: Path) -> Inputs:
     check_teach_summary(teach_summary, directory / "teach.json")
     inputs = Inputs(directory=directory, program=program, teach_summary=teach_summary,
                     teach=read_recording(directory / "teach.mcap"))
+    if changed is not None:
+        inputs.notes.append(changed)
     if inputs.teach.n_ticks < 2:
         raise WtpError(f"{directory / 'teach.mcap'}: fewer than two ticks recorded")
     inputs.run_id = run_id

@@ -22,7 +22,7 @@ from wtp.files import read_input_text, write_text_atomic
 from wtp.names import JOINT_NAMES, N_JOINTS, POSE_KINDS
 
 __all__ = ["FORMAT", "KINDS", "VERSION", "SignificantPose", "TaughtProgram", "load_program", "pose_kinds_array",
-           "program_from_dict", "program_to_dict", "write_program"]
+           "program_from_dict", "program_to_dict", "tool_file_changed", "write_program"]
 
 FORMAT = "wtp.program"
 VERSION = 1
@@ -100,7 +100,8 @@ class TaughtProgram:
         poses: the significant poses in time order; the first and the last are stops.
         joint_names: names of the 7 joints, the order of every q.
         teach_duration_s: length of the teach session [s].
-        tool: the tool as used while teaching: {"name", "file", "mass_kg", ...}.
+        tool: the tool as used while teaching: {"name", "file", "mass_kg", "true_mass_kg", "toml": the tool
+            file's text as taught (replay and report use it, not the file, which may have changed since)}.
         settings: how the session ran (compensation mode, motion source, seed, program file,
             admittance parameters, ...): free-form JSON.
         extraction: the rule's parameters and result figures (see `extract_significant_poses`).
@@ -120,6 +121,21 @@ class TaughtProgram:
         object.__setattr__(self, "poses", tuple(self.poses))
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
         object.__setattr__(self, "teach_duration_s", float(self.teach_duration_s))
+
+
+def tool_file_changed(program: TaughtProgram) -> str | None:
+    """A sentence when the tool file named in program.json is no longer the one taught with (edited, recalibrated
+    over, gone): replay and report use the tool as taught, and say so. None when it is the same, or unknown."""
+    text, file = program.tool.get("toml"), program.tool.get("file", "")
+    if text is None:
+        return None
+    try:
+        now = Path(file).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return f"the tool file {file} is gone: the tool as taught is used (program.json keeps its text)"
+    if now != text:
+        return f"the tool file {file} has changed since the teach: the tool as taught is used (program.json keeps it)"
+    return None
 
 
 def pose_kinds_array(program: TaughtProgram) -> np.ndarray:
@@ -204,6 +220,8 @@ def program_from_dict(data: object, source: str) -> TaughtProgram:
     for key in ("name", "file"):
         if not isinstance(data["tool"].get(key), str) or not data["tool"][key]:
             raise ConfigError(source, f"tool.{key}", "missing or not a string")
+    if "toml" in data["tool"] and not isinstance(data["tool"]["toml"], str):
+        raise ConfigError(source, "tool.toml", "expected the tool file's text (a string)")
     for key in ("mass_kg", "true_mass_kg"):
         if key in data["tool"] and _number(data["tool"][key], source, f"tool.{key}") <= 0:
             raise ConfigError(source, f"tool.{key}", f"must be positive, got {data['tool'][key]!r}")

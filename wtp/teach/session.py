@@ -304,7 +304,7 @@ class TeachSession:
         return TaughtProgram(
             poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[0]),
             tool={"name": self.tool.name, "file": self._tool_file, "mass_kg": self.tool.mass_kg,
-                  "true_mass_kg": self.true_tool.mass_kg},
+                  "true_mass_kg": self.true_tool.mass_kg, **({"toml": self.tool.text} if self.tool.text else {})},
             settings={"program": str(Path(sc.source).resolve()), "program_as_given": sc.source,
                       "program_name": sc.name, "compensation": self.mode.value,
                       "motion": self.motion, "seed": self.seed, "control_dt_s": self.dt,
