@@ -121,10 +121,10 @@ def test_a_signal_while_the_command_starts_gives_one_line(tmp_path, signum):
     assert not (tmp_path / "out").exists()
 
 
-def test_a_command_gets_the_signal_handlers_back_when_it_starts(tmp_path):
+def test_a_command_gets_a_handler_of_its_own_when_it_starts(tmp_path):
     """The start-up handlers last until a command's body begins (`command_started`, in every command's
-    `_one_line_errors`): there the signals have their handlers from before, and batch, sweep and demo keep
-    their own handling."""
+    `_one_line_errors`): there the signals get the handler that says the command stopped where it was (it had
+    Python's own, so a signal between a command's handling and its end was the default's silent exit)."""
     code = textwrap.dedent(f"""
         import signal, sys
         import wtp.cli as cli
@@ -134,7 +134,7 @@ def test_a_command_gets_the_signal_handlers_back_when_it_starts(tmp_path):
         def watched():
             seen.append(signal.getsignal(signal.SIGINT).__name__)
             real()
-            seen.append(signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+            seen.append(signal.getsignal(signal.SIGINT).__name__)
         startup.command_started = watched
         sys.argv = ["wtp", "urdf", "--out", {str(tmp_path / "cell.urdf")!r}]
         try:
@@ -145,7 +145,7 @@ def test_a_command_gets_the_signal_handlers_back_when_it_starts(tmp_path):
     """)
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.split()[-2:] == ["_end", "True"], result.stdout  # the start-up handler, then Python's own
+    assert result.stdout.split()[-2:] == ["_end", "_end_running"], result.stdout
     assert (tmp_path / "cell.urdf").exists()
 
 
@@ -187,6 +187,33 @@ def test_a_signal_while_recover_writes_waits_for_the_whole_session(tmp_path):
         assert name in line and (folder / name).is_file()
     assert not [p.name for p in folder.iterdir() if p.name.endswith(".part")]
     assert runner.invoke(app, ["replay", str(folder)]).exit_code == 0
+
+
+@pytest.mark.parametrize("command, patch, words", [
+    # after urdf's own handling, before its last line: the default handler ended it silently (143)
+    (["urdf", "--out", "cell.urdf"], "typer:echo", ["interrupted (SIGTERM)", "stopped where it was"]),
+    (["urdf", "--out", "cell.urdf"], "wtp.cli.urdf:run_urdf", ["urdf interrupted (SIGTERM)", "nothing was written"]),
+    (["demo", "--out", "dm"], "wtp.cli.demo:run_demo", ["demo interrupted (SIGTERM)", "nothing was written"]),
+])
+def test_no_moment_of_a_command_ends_it_silently(tmp_path, command, patch, words):
+    """The probe's silent exits: a signal just after replay or report had printed (130/143, nothing said), and
+    while urdf or demo loaded. The child sends itself SIGTERM at the patched call, started as the console
+    script starts (`wtp.cli.main`)."""
+    module_name, name = patch.split(":")
+    code = textwrap.dedent(f"""
+        import importlib, os, signal, sys
+        module = importlib.import_module({module_name!r})
+        real = getattr(module, {name!r})
+        def signalled(*args, **kwargs):
+            os.kill(os.getpid(), signal.SIGTERM)
+            return real(*args, **kwargs)
+        setattr(module, {name!r}, signalled)
+        sys.argv = ["wtp"] + {command!r}
+        from wtp.cli import main
+        main()
+    """)
+    result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    _one_line(result, signal.SIGTERM, *words)
 
 
 def test_a_signal_while_the_interpreter_exits_after_a_command_says_so(tmp_path):

@@ -287,7 +287,9 @@ def demo(
     OUT is the demo's own: an earlier demo there is replaced."""
     from wtp.cli.demo import run_demo
 
-    with _one_line_errors():
+    demo_files = ("teach.mcap", "program.json", "teach.json", "replay.mcap", "trajectory.json", "report.json",
+                  "report.html")
+    with _one_line_errors(), _ends_on_signals("demo", tuple(out / name for name in demo_files)):
         run_demo(out, _seed(seed))
 
 
@@ -327,7 +329,7 @@ def urdf(
     visual and collision primitives, the sensor and the tool as fixed links (flange, ft_sensor, tcp)."""
     from wtp.cli.urdf import run_urdf
 
-    with _one_line_errors():
+    with _one_line_errors(), _ends_on_signals("urdf", (out,)):
         path = run_urdf(out, tool)
     typer.echo(f"wrote {path}")
 

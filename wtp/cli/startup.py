@@ -2,7 +2,10 @@
 
 Importing typer and the commands and building the command line take 0.1-0.3 s after the process
 starts, before any command has set its own handling of signals. `main` installs these handlers
-first; each command's body gives the signals their earlier handlers back (`command_started`).
+first; when a command's body begins (`command_started`) they give way to one that says the command
+was stopped where it was, which every part of a command with handling of its own (a session's
+deferred signals, `wtp.cli.app._ends_on_signals`) replaces while it runs and gives back after: no
+moment of a command is left to the default handler's silent end.
 """
 
 import os
@@ -23,12 +26,21 @@ def lines_on_signals_while_starting() -> None:
 
 
 def command_started() -> None:
-    """A command's body begins: the signals get the handlers they had before (the command sets its own)."""
-    while _handlers_before_start:
-        signum, handler = _handlers_before_start.popitem()
-        signal.signal(signum, handler)
+    """A command's body begins: in the `wtp` process (`lines_on_signals_while_starting` ran) the signals end it
+    with one line saying it was stopped where it was; elsewhere (a test's CliRunner) nothing changes."""
+    if not _handlers_before_start or threading.current_thread() is not threading.main_thread():
+        return
+    for signum in list(_handlers_before_start):
+        del _handlers_before_start[signum]
+        signal.signal(signum, _end_running)
 
 
 def _end(signum, frame):
     os.write(2, f"wtp: interrupted ({_NAMES[signum]}) while starting: nothing was done\n".encode())
+    os._exit(128 + signum)
+
+
+def _end_running(signum, frame):
+    os.write(2, f"wtp: interrupted ({_NAMES[signum]}): the command stopped where it was; each output it wrote is "
+                f"whole (written whole or not at all)\n".encode())
     os._exit(128 + signum)
