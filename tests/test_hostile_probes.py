@@ -404,3 +404,25 @@ def test_teach_force_and_a_new_replay_leave_no_report_or_export_of_the_earlier_r
     assert result.exit_code == 2 and "trajectory.csv" in result.output  # an export alone counts as a session
     assert runner.invoke(app, ["teach", str(program), "--out", str(folder), "--force"]).exit_code == 0
     assert sorted(_files(folder)) == ["plots/mine.txt", "program.json", "teach.json", "teach.mcap"]
+
+
+def test_a_recover_on_a_full_disk_names_the_recording_and_can_be_run_again(replayed, tmp_path, monkeypatch):
+    """recover on a full disk said only "wtp: No space left on device": no file, nothing on what was kept."""
+    import shutil
+
+    import wtp.recording.recovery as recovery
+
+    folder = tmp_path / "killed"
+    folder.mkdir()
+    shutil.copy(replayed / "teach.mcap", folder / "teach.mcap.part")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(recovery.os, "fsync", full)
+    line = _one_line_refusal(runner.invoke(app, ["recover", str(folder)]), "teach.mcap.part", "No space left",
+                             "run `wtp recover` again")
+    assert "chunks are kept" in line and sorted(_files(folder)) == ["teach.mcap.part"]
+    monkeypatch.undo()
+    assert runner.invoke(app, ["recover", str(folder)]).exit_code == 0
+    assert sorted(_files(folder)) == ["program.json", "teach.json", "teach.mcap"]

@@ -103,13 +103,18 @@ def recover_recording(part_path: str | os.PathLike, rename: bool = True) -> Path
     settle()
     if not channels:
         raise RecordingError(part_path, "no channels: nothing to recover")
-    with open(part_path, "r+b") as f:
-        f.truncate(good_end)
-        f.seek(good_end)
-        f.write(summary_section(good_end, zlib.crc32(data[:good_end]), schemas, channels, chunk_indexes,
-                                 {ch.id: counts.get(ch.id, 0) for ch in channels}, time_range, metadata_indexes))
-        f.flush()
-        os.fsync(f.fileno())
+    summary = summary_section(good_end, zlib.crc32(data[:good_end]), schemas, channels, chunk_indexes,
+                              {ch.id: counts.get(ch.id, 0) for ch in channels}, time_range, metadata_indexes)
+    try:
+        with open(part_path, "r+b") as f:
+            f.truncate(good_end)
+            f.seek(good_end)
+            f.write(summary)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as error:  # a full disk: its chunks are as they were (a torn summary is cut again next time)
+        raise RecordingError(part_path, f"cannot write its summary ({error.strerror or error}); its chunks are kept: "
+                                        f"make room and run `wtp recover` again") from None
     if not rename:
         return part_path
     os.replace(part_path, final)
