@@ -305,3 +305,32 @@ def test_a_teach_json_of_the_wrong_types_is_one_line_for_report(tmp_path, key, v
     before = _listing(out)
     _one_line_refusal(runner.invoke(app, ["report", str(out), "--check"]), "teach.json", words)
     assert _listing(out) == before
+
+
+@pytest.mark.parametrize("extra, steps, key, words", [
+    ("", '[[steps]]\naction = "mark"\nduration_s = 5.0\n', "steps[1].duration_s", "a mark takes no time"),  # ignored
+    ('[sensor]\nfaults = {kind = "nan"}\n', "", "sensor.faults", "[[sensor.faults]]"),  # the hint said [[steps]]
+    ("[sensor]\nnoise_std = [0.1, 0.1, -0.1, 0.01, 0.01, 0.01]\n", "", "sensor.noise_std", ">= 0"),  # named 3 keys
+])
+def test_careless_program_entries_name_their_key(tmp_path, extra, steps, key, words):
+    path = tmp_path / "p.toml"
+    path.write_text(PROGRAM.format(extra=extra) + steps)
+    _one_line_refusal(runner.invoke(app, ["teach", str(path), "--out", str(tmp_path / "out")]), key, words)
+
+
+def test_a_file_an_editor_saved_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """Windows editors put U+FEFF first: it was "TOML syntax error ... (at line 1, column 1)"."""
+    from wtp.model.tool import load_tool
+
+    text = (TOOLS_DIR / "gripper.toml").read_text()
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    with_mark, plain = load_tool(tmp_path / "bom.toml"), load_tool(TOOLS_DIR / "gripper.toml")
+    assert with_mark.name == plain.name and with_mark.mass_kg == plain.mass_kg
+    np.testing.assert_array_equal(with_mark.inertia_com_sensor_kgm2, plain.inertia_com_sensor_kgm2)
+
+
+@pytest.mark.parametrize("command", [["batch", "hold_still"], ["sweep", "sensor_noise"]])
+def test_jobs_beyond_what_a_machine_runs_are_refused(tmp_path, command):
+    result = runner.invoke(app, [*command, "--out", str(tmp_path / "out"), "--jobs", "99999999999"])
+    _one_line_refusal(result, "--jobs must be between 1 and 1024")
+    assert not (tmp_path / "out").exists()

@@ -340,9 +340,11 @@ def test_a_session_that_fails_keeps_its_recording_for_recover(tmp_path, monkeypa
     assert sorted(_files(out)) == ["program.json", "teach.json", "teach.mcap"]
 
 
-@pytest.mark.parametrize("scale, problem", [(1e-9, "at least 0.01 kg"), (7.0, "rated payload")])
+@pytest.mark.parametrize("scale, problem", [(1e-9, "makes a true tool of 1.075e-09 kg; it must weigh 0.01-7 kg"),
+                                            (7.0, "rated payload")])
 def test_a_true_tool_scale_out_of_bounds_names_the_program_key(tmp_path, scale, problem):
-    """mass_scale = 1e-9 said 'tools/hollow_cylinder.toml: mass_kg: must be at least 0.01 kg', blaming the tool file."""
+    """mass_scale = 1e-9 said 'tools/hollow_cylinder.toml: mass_kg: must be at least 0.01 kg', blaming the tool file
+    (and then 'got 1.075e-09', a mass, for a key that is a scale)."""
     program = tmp_path / "p.toml"
     program.write_text(PROGRAM.format(tool="hollow_cylinder", extra=f"[true_tool]\nmass_scale = {scale}"))
     _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", str(tmp_path / "out")]),

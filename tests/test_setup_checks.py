@@ -61,7 +61,7 @@ def test_a_true_tool_scaled_beyond_the_payload_is_refused(tmp_path):
     """`[true_tool] mass_scale = 8` on a 1 kg tool: 8 kg, above the rated 7 kg."""
     program, result = teach(tmp_path, extra="[true_tool]\nmass_scale = 8.0")
     assert result.exit_code == 2
-    assert one_line(result).startswith(f"wtp: {program}: true_tool.mass_scale: 8 kg is above")
+    assert one_line(result).startswith(f"wtp: {program}: true_tool.mass_scale: 8 x 1 kg makes a true tool of 8 kg")
 
 
 def test_a_start_outside_the_joint_limits_less_the_margin_is_refused(tmp_path):

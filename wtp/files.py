@@ -80,9 +80,10 @@ def _megabytes(n: int) -> str:
 
 
 def read_input_text(path: Path, limit: int | None = INPUT_BYTES_MAX) -> str:
-    """`read_input_bytes` decoded as UTF-8 (a ConfigError when it is not)."""
+    """`read_input_bytes` decoded as UTF-8, without the byte-order mark some editors put first (a ConfigError
+    when it is not UTF-8)."""
     try:
-        return read_input_bytes(path, limit).decode("utf-8")
+        return read_input_bytes(path, limit).decode("utf-8-sig")
     except UnicodeDecodeError:
         raise ConfigError(path, "", "not UTF-8 text") from None
 

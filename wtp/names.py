@@ -61,6 +61,9 @@ EXPORT_DEFAULT_NAMES = {"csv": "trajectory.csv", "ros2": "trajectory_ros2.mcap",
                         "krl": "wtp_program.src"}
 """`wtp export`'s file in DIR per format when no --out is given (krl also writes the .dat beside the .src)."""
 
+MAX_JOBS = 1024
+"""The most scenarios or cases `wtp batch` and `wtp sweep` run at a time (a process each)."""
+
 MAX_LABEL_CHARS = 60
 """The longest mark label of a program (`steps[i].label`): it becomes a KRL comment (`wtp export --format
 krl` keeps 60 characters), a plot's annotation and a table's cell, so a label is refused when longer

@@ -72,8 +72,10 @@ class FTSensorParams:
     def __post_init__(self):
         for name in ("noise_std", "offset", "drift_per_s", "quantum", "range"):
             object.__setattr__(self, name, param_vector("sensor", name, getattr(self, name), 6))
-        if np.any(self.noise_std < 0) or np.any(self.quantum < 0) or np.any(self.range <= 0):
-            raise ConfigError("sensor", "noise_std/quantum/range", "noise and quantum must be >= 0, range > 0")
+        for name, bad, must in (("noise_std", self.noise_std < 0, ">= 0"), ("quantum", self.quantum < 0, ">= 0"),
+                                 ("range", self.range <= 0, "> 0")):
+            if np.any(bad):
+                raise ConfigError("sensor", name, f"every component must be {must}, got {getattr(self, name).tolist()}")
         object.__setattr__(self, "sample_rate_hz", param_number("sensor", "sample_rate_hz", self.sample_rate_hz, 0.0,
                                                                 low_open=True))
         object.__setattr__(self, "faults", tuple(self.faults))

@@ -10,8 +10,8 @@ from typing import NoReturn
 
 import typer
 
-from wtp.names import (COMPENSATION_MODES, EXPORT_DEFAULT_NAMES, EXPORT_FORMATS, MAX_SEED, MOTION_SOURCES, OPERATORS,
-                       SWEEP_ENGINES, TIMING_METHODS)
+from wtp.names import (CALIBRATION_METHODS, COMPENSATION_MODES, EXPORT_DEFAULT_NAMES, EXPORT_FORMATS, MAX_JOBS,
+                       MAX_SEED, MOTION_SOURCES, OPERATORS, SWEEP_ENGINES, TIMING_METHODS)
 
 class _Command(typer.Typer):
     """The `wtp` console script (and `python -m wtp.cli`). Once a command has ended, a signal while the
@@ -153,7 +153,7 @@ Timing = _choices("Timing", TIMING_METHODS)
 
 @app.command()
 def teach(
-    program: Path = typer.Argument(..., help="Teach program: programs/NAME.toml, or a bare NAME."),
+    program: Path = typer.Argument(..., metavar="PROGRAM", help="Teach program: programs/NAME.toml, or a bare NAME."),
     out: Path = typer.Option(None, "--out", help="Output folder (default: runs/NAME)."),
     operator: Operator = typer.Option(Operator.scripted, "--operator",
                                       help="Who guides the arm: the program's script, you at the keyboard, "
@@ -181,7 +181,7 @@ def teach(
 
 @app.command()
 def replay(
-    directory: Path = typer.Argument(..., help="A teach output folder (with program.json)."),
+    directory: Path = typer.Argument(..., metavar="DIR", help="A teach output folder (with program.json)."),
     timing: Timing = typer.Option(Timing.toppra, "--timing",
                                   help="toppra: time-optimal along the taught path; ruckig: jerk-limited "
                                        "through every pose, within 0.3 mm of that path; recorded: the taught pace."),
@@ -201,7 +201,7 @@ def replay(
 
 @app.command()
 def report(
-    directory: Path = typer.Argument(..., help="A teach output folder (program.json, teach.json, teach.mcap; "
+    directory: Path = typer.Argument(..., metavar="DIR", help="A teach output folder (program.json, teach.json, teach.mcap; "
                                                "replay.mcap and trajectory.json once replayed)."),
     check: bool = typer.Option(False, "--check", help="Compare the figures with the program's [expect] thresholds: "
                                                       "exit 1 listing each that falls short."),
@@ -222,7 +222,7 @@ def report(
 
 @app.command()
 def batch(
-    programs: list[Path] = typer.Argument(None, help="Teach programs (default: every programs/*.toml)."),
+    programs: list[Path] = typer.Argument(None, metavar="PROGRAMS", help="Teach programs (default: every programs/*.toml)."),
     jobs: int = typer.Option(None, "--jobs", help="Scenarios run in parallel (default: the cores available)."),
     junit: Path = typer.Option(None, "--junit", help="Also write JUnit XML here (for CI)."),
     out: Path = typer.Option(Path("runs/batch"), "--out", help="Output folder: one sub-folder per scenario."),
@@ -241,7 +241,7 @@ Engine = _choices("Engine", SWEEP_ENGINES)
 
 @app.command()
 def sweep(
-    study: Path = typer.Argument(..., help="Study file: programs/studies/NAME.toml, or a bare NAME."),
+    study: Path = typer.Argument(..., metavar="STUDY", help="Study file: programs/studies/NAME.toml, or a bare NAME."),
     out: Path = typer.Option(..., "--out", help="Output folder: the results table, summary.html, a folder per case. "
                                                 "Run again with the same folder to complete an interrupted study."),
     jobs: int = typer.Option(None, "--jobs", help="Cases run at a time (default: the cores available; with "
@@ -260,8 +260,8 @@ def sweep(
     from wtp.cli.sweep import run_sweep_cli
     from wtp.errors import WtpError
 
-    if jobs is not None and jobs < 1:
-        _fail(f"--jobs must be >= 1, got {jobs}")
+    if jobs is not None and not 1 <= jobs <= MAX_JOBS:
+        _fail(f"--jobs must be between 1 and {MAX_JOBS}, got {jobs}")
     try:
         result = run_sweep_cli(study, out, jobs or default_jobs(), engine.value, address, figures_only, retry_failed)
     except KeyboardInterrupt as stop:
@@ -295,7 +295,7 @@ def demo(
 
 @app.command()
 def calibrate(
-    tool: Path = typer.Argument(..., help="Tool file (tools/NAME.toml or a bare NAME): geometry, mount, TCP, grasp "
+    tool: Path = typer.Argument(..., metavar="TOOL", help="Tool file (tools/NAME.toml or a bare NAME): geometry, mount, TCP, grasp "
                                           "and the starting guess."),
     out: Path = typer.Option(..., "--out", help="Identified tool file to write (format 1)."),
     static: bool = typer.Option(False, "--static", help="Mass, centre of mass and offset from static poses only; "
@@ -312,6 +312,8 @@ def calibrate(
                                                       "the input tool file)."),
 ) -> None:
     """Identify the tool's mass, centre of mass, inertia and the sensor offset in the simulated cell; write OUT."""
+    if method not in CALIBRATION_METHODS:  # before the other checks: the option itself is wrong
+        _fail(f"--method must be one of {', '.join(CALIBRATION_METHODS)}, got {method!r}")
     with _one_line_errors(), _ends_on_signals("calibrate", (out,), f"nothing was written ({out} is as it was)"):
         from wtp.cli.calibrate import run_calibration_cli
 
@@ -336,7 +338,7 @@ def urdf(
 
 @app.command()
 def recover(
-    directory: Path = typer.Argument(..., help="A teach output folder holding teach.mcap.part (a session that was "
+    directory: Path = typer.Argument(..., metavar="DIR", help="A teach output folder holding teach.mcap.part (a session that was "
                                                "killed before it could finish)."),
 ) -> None:
     """Turn an interrupted session's DIR/teach.mcap.part into DIR/teach.mcap, DIR/program.json and DIR/teach.json
@@ -355,7 +357,7 @@ ExportFormat = _choices("ExportFormat", EXPORT_FORMATS)
 
 @app.command()
 def export(
-    directory: Path = typer.Argument(..., help="A replayed teach folder (program.json and trajectory.json)."),
+    directory: Path = typer.Argument(..., metavar="DIR", help="A replayed teach folder (program.json and trajectory.json)."),
     fmt: ExportFormat = typer.Option(..., "--format",
                                      help="csv: time, joint positions, velocities, accelerations per sample; "
                                           "ros2: MCAP with one trajectory_msgs/msg/JointTrajectory (cdr); "

@@ -20,6 +20,7 @@ from wtp.batch.runner import ScenarioResult, default_jobs, default_programs, res
 from wtp.console import PipeSafeConsole, escape
 from wtp.errors import WtpError
 from wtp.files import prepare_output_file
+from wtp.names import MAX_JOBS
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
 
 _VERDICT = {"passed": "[green]passed[/green]", "FAILED": "[red]FAILED[/red]", "interrupted": "[yellow]interrupted[/yellow]"}
@@ -29,8 +30,8 @@ def run_batch_cli(programs: list[Path] | None, out: Path, jobs: int | None, juni
                   console: Console | None = None) -> bool:
     """Run the batch; True when every scenario passed (Interrupted when a signal stopped it)."""
     console = console or PipeSafeConsole()
-    if jobs is not None and jobs < 1:
-        raise WtpError(f"--jobs must be at least 1, got {jobs}")
+    if jobs is not None and not 1 <= jobs <= MAX_JOBS:
+        raise WtpError(f"--jobs must be between 1 and {MAX_JOBS}, got {jobs}")
     programs = resolve_programs(programs or default_programs())  # a bad name or file is refused before the header
     if junit is not None:  # its folder made now (CI writes it into --out): a bad path fails before the batch runs
         prepare_output_file(junit, "--junit")

@@ -60,7 +60,7 @@ from wtp.control.admittance import AdmittanceParams
 from wtp.config import (check_keys, is_number, read_array, read_bound, read_header, read_string, read_table, read_toml,
                         require, resolve_named_file)
 from wtp.errors import ConfigError
-from wtp.model.tool import Tool, check_mass, load_tool, with_mass_scaled
+from wtp.model.tool import MIN_MASS_KG, RATED_PAYLOAD_KG, Tool, load_tool, with_mass_scaled
 from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_LABEL_CHARS, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
 from wtp.operators.hand import HandParams
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
@@ -238,7 +238,12 @@ def load_program_tools(scenario: Scenario) -> tuple[Tool, Tool]:
     if scenario.true_mass_scale == 1.0:
         return tool, tool
     # checked before the scaled tool is built: that one's own check would name the tool file, not the program's key
-    check_mass(tool.mass_kg * scenario.true_mass_scale, scenario.source, "true_tool.mass_scale")
+    mass = tool.mass_kg * scenario.true_mass_scale
+    if not MIN_MASS_KG <= mass <= RATED_PAYLOAD_KG:  # the key is a scale: say what it makes of the tool's mass
+        raise ConfigError(scenario.source, "true_tool.mass_scale",
+                          f"{scenario.true_mass_scale:g} x {tool.mass_kg:g} kg makes a true tool of {mass:.4g} kg; it "
+                          f"must weigh {MIN_MASS_KG:g}-{RATED_PAYLOAD_KG:g} kg (what the sensor resolves, the LWR 4+'s "
+                          f"rated payload)")
     return tool, with_mass_scaled(tool, scenario.true_mass_scale)
 
 
@@ -301,7 +306,7 @@ def _metres(p: np.ndarray) -> str:
 
 def _list_of_tables(value, src: str, key: str) -> list[dict]:
     if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-        raise ConfigError(src, key, "expected an array of tables ([[steps]])")
+        raise ConfigError(src, key, f"expected an array of tables ([[{key}]])")
     return value
 
 
@@ -314,6 +319,9 @@ def _read_step(table: dict, src: str, index: int) -> Step:
     for needed in ACTIONS[action]:
         require(table, needed, src, key)
     fields = {"action": action}
+    if action == "mark" and "duration_s" in table:  # it was taken and ignored: the script ran shorter than written
+        raise ConfigError(src, f"{key}.duration_s", "a mark takes no time: leave duration_s out (a hold keeps the "
+                                                    "arm where it is for a while)")
     if "duration_s" in table:
         fields["duration_s"] = float(read_array(table["duration_s"], (), src, f"{key}.duration_s"))
         if not 0 < fields["duration_s"] <= MAX_SCRIPT_S:
