@@ -163,6 +163,18 @@ def run_saturating(session) -> tuple[dict, bool]:
     return summary, bool(np.any(torque_peak >= session.cell.limits.torque * (1 - 1e-9)))
 
 
+def random_push_setup(rng, tmp_path, run: int, margin_deg: float):
+    """A random tool file (up to 7 kg), its kinematics, a start with joints at their margins and a box whose walls
+    are 0-20 mm from the TCP there: (tool_file, kinematics, start_q, box_min, box_max)."""
+    tool_file = tmp_path / f"tool{run}.toml"
+    tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
+    kin = Kinematics(load_tool(tool_file))
+    margin = np.radians(margin_deg)
+    start_q = random_start(rng, kin.limits.position_lower + margin, kin.limits.position_upper - margin, kin.home)
+    low, high = box_near(rng, kin.frame_pose(start_q, "tcp")[1], gap_max=0.02)
+    return tool_file, kin, start_q, low, high
+
+
 def test_pushing_hard_in_the_closed_loop_keeps_the_true_tcp_inside_the_box(tmp_path):
     """24 short teach sessions (every compensation mode; random tools up to 7 kg; start poses with joints at their
     margins; box walls 0-20 mm away; a steady push up to 400 N / 20 N m): the simulator's true TCP never passes a
@@ -172,13 +184,7 @@ def test_pushing_hard_in_the_closed_loop_keeps_the_true_tcp_inside_the_box(tmp_p
     margin_deg, worst_wall, worst_speed, overpowered = 5.0, np.inf, 0.0, 0
     worst_joint = {False: np.inf, True: np.inf}
     for run in range(24):
-        tool_file = tmp_path / f"tool{run}.toml"
-        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
-        kin = Kinematics(load_tool(tool_file))
-        margin = np.radians(margin_deg)
-        start_q = random_start(rng, kin.limits.position_lower + margin, kin.limits.position_upper - margin, kin.home)
-        p0 = kin.frame_pose(start_q, "tcp")[1]
-        low, high = box_near(rng, p0, gap_max=0.02)
+        tool_file, kin, start_q, low, high = random_push_setup(rng, tmp_path, run, margin_deg)
         wrench = random_wrench(rng) * rng.choice([0.25, 1.0])  # a quarter of the cases within what the arm resists
         scenario = scenario_from_dict({
             "format": 1, "name": f"push{run}", "tool": str(tool_file), "seed": run,
@@ -211,12 +217,7 @@ def test_a_push_beyond_what_the_servo_holds_is_a_fault_and_the_brakes_hold_the_a
     rng = np.random.default_rng(5)
     margin_deg, endings = 5.0, []
     for run in range(16):
-        tool_file = tmp_path / f"tool{run}.toml"
-        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
-        kin = Kinematics(load_tool(tool_file))
-        margin = np.radians(margin_deg)
-        start_q = random_start(rng, kin.limits.position_lower + margin, kin.limits.position_upper - margin, kin.home)
-        low, high = box_near(rng, kin.frame_pose(start_q, "tcp")[1], gap_max=0.02)
+        tool_file, kin, start_q, low, high = random_push_setup(rng, tmp_path, run, margin_deg)
         f, t = rng.normal(size=3), rng.normal(size=3)
         wrench = np.concatenate([f / np.linalg.norm(f) * np.exp(rng.uniform(np.log(100.0), np.log(1500.0))),
                                  t / np.linalg.norm(t) * np.exp(rng.uniform(np.log(5.0), np.log(100.0)))])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -10,35 +10,23 @@ import numpy as np
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
 from wtp.replay.trajectory import check_taught_poses
-from wtp.replay.trajectory_file import arm_limits, read_trajectory_file
+from wtp.replay.trajectory_file import TrajectoryFile, arm_limits, read_trajectory_file
 from wtp.teach.program import SignificantPose, load_program
 
 
 @dataclass(frozen=True)
-class ExportSource:
-    """A replayed program, ready to export.
+class ExportSource(TrajectoryFile):
+    """A replayed program, ready to export: the checked trajectory.json (`TrajectoryFile`'s attributes), and
 
     Attributes:
         directory: the teach/replay folder.
-        method: the replay's timing ("toppra", "ruckig", "recorded").
-        dt_s: sample period [s]; sample i is at i * dt_s from the program's start.
-        q, qd, qdd: (N, 7) joint positions [rad], velocities [rad/s], accelerations [rad/s^2].
-        pose_times_s: (K,) when the trajectory passes each significant pose [s] (NaN: not known).
         poses: the significant poses of program.json (kind "stop" or "via", label or None).
         limits: the arm's own joint limits (the MJCF model's, not scaled by the replay's speed).
-        speed: the fraction of the limits the replay used.
     """
 
     directory: Path
-    method: str
-    dt_s: float
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    pose_times_s: np.ndarray
     poses: tuple[SignificantPose, ...]
     limits: JointLimits
-    speed: float
 
     @property
     def time_s(self) -> np.ndarray:
@@ -63,6 +51,5 @@ def load_export_source(directory: Path) -> ExportSource:
     trajectory = read_trajectory_file(trajectory_path, len(program.poses))
     limits = arm_limits()
     check_taught_poses(program.poses, limits, program_path)  # a KRL .dat carries them to the cell
-    return ExportSource(directory=directory, method=trajectory.method, dt_s=trajectory.dt_s, q=trajectory.q,
-                        qd=trajectory.qd, qdd=trajectory.qdd, pose_times_s=trajectory.pose_times_s,
-                        poses=tuple(program.poses), limits=limits, speed=trajectory.speed)
+    return ExportSource(**{f.name: getattr(trajectory, f.name) for f in fields(TrajectoryFile)}, directory=directory,
+                        poses=tuple(program.poses), limits=limits)
