@@ -48,7 +48,7 @@ def load_export_source(directory: Path) -> ExportSource:
         raise WtpError(f"{directory}: no trajectory.json: the program was not replayed (run `wtp replay {directory}` "
                        "first)")
     program = load_program(program_path)
-    trajectory = read_trajectory_file(trajectory_path, len(program.poses))
+    trajectory = read_trajectory_file(trajectory_path, len(program.poses), min_samples=2)
     limits = arm_limits()
     check_taught_poses(program.poses, limits, program_path)  # a KRL .dat carries them to the cell
     return ExportSource(**{f.name: getattr(trajectory, f.name) for f in fields(TrajectoryFile)}, directory=directory,

@@ -55,9 +55,10 @@ def arm_limits() -> JointLimits:
     return JointLimits.from_model(compile_cell(None))
 
 
-def read_trajectory_file(path: Path, n_poses: int) -> TrajectoryFile:
+def read_trajectory_file(path: Path, n_poses: int, min_samples: int = 1) -> TrajectoryFile:
     """DIR/trajectory.json checked against the `n_poses` poses of DIR/program.json; a WtpError names the file and
-    the key and says to replay again."""
+    the key and says to replay again. `min_samples`: what the reader needs (a program of one stop is one
+    sample: a report's; an export needs two)."""
     path = Path(path)
     try:
         data = json.loads(read_input_text(path, limit=None))
@@ -65,10 +66,10 @@ def read_trajectory_file(path: Path, n_poses: int) -> TrajectoryFile:
         raise WtpError(f"{path}: not readable JSON: {error.problem}") from None
     except json.JSONDecodeError as error:
         raise WtpError(f"{path}: not readable JSON: {error}") from None
-    return _checked(data, path, n_poses)
+    return _checked(data, path, n_poses, min_samples)
 
 
-def _checked(data: object, where: Path, n_poses: int) -> TrajectoryFile:
+def _checked(data: object, where: Path, n_poses: int, min_samples: int) -> TrajectoryFile:
     again = f"run `wtp replay {where.parent}` again"
     if not isinstance(data, dict):
         raise WtpError(f"{where}: expected a JSON object")
@@ -87,8 +88,8 @@ def _checked(data: object, where: Path, n_poses: int) -> TrajectoryFile:
     if not (is_number(dt) and math.isfinite(dt) and 0 < dt <= MAX_DT_S):
         raise WtpError(f"{where}: dt_s: expected a number of seconds in (0, {MAX_DT_S:g}], got {dt!r}")
     q = _array(q, (None, 7), where, "samples.q")
-    if len(q) < 2:
-        raise WtpError(f"{where}: samples.q: a trajectory needs at least 2 samples, got {len(q)}")
+    if len(q) < min_samples:
+        raise WtpError(f"{where}: samples.q: a trajectory needs at least {min_samples} samples here, got {len(q)}")
     qd = _array(qd, q.shape, where, "samples.qd")
     qdd = _array(qdd, q.shape, where, "samples.qdd")
     limits = arm_limits()
