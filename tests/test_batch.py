@@ -57,6 +57,8 @@ def test_a_missing_program_is_a_clear_error(tmp_path):
     ("format = 1\nname = \"unknown_key\"\ntool = \"hollow_cylinder\"\n[expect]\n\"teach.no_such_figure\" = "
      "{max = 1.0}\n[[steps]]\naction = \"release\"\nduration_s = 0.1\n", ["teach.no_such_figure"]),
     ("root:x:0:0:root:/root:/bin/bash\n", ["TOML syntax error"]),
+    ("format = 1\nname = \"no_tool\"\ntool = \"no_such_tool\"\n[[steps]]\naction = \"release\"\nduration_s = 0.1\n",
+     ["tool", "no tool named 'no_such_tool'"]),  # ran the others first, then a failed row, exit 1
 ])
 def test_a_program_that_does_not_load_stops_the_batch_before_anything_runs(tmp_path, bad, words):
     """It was a failed row (exit 1) after the others had run, its JUnit text a Python traceback for some: now one

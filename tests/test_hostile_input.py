@@ -334,3 +334,16 @@ def test_jobs_beyond_what_a_machine_runs_are_refused(tmp_path, command):
     result = runner.invoke(app, [*command, "--out", str(tmp_path / "out"), "--jobs", "99999999999"])
     _one_line_refusal(result, "--jobs must be between 1 and 1024")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", ["replay", "report"])
+def test_another_tool_pasted_into_program_json_is_refused(taught_and_replayed, tmp_path, command):
+    """program.json's copy of the tool file (tool.toml) replaced by another valid tool: used as if taught with it
+    (129 mm of tracking error in the report, and the note blamed the tool file)."""
+    import shutil
+
+    folder = shutil.copytree(taught_and_replayed, tmp_path / "run", ignore=shutil.ignore_patterns(".wtp.lock"))
+    data = json.loads((folder / "program.json").read_text())
+    data["tool"]["toml"] = (TOOLS_DIR / "gripper.toml").read_text()
+    (folder / "program.json").write_text(json.dumps(data))
+    _one_line_refusal(runner.invoke(app, [command, str(folder)]), "program.json: tool.toml", "program.json was edited")

@@ -211,8 +211,9 @@ def test_corrupt_program_is_refused(tmp_path):
 def test_replay_and_report_use_the_tool_as_taught_when_its_file_changes_or_goes(tmp_path):
     """The tool file edited after the teach (3 kg, TCP 0.30 m: `wtp calibrate --force` over it, say): replay and
     report took the new one without a word, and the report showed ~150 mm of tracking error that was not there.
-    program.json keeps the file's text: both use it, and both say the file changed (or is gone)."""
+    program.json keeps the file's text: both use it, and both say the file changed (or is gone, or a pipe)."""
     import json
+    import os
 
     from typer.testing import CliRunner
 
@@ -233,14 +234,17 @@ def test_replay_and_report_use_the_tool_as_taught_when_its_file_changes_or_goes(
     error_as_taught = json.loads((_report(runner, app, out)).read_text())["tracking"]["position_max_mm"]
     tool.write_text(tool.read_text().replace("mass_kg = 2.0", "mass_kg = 3.0")
                     .replace("position_m = [0.0, 0.0, 0.15]", "position_m = [0.0, 0.0, 0.30]"))
-    for gone in (False, True):
-        if gone:
+    for now, said in (("changed", "has changed since the teach"), ("gone", "cannot be read (no such file)"),
+                      ("a pipe", "cannot be read (is a device, pipe or socket")):  # a pipe: read, it blocked for ever
+        if now == "gone":
             tool.unlink()
+        if now == "a pipe":
+            os.mkfifo(tool)
         replayed = runner.invoke(app, ["replay", str(out)])
         assert replayed.exit_code == 0, replayed.output
-        assert ("is gone" if gone else "has changed since the teach") in " ".join(replayed.output.split())
+        assert said in " ".join(replayed.output.split()), replayed.output
         report = json.loads(_report(runner, app, out).read_text())
-        assert any(("is gone" if gone else "has changed") in note for note in report["notes"])
+        assert any(said in note for note in report["notes"]), report["notes"]
         assert report["tracking"]["position_max_mm"] < max(2 * error_as_taught, 2.0)
 
 

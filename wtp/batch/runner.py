@@ -107,9 +107,9 @@ def run_scenario(program: str, out_root: str) -> ScenarioResult:
 
 def resolve_programs(programs: list[Path | str]) -> list[Path]:
     """Each program as a file (a bare NAME is programs/NAME.toml); refuses missing files, programs that do not
-    load (a ConfigError naming the file and the key: nothing runs) and shared names."""
+    load, with their tools (a ConfigError naming the file and the key: nothing runs) and shared names."""
     from wtp.report.checks import check_expect_keys
-    from wtp.teach.scenario import load_scenario
+    from wtp.teach.scenario import load_program_tools, load_scenario
 
     if not programs:
         raise WtpError(f"no programs to run (none given, and none in {PROGRAMS_DIR})")
@@ -123,6 +123,7 @@ def resolve_programs(programs: list[Path | str]) -> list[Path]:
     for path in paths:
         scenario = load_scenario(path)
         check_expect_keys(scenario.expect, scenario.source)
+        load_program_tools(scenario)  # its tool file (and [true_tool]) too: a missing tool ran the others first
         name = scenario.name
         if name in owners:
             raise WtpError(f"{owners[name]} and {path} are both named {name!r}: their outputs would share one folder; "

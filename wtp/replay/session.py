@@ -79,6 +79,11 @@ def tools_of(program: TaughtProgram, source: Path) -> tuple[Tool, Tool]:
     try:
         if text is not None:
             tool = tool_from_dict(parse_toml(text, f"{source}: tool.toml"), f"{source}: tool.toml", text=text)
+            said = (program.tool.get("name"), program.tool.get("mass_kg", tool.mass_kg))
+            if (tool.name, tool.mass_kg) != said:  # edited by hand: not the tool the poses were taught with
+                raise WtpError(f"{source}: tool.toml: a tool named {tool.name!r} of {tool.mass_kg:g} kg, but tool.name "
+                               f"and tool.mass_kg say {said[0]!r}, {said[1]:g} kg: program.json was edited; teach "
+                               f"again")
         else:
             tool = load_tool(program.tool["file"])
     except WtpError as error:

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from wtp.errors import WtpError
+from wtp.errors import ConfigError, WtpError
+from wtp.files import read_input_text
 
 __all__ = ["Inputs", "event_times", "load_inputs"]
 
@@ -51,8 +52,10 @@ def load_inputs(directory: Path) -> Inputs:
     changed = tool_file_changed(program)
     run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
     try:
-        teach_summary = json.loads((directory / "teach.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        teach_summary = json.loads(read_input_text(directory / "teach.json"))
+    except ConfigError as e:
+        raise WtpError(f"{directory / 'teach.json'}: cannot read ({e.problem})") from None
+    except json.JSONDecodeError as e:
         raise WtpError(f"{directory / 'teach.json'}: cannot read ({e})") from None
     check_teach_summary(teach_summary, directory / "teach.json")
     inputs = Inputs(directory=directory, program=program, teach_summary=teach_summary,

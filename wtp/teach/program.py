@@ -129,10 +129,11 @@ def tool_file_changed(program: TaughtProgram) -> str | None:
     text, file = program.tool.get("toml"), program.tool.get("file", "")
     if text is None:
         return None
-    try:
-        now = Path(file).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
-        return f"the tool file {file} is gone: the tool as taught is used (program.json keeps its text)"
+    try:  # read as the teach read it (a regular file, its byte-order mark dropped): a pipe must not block here
+        now = read_input_text(Path(file))
+    except ConfigError as error:
+        return (f"the tool file {file} cannot be read ({error.problem}): the tool as taught is used (program.json "
+                f"keeps its text)")
     if now != text:
         return f"the tool file {file} has changed since the teach: the tool as taught is used (program.json keeps it)"
     return None
