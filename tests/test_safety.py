@@ -447,3 +447,35 @@ def test_teach_reports_a_speed_cap_flood_once_in_teach_json_and_on_events(tmp_pa
                  if (e.get("data") or {}).get("code") == "speed"]
     assert len(on_events) == 1 and on_events[0]["time_s"] == pytest.approx(speed[0]["time_s"])
     assert on_events[0]["data"]["bites"] == speed[0]["bites"]
+
+
+@pytest.mark.parametrize("program, push, check", [
+    ("floor", {"action": "push", "force_N": [0.0, 0.0, -250.0], "duration_s": 2.0}, "is bent"),
+    ("fast", None, "faster than 1.1x its speed limit"),
+])
+def test_the_overpowered_fault_says_which_check_tripped(tmp_path, program, push, check):
+    """The message always said "bent" (with a bend below the 2 deg threshold when the speed check had tripped).
+    A steady 250 N down on the cylinder bends joint 2; the 7 kg gripper uncompensated on its brisk program
+    (its weight and inertia seen as a push) runs joint 3 past its speed limit at the floor."""
+    if push is None:
+        from wtp.paths import PROGRAMS_DIR
+
+        data = _toml(PROGRAMS_DIR / "zoo" / "brisk_heavy_gripper.toml")
+        data["teach"] = {**data.get("teach", {}), "compensation": "none"}
+        scenario = scenario_from_dict(data, PROGRAMS_DIR / "zoo" / "brisk_heavy_gripper.toml")
+    else:
+        scenario = scenario_from_dict({
+            "format": 1, "name": program, "tool": "hollow_cylinder", "seed": 2,
+            "steps": [{"action": "move", "position_m": [0.55, 0.0, 0.08], "duration_s": 2.0}, push]},
+            tmp_path / f"{program}.toml")
+    summary = TeachSession(scenario).run(None).summary
+    faults = [e for e in summary["events"] if e["kind"] == "fault"]
+    assert summary["ended_by"] == "fault" and faults[0]["code"] == "overpowered", faults
+    assert check in faults[0]["message"], faults[0]["message"]
+    assert summary["motion_after_fault_mm"] < 3.0
+
+
+def _toml(path):
+    import tomllib
+
+    return tomllib.loads(path.read_text())

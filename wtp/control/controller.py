@@ -38,7 +38,8 @@ from wtp.control.compensation import (CompensationMode, Compensator, Compensator
 from wtp.control.estimation import CommandedMotionEstimator, KalmanMotionEstimator, ReferenceMotion
 from wtp.control.servo_model import ServoModel, load_servo_model
 from wtp.control.stability import loop_margin
-from wtp.control.ik import DifferentialIK, IKParams
+from wtp.control.ik import (OVERPOWERED_OVERSPEED, OVERPOWERED_PAST_MARGIN, OVERPOWERED_PAST_WALL_M,
+                            OVERPOWERED_SPEED_RATIO, DifferentialIK, IKParams)
 from wtp.control.safety import SafetyMonitor, SafetyParams
 from wtp.errors import ConfigError
 from wtp.model.robot import Kinematics
@@ -377,15 +378,23 @@ class Controller:
         command.min_singular_value = ik.min_singular_value
         return command
 
-    def _overpowered_where(self, index: int, q_measured: np.ndarray) -> str:
-        """Words for `DifferentialIK.overpowered`'s index: the joint and how far it is bent or past its limit, or the wall."""
+    def _overpowered_where(self, code: int, q_measured: np.ndarray) -> str:
+        """Words for `DifferentialIK.overpowered`'s code: which check tripped, where, by how much."""
         ik = self.ik
-        if index >= 7:
-            return f"the TCP is past the workspace box's {'xyz'[index - 7]} wall"
+        if 7 <= code <= 9:
+            return f"the TCP is {1e3 * OVERPOWERED_PAST_WALL_M:g} mm past the workspace box's {'xyz'[code - 7]} wall"
+        joint = code % 10
         limits = self.kinematics.limits
-        to_limit = min(limits.position_upper[index] - q_measured[index], q_measured[index] - limits.position_lower[index])
-        return (f"{JOINT_NAMES[index]} is bent {math.degrees(abs(ik.deflection[index])):.1f} deg from its servo's "
-                f"response, {math.degrees(to_limit):.1f} deg from its limit")
+        to_limit = min(limits.position_upper[joint] - q_measured[joint], q_measured[joint] - limits.position_lower[joint])
+        if code >= OVERPOWERED_OVERSPEED:
+            return (f"{JOINT_NAMES[joint]} moves faster than {OVERPOWERED_SPEED_RATIO:g}x its speed limit (the servo "
+                    f"does not hold the arm: a push, or the tool's own load uncompensated)")
+        if code >= OVERPOWERED_PAST_MARGIN:
+            return (f"{JOINT_NAMES[joint]} is {math.degrees(to_limit):.1f} deg from its limit, half its "
+                    f"{self.safety.params.joint_margin_deg:g} deg margin past the margin line (a push beyond what its "
+                    f"servo holds)")
+        return (f"{JOINT_NAMES[joint]} is bent {math.degrees(abs(ik.deflection[joint])):.1f} deg from its servo's "
+                f"response (a push beyond what its servo holds)")
 
     def finish(self, t: float) -> tuple[Event, ...]:
         """At the session's end (time t [s]): the limit episodes still open, as events."""

@@ -85,6 +85,8 @@ OVERPOWERED_PAST_MARGIN_RAD = math.radians(0.5)
 """Overpowered too: a measured joint half its margin (at least this much) past the margin line."""
 OVERPOWERED_PAST_WALL_M = 0.01
 """Overpowered too: the TCP (the reference's plus J times the deflection) this far past a workspace wall [m]."""
+OVERPOWERED_PAST_MARGIN, OVERPOWERED_OVERSPEED = 10, 20
+"""`DifferentialIK.overpowered` codes: joint i past its margin line is 10 + i, too fast 20 + i (bent: i)."""
 OVERPOWERED_SPEED_RATIO = 1.1
 """Overpowered too: a measured joint speed (encoder difference over a tick) above its limit by this factor (the
 reference stays within `speed_fraction` of it)."""
@@ -173,7 +175,7 @@ class DifferentialIK:
         self.min_singular_value = 1.0
         self.joints_at_margin = 0
         self.tcp_speed = 0.0
-        self.overpowered = -1  # the last step's: -1, a joint (0-6) or a box axis (7-9) (`_inversion_step`)
+        self.overpowered = -1  # the last step's: -1, or where and how (`_inversion_step`)
         self.J = np.zeros((6, n))
         self.servo_state = np.zeros((n, 3))
         self.q_measured_last = kinematics.home.copy()  # the last tick's measured joints, for their speed [rad]
@@ -240,8 +242,9 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
 
     Returns (smallest singular value of J, common speed scale, solved, stopped at the box, joints at their
     margin, the achieved linear TCP speed [m/s], overpowered); solved is False when the damped normal matrix
-    was not positive definite; overpowered is -1, or the joint (0-6) or the box axis (7-9: x, y, z) where the
-    measured arm shows a push the servo does not hold (OVERPOWERED_*).
+    was not positive definite; overpowered is -1, or where and how the measured arm shows a push (or a load)
+    its servo does not hold: joint i bent (i), past its margin line (OVERPOWERED_PAST_MARGIN + i), too fast
+    (OVERPOWERED_OVERSPEED + i), or past the box's x, y, z wall (7-9).
     """
     n = q.shape[0]
     m = J.shape[0]
@@ -266,11 +269,13 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
         offset = q_measured[i] - servo_state[i, 0]
         if math.isfinite(offset):  # an encoder that reads NaN must not disable the margins
             deflection[i] += deflection_gain * (offset - deflection[i])
-            if overpowered < 0 and (abs(deflection[i]) > OVERPOWERED_DEFLECTION_RAD
-                                    or q_measured[i] > upper[i] + past_margin_max
-                                    or q_measured[i] < lower[i] - past_margin_max
-                                    or abs(q_measured[i] - q_measured_last[i]) > speed_max[i] * overspeed_ratio * dt):
-                overpowered = i
+            if overpowered < 0:
+                if abs(deflection[i]) > OVERPOWERED_DEFLECTION_RAD:
+                    overpowered = i
+                elif q_measured[i] > upper[i] + past_margin_max or q_measured[i] < lower[i] - past_margin_max:
+                    overpowered = OVERPOWERED_PAST_MARGIN + i
+                elif abs(q_measured[i] - q_measured_last[i]) > speed_max[i] * overspeed_ratio * dt:
+                    overpowered = OVERPOWERED_OVERSPEED + i
             q_measured_last[i] = q_measured[i]
         shift = min(abs(deflection[i]), deflection_max)
         room_up = upper[i] - q[i] - (shift if deflection[i] > 0.0 else 0.0)

@@ -157,8 +157,7 @@ class SafetyMonitor:
     def report_overpowered(self, t: float, what: str) -> None:
         """Latch the fault "overpowered": the measured arm shows a push its servo does not hold (`what`: where)."""
         if "overpowered" not in self._fault_kinds:
-            self._latch("overpowered", f"the arm is overpowered at t = {t:.3f} s: {what} (a push beyond what its servo "
-                                       f"holds)")
+            self._latch("overpowered", f"the arm is overpowered at t = {t:.3f} s: {what}")
 
     def _latch(self, kind: str, reason: str) -> None:
         """A fault of `kind`, reported once: the first one latches the stop and hold (the arm's brakes)."""
