@@ -126,7 +126,7 @@ def test_a_command_gets_a_handler_of_its_own_when_it_starts(tmp_path):
     `_one_line_errors`): there the signals get the handler that says the command stopped where it was (it had
     Python's own, so a signal between a command's handling and its end was the default's silent exit)."""
     code = textwrap.dedent(f"""
-        import signal, sys
+        import atexit, signal, sys
         import wtp.cli as cli
         import wtp.cli.startup as startup
         seen = []
@@ -137,11 +137,8 @@ def test_a_command_gets_a_handler_of_its_own_when_it_starts(tmp_path):
             seen.append(signal.getsignal(signal.SIGINT).__name__)
         startup.command_started = watched
         sys.argv = ["wtp", "urdf", "--out", {str(tmp_path / "cell.urdf")!r}]
-        try:
-            cli.main()
-        except SystemExit:
-            pass
-        print(*seen)
+        atexit.register(lambda: print(*seen))  # the process ends itself after the atexit hooks (wtp.cli.app._exit)
+        cli.main()
     """)
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr

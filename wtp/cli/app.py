@@ -15,15 +15,42 @@ from wtp.names import (CALIBRATION_METHODS, COMPENSATION_MODES, EXPORT_DEFAULT_N
 
 class _Command(typer.Typer):
     """The `wtp` console script (and `python -m wtp.cli`). Once a command has ended, a signal while the
-    interpreter shuts down (its threads, numba's and MuJoCo's teardown: a second or so after a teach)
-    ends it with one line and 128 + the signal's number, not silently by the default handler. Tests'
+    process ends (its threads, the atexit hooks) ends it with one line and 128 + the signal's number, not
+    silently by the default handler; then the process ends itself (`_exit`), so that the interpreter's
+    own teardown, where Python gives the signals back to the default handler, never comes. Tests'
     CliRunner calls the click command, not this, so their process keeps its handlers."""
 
     def __call__(self, *args, **kwargs):
         try:
-            return super().__call__(*args, **kwargs)
-        finally:
-            _end_on_signals_while_exiting()
+            super().__call__(*args, **kwargs)
+            code = 0
+        except SystemExit as ended:  # click's standalone mode ends every command so
+            code = ended.code
+        _end_on_signals_while_exiting()
+        _exit(code)
+
+
+def _exit(code) -> NoReturn:
+    """End the process as the interpreter would (non-daemon threads joined, atexit hooks run, output flushed),
+    then at once: a signal meanwhile still meets `_end_on_signals_while_exiting`'s handler."""
+    import atexit
+    import os
+    import sys
+    import threading
+
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):  # SystemExit("message"): printed, exit 1, as Python does
+        print(code, file=sys.stderr)
+        code = 1
+    threading._shutdown()  # what the interpreter does first at exit: wait for the non-daemon threads
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (`wtp ... | head`): nothing more to say there
+            pass
+    os._exit(code)
 
 
 def _end_on_signals_while_exiting() -> None:
