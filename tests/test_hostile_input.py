@@ -190,6 +190,44 @@ def test_report_refuses_a_corrupted_trajectory_as_export_does(taught_and_replaye
     assert _listing(tmp_path) == before
 
 
+@pytest.mark.parametrize("name", ["trajectory.json", "program.json", "teach.json", "replay.mcap"])
+@pytest.mark.parametrize("instead", ["a pipe", "a folder"])
+def test_a_pipe_or_a_folder_in_a_session_folder_is_named_for_what_it_is(taught_and_replayed, tmp_path, name, instead):
+    """report and export called a named pipe or a folder where their input belongs "missing" (and said to teach or
+    replay again, which would not help): now one line naming it for what it is, and nothing written."""
+    import shutil
+
+    folder = shutil.copytree(taught_and_replayed, tmp_path / "run", ignore=shutil.ignore_patterns(".wtp.lock"))
+    (folder / name).unlink()
+    os.mkfifo(folder / name) if instead == "a pipe" else (folder / name).mkdir()
+    words = "a device, pipe or socket, not a file" if instead == "a pipe" else "a folder, not a file"
+    _alarm(60)
+    try:
+        before = _listing(tmp_path)
+        commands = [["report", str(folder)]] + ([["export", str(folder), "--format", "csv"]]
+                                                 if name in ("trajectory.json", "program.json") else [])
+        for args in commands:
+            line = _one_line_refusal(runner.invoke(app, args), str(folder / name), words)
+            assert "missing" not in line, line
+        assert _listing(tmp_path) == before
+    finally:
+        import signal
+        signal.alarm(0)
+
+
+def test_batch_names_a_program_that_is_a_pipe_for_what_it_is(tmp_path):
+    os.mkfifo(tmp_path / "pipe.toml")
+    out = tmp_path / "batch"
+    _alarm(60)
+    try:
+        result = runner.invoke(app, ["batch", str(tmp_path / "pipe.toml"), "--out", str(out)])
+    finally:
+        import signal
+        signal.alarm(0)
+    _one_line_refusal(result, "pipe.toml", "a device, pipe or socket, not a file")
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("value", [10.0, -4.0, 1e308])
 @pytest.mark.parametrize("command", ["replay", "export"])
 def test_program_json_pose_outside_limits(tmp_path, value, command):

@@ -396,6 +396,16 @@ def test_check_refuses_an_unknown_key(reported, tmp_path):
     assert "tracking.wobble_mm" in result.output
 
 
+def test_program_without_check_is_refused_before_anything_is_written(reported, tmp_path):
+    """--program alone was ignored: the report was written and nothing checked, exit 0 (the user meant a check)."""
+    folder = _copy(reported[0], tmp_path / "run")
+    program = _program(tmp_path, '\n[expect]\n"tracking.position_rms_mm" = { max = 1e-9 }\n')
+    result = runner.invoke(app, ["report", str(folder), "--program", str(program)])
+    assert result.exit_code == 2, result.output
+    assert len(result.output.strip().splitlines()) == 1 and "only with --check" in result.output, result.output
+    assert not (folder / "report.json").exists()
+
+
 def test_check_report_api(reported):
     _, report, _ = reported
     assert check_report(report, {"teach.keyframes": {"min": 1}}) == []

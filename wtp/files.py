@@ -75,6 +75,20 @@ def read_input_bytes(path: Path, limit: int | None = INPUT_BYTES_MAX) -> bytes:
     return data
 
 
+def file_problem(path: Path) -> str | None:
+    """None for a regular file (or a link to one); else what it is instead: "missing", "is a folder, not a file",
+    "is a device, pipe or socket, not a file" (words for a message naming the path)."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "missing"
+    except OSError as e:
+        return f"cannot be read: {os_problem(e)}"
+    if stat.S_ISREG(mode):
+        return None
+    return "is a folder, not a file" if stat.S_ISDIR(mode) else "is a device, pipe or socket, not a file"
+
+
 def _megabytes(n: int) -> str:
     return f"{n / 2**20:.3g} MB"
 

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from wtp.config import resolve_named_file
 from wtp.errors import WtpError
-from wtp.files import FolderLock, output_folder, write_text_atomic
+from wtp.files import FolderLock, file_problem, output_folder, write_text_atomic
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
 from wtp.signals import Interrupted, signal_name
 
@@ -116,8 +116,8 @@ def resolve_programs(programs: list[Path | str]) -> list[Path]:
     paths = []
     for program in programs:
         path = resolve_named_file(program, PROGRAMS_DIR, "program", NOT_PROGRAMS)
-        if not path.is_file():
-            raise WtpError(f"{program}: no such program file")
+        if (problem := file_problem(path)) is not None:
+            raise WtpError(f"{program}: " + ("no such program file" if problem == "missing" else problem))
         paths.append(path)
     owners: dict[str, Path] = {}
     for path in paths:

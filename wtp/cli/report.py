@@ -20,6 +20,9 @@ def run_report_cli(directory: Path, check: bool = False, program: Path | None = 
                    video: bool = False) -> int:
     """`wtp report`: write, print; with `check`, compare with the program's [expect] (or PROGRAM's). Exit code.
     `video`: the replay's animation too (wtp.report.video)."""
+    if program is not None and not check:
+        raise WtpError(f"--program {program}: only with --check (it names the program whose [expect] to check "
+                       f"against); add --check, or leave --program out")
     # the plots' helper processes first, before the heavy imports below: the first imports matplotlib meanwhile
     drawer = PlotDrawer(parallel=True)
     collecting = gc.isenabled()

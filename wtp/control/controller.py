@@ -382,7 +382,8 @@ class Controller:
         """Words for `DifferentialIK.overpowered`'s code: which check tripped, where, by how much."""
         ik = self.ik
         if 7 <= code <= 9:
-            return f"the TCP is {1e3 * OVERPOWERED_PAST_WALL_M:g} mm past the workspace box's {'xyz'[code - 7]} wall"
+            return (f"the TCP is more than {1e3 * OVERPOWERED_PAST_WALL_M:g} mm past a {'xyz'[code - 7]} wall of the "
+                    f"workspace box (a push beyond what the servo holds)")
         joint = code % 10
         limits = self.kinematics.limits
         to_limit = min(limits.position_upper[joint] - q_measured[joint], q_measured[joint] - limits.position_lower[joint])

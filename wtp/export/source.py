@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp.errors import WtpError
+from wtp.files import file_problem
 from wtp.model.robot import JointLimits
 from wtp.replay.trajectory import check_taught_poses
 from wtp.replay.trajectory_file import TrajectoryFile, arm_limits, read_trajectory_file
@@ -41,10 +42,14 @@ def load_export_source(directory: Path) -> ExportSource:
         raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` and "
                        f"`wtp replay {directory}` first)")
     program_path, trajectory_path = directory / "program.json", directory / "trajectory.json"
-    if not program_path.is_file():
+    if (problem := file_problem(program_path)) not in (None, "missing"):
+        raise WtpError(f"{program_path}: {problem}")
+    if problem == "missing":
         raise WtpError(f"{directory}: no program.json: nothing was taught here (run `wtp teach PROGRAM --out "
                        f"{directory}`, then `wtp replay {directory}`)")
-    if not trajectory_path.is_file():
+    if (problem := file_problem(trajectory_path)) not in (None, "missing"):
+        raise WtpError(f"{trajectory_path}: {problem}")
+    if problem == "missing":
         raise WtpError(f"{directory}: no trajectory.json: the program was not replayed (run `wtp replay {directory}` "
                        "first)")
     program = load_program(program_path)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from wtp.errors import ConfigError, WtpError
-from wtp.files import read_input_text
+from wtp.files import file_problem, read_input_text
 
 __all__ = ["Inputs", "event_times", "load_inputs"]
 
@@ -46,8 +46,8 @@ def load_inputs(directory: Path) -> Inputs:
     if hint is not None:
         raise WtpError(hint)
     for name in ("program.json", "teach.json", "teach.mcap"):
-        if not (directory / name).is_file():
-            raise WtpError(f"{directory / name}: missing (run `wtp teach PROGRAM --out {directory}` first)")
+        if (problem := file_problem(directory / name)) is not None:
+            raise WtpError(f"{directory / name}: {problem} (run `wtp teach PROGRAM --out {directory}` first)")
     program = load_program(directory / "program.json")
     changed = tool_file_changed(program)
     run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
@@ -75,12 +75,13 @@ def load_inputs(directory: Path) -> Inputs:
         inputs.notes.append(f"the teach program cannot be read ({error}): the offline comparison uses the default "
                             f"encoder model and leaves out mode none")
     replay_path, trajectory_path = directory / "replay.mcap", directory / "trajectory.json"
-    if not replay_path.is_file():
+    if not replay_path.exists():
         inputs.notes.append("no replay yet: run `wtp replay DIR` for the tracking and replay sections")
         return inputs
-    if not trajectory_path.is_file():
-        raise WtpError(f"{trajectory_path}: missing beside replay.mcap (an interrupted replay?); run "
-                       f"`wtp replay {directory}` again")
+    for path in (replay_path, trajectory_path):
+        if (problem := file_problem(path)) is not None:
+            raise WtpError(f"{path}: {problem}, beside {'trajectory.json' if path == replay_path else 'replay.mcap'} "
+                           f"(an interrupted replay?); run `wtp replay {directory}` again")
     again = f"run `wtp replay {directory}` again"
     check_same_run(directory, (*TEACH_FILES, "replay.mcap", "trajectory.json"), advice=again)
     check_same_run(directory, ("replay.mcap", "trajectory.json"), key="replay_id", advice=again)
