@@ -60,6 +60,10 @@ def _listing(folder):
     ("teach", "f_min", "[1e300, 0.75, 0.75, 0.015, 0.015, 0.015]"),
     ("teach", "script_tolerance_deg", "1e6"),
     ("admittance", "input_filter_hz", "[1e-300, 0.0, 0.0, 0.0, 0.0, 0.0]"),
+    # nested: flattened and taken as the vector it was not
+    ("safety", "workspace_min_m", "[[-0.3, -0.8, 0.02]]"),
+    ("safety", "workspace_max_m", "[[1.0], [0.8], [1.3]]"),
+    ("admittance", "mass", "[[6.0, 6.0, 6.0], [0.3, 0.3, 0.3]]"),
 ])
 def test_program_scalar_parameters(tmp_path, table, key, value):
     program = tmp_path / "p.toml"

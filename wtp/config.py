@@ -191,7 +191,7 @@ def param_vector(owner: str, name: str, values, n: int) -> np.ndarray:
     out = None
     if isinstance(values, np.ndarray) or numeric_tree(values):
         try:
-            out = np.array(values, dtype=float).reshape(-1)
+            out = np.array(values, dtype=float)
         except (TypeError, ValueError):
             out = None
     if out is None or out.shape != (n,) or not np.all(np.isfinite(out)):
