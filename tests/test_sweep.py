@@ -3,6 +3,7 @@
 The studies here run a tiny program (~1 s taught) so that the whole file stays well under a minute.
 """
 
+import contextlib
 import json
 import os
 import signal
@@ -10,6 +11,7 @@ import subprocess
 import sys
 import time
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -228,10 +230,19 @@ def test_local_and_dask_engines_give_the_same_table(tmp_path):
     local, cluster = tmp_path / "local", tmp_path / "dask"
     result = runner.invoke(app, ["sweep", str(study), "--out", str(local), "--jobs", "2", "--figures-only"])
     assert result.exit_code == 0, result.output
-    result = runner.invoke(app, ["sweep", str(study), "--out", str(cluster), "--jobs", "2", "--engine", "dask",
-                                 "--figures-only"])
+    import socket
+
+    # another cluster's on 8787, where this one's HTTP server listened: a three-line warning on the terminal
+    with socket.socket() as taken, warnings.catch_warnings(record=True) as warned:
+        warnings.simplefilter("always")
+        with contextlib.suppress(OSError):
+            taken.bind(("127.0.0.1", 8787))
+            taken.listen()
+        result = runner.invoke(app, ["sweep", str(study), "--out", str(cluster), "--jobs", "2", "--engine", "dask",
+                                     "--figures-only"])
     assert result.exit_code == 0, result.output
     assert "dask engine, a local cluster, 2 workers" in result.output
+    assert not [w for w in warned if "already in use" in str(w.message)], [str(w.message) for w in warned]
     a, b = read_table(local / "results.parquet"), read_table(cluster / "results.parquet")
     assert len(a) == 6 and all(r["status"] == "ok" for r in a), a
     assert _deterministic(a) == _deterministic(b)

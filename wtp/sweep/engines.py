@@ -123,6 +123,10 @@ class DaskEngine:
                 try:
                     self.cluster = distributed.LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
                                                             processes=True, dashboard_address=None,
+                                                            # no dashboard, but its HTTP server still listens:
+                                                            # on a free local port, not on 8787 (another
+                                                            # cluster's, or a warning when taken)
+                                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                                                             silence_logs=logging.ERROR)
                 finally:
                     signal.signal(signal.SIGINT, previous)
