@@ -278,8 +278,17 @@ def test_cli_calibrate_bad_tool_file_names_the_file_and_key(tmp_path):
     assert str(bad) in result.output and "mass_kg" in result.output and result.output.count("\n") == 1
     with pytest.raises(ConfigError):
         calibrate(bad)
-    result = CliRunner().invoke(app, ["calibrate", "gripper", "--out", str(tmp_path / "missing" / "x.toml")])
-    assert result.exit_code == 2 and "does not exist" in result.output
+
+
+def test_cli_calibrate_makes_a_missing_out_folder_as_export_and_urdf_do(tmp_path):
+    """It was refused ("the folder ... does not exist") where every other --out FILE makes its folder."""
+    out = tmp_path / "identified" / "tools" / "x.toml"
+    result = CliRunner().invoke(app, ["calibrate", "gripper", "--static", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert load_tool(out).mass_kg == pytest.approx(2.0, rel=0.05)
+    (tmp_path / "a_file").write_text("")
+    result = CliRunner().invoke(app, ["calibrate", "gripper", "--static", "--out", str(tmp_path / "a_file" / "x.toml")])
+    assert result.exit_code == 2 and result.output.count("\n") == 1 and "cannot create the folder" in result.output
 
 
 def test_design_is_deterministic():

@@ -10,6 +10,7 @@ from wtp.calibration.session import CalibrationResult, calibrate
 from wtp.calibration.summary import report_lines
 from wtp.calibration.toolfile import write_tool_file
 from wtp.errors import CalibrationError
+from wtp.files import prepare_output_file
 
 
 def run_calibration_cli(tool_file: Path, out: Path, static: bool, seed: int, duration_s: float, method: str,
@@ -19,12 +20,11 @@ def run_calibration_cli(tool_file: Path, out: Path, static: bool, seed: int, dur
         raise CalibrationError(f"--true-mass-scale must be a positive number, got {true_mass_scale!r}")
     if not (math.isfinite(duration_s) and MIN_DURATION_S <= duration_s <= 600):
         raise CalibrationError(f"--duration must be between {MIN_DURATION_S:g} and 600 s, got {duration_s!r}")
-    if not Path(out).parent.is_dir():
-        raise CalibrationError(f"cannot write {out}: the folder {Path(out).parent} does not exist")
     if Path(out).is_dir():
         raise CalibrationError(f"--out {out}: is a folder; name the tool file to write")
     if (Path(out).exists() or Path(out).is_symlink()) and not replace:
         raise CalibrationError(f"--out {out}: exists; give --force to replace it")
+    prepare_output_file(out, "--out")  # its folder made if missing, as export and urdf do
     result = calibrate(tool_file, static=static, seed=seed, duration_s=duration_s, method=method,
                        true_mass_scale=true_mass_scale)
     for line in report_lines(result):
