@@ -43,3 +43,37 @@ def test_demo_runs_teach_replay_report(tmp_path):
     for name in ("teach.mcap", "program.json", "replay.mcap", "trajectory.json", "report.json", "report.html"):
         assert (tmp_path / name).is_file(), name
     assert "report.html" in result.output
+
+
+def _wtp(*args):
+    """The console script as a user runs it (CliRunner calls the click command, not `wtp.cli.main`)."""
+    return subprocess.run([sys.executable, "-m", "wtp.cli", *args], capture_output=True, text=True, timeout=60)
+
+
+def test_a_wrong_option_or_argument_is_one_line_and_exit_2(tmp_path):
+    """click's usage errors were three lines (Usage, Try, Error); every other bad input is one line, exit 2.
+    Nothing runs: the --out folder stays unmade."""
+    out = str(tmp_path / "out")
+    cases = {("batch", "hold_still", "--jobs", "abc", "--out", out): ("batch:", "--jobs"),
+             ("teach",): ("teach:", "PROGRAM"),
+             ("tech",): ("cli:", "No such command 'tech'"),
+             ("teach", "hold_still", "--out", out, "--compensation", "bogus"): ("teach:", "'bogus'"),
+             ("replay", out, "--speed", "x"): ("replay:", "--speed"),
+             ("report", out, "--check", "--program"): ("--program",)}
+    for args, words in cases.items():
+        result = _wtp(*args)
+        assert result.returncode == 2, (args, result.stderr)
+        assert result.stdout == "" and len(result.stderr.strip().splitlines()) == 1, (args, result.stderr)
+        assert all(word in result.stderr for word in words), (args, result.stderr)
+        assert "--help" in result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_version_help_and_no_arguments():
+    from wtp import __version__
+
+    version = _wtp("--version")
+    assert version.returncode == 0 and version.stdout == f"wtp {__version__}\n"
+    bare = _wtp()  # the help, as click gives it, exit 2
+    assert bare.returncode == 2 and "Usage: " in bare.stdout + bare.stderr and "teach" in bare.stdout + bare.stderr
+    assert _wtp("teach", "--help").returncode == 0

@@ -22,12 +22,29 @@ class _Command(typer.Typer):
 
     def __call__(self, *args, **kwargs):
         try:
-            super().__call__(*args, **kwargs)
-            code = 0
-        except SystemExit as ended:  # click's standalone mode ends every command so
+            ended = super().__call__(*args, standalone_mode=False, **kwargs)
+            code = ended if isinstance(ended, int) else 0  # typer.Exit(code) comes back as its code
+        except typer.TyperException as error:  # click's errors (typer vendors click: no public class)
+            code = error.exit_code
+            if code == 2 and type(error).__name__ != "NoArgsIsHelpError":  # a usage error; `wtp` alone: the help
+                _usage_line(error)  # click's own is three lines; every other bad input is one
+            else:
+                error.show()
+        except typer.Abort:
+            typer.echo("Aborted!", err=True)
+            code = 1
+        except SystemExit as ended:
             code = ended.code
         _end_on_signals_while_exiting()
         _exit(code)
+
+
+def _usage_line(error) -> None:
+    """A wrong option or argument (`--jobs abc`, a missing PROGRAM, a mistyped command) as one line: the
+    command, what is wrong, where the options are listed."""
+    where = error.ctx.command_path if error.ctx is not None else "wtp"
+    typer.secho(f"{where}: {' '.join(error.format_message().split()).rstrip('.')} (see `{where} --help`)", err=True,
+                fg=typer.colors.RED)
 
 
 def _exit(code) -> NoReturn:
@@ -79,6 +96,20 @@ app = _Command(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,  # help text is shown as written: "[expect]" and "[s]" are not markup
 )
+
+def _print_version(asked: bool) -> None:
+    if asked:
+        from wtp import __version__
+
+        typer.echo(f"wtp {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _options(version: bool = typer.Option(False, "--version", is_eager=True, callback=_print_version,
+                                          help="Print wtp's version and exit.")) -> None:
+    pass
+
 
 def _fail(message: str, code: int = 2) -> NoReturn:
     typer.secho(f"wtp: {' '.join(str(message).split())}", err=True, fg=typer.colors.RED)
