@@ -305,6 +305,14 @@ def test_bare_name_resolution():
     assert load_tool("gripper").source == str(TOOLS_DIR / "gripper.toml")
     with pytest.raises(ConfigError, match="available: .*gripper.*hollow_cylinder"):
         load_tool("no_such_tool")
+    # a typo gets the near names first; the zoo's dozens are counted, not listed (the line ran to 1000 characters)
+    zoo = sorted(p.stem for p in (TOOLS_DIR / "zoo").glob("*.toml"))
+    with pytest.raises(ConfigError) as refused:
+        load_tool("hollow_cylindr")
+    line = str(refused.value)
+    assert "did you mean 'hollow_cylinder'?" in line and f"{len(zoo)} in zoo/" in line and zoo[0] not in line
+    with pytest.raises(ConfigError, match=f"did you mean 'zoo/{zoo[0]}'"):
+        load_tool(f"zoo/{zoo[0][:-1]}")
 
 
 def test_with_mass_scaled():

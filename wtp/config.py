@@ -49,8 +49,22 @@ def resolve_named_file(path: str | Path, folder: Path, what: str, elsewhere: dic
         if not p.is_file():
             names = sorted(name for f in folder.rglob("*.toml")
                            if (name := f.relative_to(folder).with_suffix("").as_posix()).split("/")[0] not in elsewhere)
-            raise ConfigError(p, "", f"no {what} named {str(path)!r}; available: {', '.join(names) or 'none'}")
+            raise ConfigError(p, "", f"no {what} named {str(path)!r}; {_available(str(path), names)}")
     return p
+
+
+def _available(asked: str, names: list[str]) -> str:
+    """The names near `asked` first, then the top-level ones and a count per sub-folder (the zoo has dozens)."""
+    import difflib
+
+    near = difflib.get_close_matches(asked, names, n=3, cutoff=0.6)
+    top = [name for name in names if "/" not in name]
+    folders: dict[str, int] = {}
+    for name in names:
+        if "/" in name:
+            folders[name.split("/")[0]] = folders.get(name.split("/")[0], 0) + 1
+    listed = ", ".join(top + [f"{n} in {folder}/" for folder, n in sorted(folders.items())]) or "none"
+    return (f"did you mean {' or '.join(repr(n) for n in near)}? " if near else "") + f"available: {listed}"
 
 
 def is_number(x: object) -> bool:
