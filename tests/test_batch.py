@@ -51,6 +51,14 @@ def test_a_missing_program_is_a_clear_error(tmp_path):
     assert "nope.toml" in result.output
 
 
+def test_an_out_that_is_a_file_is_refused_before_the_header(tmp_path):
+    """The header ("batch: 1 scenario, ...") came first, then the refusal: two lines for one bad option."""
+    (tmp_path / "a_file").write_text("")
+    result = runner.invoke(app, ["batch", "hold_still", "--out", str(tmp_path / "a_file")])
+    assert result.exit_code == 2
+    assert result.output.strip().splitlines() == [f"wtp: --out {tmp_path / 'a_file'}: exists and is not a folder"]
+
+
 @pytest.mark.parametrize("bad, words", [
     ("format = 1\nname = \"typo\"\ntool = \"hollow_cylinder\"\n[[steps]]\naction = \"relase\"\nduration_s = 0.1\n",
      ["steps[0].action", "unknown action"]),

@@ -133,8 +133,9 @@ def resolve_programs(programs: list[Path | str]) -> list[Path]:
 
 
 def run_batch(programs: list[Path], out_root: Path, jobs: int, on_result=None,
-              stop: list[int] | None = None) -> list[ScenarioResult]:
-    """Run every program, `jobs` at a time, a forked process each; `on_result(result)` as each finishes.
+              stop: list[int] | None = None, on_start=None) -> list[ScenarioResult]:
+    """Run every program, `jobs` at a time, a forked process each; `on_start()` once the output folder is
+    made and locked (a header: a bad or busy --out is refused before it), `on_result(result)` as each finishes.
 
     `stop` is a list that a signal handler fills (`wtp.signals.deferred_interrupts`): once it is
     not empty, the batch stops as the module docstring says. Results are in program order.
@@ -144,6 +145,8 @@ def run_batch(programs: list[Path], out_root: Path, jobs: int, on_result=None,
         raise WtpError(f"--jobs must be at least 1, got {jobs}")
     stop = [] if stop is None else stop
     with FolderLock(output_folder(out_root), "batch"):
+        if on_start is not None:
+            on_start()
         results = _schedule([str(p) for p in programs], str(out_root), jobs, on_result, stop)
     return [results[str(p)] for p in programs]
 

@@ -53,8 +53,10 @@ def run_batch_cli(programs: list[Path] | None, out: Path, jobs: int | None, juni
 
                 results = run_batch(programs, out, jobs, on_result, stop)
         else:
-            console.print(f"batch: {len(programs)} scenarios, {jobs} at a time, outputs in {escape(str(out))}")
-            results = run_batch(programs, out, jobs, lambda r: console.print(line(r)), stop)
+            header = (f"batch: {len(programs)} scenario{'s' if len(programs) != 1 else ''}, {jobs} at a time, "
+                      f"outputs in {escape(str(out))}")
+            results = run_batch(programs, out, jobs, lambda r: console.print(line(r)), stop,
+                                on_start=lambda: console.print(header))
         elapsed = time.perf_counter() - start
         passed = sum(r.passed for r in results)
         stopped = f", stopped by {signal_name(stop[0])}" if stop else ""
