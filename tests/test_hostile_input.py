@@ -249,6 +249,28 @@ def test_program_json_pose_outside_limits(tmp_path, value, command):
     assert _listing(tmp_path) == before
 
 
+def test_a_file_of_another_kind_is_named_for_what_it_is(tmp_path):
+    """A tool file given as a program was "mass_kg: unknown key; valid keys: ...", a program as a tool "tool: unknown
+    key", a tool file on a study's program axis "tool: expected a tool name or path": now what it is instead."""
+    from wtp.paths import PROGRAMS_DIR
+
+    tool_file, program_file = TOOLS_DIR / "gripper.toml", PROGRAMS_DIR / "hold_still.toml"
+    study_file = PROGRAMS_DIR / "studies" / "sensor_noise.toml"
+    out = str(tmp_path / "out")
+    _one_line_refusal(runner.invoke(app, ["teach", str(tool_file), "--out", out]), "not a program but a tool file")
+    for other, kind in ((program_file, "a teach program"), (study_file, "a study")):
+        program = tmp_path / "p.toml"
+        program.write_text(PROGRAM.replace('"hollow_cylinder"', json.dumps(str(other))).format(extra=""))
+        _one_line_refusal(runner.invoke(app, ["teach", str(program), "--out", out]), "tool:", f"not a tool but {kind}")
+    head = 'format = 1\nname = "s"\nprogram = "hold_still"\nfigures = ["teach.ended_by"]\n[axes]\n'
+    for axis, value, words in (("program", tool_file, "not a program but a tool file"),
+                               ("tool", program_file, "not a tool but a teach program")):
+        study = tmp_path / f"study_{axis}.toml"
+        study.write_text(head + f"{axis} = [{json.dumps(str(value))}]\n")
+        _one_line_refusal(runner.invoke(app, ["sweep", str(study), "--out", out]), f"axes.{axis}", words)
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("command", ["teach", "batch"])
 def test_a_study_is_not_taken_for_a_program(tmp_path, command):
     """programs/studies/ holds studies: named as a program they were read as one ("program: unknown key")."""

@@ -67,6 +67,25 @@ def _available(asked: str, names: list[str]) -> str:
     return (f"did you mean {' or '.join(repr(n) for n in near)}? " if near else "") + f"available: {listed}"
 
 
+_OTHER_KIND = {"study": "a study: run it with `wtp sweep`", "program": "a teach program: run it with `wtp teach`",
+               "tool": "a tool file: name it as a program's `tool`"}
+
+
+def refuse_other_kind(data: dict, source: str, what: str) -> None:
+    """A ConfigError(source, "", "not a WHAT but ...") when the parsed file has the shape of another kind of
+    wtp file (a study: axes and program; a program: steps; a tool: mass_kg), rather than its unknown keys."""
+    if "axes" in data and "program" in data:
+        kind = "study"
+    elif "steps" in data:
+        kind = "program"
+    elif "mass_kg" in data:
+        kind = "tool"
+    else:
+        return
+    if kind != what:
+        raise ConfigError(source, "", f"not a {what} but {_OTHER_KIND[kind]}")
+
+
 def is_number(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 

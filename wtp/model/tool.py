@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp.config import (check_keys, is_number, parse_toml, read_array, read_frame, require, resolve_named_file,
-                        short, shape_words, read_string, read_table)
+                        refuse_other_kind, short, shape_words, read_string, read_table)
 from wtp.errors import ConfigError
 from wtp.files import read_input_text
 from wtp.names import MAX_LABEL_CHARS
@@ -173,6 +173,7 @@ def load_tool(path: str | Path) -> Tool:
 def tool_from_dict(data: dict, source: str, text: str | None = None) -> Tool:
     """Builds a Tool from the parsed TOML structure, validating as `load_tool` does (`text`: the file it came
     from, kept as `Tool.text`: program.json carries it, so that a replay uses the tool as taught)."""
+    refuse_other_kind(data, source, "tool")
     check_keys(data, _TOP_KEYS, source, "")
     version = require(data, "format", source, "")
     if not (type(version) is int and version == FORMAT_VERSION):  # 1.0 and true are not the integer 1

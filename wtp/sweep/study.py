@@ -66,13 +66,13 @@ import numpy as np
 import tomli_w
 
 from wtp.config import (check_keys, is_number, read_array, read_bound, read_header, read_string, read_table, read_toml,
-                        require, resolve_named_file, short)
+                        refuse_other_kind, require, resolve_named_file, short)
 from wtp.control.admittance import PAPER_DAMPING, PAPER_MASS
 from wtp.cell.sensor import FTSensorParams
 from wtp.errors import ConfigError
 from wtp.files import read_input_text
 from wtp.model.tool import tool_from_dict
-from wtp.paths import PROGRAMS_DIR, TOOLS_DIR
+from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR, TOOLS_DIR
 from wtp.report.checks import check_expect_keys
 from wtp.teach.scenario import scenario_from_dict
 
@@ -322,9 +322,10 @@ def _read_source(name: str, study_path: Path, folder: Path, what: str, src: str,
         elif not p.is_absolute() and (study_path.parent / p).is_file():
             p = study_path.parent / p
         else:
-            p = resolve_named_file(p, folder, what)
+            p = resolve_named_file(p, folder, what, NOT_PROGRAMS if what == "program" else None)
         text = read_input_text(p)
         data = tomllib.loads(text)
+        refuse_other_kind(data, str(p), what)
     except ConfigError as error:
         raise ConfigError(src, key, f"{error.path}: {error.problem}") from None
     except (OSError, UnicodeDecodeError) as error:

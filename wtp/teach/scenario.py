@@ -58,7 +58,7 @@ import numpy as np
 
 from wtp.control.admittance import AdmittanceParams
 from wtp.config import (check_keys, is_number, read_array, read_bound, read_header, read_string, read_table, read_toml,
-                        require, resolve_named_file)
+                        refuse_other_kind, require, resolve_named_file)
 from wtp.errors import ConfigError
 from wtp.model.tool import MIN_MASS_KG, RATED_PAYLOAD_KG, Tool, load_tool, with_mass_scaled
 from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_LABEL_CHARS, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
@@ -180,8 +180,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def scenario_from_dict(data: dict, path: Path) -> Scenario:
     src = str(path)
-    if "axes" in data and "program" in data:  # a study's shape (wtp.sweep.study)
-        raise ConfigError(src, "", f"not a program but {NOT_PROGRAMS['studies']}")
+    refuse_other_kind(data, src, "program")
     name = read_header(data, _TOP_KEYS, src, FORMAT_VERSION)
     if not NAME_PATTERN.fullmatch(name):
         raise ConfigError(src, "name", f"{name!r} is not a plain name (letters, digits, _ and -, at most 64; it names "
