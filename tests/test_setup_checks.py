@@ -73,10 +73,28 @@ def test_a_start_outside_the_joint_limits_less_the_margin_is_refused(tmp_path):
 
 
 def test_a_start_with_the_tcp_outside_the_workspace_box_is_refused(tmp_path):
-    """The home pose's TCP (z about 0.28 m) above a box that ends at 0.2 m."""
-    program, result = teach(tmp_path, extra="[safety]\nworkspace_max_m = [1.0, 0.8, 0.2]")
+    """A box whose x begins at 1.1 m: no pose of the home orientation puts the TCP in it; and a start_q of the
+    program's own with the TCP outside the box (the home pose's TCP, z about 0.28 m, above a box that ends at 0.2 m)."""
+    program, result = teach(tmp_path, extra="[safety]\nworkspace_min_m = [1.1, -0.8, 0.02]\nworkspace_max_m = [1.3, 0.8, 1.3]")
     assert result.exit_code == 2
-    assert "outside the workspace box" in one_line(result) and f"{program}: safety: " in result.stderr
+    line = one_line(result)
+    assert "outside the workspace box" in line and f"{program}: safety: " in line and "set [teach] start_q" in line
+    home = "start_q = [0.0, -0.531, 0.0, 1.512, 0.0, -1.099, 0.0]"
+    program, result = teach(tmp_path, teach_table=home, extra="[safety]\nworkspace_max_m = [1.0, 0.8, 0.2]")
+    assert result.exit_code == 2
+    line = one_line(result)
+    assert "outside the workspace box" in line and f"{program}: teach.start_q: " in line and "set [teach]" not in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_home_pose_outside_the_box_starts_inside_it_and_says_so(tmp_path):
+    """The same box that ends at 0.2 m, no start_q: the session starts with the TCP 45 mm under that wall
+    (a quarter of the box, which is narrower than 4 x 50 mm)."""
+    program, result = teach(tmp_path, extra="[safety]\nworkspace_max_m = [1.0, 0.8, 0.2]")
+    assert result.exit_code == 0, result.output
+    warning = [line for line in result.stderr.splitlines() if "home keyframe" in line]
+    assert len(warning) == 1 and f"{program}: the home keyframe puts the TCP at" in warning[0], result.stderr
+    assert ", 0.155] m, the same orientation (teach.start_q = [" in warning[0]  # 0.045 m: a quarter of the 0.18 m box
 
 
 def test_unreachable_and_walled_off_targets_are_warned_about_before_the_session_one_line_each(tmp_path):

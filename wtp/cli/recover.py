@@ -11,6 +11,8 @@ then be replayed and reported as any other.
 
 from __future__ import annotations
 
+import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -90,7 +92,7 @@ def recover_session(directory: Path) -> Recovered:
                   "true_mass_kg": true_mass_kg, **({"toml": tool.text} if tool.text else {})},
             settings={"program": meta.get("program"), "program_name": name, "compensation": meta.get("compensation"),
                       "motion": meta.get("motion"), "seed": meta.get("seed"), "control_dt_s": dt,
-                      "ended_by": "recovered"},
+                      **_start_q(meta), "ended_by": "recovered"},
             extraction=extraction, run_id=run_id)
         program_path, summary_path = directory / "program.json", directory / "teach.json"
         written: list[Path] = []
@@ -111,3 +113,15 @@ def recover_session(directory: Path) -> Recovered:
                 raise
         return Recovered(recording=final, program=program_path, poses=len(poses),
                          duration_s=float(t[-1] - t[0]), run_id=run_id)
+
+
+def _start_q(meta: dict) -> dict:
+    """{"start_q": where the session started [rad]} from the recording's metadata, when it says (the replay
+    starts there); {} for a recording made before it did, or one whose value does not read."""
+    from wtp.names import JOINT_NAMES
+
+    try:
+        start_q = [float(v) for v in json.loads(meta["start_q"])]
+    except (KeyError, TypeError, ValueError):
+        return {}
+    return {"start_q": start_q} if len(start_q) == len(JOINT_NAMES) and all(map(math.isfinite, start_q)) else {}

@@ -45,7 +45,7 @@ from wtp.cell.plant import Reference
 from wtp.config import parse_toml
 from wtp.model.tool import Tool, load_tool, tool_from_dict, with_mass_scaled
 from wtp.names import TIMING_METHODS
-from wtp.replay.trajectory import check_taught_poses
+from wtp.replay.trajectory import check_joint_vector, check_taught_poses
 
 SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
 SOFT_START_SPEED = 0.25  # fraction of the joint limits for the move to the first pose
@@ -155,7 +155,10 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     optimal = trajectory if timing == "toppra" and not (torque or jerk_limited) else plan(
         program, kinematics, "toppra", speed)
     cell = Cell(true_tool, SimParams(seed=seed))
-    start = timing_module.soft_start(cell.home, trajectory.q[0], kinematics.limits, speed_fraction=SOFT_START_SPEED)
+    from_q = teach_start(program, source, kinematics)
+    if not np.array_equal(from_q, cell.home):  # a new cell is at rest at home already
+        cell.reset(from_q)  # where the teach started: the home keyframe may put a long tool's TCP through the floor
+    start = timing_module.soft_start(from_q, trajectory.q[0], kinematics.limits, speed_fraction=SOFT_START_SPEED)
     q_ref = np.concatenate([start.q, trajectory.q[1:]])
     qd_ref = np.concatenate([start.qd, trajectory.qd[1:]])
     qdd_ref = np.concatenate([start.qdd, trajectory.qdd[1:]])
@@ -200,7 +203,7 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     wall = time.perf_counter() - wall_start - (compile_seconds() - compiled_before)  # a first run's compile left out
     summary = {**identity, **trajectory.to_dict()}
     summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": SOFT_START_SPEED,
-                             "from_q": cell.home.tolist()}
+                             "from_q": from_q.tolist()}
     summary["speed"] = speed
     summary["time_optimal_duration_s"] = optimal.duration_s
     summary["jerk_limits_rad_s3"] = (np.asarray(kinematics.limits.jerk) * speed ** 3).tolist()
@@ -286,6 +289,15 @@ class ReplayRecorder:
     def discard(self) -> None:
         for path in (self.recorder.part_path, self.staged):
             path.unlink(missing_ok=True)
+
+
+def teach_start(program, source: Path, kinematics: Kinematics) -> np.ndarray:
+    """Where the teach session started [rad] (program.json `settings.start_q`; the home keyframe for a
+    program.json written before it was kept), checked against the joint limits."""
+    start_q = program.settings.get("start_q")
+    if start_q is None:
+        return kinematics.home.copy()
+    return check_joint_vector(start_q, f"{source}: settings.start_q", kinematics.limits)
 
 
 def _open_recorder(directory: Path, program: TaughtProgram, timing: str, identity: dict) -> ReplayRecorder:

@@ -246,7 +246,7 @@ def load_program_tools(scenario: Scenario) -> tuple[Tool, Tool]:
     return tool, with_mass_scaled(tool, scenario.true_mass_scale)
 
 
-def check_setup(scenario: Scenario, kinematics: Kinematics) -> list[str]:
+def check_setup(scenario: Scenario, kinematics: Kinematics, start_q: np.ndarray | None = None) -> list[str]:
     """The program against the arm carrying its tool, before a session: a ConfigError or warnings.
 
     Errors: `start_q` outside the joint limits less the `[safety]` margin, or a start with the TCP
@@ -257,8 +257,13 @@ def check_setup(scenario: Scenario, kinematics: Kinematics) -> list[str]:
     src, safety = scenario.source, scenario.safety
     limits = kinematics.limits
     margin = math.radians(safety.joint_margin_deg)
-    start_q = kinematics.home if scenario.teach.start_q is None else np.asarray(scenario.teach.start_q, dtype=float)
-    key = "teach.start_q" if scenario.teach.start_q is not None else "the home keyframe"
+    chosen = (scenario.teach.start_q is None and start_q is not None  # wtp's, for a TCP outside the box at home
+              and not np.array_equal(start_q, kinematics.home))
+    if start_q is None:
+        start_q = kinematics.home if scenario.teach.start_q is None else scenario.teach.start_q
+    start_q = np.asarray(start_q, dtype=float)
+    key = ("teach.start_q" if scenario.teach.start_q is not None else
+           "the start wtp chose" if chosen else "the home keyframe")
     for name, q, lower, upper in zip(JOINT_NAMES, start_q, limits.position_lower + margin,
                                      limits.position_upper - margin):
         if not lower <= q <= upper:
@@ -268,9 +273,12 @@ def check_setup(scenario: Scenario, kinematics: Kinematics) -> list[str]:
     low, high = safety.workspace_min_m, safety.workspace_max_m
     p_start = kinematics.frame_pose(start_q, "tcp")[1]
     if np.any(p_start < low) or np.any(p_start > high):
+        hint = "" if scenario.teach.start_q is not None else (
+            "; no pose of the home orientation puts it inside (out of reach, or past a joint's margin): set "
+            "[teach] start_q to a start with the TCP inside the box")
         raise ConfigError(src, "teach.start_q" if scenario.teach.start_q is not None else "safety",
                           f"the TCP starts ({key}) at {_metres(p_start)} m, outside the workspace box "
-                          f"{_metres(low)} .. {_metres(high)} m")
+                          f"{_metres(low)} .. {_metres(high)} m{hint}")
     shoulder, wrist = _joint_origins(kinematics, np.zeros(kinematics.nq), ("joint2", "joint6"))
     reach = float(np.linalg.norm(wrist - shoulder))
     shoulder, wrist = _joint_origins(kinematics, start_q, ("joint2", "joint6"))

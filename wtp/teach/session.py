@@ -18,6 +18,7 @@ before it (ended_by "diverged", a "diverged" fault event).
 from __future__ import annotations
 
 import gc
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,7 @@ from wtp.recording.scene import cell_scene, program_scene
 from wtp.errors import SimulationDiverged
 from wtp.teach.outputs import claim_teach_folder
 from wtp.teach.scenario import Scenario, check_setup, load_program_tools
+from wtp.teach.start_pose import start_pose
 from wtp.signals import deferred_interrupts
 from wtp.cell.sim import Cell, SimParams
 
@@ -95,9 +97,11 @@ class TeachSession:
         self.dt = self.params.control_dt
         self.cell = Cell(self.true_tool, self.params)  # the plant (wtp.cell.plant.Plant)
         self.kin_meas = Kinematics(self.tool)  # at the measured joints (recording)
-        self.warnings = check_setup(scenario, self.kin_meas)  # for the operator, before the session
-        start_q = scenario.teach.start_q if scenario.teach.start_q is not None else self.kin_meas.home
+        start_q, chosen = start_pose(scenario.teach.start_q, scenario.safety, self.kin_meas)
         self.start_q = np.array(start_q, dtype=float)
+        self.warnings = check_setup(scenario, self.kin_meas, self.start_q)  # for the operator, before the session
+        if chosen is not None:
+            self.warnings.insert(0, f"{scenario.source}: {chosen}")
         self.cell.reset(self.start_q)
         teach = scenario.teach
         self.controller = Controller(self.tool, ControllerParams(
@@ -308,6 +312,7 @@ class TeachSession:
             settings={"program": str(Path(sc.source).resolve()), "program_as_given": sc.source,
                       "program_name": sc.name, "compensation": self.mode.value,
                       "motion": self.motion, "seed": self.seed, "control_dt_s": self.dt,
+                      "start_q": self.start_q.tolist(),
                       "admittance": {"mass": sc.admittance.mass.tolist(), "damping": sc.admittance.damping.tolist(),
                                      "input_filter_hz": sc.admittance.input_filter_hz.tolist()},
                       "ended_by": summary["ended_by"]},
@@ -408,7 +413,8 @@ class TeachSession:
         sc = self.scenario
         metadata = {"run_id": self.run_id, "program": str(Path(sc.source).resolve()), "name": sc.name,
                     "tool": self._tool_file, "compensation": self.mode.value, "motion": self.motion,
-                    "seed": str(self.seed), "control_dt_s": str(self.dt)}
+                    "seed": str(self.seed), "control_dt_s": str(self.dt),
+                    "start_q": json.dumps(self.start_q.tolist())}  # where the arm started [rad]: recover keeps it
         commanded = self.controller.commanded
         if commanded is not None:  # the servo model the motion estimate ran with: the report's offline re-run uses it
             metadata.update(servo_natural_hz=repr(commanded.servo.natural_hz),
