@@ -54,16 +54,20 @@ def resolve_named_file(path: str | Path, folder: Path, what: str, elsewhere: dic
 
 
 def _available(asked: str, names: list[str]) -> str:
-    """The names near `asked` first, then the top-level ones and a count per sub-folder (the zoo has dozens)."""
+    """The names near `asked` first, then the top-level ones, and a sub-folder's in full when `asked` is in it,
+    else counted (the zoo has dozens)."""
     import difflib
 
     near = difflib.get_close_matches(asked, names, n=3, cutoff=0.6)
-    top = [name for name in names if "/" not in name]
-    folders: dict[str, int] = {}
+    asked_folder = asked.split("/")[0] if "/" in asked else None
+    listed, folders = [], {}
     for name in names:
-        if "/" in name:
-            folders[name.split("/")[0]] = folders.get(name.split("/")[0], 0) + 1
-    listed = ", ".join(top + [f"{n} in {folder}/" for folder, n in sorted(folders.items())]) or "none"
+        folder = name.split("/")[0] if "/" in name else None
+        if folder is None or folder == asked_folder:
+            listed.append(name)
+        else:
+            folders[folder] = folders.get(folder, 0) + 1
+    listed = ", ".join(listed + [f"{n} in {folder}/" for folder, n in sorted(folders.items())]) or "none"
     return (f"did you mean {' or '.join(repr(n) for n in near)}? " if near else "") + f"available: {listed}"
 
 
