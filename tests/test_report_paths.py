@@ -73,3 +73,47 @@ def test_trajectory_check_curve_is_scipys_cubic_hermite(seed):
     t = np.concatenate([rng.uniform(0.0, (n - 1) * dt, size=50), [0.0, (n - 1) * dt], np.arange(n) * dt])
     t = np.clip(t, 0.0, (n - 1) * dt)
     assert np.max(np.abs(_hermite(q, qd, dt, t) - CubicHermiteSpline(np.arange(n) * dt, q, qd)(t))) < 1e-9
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_a_turn_in_place_is_compared_with_the_turn_not_with_any_of_its_ticks(seed):
+    """The probe's t_big_turn: a 170 deg turn in place, replayed within 0.1 deg, was reported 34.6 deg off (the
+    nearest tick in position had any orientation of the turn). Over random turns, tremor and a replay that turns
+    the same way (its own tremor, 0.05 deg of error): the error is that 0.05 deg, not the turn's."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    degrees, axis = rng.uniform(30, 179), rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    start = Rotation.random(random_state=seed)
+
+    def turn(n: int) -> np.ndarray:
+        return (Rotation.from_rotvec(np.radians(np.linspace(0.0, degrees, n))[:, None] * axis) * start).as_quat()
+
+    n_taught, n_replay = int(rng.integers(200, 1500)), int(rng.integers(100, 800))
+    path = 0.5 + rng.normal(scale=rng.uniform(1e-6, 3e-5), size=(n_taught, 3))
+    points = 0.5 + rng.normal(scale=2e-5, size=(n_replay, 3))
+    wobble = Rotation.from_rotvec(rng.normal(size=(n_replay, 3)) * np.radians(0.05) / np.sqrt(3))
+    replayed = (wobble * Rotation.from_quat(turn(n_replay))).as_quat()
+    _, _, _, angle, _ = closest_on_path(points, path, turn(n_taught), replayed)
+    # the taught ticks are degrees / n_taught apart, and 1 deg weighs as 0.1 mm of the tremor in the search
+    bound = 0.05 * 4 + degrees / n_taught + 1e4 * 3e-5 * 2  # [deg]: the wobble, a tick, the tremor weighed
+    assert np.max(angle) < bound and np.sqrt(np.mean(angle ** 2)) < 0.5, (degrees, np.max(angle), bound)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_an_orientation_lag_along_a_moving_path_is_not_hidden(seed):
+    """Along a path that moves (1 mm a tick) while it turns, a replay that lags the taught orientation by a few
+    degrees at each position shows that lag: only ticks within 0.1 mm of the nearest point may count instead."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(40 + seed)
+    n = 400
+    path = np.column_stack([np.linspace(0.3, 0.7, n), np.zeros(n), np.full(n, 0.4)])
+    turn = Rotation.from_rotvec(np.radians(np.linspace(0, 120, n))[:, None] * np.array([0.0, 0.0, 1.0]))
+    lag = rng.uniform(2.0, 6.0)
+    replayed = Rotation.from_rotvec(np.radians(np.linspace(0, 120, n) - lag)[:, None] * np.array([0.0, 0.0, 1.0]))
+    points = path + rng.normal(scale=2e-4, size=path.shape)
+    _, _, _, angle, _ = closest_on_path(points, path, turn.as_quat(), replayed.as_quat())
+    inner = slice(20, n - 20)
+    assert np.all(np.abs(angle[inner] - lag) < 0.3 + 120 / n), (lag, angle[inner].min(), angle[inner].max())

@@ -81,7 +81,10 @@ DEFINITIONS = {
                          "per-axis: world x, y, z, RMS and max of |error|.",
     "tracking.orientation": "Angle of R_taught^T R_replayed [deg], the taught orientation interpolated (slerp) "
                             "between the two taught ticks around the mapped time (time) or at the nearest point of "
-                            "the nearest segment (path).",
+                            "the nearest segment (path); for path, a taught tick at most 0.1 mm farther whose "
+                            "orientation is closer counts instead (found as the nearest taught pose with 1 deg "
+                            "weighing as 0.1 mm): where the tool turned in place, every tick of the turn is as near "
+                            "in position (wtp.report.tracking.ORIENTATION_BAND_M).",
     "tracking.keyframe_error": (
         "For each significant pose, the closest the replayed TCP came to the taught TCP position within "
         "0.1 s of the trajectory's passage (wtp.report.tracking.keyframe_reach_m) [mm]. keyframe_error_max_mm and "

@@ -101,7 +101,8 @@ def closest_on_path(points: np.ndarray, path: np.ndarray, quaternions: np.ndarra
 
     The distance is wtp.report.tracking.distance_to_path's; the orientation error is against the taught
     orientation interpolated (slerp) at the nearest point, not the orientation of the segment's first
-    sample as in wtp.report.tracking.path_errors, which adds up to the taught rotation of one tick to the error.
+    sample as in wtp.report.tracking.path_errors, which adds up to the taught rotation of one tick to the error,
+    or against a taught sample as near (`_closest_orientation_nearby`) whose orientation is closer.
     """
     cumulative = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     distance, nearest = distance_to_path(points, path)
@@ -115,7 +116,30 @@ def closest_on_path(points: np.ndarray, path: np.ndarray, quaternions: np.ndarra
         closest = a + fraction[:, None] * ab
         arc = cumulative[nearest] + fraction * np.linalg.norm(ab, axis=1)
         angle = quaternion_angle_deg(replay_quaternions, slerp(quaternions[nearest], quaternions[nearest + 1], fraction))
+    angle = _closest_orientation_nearby(points, distance, angle, path, quaternions, replay_quaternions)
     return closest, arc, distance, angle, cumulative
+
+
+ORIENTATION_BAND_M = 1e-4
+"""Where the tool turned in place every taught sample of the turn is as near in position, and the nearest one's
+orientation is any of the turn's: a replayed sample's orientation error is against the closest taught orientation
+among the taught samples at most this much farther from it than the path's nearest point [m], if closer than the
+one at that point."""
+
+ORIENTATION_WEIGHT_M = 0.0115
+"""The length a unit of quaternion distance weighs in the search for that sample [m]: 1 deg as 0.1 mm."""
+
+
+def _closest_orientation_nearby(points, distance, angle, path, quaternions, replay_quaternions) -> np.ndarray:
+    """`angle` [deg], lowered where a taught sample within ORIENTATION_BAND_M of `distance` [m] has an orientation
+    closer to the replayed one: the nearest taught pose in position and weighted orientation (both signs of each
+    quaternion, which are one orientation)."""
+    w = ORIENTATION_WEIGHT_M
+    taught = np.vstack([np.hstack([path, w * quaternions]), np.hstack([path, -w * quaternions])])
+    _, j = cKDTree(taught).query(np.hstack([points, w * replay_quaternions]))
+    j = j % path.shape[0]
+    near = np.linalg.norm(path[j] - points, axis=1) <= distance + ORIENTATION_BAND_M
+    return np.where(near, np.minimum(angle, quaternion_angle_deg(replay_quaternions, quaternions[j])), angle)
 
 
 def tracking_section(inputs: Inputs) -> tuple[dict | None, dict]:
