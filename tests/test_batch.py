@@ -81,3 +81,17 @@ def test_a_program_that_does_not_load_stops_the_batch_before_anything_runs(tmp_p
     assert result.exit_code == 2 and len(lines) == 1, result.output
     assert str(broken) in lines[0] and all(word in lines[0] for word in words), lines[0]
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_scenario_without_a_result_is_named_by_its_program_not_its_file(tmp_path):
+    """Not started (the batch was stopped) or its worker died: the row and its folder were the file's stem
+    ("prog"), where every other row, and the folder a run makes, is the program's `name`."""
+    from wtp.batch.runner import _interrupted
+
+    path = tmp_path / "prog.toml"
+    path.write_text('format = 1\nname = "t_probe"\ntool = "hollow_cylinder"\n[[steps]]\naction = "hold"\n'
+                    'duration_s = 0.1\n')
+    result = _interrupted(str(path), str(tmp_path / "runs"), 0.0, "not started")
+    assert result.name == "t_probe" and result.out_dir == str(tmp_path / "runs" / "t_probe")
+    path.write_text("not toml")  # edited meanwhile: the stem, as before
+    assert _interrupted(str(path), str(tmp_path / "runs"), 0.0, "not started").name == "prog"

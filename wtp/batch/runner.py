@@ -217,14 +217,25 @@ def _receive(worker: _Worker, out_root: str, stopped: int | None = None) -> Scen
     if stopped is not None and code == -signal.SIGTERM:
         return _interrupted(worker.program, out_root, time.perf_counter() - worker.started,
                             f"stopped ({signal_name(stopped)}) before it finished")
-    name = Path(worker.program).stem
+    name = _program_name(worker.program)
     return ScenarioResult(name, worker.program, str(Path(out_root) / name), False, time.perf_counter() - worker.started,
                           [], f"the worker process ended without a result ({how})")
 
 
 def _interrupted(program: str, out_root: str, seconds: float, why: str) -> ScenarioResult:
-    name = Path(program).stem
+    name = _program_name(program)
     return ScenarioResult(name, program, str(Path(out_root) / name), False, seconds, [], why, interrupted=True)
+
+
+def _program_name(program: str) -> str:
+    """The program's `name`, which names its folder and row (its file's stem if it no longer loads): for a
+    scenario whose worker gave no result."""
+    from wtp.teach.scenario import load_scenario
+
+    try:
+        return load_scenario(program).name
+    except WtpError:
+        return Path(program).stem
 
 
 def _worker_main(program: str, out_root: str, connection) -> None:
