@@ -214,3 +214,26 @@ def test_a_batch_whose_stdout_is_closed_still_runs(tmp_path):
     assert process.returncode == 0, err
     assert (out / "quick" / "report.json").is_file() and junit.is_file()
     assert "broken pipe" in err and "Traceback" not in err
+
+
+def test_a_signal_while_the_replay_is_re_timed_writes_nothing_and_says_so(tmp_path, monkeypatch):
+    """A long program takes seconds to re-time: a Ctrl-C then ran one tick, wrote a partial recording and said
+    "interrupted at 0.00 s". Now: before the arm moved, nothing written, the earlier replay as it was."""
+    import wtp.replay.session as session
+    from wtp.errors import Interrupted
+
+    (tmp_path / "quick.toml").write_text(QUICK)
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["teach", str(tmp_path / "quick.toml"), "--out", str(out)]).exit_code == 0
+    plan = session.plan
+
+    def plan_then_ctrl_c(*args, **kwargs):
+        planned = plan(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)  # deferred by the replay's handler
+        return planned
+
+    monkeypatch.setattr(session, "plan", plan_then_ctrl_c)
+    before = sorted(p.name for p in out.iterdir())
+    with pytest.raises(Interrupted, match="while the program was re-timed, before the arm moved: nothing was written"):
+        session.run_replay(out)
+    assert sorted(p.name for p in out.iterdir()) == before

@@ -479,3 +479,13 @@ def _toml(path):
     import tomllib
 
     return tomllib.loads(path.read_text())
+
+
+def test_the_contact_limit_message_names_what_is_over():
+    """It read "39.1 N / 8.02 N m above the maximum (80 N / 8 N m)" when only the torque was over."""
+    from wtp.control.safety import SafetyParams, _over
+
+    p = SafetyParams()
+    assert _over(39.1, 8.02, p) == "torque 8.02 N m above its maximum 8 N m"
+    assert _over(95.0, 1.0, p) == "force 95.0 N above its maximum 80 N"
+    assert _over(95.0, 9.0, p) == "force 95.0 N above its maximum 80 N and torque 9.00 N m above its maximum 8 N m"

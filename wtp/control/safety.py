@@ -191,9 +191,7 @@ class SafetyMonitor:
         """The limits `_cap_twist` applied, noted for this tick's events."""
         p = self.params
         if excessive:
-            self._report("wrench", True, "limit", lambda:
-                         f"contact wrench {force:.1f} N / {torque:.2f} N m above the maximum "
-                         f"({p.contact_force_max_N} N / {p.contact_torque_max_Nm} N m): hold",
+            self._report("wrench", True, "limit", lambda: f"contact {_over(force, torque, p)}: hold",
                          {"force_N": force, "torque_Nm": torque})
             return
         if capped:
@@ -279,3 +277,12 @@ def _cap_twist(twist, F_c_S, p_tcp_W, dt, force_max, torque_max, speed_max, angu
             twist[i] = 0.0
             at_wall = True
     return force, torque, speed, False, capped, at_wall
+
+
+def _over(force: float, torque: float, p) -> str:
+    """Which of the contact force [N] and torque [N m] is over its maximum, with both figures."""
+    over = [f"force {force:.1f} N above its maximum {p.contact_force_max_N:g} N" if force > p.contact_force_max_N else "",
+            f"torque {torque:.2f} N m above its maximum {p.contact_torque_max_Nm:g} N m"
+            if torque > p.contact_torque_max_Nm else ""]
+    said = " and ".join(part for part in over if part)
+    return said or f"wrench {force:.1f} N / {torque:.2f} N m at its maximum"

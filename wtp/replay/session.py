@@ -154,6 +154,10 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     # (kinematic) limits (trajectory.json time_optimal_duration_s).
     optimal = trajectory if timing == "toppra" and not (torque or jerk_limited) else plan(
         program, kinematics, "toppra", speed)
+    if interrupts:  # a signal while re-timing (seconds, for a long program): the arm never moved
+        raise Interrupted(f"replay interrupted ({signal_name(interrupts[0])}) while the program was re-timed, before "
+                          f"the arm moved: nothing was written; replay.mcap and trajectory.json are as before",
+                          interrupts[0])
     cell = Cell(true_tool, SimParams(seed=seed))
     from_q = teach_start(program, source, kinematics)
     if not np.array_equal(from_q, cell.home):  # a new cell is at rest at home already
@@ -198,8 +202,8 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
             recorder.finish(interrupted=bool(interrupts), failed=failed)
     if interrupts:
         kept = f"its partial recording is {directory / INTERRUPTED_NAME}" if record else "nothing was written"
-        raise Interrupted(f"replay interrupted ({signal_name(interrupts[0])}) at {cell.time:.2f} s: {kept}; "
-                          f"replay.mcap and trajectory.json are as before", interrupts[0])
+        raise Interrupted(f"replay interrupted ({signal_name(interrupts[0])}) at {cell.time:.2f} s of the replay: "
+                          f"{kept}; replay.mcap and trajectory.json are as before", interrupts[0])
     wall = time.perf_counter() - wall_start - (compile_seconds() - compiled_before)  # a first run's compile left out
     summary = {**identity, **trajectory.to_dict()}
     summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": SOFT_START_SPEED,
