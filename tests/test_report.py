@@ -406,6 +406,39 @@ def test_program_without_check_is_refused_before_anything_is_written(reported, t
     assert not (folder / "report.json").exists()
 
 
+def test_the_replay_section_reports_how_close_the_replayed_arm_came_to_the_limits(reported, tmp_path):
+    """The teach holds its joint margin and the box on the arm it moves; the replay section said nothing of the
+    replayed arm's. Its closest approach is the brute force over replay.mcap; a note when it went inside the
+    program's margin or outside its box (here a program whose margin and box the replay cannot keep)."""
+    from wtp.control.safety import SafetyParams
+    from wtp.replay.trajectory_file import arm_limits
+
+    folder, report, _ = reported
+    replay, limits, safety = read_recording(folder / "replay.mcap"), arm_limits(), SafetyParams()
+    q, p = replay.q, replay.tcp_position
+    expected_deg = np.degrees(np.min(np.minimum(q - limits.position_lower, limits.position_upper - q)))
+    expected_mm = 1e3 * np.min(np.minimum(p - safety.workspace_min_m, safety.workspace_max_m - p))
+    assert report["replay"]["joint_limit_distance_min_deg"] == pytest.approx(expected_deg, abs=1e-9)
+    assert report["replay"]["workspace_margin_min_mm"] == pytest.approx(expected_mm, abs=1e-9)
+    assert not any("the replay came" in n or "replayed TCP went" in n for n in report["notes"])
+    # a replay 4.9 deg from joint4's limit and 0.5 mm under the floor of a program with a 5 deg margin
+    from types import SimpleNamespace
+
+    from wtp.report.build import _replay_margins
+
+    q = np.tile(limits.position_lower + np.radians(30.0), (3, 1))
+    q[1, 3] = limits.position_upper[3] - np.radians(4.9)
+    tcp = np.tile([0.5, 0.0, 0.4], (3, 1))
+    tcp[2, 2] = safety.workspace_min_m[2] - 5e-4
+    inputs = SimpleNamespace(replay=SimpleNamespace(q=q, tcp_position=tcp), scenario=SimpleNamespace(safety=safety),
+                             notes=[])
+    margins = _replay_margins(inputs)
+    assert margins == {"joint_limit_distance_min_deg": pytest.approx(4.9), "workspace_margin_min_mm": pytest.approx(-0.5)}
+    assert len(inputs.notes) == 2, inputs.notes
+    assert inputs.notes[0].startswith("the replay came 4.90 deg from joint4's limit, inside the 5 deg margin")
+    assert inputs.notes[1].startswith("the replayed TCP went 0.50 mm outside the workspace box")
+
+
 def test_check_report_api(reported):
     _, report, _ = reported
     assert check_report(report, {"teach.keyframes": {"min": 1}}) == []

@@ -75,12 +75,47 @@ def replay_section(inputs: Inputs) -> tuple[dict | None, dict]:
         "path_deviation_max_mm": 0.0 if on_path else (1e3 * tcp_deviation if tcp_deviation is not None else None),
         "path_deviation_joint_max_rad": 0.0 if on_path else deviation.get("joint_max_rad"),
     }
+    section.update(_replay_margins(inputs))
     for j, joint in enumerate(section["joints"]):
         joint.update(peak_jerk_rad_s3=jerk_peak[j], jerk_limit_rad_s3=jerk_limit[j], jerk_ratio=jerk_ratio[j])
     series = {"names": names, "velocity_ratio": v_ratio, "acceleration_ratio": a_ratio,
               "t": np.arange(qd.shape[0]) * float(trajectory["dt_s"]),
               "qd_ratio": np.abs(qd) / v_limit, "qdd_ratio": np.abs(qdd) / a_limit, "timing": trajectory["method"]}
     return section, series
+
+
+def _replay_margins(inputs: Inputs) -> dict:
+    """The replayed arm's closest approach to a joint's position limit [deg] and to the program's workspace box
+    [mm] (negative: outside), from replay.mcap's measured joints and TCP; a note when the replay went where the
+    teach's safety did not let the arm go (inside a joint margin, outside the box)."""
+    if inputs.replay is None or not inputs.replay.q.size:
+        return {"joint_limit_distance_min_deg": None, "workspace_margin_min_mm": None}
+    from wtp.control.safety import SafetyParams
+    from wtp.replay.trajectory_file import arm_limits
+
+    limits = arm_limits()
+    q = inputs.replay.q
+    to_limit = np.minimum(q - limits.position_lower, limits.position_upper - q)
+    joint = int(np.argmin(np.min(to_limit, axis=0)))
+    closest_deg = float(np.degrees(np.min(to_limit)))
+    safety = inputs.scenario.safety if inputs.scenario is not None else SafetyParams()
+    p = inputs.replay.tcp_position
+    margin_mm = 1e3 * float(np.min(np.minimum(p - safety.workspace_min_m, safety.workspace_max_m - p)))
+    if closest_deg < safety.joint_margin_deg - REPLAY_MARGIN_SLACK_DEG:
+        inputs.notes.append(f"the replay came {closest_deg:.2f} deg from {JOINT_NAMES[joint]}'s limit, inside the "
+                            f"{safety.joint_margin_deg:g} deg margin the teach held (the path through poses "
+                            f"taught at the margin swings past it between them, and the servo's tracking error adds)")
+    if margin_mm < -REPLAY_WALL_SLACK_MM:
+        inputs.notes.append(f"the replayed TCP went {-margin_mm:.2f} mm outside the workspace box the teach held "
+                            f"(the path through poses taught at a wall swings past it between them, and the servo's "
+                            f"tracking error adds)")
+    return {"joint_limit_distance_min_deg": closest_deg, "workspace_margin_min_mm": margin_mm}
+
+
+REPLAY_MARGIN_SLACK_DEG = 0.01
+"""How far inside the teach's joint margin [deg] a replay may come without a note (the encoders' resolution)."""
+REPLAY_WALL_SLACK_MM = 0.01
+"""How far outside the workspace box [mm] a replayed TCP may go without a note."""
 
 
 def _jerk(trajectory: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

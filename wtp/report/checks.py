@@ -28,7 +28,8 @@ TRACKING_KEYS = ("alignment", "samples", "position_rms_mm", "position_max_mm", "
 REPLAY_KEYS = ("timing", "speed", "duration_s", "taught_duration_s", "duration_ratio", "soft_start_s",
                "max_velocity_ratio", "max_acceleration_ratio", "joints", "measured_max_velocity_ratio",
                "jerk_limited", "time_optimal_duration_s", "duration_vs_time_optimal", "max_jerk_ratio",
-               "path_deviation_max_mm", "path_deviation_joint_max_rad")
+               "path_deviation_max_mm", "path_deviation_joint_max_rad", "joint_limit_distance_min_deg",
+               "workspace_margin_min_mm")
 NULL_SECTIONS = {"tracking": TRACKING_KEYS, "replay": REPLAY_KEYS}
 """Sections that are null before a replay, with the keys they hold once there is one."""
 
@@ -186,6 +187,13 @@ DEFINITIONS = {
         "time_optimal_duration_s: TOPP-RA's time-optimal duration on the same path (the spline through the "
         "poses) under the same joint velocity and acceleration limits and speed, no jerk or torque bound "
         "[s]; duration_vs_time_optimal: duration_s / that, what the chosen timing costs in time."),
+    "replay.margins": (
+        "joint_limit_distance_min_deg: the replayed arm's closest approach to a joint's position limit [deg] "
+        "(replay.mcap /joint_states, measured); workspace_margin_min_mm: the replayed TCP's closest approach to "
+        "the program's workspace box [mm] (/tcp; negative: outside). The teach holds its [safety] joint margin "
+        "and the box on the arm it moves; the replay follows a path through the taught poses, which may swing a "
+        "little past poses taught at a margin or a wall between them, and the servo's tracking error adds: a note "
+        "says so."),
     "replay.path_deviation": (
         "How far the planned trajectory strays from the path the keyframes were checked against (the spline "
         "through the poses): toppra 0 (its samples lie on it); ruckig the largest TCP [mm] and joint [rad] "

@@ -166,7 +166,9 @@ def render_html(report: dict, plots: dict[str, bytes], expect: dict | None, gif:
                              ("TOPP-RA time-optimal duration, same path [s]", rep.get("time_optimal_duration_s")),
                              ("duration / time-optimal", rep.get("duration_vs_time_optimal")),
                              ("peak joint jerk / limit", rep.get("max_jerk_ratio")),
-                             ("planned path deviation [mm]", rep.get("path_deviation_max_mm"))]))
+                             ("planned path deviation [mm]", rep.get("path_deviation_max_mm")),
+                             ("closest to a joint limit [deg]", rep.get("joint_limit_distance_min_deg")),
+                             ("closest to the workspace box's walls [mm]", rep.get("workspace_margin_min_mm"))]))
         parts.append(_table([(j["name"], j["peak_velocity_rad_s"], j["velocity_limit_rad_s"], j["velocity_ratio"],
                               j["peak_acceleration_rad_s2"], j["acceleration_limit_rad_s2"], j["acceleration_ratio"])
                              for j in rep["joints"]],
