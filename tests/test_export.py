@@ -3,10 +3,13 @@ replayed trajectory and the taught poses; bad input gets one line and exit 2, no
 
 import csv
 import json
+import math
 import re
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from typer.testing import CliRunner
@@ -150,6 +153,58 @@ def test_ros2_yaml_holds_the_same_message(replayed, tmp_path):
         assert abs(point["t"] - i * data["dt_s"]) < 1e-9
     structure = [line for line in text.splitlines() if not line.startswith("#")]
     assert structure[:5] == ["header:", "  stamp:", "    sec: 0", "    nanosec: 0", "  frame_id: world"]
+
+
+def test_ros2_yaml_numbers_are_floats_to_a_yaml_1_1_reader(replayed, tmp_path):
+    """`ros2 topic pub` parses with PyYAML (YAML 1.1), which read "8e-06" (repr's form) as a string: the message
+    was refused. Every number of the export reads back as the float of trajectory.json."""
+    yaml = pytest.importorskip("yaml", reason="PyYAML comes with the test extra's dask")
+    folder, _, data = replayed
+    out = tmp_path / "t.yaml"
+    _export(folder, "ros2-yaml", out)
+    message = yaml.safe_load(out.read_text())
+    for i, point in enumerate(message["points"]):
+        for key, name in (("positions", "q"), ("velocities", "qd"), ("accelerations", "qdd")):
+            assert all(type(v) is float for v in point[key]), (i, key, point[key])
+            assert point[key] == data["samples"][name][i]
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(allow_nan=False, allow_infinity=False))
+def test_yaml_float_is_exact_and_a_float_to_yaml_1_1(value):
+    yaml = pytest.importorskip("yaml", reason="PyYAML comes with the test extra's dask")
+    from wtp.export.ros2 import yaml_float
+
+    back = yaml.safe_load(yaml_float(value))
+    assert type(back) is float and back == value and math.copysign(1.0, back) == math.copysign(1.0, value)
+
+
+def test_an_out_that_is_a_session_file_a_link_or_a_device_is_refused(tmp_path):
+    """--out program.json (or trajectory.json, a recording) replaced the session's own file with the export, exit 0:
+    the folder no longer replayed. --out a link (/dev/stdout is one) replaced the link with a file, and as root
+    --out /dev/null would replace the device. Each is one line, exit 2, nothing changed."""
+    import os
+
+    folder = _replayed_folder(tmp_path / "run", np.random.default_rng(0), 2, "toppra", 1.0)[0]
+    (folder / "report.json").write_text("{}")
+    (tmp_path / "link.csv").symlink_to(tmp_path / "elsewhere.csv")
+    before = {p: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    cases = [("csv", folder / "program.json", "is a file of the session"),
+             ("ros2", folder / "trajectory.json", "is a file of the session"),
+             ("csv", folder / ".." / "run" / "report.json", "is a file of the session"),
+             ("krl", folder / "teach.src", None),  # teach.src / teach.dat are no session files: written
+             ("krl", folder / "program.src", None),
+             ("csv", tmp_path / "link.csv", "is a link (to"),
+             ("csv", os.devnull, "is a device, pipe or socket")]
+    for fmt, out, words in cases:
+        result = runner.invoke(app, ["export", str(folder), "--format", fmt, "--out", str(out)])
+        if words is None:
+            assert result.exit_code == 0, result.output
+            continue
+        assert result.exit_code == 2 and words in result.output, (out, result.output)
+        assert len(result.output.strip().splitlines()) == 1
+    assert {p: p.read_bytes() for p in before} == before
+    assert (tmp_path / "link.csv").is_symlink() and not (tmp_path / "elsewhere.csv").exists()
 
 
 def _parse_krl(src: str, dat: str) -> list[tuple[str, str | None, dict[str, float]]]:

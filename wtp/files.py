@@ -324,11 +324,16 @@ def new_run_id() -> str:
 
 def prepare_output_file(path: Path, what: str = "") -> Path:
     """The path of a single output file the user named: its folder created if missing; a WtpError
-    (one line) when it names a folder or cannot be created."""
+    (one line) when it names a folder, a link, a device or pipe, or cannot be created."""
     path = Path(path)
     label = f"{what} {path}" if what else str(path)
+    if path.is_symlink():  # /dev/stdout is one: the rename that puts a whole file in place would replace the link
+        raise OutputError(f"{label}: is a link (to {os.readlink(path)}); wtp writes a file whole and renames it "
+                          f"into place, which would replace the link: name the file itself")
     if path.is_dir():
         raise OutputError(f"{label}: is a folder; name the file to write")
+    if path.exists() and not path.is_file():  # /dev/null: renamed over, it would be a file after (as root)
+        raise OutputError(f"{label}: is a device, pipe or socket; name a regular file to write")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:

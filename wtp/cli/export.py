@@ -15,7 +15,11 @@ def run_export(directory: Path, fmt: str, out: Path | None = None) -> list[Path]
     if fmt not in EXPORT_FORMATS:
         raise WtpError(f"unknown format {fmt!r}; choose one of {', '.join(EXPORT_FORMATS)}")
     source = load_export_source(directory)
-    out = prepare_output_file(Path(out) if out is not None else Path(directory) / EXPORT_DEFAULT_NAMES[fmt])
+    out = Path(out) if out is not None else Path(directory) / EXPORT_DEFAULT_NAMES[fmt]
+    targets = (out.with_suffix(".src"), out.with_suffix(".dat")) if fmt == "krl" else (out,)
+    for target in targets:
+        _refuse_session_file(target, Path(directory))
+    out = prepare_output_file(out, "--out")
     try:
         if fmt == "csv":
             from wtp.export.table import csv_text
@@ -32,6 +36,18 @@ def run_export(directory: Path, fmt: str, out: Path | None = None) -> list[Path]
         return _write_krl(source, out)
     except OSError as error:
         raise WtpError(f"{out}: cannot write: {error.strerror or error}") from None
+
+
+def _refuse_session_file(target: Path, directory: Path) -> None:
+    """A WtpError when `target` is one of the session's own files (program.json, the recordings, the report...):
+    the export would replace it, and the folder would no longer replay or report."""
+    from wtp.teach.outputs import PART_FILES, REPLAY_FILES, REPORT_FILES, TEACH_FILES
+
+    own = {(directory / name).resolve() for name in TEACH_FILES + REPLAY_FILES + REPORT_FILES + PART_FILES}
+    resolved = target.resolve()
+    if resolved in own:
+        raise WtpError(f"--out {target}: is a file of the session in {directory} ({target.name}); the export "
+                       f"would replace it: name another file")
 
 
 def _write_krl(source, out: Path) -> list[Path]:

@@ -85,7 +85,15 @@ def ros2_mcap_bytes(source: ExportSource) -> bytes:
 
 
 def _flow(values: list[float]) -> str:
-    return "[" + ", ".join(map(repr, values)) + "]"
+    return "[" + ", ".join(map(yaml_float, values)) + "]"
+
+
+def yaml_float(value: float) -> str:
+    """The shortest exact form of a float (repr) that YAML 1.1 also reads as a float: PyYAML, which `ros2 topic
+    pub` parses with, reads "8e-06" as a string (its floats need a '.'), "8.0e-06" as the number."""
+    text = repr(float(value))
+    mantissa, e, exponent = text.partition("e")
+    return f"{mantissa}.0e{exponent}" if e and "." not in mantissa else text
 
 
 def ros2_yaml_text(source: ExportSource) -> str:
