@@ -311,3 +311,19 @@ def test_default_outputs_land_in_the_folder(tmp_path):
     assert sorted(p.name for p in tmp_path.rglob("*")) == sorted(
         ["run", "program.json", "trajectory.json", "trajectory.csv", "trajectory_ros2.mcap", "trajectory_ros2.yaml",
          "wtp_program.src", "wtp_program.dat"])
+
+
+@pytest.mark.parametrize("name, refused", [("END", "reserved word"), ("def", "reserved word"), ("Ptp", "reserved word"),
+                                           ("E6AXIS", "reserved word"), ("XP1", "poses"), ("xp12", "poses"),
+                                           ("pick_1", None), ("XP", None), ("XPA1", None), ("ending", None)])
+def test_a_krl_program_name_the_kr_c_cannot_compile_is_refused(name, refused):
+    """END.src was written as "DEF END( )" and XP1.src declared XP1 twice: KRL's reserved words (case-insensitive,
+    as KRL) and the module's own point names are refused."""
+    from wtp.errors import WtpError
+    from wtp.export.krl import check_program_name
+
+    if refused is None:
+        assert check_program_name(name) == name
+    else:
+        with pytest.raises(WtpError, match=refused):
+            check_program_name(name)

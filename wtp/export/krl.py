@@ -31,13 +31,28 @@ APPROXIMATION_CPTP = 50
 FIRST_MOVE_PERCENT = 25
 """Velocity and acceleration override [%] of the first motion (the replay's soft start is 25 % too)."""
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,23}")
+_POINT = re.compile(r"XP[0-9]+")
+KRL_KEYWORDS = frozenset("""
+    AND ANIN ANOUT B_AND B_EXOR B_NOT B_OR BOOL BRAKE C_DIS C_ORI C_PTP C_VEL CASE CCLOSE CHANNEL CHAR CIRC
+    CIRC_REL CONST CONTINUE COPEN CREAD CWRITE DECL DEF DEFAULT DEFDAT DEFFCT DELAY DISTANCE DO ELSE END
+    ENDDAT ENDFCT ENDFOR ENDIF ENDLOOP ENDSWITCH ENDWHILE ENUM EXIT EXOR EXT EXTFCT FALSE FOR FRAME GLOBAL
+    GOTO HALT IF IMPORT IN INT INTERRUPT IS LIN LIN_REL LOOP MAXIMUM MINIMUM NOT OR PRIO PTP PTP_REL PUBLIC
+    REAL REPEAT RESUME RETURN SEC SIGNAL SPLINE STRUC SWITCH THEN TO TRIGGER TRUE UNTIL WAIT WHEN WHILE
+    AXIS E6AXIS E6POS POS
+""".split())
+"""Words a KRL module cannot be named (the language's reserved words and its basic types)."""
 
 
 def check_program_name(name: str) -> str:
-    """A KRL program name (the file's stem): a letter or _, then letters, digits, _, at most 24 characters."""
+    """A KRL program name (the file's stem): a letter or _, then letters, digits, _, at most 24 characters; not
+    a reserved word of KRL and not one of the module's own point names (XP1, XP2, ...)."""
     if not _NAME.fullmatch(name):
         raise WtpError(f"{name!r}: not a KRL program name (a letter or _, then letters, digits or _, at most 24 "
                        "characters); the .src and .dat take it from --out")
+    if name.upper() in KRL_KEYWORDS or _POINT.fullmatch(name.upper()):
+        what = "a reserved word of KRL" if name.upper() in KRL_KEYWORDS else "the name of one of its poses (XP1, XP2, ...)"
+        raise WtpError(f"{name!r}: not a KRL program name: it is {what} and the KR C would not compile it; "
+                       f"name the program otherwise with --out")
     return name
 
 
