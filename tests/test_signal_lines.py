@@ -235,3 +235,47 @@ def test_a_signal_during_calibrate_says_nothing_was_written(tmp_path):
                             "wtp.calibration.session:_check_true_mass", signal.SIGTERM, tmp_path)
     _one_line(result, signal.SIGTERM, "calibrate interrupted", "nothing was written")
     assert not (tmp_path / "id.toml").exists()
+
+
+def test_ctrl_c_ignored_at_start_is_still_taken_and_nohup_keeps_sighup_ignored(tmp_path):
+    """A background job of a script starts with SIGINT ignored: a `kill -INT` while it started was lost (the
+    start-up kept SIG_IGN, the command then took SIGINT: it ran to its end, exit 0). Now one line, 130, at any
+    moment, as the README says. Under nohup (SIGHUP ignored at start) a SIGHUP in the middle of a session used to
+    end it as interrupted (129): every handler took SIGHUP. Now the session runs to its end."""
+    (tmp_path / "quick.toml").write_text(QUICK)
+    starting = textwrap.dedent("""
+        import importlib.abc, os, signal, sys
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        class SignalAtTyper(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path, target=None):
+                if name == "typer":
+                    os.kill(os.getpid(), signal.SIGINT)
+                return None
+        sys.meta_path.insert(0, SignalAtTyper())
+        sys.argv = ["wtp", "teach", "quick.toml", "--out", "out"]
+        from wtp.cli import main
+        main()
+    """)
+    result = subprocess.run([sys.executable, "-c", starting], cwd=tmp_path, capture_output=True, text=True,
+                            timeout=120)
+    _one_line(result, signal.SIGINT, "interrupted", "while starting", "nothing was done")
+    assert not (tmp_path / "out").exists()
+    nohup = textwrap.dedent("""
+        import os, signal, sys
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+        from wtp.recording.writer import Recorder
+        record_row = Recorder.record_row
+        sent = []
+        def record_then_hang_up(self, *args, **kwargs):  # the terminal closes in the middle of the session
+            if not sent:
+                sent.append(os.kill(os.getpid(), signal.SIGHUP))
+            return record_row(self, *args, **kwargs)
+        Recorder.record_row = record_then_hang_up
+        sys.argv = ["wtp", "teach", "quick.toml", "--out", "out"]
+        from wtp.cli import main
+        main()
+    """)
+    result = subprocess.run([sys.executable, "-c", nohup], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    import json
+    assert json.loads((tmp_path / "out" / "teach.json").read_text())["ended_by"] == "script"

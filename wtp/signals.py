@@ -16,7 +16,11 @@ from wtp.errors import Interrupted
 
 __all__ = ["ENDING_SIGNALS", "Interrupted", "deferred_interrupts", "exit_code", "signal_name"]
 
-ENDING_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+ENDING_SIGNALS = tuple(signum for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+                       if not (signum == signal.SIGHUP and signal.getsignal(signum) is signal.SIG_IGN))
+"""The signals every handler of wtp takes. A SIGHUP ignored when wtp started (`nohup wtp teach ...`) stays
+ignored: the run goes on when the terminal closes. Ctrl-C ignored (a background job of a script) is still
+taken, as SIGTERM: `kill -INT` stops the command with its one line."""
 
 
 def exit_code(signum: int) -> int:

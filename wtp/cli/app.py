@@ -83,8 +83,7 @@ def _end_on_signals_while_exiting() -> None:
         os._exit(exit_code(signum))
 
     for signum in ENDING_SIGNALS:
-        if signal.getsignal(signum) is not signal.SIG_IGN:
-            signal.signal(signum, end)
+        signal.signal(signum, end)
 
 
 app = _Command(

@@ -20,8 +20,8 @@ def lines_on_signals_while_starting() -> None:
     """Until `command_started`: SIGINT, SIGTERM and SIGHUP end the process with one line, exit 128 + its number."""
     if threading.current_thread() is not threading.main_thread():
         return
-    for signum in _NAMES:
-        if signal.getsignal(signum) is not signal.SIG_IGN:  # nohup's SIGHUP stays ignored
+    for signum in _NAMES:  # nohup's SIGHUP stays ignored, as every later handler leaves it (wtp.signals)
+        if not (signum == signal.SIGHUP and signal.getsignal(signum) is signal.SIG_IGN):
             _handlers_before_start[signum] = signal.signal(signum, _end)
 
 
