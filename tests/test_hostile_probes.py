@@ -183,6 +183,33 @@ def test_a_replay_on_a_full_disk_leaves_the_earlier_replay_whole(replayed, tmp_p
     assert _files(folder) == before
 
 
+def test_a_krl_export_on_a_full_disk_leaves_the_earlier_pair_whole(replayed, tmp_path, monkeypatch):
+    """The .dat and the .src were two writes: a full disk at the .src left the new program's points beside the old
+    program's motions (probe 5), which would move through the wrong points. Both or neither now."""
+    folder = _copy(replayed, tmp_path)
+    assert runner.invoke(app, ["export", str(folder), "--format", "krl"]).exit_code == 0
+    assert runner.invoke(app, ["replay", str(folder), "--speed", "0.5"]).exit_code == 0  # another trajectory
+    assert runner.invoke(app, ["export", str(folder), "--format", "krl", "--out", str(tmp_path / "p.src")]).exit_code == 0
+    before = _files(tmp_path)
+    _no_space(monkeypatch, wtp.files, "p.src")
+    _one_line_refusal(runner.invoke(app, ["export", str(folder), "--format", "krl", "--out", str(tmp_path / "p.src")]),
+                      "p.src", "No space left")
+    assert _files(tmp_path) == before
+
+
+def test_an_export_is_refused_while_a_replay_runs(replayed, tmp_path):
+    """export took no lock: while a replay ran it read the earlier trajectory.json and wrote its file after the
+    replay had removed the earlier exports (a stale export beside the new trajectory, nothing said so)."""
+    from wtp.files import FolderLock
+
+    folder = _copy(replayed, tmp_path)
+    with FolderLock(folder, "replay"):
+        result = runner.invoke(app, ["export", str(folder), "--format", "csv"])
+    _one_line_refusal(result, "in use by another wtp run (wtp replay")
+    assert not (folder / "trajectory.csv").exists()
+    assert runner.invoke(app, ["export", str(folder), "--format", "csv"]).exit_code == 0
+
+
 def test_a_complete_replay_removes_an_earlier_interrupted_ones_recording(replayed, tmp_path):
     folder = _copy(replayed, tmp_path)
     (folder / "replay.interrupted.mcap").write_bytes(b"an earlier, interrupted replay's")

@@ -6,14 +6,38 @@ from pathlib import Path
 
 from wtp.errors import WtpError
 from wtp.export.source import load_export_source
-from wtp.files import prepare_output_file, write_bytes_atomic, write_text_atomic
+from wtp.files import (FolderLock, FolderLocked, OutputError, prepare_output_file, write_all_atomic, write_bytes_atomic,
+                       write_text_atomic)
 from wtp.names import EXPORT_DEFAULT_NAMES, EXPORT_FORMATS
 
 
 def run_export(directory: Path, fmt: str, out: Path | None = None) -> list[Path]:
-    """Export DIR's replayed trajectory; returns the files written (each whole, or not at all)."""
+    """Export DIR's replayed trajectory; returns the files written (each whole, or not at all). DIR is locked
+    meanwhile, as a replay locks it: an export read while a replay ran was written after the replay removed the
+    earlier exports, the earlier trajectory's beside the new one."""
     if fmt not in EXPORT_FORMATS:
         raise WtpError(f"unknown format {fmt!r}; choose one of {', '.join(EXPORT_FORMATS)}")
+    lock = _lock(Path(directory))
+    try:
+        return _export(directory, fmt, out)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _lock(directory: Path) -> FolderLock | None:
+    """DIR's lock, or None where DIR cannot hold one (a read-only copy of a session: nothing replays there)."""
+    if not directory.is_dir():
+        return None  # load_export_source says what is missing
+    try:
+        return FolderLock(directory, "export")
+    except FolderLocked:
+        raise
+    except OutputError:
+        return None
+
+
+def _export(directory: Path, fmt: str, out: Path | None) -> list[Path]:
     source = load_export_source(directory)
     out = Path(out) if out is not None else Path(directory) / EXPORT_DEFAULT_NAMES[fmt]
     targets = (out.with_suffix(".src"), out.with_suffix(".dat")) if fmt == "krl" else (out,)
@@ -59,7 +83,6 @@ def _write_krl(source, out: Path) -> list[Path]:
     src, dat = krl_files(source, check_program_name(out.stem))
     if dat_path.is_dir() or src_path.is_dir():
         raise WtpError(f"{out}: a folder of that name is in the way")
-    # .dat first: a .src without its .dat would not load on the controller
-    write_text_atomic(dat_path, dat)
-    write_text_atomic(src_path, src)
+    # both or neither (a full disk): a .src with another program's .dat would move through other points
+    write_all_atomic([(dat_path, dat.encode()), (src_path, src.encode())])
     return [src_path, dat_path]
