@@ -267,19 +267,24 @@ def test_krl_overrides_follow_the_trajectory(tmp_path):
     assert np.all(half[1:] <= np.ceil(full[1:] / 2) + 1)
 
 
+def _written(folder):
+    """Every path under folder but the folder lock (the lock file export takes stays, by design, as replay's)."""
+    return sorted(p for p in folder.rglob("*") if p.name != ".wtp.lock")
+
+
 def test_export_without_a_replay_says_what_to_run(tmp_path):
     """No trajectory.json: `wtp replay DIR` first; no program.json: `wtp teach`; one line, exit 2, nothing written."""
     folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(1), 3)
     (folder / "trajectory.json").unlink()
     cases = [(folder, "wtp replay"), (tmp_path / "empty", "wtp teach"), (tmp_path / "missing", "wtp teach")]
     (tmp_path / "empty").mkdir()
-    before = sorted(tmp_path.rglob("*"))
+    before = _written(tmp_path)
     for directory, hint in cases:
         for fmt in ("csv", "ros2", "ros2-yaml", "krl"):
             result = runner.invoke(app, ["export", str(directory), "--format", fmt])
             assert result.exit_code == 2, result.output
             assert len(result.output.strip().splitlines()) == 1 and hint in result.output, result.output
-    assert sorted(tmp_path.rglob("*")) == before
+    assert _written(tmp_path) == before
 
 
 def test_bad_output_and_broken_trajectory_rejected(tmp_path):
@@ -287,7 +292,7 @@ def test_bad_output_and_broken_trajectory_rejected(tmp_path):
     folder, _, data = _replayed_folder(tmp_path / "run", np.random.default_rng(2), 3)
     runs = [["--format", "csv", "--out", str(tmp_path)], ["--format", "krl", "--out", str(tmp_path / "1bad name.src")],
             ["--format", "krl", "--out", str(tmp_path / "prog.txt")], ["--format", "pdf"]]
-    before = sorted(tmp_path.rglob("*"))
+    before = _written(tmp_path)
     for args in runs:
         result = runner.invoke(app, ["export", str(folder), *args])
         assert result.exit_code == 2, result.output
@@ -300,7 +305,7 @@ def test_bad_output_and_broken_trajectory_rejected(tmp_path):
     (folder / "trajectory.json").write_text("{ not json")
     result = runner.invoke(app, ["export", str(folder), "--format", "csv"])
     assert result.exit_code == 2 and "trajectory.json" in result.output
-    assert sorted(tmp_path.rglob("*")) == before
+    assert _written(tmp_path) == before
 
 
 def test_default_outputs_land_in_the_folder(tmp_path):
@@ -308,7 +313,7 @@ def test_default_outputs_land_in_the_folder(tmp_path):
     folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(3), 3)
     for fmt in ("csv", "ros2", "ros2-yaml", "krl"):
         runner.invoke(app, ["export", str(folder), "--format", fmt])
-    assert sorted(p.name for p in tmp_path.rglob("*")) == sorted(
+    assert sorted(p.name for p in _written(tmp_path)) == sorted(
         ["run", "program.json", "trajectory.json", "trajectory.csv", "trajectory_ros2.mcap", "trajectory_ros2.yaml",
          "wtp_program.src", "wtp_program.dat"])
 
