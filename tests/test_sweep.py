@@ -338,3 +338,5 @@ def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path, engine, si
     rows = read_table(out / "results.parquet")
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
     assert [r["index"] for r in rows] == list(range(4))
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)  # it said "0 to run on the nothing"
+    assert again.returncode == 0 and "4 done before, none to run;" in again.stdout, again.stdout

@@ -60,8 +60,8 @@ def run_sweep_cli(study_path: Path, out: Path, jobs: int, engine: str, address: 
                 task = progress.add_task("cases", total=None)
 
                 def on_start(todo: int, done: int, engine_text: str) -> None:
-                    progress.console.print(f"{len(study.cases)} cases: {done} done before, {todo} to run on the "
-                                           f"{escape(engine_text)}; outputs in {escape(str(out))}")
+                    progress.console.print(f"{len(study.cases)} cases: {done} done before, {_to_run(todo, engine_text)}; "
+                                           f"outputs in {escape(str(out))}")
                     progress.update(task, total=todo)
 
                 def on_row(row: dict) -> None:
@@ -74,8 +74,8 @@ def run_sweep_cli(study_path: Path, out: Path, jobs: int, engine: str, address: 
         else:
             result = run_sweep(study, out, engine, jobs, address, figures_only, retry_failed,
                                on_start=lambda todo, done, e: console.print(
-                                   f"sweep {name}: {len(study.cases)} cases, {done} done before, {todo} to run on the "
-                                   f"{escape(e)}; outputs in {escape(str(out))}"),
+                                   f"sweep {name}: {len(study.cases)} cases, {done} done before, {_to_run(todo, e)}; "
+                                   f"outputs in {escape(str(out))}"),
                                on_row=lambda row: console.print(line(row)))
     failed = sum(1 for r in result.rows if r["status"] != "ok")
     console.print(f"sweep {name}: {result.ran} cases run, {result.skipped} done before, {failed} failed, "
@@ -92,3 +92,9 @@ def run_sweep_cli(study_path: Path, out: Path, jobs: int, engine: str, address: 
         else:
             console.print("the study's \\[expect] held")
     return result
+
+
+def _to_run(todo: int, engine_text: str) -> str:
+    """'N to run on the ENGINE', or 'none to run' when every case is done (the engine's text is then 'nothing to
+    run': it read "0 to run on the nothing to run")."""
+    return f"{todo} to run on the {escape(engine_text)}" if todo else "none to run"
