@@ -455,3 +455,15 @@ def test_a_recover_on_a_full_disk_names_the_recording_and_can_be_run_again(repla
     monkeypatch.undo()
     assert runner.invoke(app, ["recover", str(folder)]).exit_code == 0
     assert sorted(_files(folder)) == ["program.json", "teach.json", "teach.mcap"]
+
+
+def test_an_export_of_another_sessions_trajectory_is_refused(replayed, tmp_path):
+    """The report refuses a trajectory.json of another run beside program.json; export wrote it out (a KRL program
+    of poses from one session and overrides from another's replay)."""
+    folder = _copy(replayed, tmp_path)
+    data = json.loads((folder / "trajectory.json").read_text())
+    data["run_id"] = "0" * 32
+    (folder / "trajectory.json").write_text(json.dumps(data))
+    _one_line_refusal(runner.invoke(app, ["export", str(folder), "--format", "krl"]), "from different runs",
+                      "wtp replay")
+    assert not (folder / "wtp_program.src").exists()

@@ -12,6 +12,7 @@ from wtp.files import file_problem
 from wtp.model.robot import JointLimits
 from wtp.replay.trajectory import check_taught_poses
 from wtp.replay.trajectory_file import TrajectoryFile, arm_limits, read_trajectory_file
+from wtp.teach.outputs import check_same_run
 from wtp.teach.program import SignificantPose, load_program
 
 
@@ -53,6 +54,8 @@ def load_export_source(directory: Path) -> ExportSource:
         raise WtpError(f"{directory}: no trajectory.json: the program was not replayed (run `wtp replay {directory}` "
                        "first)")
     program = load_program(program_path)
+    # as the report: a trajectory.json of another session's replay (a copied folder, a teach --force since)
+    check_same_run(directory, ("program.json", "trajectory.json"), advice=f"run `wtp replay {directory}` again")
     trajectory = read_trajectory_file(trajectory_path, len(program.poses), min_samples=2)
     limits = arm_limits()
     check_taught_poses(program.poses, limits, program_path)  # a KRL .dat carries them to the cell
