@@ -84,6 +84,25 @@ def test_dynamic_identification_meets_the_accuracy_bounds(name, identified):
         assert inertia < 0.10
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_random_tools_are_identified_within_their_written_uncertainty(seed, tmp_path):
+    """Random tools of 0.2-7 kg (mount turned, COM up to 0.1 m off): mass, COM and the inertia about the sensor
+    origin within the 3-sigma uncertainty the identified file carries. With the teach's motion filter (no lag)
+    the inertia came out 1-5 % low, beyond it (probe 5: 21 of 35 runs)."""
+    from randomized import random_tool_toml
+
+    rng = np.random.default_rng(700 + seed)
+    path = tmp_path / "random.toml"
+    path.write_text(random_tool_toml(rng))
+    result = calibrate(str(path), seed=seed)
+    tool, true_tool = load_tool(write_tool_file(result, tmp_path / "identified.toml")), result.true_tool
+    u = tool.uncertainty
+    assert abs(tool.mass_kg - true_tool.mass_kg) < u.mass_kg
+    assert np.all(np.abs(tool.com_sensor_m - true_tool.com_sensor_m) < u.com_m)
+    error = np.abs(inertial_vector(tool)[4:] - inertial_vector(true_tool)[4:])
+    assert np.all(error < u.inertia_kgm2), (true_tool.mass_kg, error / np.asarray(u.inertia_kgm2))
+
+
 @pytest.mark.parametrize("name", TOOLS)
 def test_offset_and_drift_are_estimated_within_their_uncertainty(name, identified):
     """The sensor's offset at mid-run and its drift rate are within 4 sigma of the simulated ones (LS covariance)."""
@@ -145,6 +164,8 @@ def test_the_written_file_loads_physically_consistent_with_the_estimate(name, id
     assert np.all(np.asarray(u.com_m) > 0) and np.all(np.asarray(u.inertia_kgm2) > 0)
     assert abs(tool.mass_kg - true_tool.mass_kg) < u.mass_kg
     assert np.all(np.abs(tool.com_sensor_m - true_tool.com_sensor_m) < u.com_m)
+    # the inertia about the sensor origin too (what [uncertainty] bounds): it came out 1-5 % low, beyond the bound
+    assert np.all(np.abs(inertial_vector(tool)[4:] - inertial_vector(true_tool)[4:]) < u.inertia_kgm2)
     assert not path.with_name(path.name + ".part").exists()
     assert "identified by wtp calibrate" in tool.description
 

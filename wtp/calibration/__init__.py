@@ -31,7 +31,9 @@ six rows of
     reading_k = -V(a_k, alpha_k, omega_k, g_k) phi + offset + drift (t_k - t_mid) + noise_k,
 
 V the 6x10 regressor of eq. (7) (`wtp.control.compensation.regressor`), a_k, alpha_k, omega_k, g_k the
-Kalman estimate from the MEASURED joint positions (the servo lags its reference), offset (6,)
+Kalman estimate from the MEASURED joint positions (the servo lags its reference), a fixed-lag smoother
+(`session.CALIBRATION_DELAY_TICKS`, 20 ms) paired with the reading of its instant: offline, nothing needs
+the estimate at once, and the teach's lag-free filter attenuates the acceleration (inertia 1-5 % low), offset (6,)
 [N, N m] the sensor's bias at mid-run and drift (6,) [N/s, N m/s] its linear thermal drift
 (`drift=False` drops it: then keep runs short). Stacked: y = A x, A = [-V, I, (t - t_mid) I],
 x = [phi, offset, drift] (22 unknowns, or 16 without drift). Rows are whitened by the

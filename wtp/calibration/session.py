@@ -209,6 +209,11 @@ def _check_true_mass(mass_kg: float, scale: float) -> None:
                                f"({mass_kg:g} kg x {scale:g}), below the {MIN_MASS_KG:g} kg the sensor resolves")
 
 
+CALIBRATION_DELAY_TICKS = 10
+"""The fixed lag of the dynamic calibration's motion smoother [ticks] (20 ms; from 5 on the estimate no longer
+changes: wtp.control.estimation.KalmanMotionEstimator's `delay_ticks`)."""
+
+
 def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, duration_s: float = 10.0,
               method: str = "ls", true_tool=None, true_mass_scale: float = 1.0,
               excitation_params: ExcitationParams | None = None, static_params: StaticParams | None = None,
@@ -249,7 +254,11 @@ def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, dur
     params = sim_params or SimParams(seed=seed)
     kinematics = Kinematics(file_tool)
     cell = Cell(true_tool, params)
-    estimator = KalmanMotionEstimator(kinematics, params.control_dt, params.encoder)
+    # offline, so the motion estimate may lag: a fixed-lag smoother is paired with the reading of its instant
+    # (record_run). The teach's filter (no lag) lags and attenuates the acceleration: the inertia came out 1-5 %
+    # low, beyond its own 3-sigma uncertainty (zoo/spindle Izz 5.28e-3 for 5.57e-3; 5.55e-3 smoothed)
+    estimator = KalmanMotionEstimator(kinematics, params.control_dt, params.encoder,
+                                      delay_ticks=0 if static else CALIBRATION_DELAY_TICKS)
     wall = {}
     if static:
         sp = static_params or StaticParams()
