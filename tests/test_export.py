@@ -332,3 +332,36 @@ def test_a_krl_program_name_the_kr_c_cannot_compile_is_refused(name, refused):
     else:
         with pytest.raises(WtpError, match=refused):
             check_program_name(name)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_krl_program_waits_where_the_trajectory_rests_at_a_stop(seed, tmp_path):
+    """The recorded timing rests at a stop as long as the hand held still there (the gripper acts then); the KRL
+    program moved on at once. A rest of R s inserted at each inner stop of a trajectory: a WAIT SEC R after that
+    stop's PTP, and none elsewhere (a toppra trajectory passes each stop in one sample: no WAIT)."""
+    import re as regex
+
+    rng = np.random.default_rng(90 + seed)
+    folder, program, data = _replayed_folder(tmp_path / "run", rng, 5)
+    _export(folder, "krl", tmp_path / "plain.src")
+    assert "WAIT" not in (tmp_path / "plain.src").read_text()
+    dt, samples, times = data["dt_s"], data["samples"], list(data["pose_times_s"])
+    waits = {}
+    for k in reversed(range(1, len(program.poses) - 1)):  # from the end: earlier indices stay valid
+        if program.poses[k].kind != "stop":
+            continue
+        rest = round(float(rng.uniform(0.05, 1.5)), 2)
+        i, n = int(round(times[k] / dt)), int(round(rest / dt))
+        for key in ("q", "qd", "qdd"):
+            row = samples[key][i] if key == "q" else [0.0] * 7
+            samples[key][i + 1:i + 1] = [row] * n
+        times[k + 1:] = [t + n * dt for t in times[k + 1:]]
+        waits[k] = rest
+    assert waits, "no inner stop: another seed"
+    data.update(pose_times_s=times, n_samples=len(samples["q"]), duration_s=(len(samples["q"]) - 1) * dt)
+    (folder / "trajectory.json").write_text(json.dumps(data))
+    _export(folder, "krl", tmp_path / "rests.src")
+    lines = (tmp_path / "rests.src").read_text().splitlines()
+    found = {int(regex.fullmatch(r"PTP XP(\d+).*", lines[j - 1]).group(1)) - 1: float(line.split()[-1])
+             for j, line in enumerate(lines) if line.startswith("WAIT SEC")}
+    assert found == pytest.approx(waits, abs=0.006), (found, waits)

@@ -4,7 +4,9 @@
   6 decimals; wtp's joint1..joint7 are written as the LWR 4+'s axes A1, A2, E1, A3, A4, A5, A6 (on the
   KR C the redundant third joint is the external axis E1), with wtp's zero and sign conventions.
 - NAME.src moves through them in order: a stop is an exact PTP, a via an approximated PTP (C_PTP, the
-  approximation `$APO.CPTP` percent), each with a comment naming its index, kind and label.
+  approximation `$APO.CPTP` percent), each with a comment naming its index, kind and label. Where the
+  trajectory rests at a stop (the `recorded` timing: as long as the hand held still there), a WAIT SEC
+  of that rest follows its PTP.
 - Before each motion the axis velocity and acceleration overrides ($VEL_AXIS[1..6], $VEL_EXTAX[1],
   $ACC_AXIS, $ACC_EXTAX, integer percent) are set from the replay's trajectory: per axis, the peak
   |qd| (|qdd|) of that stretch over the model's velocity (acceleration) limit, rounded up, 1..100.
@@ -83,6 +85,28 @@ def segment_overrides(source: ExportSource) -> list[tuple[list[int], list[int]]]
     return overrides
 
 
+REST_SPEED_RAD_S = 1e-6
+"""A trajectory sample whose joints all move slower than this [rad/s] is at rest."""
+MIN_WAIT_S = 0.01
+"""A rest at a stop shorter than this [s] gets no WAIT (a rest-to-rest timing passes a stop in one sample)."""
+
+
+def stop_rests(source: ExportSource) -> list[float]:
+    """Per pose, how long the trajectory rests there after arriving [s] (0 for a via, the last pose, or a pose
+    the trajectory does not pass): the `recorded` timing rests at a stop as long as the hand held still there."""
+    rests = []
+    moving = np.max(np.abs(source.qd), axis=1) >= REST_SPEED_RAD_S
+    for k, pose in enumerate(source.poses):
+        t = source.pose_times_s[k]
+        if pose.kind != "stop" or k == len(source.poses) - 1 or not np.isfinite(t):
+            rests.append(0.0)
+            continue
+        i = min(int(round(t / source.dt_s)), len(moving) - 1)
+        after = np.flatnonzero(moving[i:])
+        rests.append(float(after[0]) * source.dt_s if after.size else 0.0)
+    return rests
+
+
 def _axis_lines(velocity: list[int], acceleration: list[int]) -> list[str]:
     """The override statements of one motion, one per line."""
     lines = []
@@ -111,12 +135,14 @@ def krl_files(source: ExportSource, name: str) -> tuple[str, str]:
     src = ["&ACCESS RVP", "&REL 1", f"DEF {name}( )", *header,
            ";FOLD INI", "  BAS (#INITMOV,0 )", ";ENDFOLD (INI)", f"$APO.CPTP={APPROXIMATION_CPTP}"]
     overrides = [([FIRST_MOVE_PERCENT] * 7, [FIRST_MOVE_PERCENT] * 7)] + segment_overrides(source)
-    for pose, (velocity, acceleration) in zip(source.poses, overrides):
+    for pose, (velocity, acceleration), rest in zip(source.poses, overrides, stop_rests(source)):
         label = f" {_comment(pose.label)}" if pose.label else ""
         src.append(f"; pose {pose.index}: {pose.kind}{label}")
         src += _axis_lines(velocity, acceleration)
         approximate = " C_PTP" if pose.kind == "via" and pose.index != len(source.poses) - 1 else ""
         src.append(f"PTP XP{pose.index + 1}{approximate}")
+        if rest >= MIN_WAIT_S:  # the taught pace rests here (recorded timing): the cell does too
+            src.append(f"WAIT SEC {rest:.2f}")
     src.append("END")
     dat = ["&ACCESS RVP", "&REL 1", f"DEFDAT {name} PUBLIC", *header]
     for pose in source.poses:
