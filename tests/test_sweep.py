@@ -340,3 +340,24 @@ def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path, engine, si
     assert [r["index"] for r in rows] == list(range(4))
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)  # it said "0 to run on the nothing"
     assert again.returncode == 0 and "4 done before, none to run;" in again.stdout, again.stdout
+
+
+def test_the_tables_column_types_do_not_depend_on_whether_a_case_failed(tmp_path):
+    """`error` (null in every row of a study that went well) was a column of floats; once a case failed, of
+    strings: a reader joining two studies' tables met two types. Text columns are strings either way."""
+    import pyarrow.parquet as pq
+
+    from wtp.sweep.results import write_tables
+
+    study = load_study(write_study(tmp_path, SIX))
+    ok = [{"case": c.id, "index": i, "status": "ok", "error": None, "seed": 1, "teach.ended_by": None,
+           "compensation.force_error_rms_N": None} for i, c in enumerate(study.cases)]
+    schemas = []
+    for rows in (ok, [{**ok[0], "status": "failed", "error": "WtpError: x", "teach.ended_by": "script"}, *ok[1:]]):
+        out = tmp_path / f"out{len(schemas)}"
+        out.mkdir()
+        parquet, _ = write_tables(out, study, rows)
+        schemas.append(pq.read_schema(parquet))
+    assert schemas[0] == schemas[1], (schemas[0], schemas[1])
+    assert str(schemas[0].field("error").type) == "string" and str(schemas[0].field("teach.ended_by").type) == "string"
+    assert str(schemas[0].field("compensation.force_error_rms_N").type) == "double"

@@ -29,6 +29,8 @@ from wtp.sweep.study import Case, Study
 
 STATUSES = ("ok", "failed")
 CASE_FIELDS = ("seed", "wtp_version", "status", "error", "ended_by", "seconds", "outputs")
+TEXT_FIELDS = ("case", "wtp_version", "status", "error", "ended_by", "outputs")
+"""The columns of strings (null where a case has none): one type, whether or not a case failed."""
 
 
 class ResultStore:
@@ -107,8 +109,11 @@ def write_tables(out: Path, study: Study, rows: list[dict]) -> tuple[Path, Path]
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from wtp.report.checks import NUMERIC_KEYS
+
     names = columns(study)
-    table = pa.table({name: _arrow_column([row.get(name) for row in rows]) for name in names})
+    text = set(TEXT_FIELDS) | {name for name in study.figures if name not in NUMERIC_KEYS}
+    table = pa.table({name: _arrow_column([row.get(name) for row in rows], name in text) for name in names})
     buffer = pa.BufferOutputStream()
     pq.write_table(table, buffer)
     parquet = out / "results.parquet"
@@ -123,11 +128,14 @@ def write_tables(out: Path, study: Study, rows: list[dict]) -> tuple[Path, Path]
     return parquet, csv_path
 
 
-def _arrow_column(values: list):
-    """A typed column (number, string, bool, list of numbers); anything mixed as JSON text."""
+def _arrow_column(values: list, text: bool = False):
+    """A typed column (number, string, bool, list of numbers); anything mixed as JSON text. `text`: a column of
+    strings, also when every value is null (it was a column of floats then, strings once a case failed)."""
     import pyarrow as pa
 
     present = [v for v in values if v is not None]
+    if text and all(isinstance(v, str) for v in present):
+        return pa.array(values, type=pa.string())
     if present and all(isinstance(v, bool) for v in present):
         return pa.array(values, type=pa.bool_())
     if any(isinstance(v, bool) for v in present):
