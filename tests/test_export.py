@@ -365,3 +365,15 @@ def test_the_krl_program_waits_where_the_trajectory_rests_at_a_stop(seed, tmp_pa
     found = {int(regex.fullmatch(r"PTP XP(\d+).*", lines[j - 1]).group(1)) - 1: float(line.split()[-1])
              for j, line in enumerate(lines) if line.startswith("WAIT SEC")}
     assert found == pytest.approx(waits, abs=0.006), (found, waits)
+
+
+def test_a_program_of_one_pose_says_why_it_does_not_export(tmp_path):
+    """A teach that only held still has one pose: export said "trajectory.json: samples.q: a trajectory needs at
+    least 2 samples here, got 1", about a file the user did not write."""
+    folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(4), 2)
+    data = json.loads((folder / "program.json").read_text())
+    data["poses"] = data["poses"][:1]
+    (folder / "program.json").write_text(json.dumps(data))
+    result = runner.invoke(app, ["export", str(folder), "--format", "krl"])
+    assert result.exit_code == 2 and "1 significant pose taught" in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1

@@ -54,6 +54,9 @@ def load_export_source(directory: Path) -> ExportSource:
         raise WtpError(f"{directory}: no trajectory.json: the program was not replayed (run `wtp replay {directory}` "
                        "first)")
     program = load_program(program_path)
+    if len(program.poses) < 2:  # the arm rested where it started: a trajectory of one sample moves nowhere
+        raise WtpError(f"{program_path}: {len(program.poses)} significant pose taught: an exported program moves "
+                       f"through two or more (teach again with a move, or a mark where it should go)")
     # as the report: a trajectory.json of another session's replay (a copied folder, a teach --force since)
     check_same_run(directory, ("program.json", "trajectory.json"), advice=f"run `wtp replay {directory}` again")
     trajectory = read_trajectory_file(trajectory_path, len(program.poses), min_samples=2)
