@@ -95,3 +95,31 @@ def test_a_scenario_without_a_result_is_named_by_its_program_not_its_file(tmp_pa
     assert result.name == "t_probe" and result.out_dir == str(tmp_path / "runs" / "t_probe")
     path.write_text("not toml")  # edited meanwhile: the stem, as before
     assert _interrupted(str(path), str(tmp_path / "runs"), 0.0, "not started").name == "prog"
+
+
+@pytest.mark.parametrize("nohup", [False, True])
+def test_a_batch_worker_under_nohup_keeps_sighup_ignored(nohup):
+    """`nohup wtp batch`: the workers set SIGHUP to its default, and a hang-up killed every scenario (probe 6:
+    "FAILED ... the worker process ended without a result (killed by SIGHUP)"). A worker under nohup ignores it;
+    otherwise it ends on it, with the batch."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(f"""
+        import signal
+        if {nohup}:
+            signal.signal(signal.SIGHUP, signal.SIG_IGN)
+        import wtp.batch.runner as runner
+        runner._die_with_parent = lambda: None
+        runner.run_scenario = lambda program, out_root: signal.getsignal(signal.SIGHUP)
+        class Connection:
+            def send(self, value):
+                print("ignored" if value is signal.SIG_IGN else "default" if value is signal.SIG_DFL else value)
+            def close(self):
+                pass
+        runner._worker_main("p.toml", "out", Connection())
+    """)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == ("ignored" if nohup else "default")

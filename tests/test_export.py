@@ -192,6 +192,7 @@ def test_an_out_that_is_a_session_file_a_link_or_a_device_is_refused(tmp_path):
     cases = [("csv", folder / "program.json", "is a file of the session"),
              ("ros2", folder / "trajectory.json", "is a file of the session"),
              ("csv", folder / ".." / "run" / "report.json", "is a file of the session"),
+             ("csv", folder / ".wtp.lock", "is a file of the session"),  # the lock the export itself holds
              ("krl", folder / "teach.src", None),  # teach.src / teach.dat are no session files: written
              ("krl", folder / "program.src", None),
              ("csv", tmp_path / "link.csv", "is a link (to"),

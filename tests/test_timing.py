@@ -581,7 +581,9 @@ def test_pose_outside_the_limits_is_named(kin, limits):
     Q[3, 3] = 2.2
     for timer in (lambda: time_toppra(Q, kinds, limits), lambda: time_ruckig(Q, kinds, limits),
                   lambda: time_recorded(np.arange(5.0), Q, kinds, limits)):
-        with pytest.raises(WtpError, match=r"^pose 3: joint4 = 2\.20 rad is outside its limits \[-2\.09, 2\.09\]$"):
+        # six decimals: "-2.09 rad is outside [-2.09, 2.09]" read as inside (probe 6)
+        with pytest.raises(WtpError, match=r"^pose 3: joint4 = 2\.200000 rad is outside its limits "
+                                           r"\[-2\.094395, 2\.094395\] \(0\.106 rad past\)$"):
             timer()
 
 
@@ -619,7 +621,7 @@ def test_bad_speed_dt_and_times_are_clear_errors(kin, limits):
         time_recorded([0.0, 1.0], Q, kinds, limits)
     outside = kin.home.copy()
     outside[1] = -2.5
-    with pytest.raises(WtpError, match=r"current position: joint2 = -2\.50 rad is outside its limits"):
+    with pytest.raises(WtpError, match=r"current position: joint2 = -2\.500000 rad is outside its limits"):
         soft_start(outside, Q[0], limits)
 
 

@@ -34,7 +34,7 @@ from wtp.config import resolve_named_file
 from wtp.errors import WtpError
 from wtp.files import FolderLock, file_problem, output_folder, write_text_atomic
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
-from wtp.signals import Interrupted, signal_name
+from wtp.signals import ENDING_SIGNALS, Interrupted, signal_name
 
 STOP_GRACE_S = 15.0  # how long stopped workers may take to close their outputs before SIGKILL
 _POLL_S = 0.2
@@ -242,7 +242,8 @@ def _worker_main(program: str, out_root: str, connection) -> None:
     """A worker: the batch decides about Ctrl-C (it forwards SIGTERM); it dies with the batch."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    # a hang-up ends it with the batch, unless the batch runs under nohup (wtp.signals.ENDING_SIGNALS)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL if signal.SIGHUP in ENDING_SIGNALS else signal.SIG_IGN)
     _die_with_parent()
     result = run_scenario(program, out_root)
     connection.send(result)

@@ -65,12 +65,14 @@ def _export(directory: Path, fmt: str, out: Path | None) -> list[Path]:
 def _refuse_session_file(target: Path, directory: Path) -> None:
     """A WtpError when `target` is one of the session's own files (program.json, the recordings, the report...):
     the export would replace it, and the folder would no longer replay or report."""
+    from wtp.files import LOCK_NAME
     from wtp.teach.outputs import PART_FILES, REPLAY_FILES, REPORT_FILES, TEACH_FILES
 
-    own = {(directory / name).resolve() for name in TEACH_FILES + REPLAY_FILES + REPORT_FILES + PART_FILES}
+    own = {(directory / name).resolve()
+           for name in TEACH_FILES + REPLAY_FILES + REPORT_FILES + PART_FILES + (LOCK_NAME,)}
     resolved = target.resolve()
     if resolved in own:
-        raise WtpError(f"--out {target}: is a file of the session in {directory} ({target.name}); the export "
+        raise WtpError(f"--out {target}: is a file of the session in {directory} ({resolved.name}); the export "
                        f"would replace it: name another file")
 
 

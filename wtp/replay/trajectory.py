@@ -226,9 +226,11 @@ def _check_row(q: np.ndarray, what: str, limits: JointLimits | None) -> None:
             raise WtpError(f"{what}: {name} is not finite ({q[j]})")
         if limits is not None and not (limits.position_lower[j] - POSITION_TOLERANCE_RAD <= q[j]
                                        <= limits.position_upper[j] + POSITION_TOLERANCE_RAD):
-            value = f"{q[j]:.2f}" if abs(q[j]) < 1e6 else f"{q[j]:.3g}"  # 1e308 is not 309 digits
-            raise WtpError(f"{what}: {name} = {value} rad is outside its limits "
-                           f"[{limits.position_lower[j]:.2f}, {limits.position_upper[j]:.2f}]")
+            lower, upper = limits.position_lower[j], limits.position_upper[j]
+            past = q[j] - upper if q[j] > upper else lower - q[j]
+            value = f"{q[j]:.6f}" if abs(q[j]) < 1e6 else f"{q[j]:.3g}"  # 1e308 is not 309 digits
+            raise WtpError(f"{what}: {name} = {value} rad is outside its limits [{lower:.6f}, {upper:.6f}] "
+                           f"({past:.3g} rad past)")
 
 
 def check_taught_poses(poses: Any, limits: JointLimits, source: Any) -> None:
