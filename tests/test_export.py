@@ -357,7 +357,8 @@ def test_the_krl_program_waits_where_the_trajectory_rests_at_a_stop(seed, tmp_pa
             row = samples[key][i] if key == "q" else [0.0] * 7
             samples[key][i + 1:i + 1] = [row] * n
         times[k + 1:] = [t + n * dt for t in times[k + 1:]]
-        waits[k] = rest
+        times[k] += (n // 2) * dt  # as the recorded timing has it: the pose amid the hand's stillness (probe 6)
+        waits[k] = (n + 1) * dt  # the arrival sample and the n inserted
     assert waits, "no inner stop: another seed"
     data.update(pose_times_s=times, n_samples=len(samples["q"]), duration_s=(len(samples["q"]) - 1) * dt)
     (folder / "trajectory.json").write_text(json.dumps(data))
@@ -365,7 +366,7 @@ def test_the_krl_program_waits_where_the_trajectory_rests_at_a_stop(seed, tmp_pa
     lines = (tmp_path / "rests.src").read_text().splitlines()
     found = {int(regex.fullmatch(r"PTP XP(\d+).*", lines[j - 1]).group(1)) - 1: float(line.split()[-1])
              for j, line in enumerate(lines) if line.startswith("WAIT SEC")}
-    assert found == pytest.approx(waits, abs=0.006), (found, waits)
+    assert found == pytest.approx(waits, abs=0.005), (found, waits)
 
 
 def test_a_program_of_one_pose_says_why_it_does_not_export(tmp_path):

@@ -92,8 +92,9 @@ MIN_WAIT_S = 0.01
 
 
 def stop_rests(source: ExportSource) -> list[float]:
-    """Per pose, how long the trajectory rests there after arriving [s] (0 for a via, the last pose, or a pose
-    the trajectory does not pass): the `recorded` timing rests at a stop as long as the hand held still there."""
+    """Per pose, how long the trajectory rests there [s], the whole stillness around the pose's time (0 for a via,
+    the last pose, or a pose the trajectory does not pass): the `recorded` timing rests at a stop as long as the
+    hand held still there, and the PTP arrives at the start of that rest."""
     rests = []
     moving = np.max(np.abs(source.qd), axis=1) >= REST_SPEED_RAD_S
     for k, pose in enumerate(source.poses):
@@ -102,8 +103,14 @@ def stop_rests(source: ExportSource) -> list[float]:
             rests.append(0.0)
             continue
         i = min(int(round(t / source.dt_s)), len(moving) - 1)
-        after = np.flatnonzero(moving[i:])
-        rests.append(float(after[0]) * source.dt_s if after.size else 0.0)
+        if moving[i]:
+            rests.append(0.0)
+            continue
+        # the whole rest around the pose's time: the recorded timing puts a pose amid the hand's stillness
+        before, after = np.flatnonzero(moving[:i]), np.flatnonzero(moving[i:])
+        start = before[-1] + 1 if before.size else 0
+        end = i + after[0] if after.size else len(moving)
+        rests.append(float(end - start) * source.dt_s)
     return rests
 
 

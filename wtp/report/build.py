@@ -106,7 +106,7 @@ def _replay_margins(inputs: Inputs) -> dict:
                             f"{safety.joint_margin_deg:g} deg margin the teach held (the path through poses "
                             f"taught at the margin swings past it between them, and the servo's tracking error adds)")
     if margin_mm < -REPLAY_WALL_SLACK_MM:
-        inputs.notes.append(f"the replayed TCP went {-margin_mm:.2f} mm outside the workspace box the teach held "
+        inputs.notes.append(f"the replayed TCP went {-margin_mm:.2f} mm outside the program's workspace box "
                             f"(the path through poses taught at a wall swings past it between them, and the servo's "
                             f"tracking error adds)")
     return {"joint_limit_distance_min_deg": closest_deg, "workspace_margin_min_mm": margin_mm}
