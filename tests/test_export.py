@@ -192,7 +192,7 @@ def test_an_out_that_is_a_session_file_a_link_or_a_device_is_refused(tmp_path):
     cases = [("csv", folder / "program.json", "is a file of the session"),
              ("ros2", folder / "trajectory.json", "is a file of the session"),
              ("csv", folder / ".." / "run" / "report.json", "is a file of the session"),
-             ("csv", folder / ".wtp.lock", "is a file of the session"),  # the lock the export itself holds
+             ("csv", folder / ".wtp.lock", "is the lock file of"),  # the lock the export itself holds
              ("krl", folder / "teach.src", None),  # teach.src / teach.dat are no session files: written
              ("krl", folder / "program.src", None),
              ("csv", tmp_path / "link.csv", "is a link (to"),
@@ -320,7 +320,7 @@ def test_default_outputs_land_in_the_folder(tmp_path):
 
 
 @pytest.mark.parametrize("name, refused", [("END", "reserved word"), ("def", "reserved word"), ("Ptp", "reserved word"),
-                                           ("E6AXIS", "reserved word"), ("XP1", "poses"), ("xp12", "poses"),
+                                           ("E6AXIS", "reserved word"), ("bas", "reserved word"), ("XP1", "poses"), ("xp12", "poses"),
                                            ("pick_1", None), ("XP", None), ("XPA1", None), ("ending", None)])
 def test_a_krl_program_name_the_kr_c_cannot_compile_is_refused(name, refused):
     """END.src was written as "DEF END( )" and XP1.src declared XP1 twice: KRL's reserved words (case-insensitive,

@@ -467,3 +467,26 @@ def test_an_export_of_another_sessions_trajectory_is_refused(replayed, tmp_path)
     _one_line_refusal(runner.invoke(app, ["export", str(folder), "--format", "krl"]), "from different runs",
                       "wtp replay")
     assert not (folder / "wtp_program.src").exists()
+
+
+def test_no_out_file_of_wtp_replaces_a_sessions_own_file_or_its_lock(replayed, tmp_path):
+    """Only export checked: `urdf --out DIR/program.json`, `batch --junit DIR/program.json` and `calibrate --force
+    --out DIR/teach.json` replaced the session's files, exit 0, and every one of them wrote over DIR/.wtp.lock
+    (probe 6). A KRL .dat beside the .src that is a link was replaced too. Each is one line, exit 2, nothing changed."""
+    folder = _copy(replayed, tmp_path)
+    (folder / ".wtp.lock").write_text("")
+    (tmp_path / "elsewhere.dat").write_text("the user's")
+    (tmp_path / "prog.dat").symlink_to(tmp_path / "elsewhere.dat")
+    before = _files(tmp_path)
+    cases = [(["urdf", "--out", str(folder / "program.json")], "is a file of the session"),
+             (["urdf", "--out", str(folder / "teach.mcap")], "is a file of the session"),
+             (["urdf", "--out", str(folder / ".wtp.lock")], "is the lock file of"),
+             (["batch", "hold_still", "--out", str(tmp_path / "b"), "--junit", str(folder / "program.json")],
+              "is a file of the session"),
+             (["calibrate", "gripper", "--static", "--force", "--out", str(folder / "teach.json")],
+              "is a file of the session"),
+             (["export", str(folder), "--format", "krl", "--out", str(tmp_path / "prog.src")], "prog.dat: is a link")]
+    for args, words in cases:
+        _one_line_refusal(runner.invoke(app, args), words)
+    assert _files(tmp_path) == before
+    assert (tmp_path / "prog.dat").is_symlink()

@@ -437,6 +437,9 @@ def test_the_replay_section_reports_how_close_the_replayed_arm_came_to_the_limit
     assert len(inputs.notes) == 2, inputs.notes
     assert inputs.notes[0].startswith("the replay came 4.90 deg from joint4's limit, inside the 5 deg margin")
     assert inputs.notes[1].startswith("the replayed TCP went 0.50 mm outside the program's workspace box")
+    unknown = SimpleNamespace(replay=inputs.replay, scenario=None, notes=[])  # the program cannot be read: its box
+    assert _replay_margins(unknown) == {"joint_limit_distance_min_deg": pytest.approx(4.9),
+                                        "workspace_margin_min_mm": None} and unknown.notes == []
 
 
 def test_check_report_api(reported):

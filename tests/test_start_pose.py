@@ -107,6 +107,11 @@ def test_a_long_tool_teaches_from_a_start_inside_the_box_and_replays_from_it(tmp
     (out / "program.json").write_text(json.dumps(data))
     refused = runner.invoke(app, ["replay", str(out)])
     assert refused.exit_code == 2 and "settings.start_q" in refused.output and "joint2" in refused.output
+    # inside the limits but not where the teach started (home, for this tool 0.25 m through the floor: probe 6)
+    data["settings"]["start_q"] = home.tolist()
+    (out / "program.json").write_text(json.dumps(data))
+    refused = runner.invoke(app, ["replay", str(out)])
+    assert refused.exit_code == 2 and "deg from the first taught pose" in refused.output, refused.output
 
 
 def test_a_tool_that_reaches_out_of_the_box_from_every_start_is_refused_with_what_to_do(tmp_path):

@@ -40,10 +40,8 @@ def _lock(directory: Path) -> FolderLock | None:
 def _export(directory: Path, fmt: str, out: Path | None) -> list[Path]:
     source = load_export_source(directory)
     out = Path(out) if out is not None else Path(directory) / EXPORT_DEFAULT_NAMES[fmt]
-    targets = (out.with_suffix(".src"), out.with_suffix(".dat")) if fmt == "krl" else (out,)
-    for target in targets:
-        _refuse_session_file(target, Path(directory))
-    out = prepare_output_file(out, "--out")
+    for target in (out.with_suffix(".src"), out.with_suffix(".dat")) if fmt == "krl" else (out,):
+        prepare_output_file(target, "--out")  # the .dat beside a .src too: a link, a pipe, a session's file
     try:
         if fmt == "csv":
             from wtp.export.table import csv_text
@@ -60,20 +58,6 @@ def _export(directory: Path, fmt: str, out: Path | None) -> list[Path]:
         return _write_krl(source, out)
     except OSError as error:
         raise WtpError(f"{out}: cannot write: {error.strerror or error}") from None
-
-
-def _refuse_session_file(target: Path, directory: Path) -> None:
-    """A WtpError when `target` is one of the session's own files (program.json, the recordings, the report...):
-    the export would replace it, and the folder would no longer replay or report."""
-    from wtp.files import LOCK_NAME
-    from wtp.teach.outputs import PART_FILES, REPLAY_FILES, REPORT_FILES, TEACH_FILES
-
-    own = {(directory / name).resolve()
-           for name in TEACH_FILES + REPLAY_FILES + REPORT_FILES + PART_FILES + (LOCK_NAME,)}
-    resolved = target.resolve()
-    if resolved in own:
-        raise WtpError(f"--out {target}: is a file of the session in {directory} ({resolved.name}); the export "
-                       f"would replace it: name another file")
 
 
 def _write_krl(source, out: Path) -> list[Path]:

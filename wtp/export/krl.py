@@ -40,9 +40,10 @@ KRL_KEYWORDS = frozenset("""
     ENDDAT ENDFCT ENDFOR ENDIF ENDLOOP ENDSWITCH ENDWHILE ENUM EXIT EXOR EXT EXTFCT FALSE FOR FRAME GLOBAL
     GOTO HALT IF IMPORT IN INT INTERRUPT IS LIN LIN_REL LOOP MAXIMUM MINIMUM NOT OR PRIO PTP PTP_REL PUBLIC
     REAL REPEAT RESUME RETURN SEC SIGNAL SPLINE STRUC SWITCH THEN TO TRIGGER TRUE UNTIL WAIT WHEN WHILE
-    AXIS E6AXIS E6POS POS
+    AXIS E6AXIS E6POS POS BAS
 """.split())
-"""Words a KRL module cannot be named (the language's reserved words and its basic types)."""
+"""Words a KRL module cannot be named (the language's reserved words, its basic types, and BAS, the system module
+the program's INI fold calls)."""
 
 
 def check_program_name(name: str) -> str:

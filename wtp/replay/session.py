@@ -301,7 +301,18 @@ def teach_start(program, source: Path, kinematics: Kinematics) -> np.ndarray:
     start_q = program.settings.get("start_q")
     if start_q is None:
         return kinematics.home.copy()
-    return check_joint_vector(start_q, f"{source}: settings.start_q", kinematics.limits)
+    start_q = check_joint_vector(start_q, f"{source}: settings.start_q", kinematics.limits)
+    away = np.degrees(np.max(np.abs(start_q - program.poses[0].q)))
+    if away > START_TO_FIRST_POSE_MAX_DEG:  # the arm rests at the start until the first pose: a hand edit
+        raise WtpError(f"{source}: settings.start_q: {away:.2f} deg from the first taught pose, where the teach "
+                       f"rested after starting (at most {START_TO_FIRST_POSE_MAX_DEG:g}): the soft start would move "
+                       f"the arm where nobody taught it; put back the start the teach wrote")
+    return start_q
+
+
+START_TO_FIRST_POSE_MAX_DEG = 1.0
+"""How far the teach's start may be from its first significant pose [deg, any joint]: the arm rests at the start
+through the settling time, and the first pose is taken as it ends."""
 
 
 def _open_recorder(directory: Path, program: TaughtProgram, timing: str, identity: dict) -> ReplayRecorder:

@@ -90,7 +90,6 @@ def _replay_margins(inputs: Inputs) -> dict:
     teach's safety did not let the arm go (inside a joint margin, outside the box)."""
     if inputs.replay is None or not inputs.replay.q.size:
         return {"joint_limit_distance_min_deg": None, "workspace_margin_min_mm": None}
-    from wtp.control.safety import SafetyParams
     from wtp.replay.trajectory_file import arm_limits
 
     limits = arm_limits()
@@ -98,8 +97,11 @@ def _replay_margins(inputs: Inputs) -> dict:
     to_limit = np.minimum(q - limits.position_lower, limits.position_upper - q)
     joint = int(np.argmin(np.min(to_limit, axis=0)))
     closest_deg = float(np.degrees(np.min(to_limit)))
-    safety = inputs.scenario.safety if inputs.scenario is not None else SafetyParams()
+    # the program's box and margin; unknown when the program cannot be read (the default box is not the teach's)
+    safety = inputs.scenario.safety if inputs.scenario is not None else None
     p = inputs.replay.tcp_position
+    if safety is None:
+        return {"joint_limit_distance_min_deg": closest_deg, "workspace_margin_min_mm": None}
     margin_mm = 1e3 * float(np.min(np.minimum(p - safety.workspace_min_m, safety.workspace_max_m - p)))
     if closest_deg < safety.joint_margin_deg - REPLAY_MARGIN_SLACK_DEG:
         inputs.notes.append(f"the replay came {closest_deg:.2f} deg from {JOINT_NAMES[joint]}'s limit, inside the "

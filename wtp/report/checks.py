@@ -190,7 +190,7 @@ DEFINITIONS = {
     "replay.margins": (
         "joint_limit_distance_min_deg: the replayed arm's closest approach to a joint's position limit [deg] "
         "(replay.mcap /joint_states, measured); workspace_margin_min_mm: the replayed TCP's closest approach to "
-        "the program's workspace box [mm] (/tcp; negative: outside). The teach holds its [safety] joint margin "
+        "the program's workspace box [mm] (/tcp; negative: outside; null when the program cannot be read). The teach holds its [safety] joint margin "
         "and the box on the arm it moves; the replay follows a path through the taught poses, which may swing a "
         "little past poses taught at a margin or a wall between them, and the servo's tracking error adds: a note "
         "says so."),

@@ -29,6 +29,23 @@ SESSION_FILES = TEACH_FILES + REPLAY_FILES + REPORT_FILES + EXPORT_FILES + PART_
 INTERRUPTED_TEACH = "teach.mcap.part"
 
 
+def session_file_problem(path: Path) -> str | None:
+    """Words for an output path that is one of a session's own files (or the folder's lock) in a folder that holds
+    a session: writing there would replace it (an export, a URDF, a JUnit file or a tool file named
+    program.json). None for any other path."""
+    from wtp.files import LOCK_NAME
+
+    path = Path(path)
+    resolved = path.resolve()
+    if resolved.name == LOCK_NAME:
+        return f"is the lock file of {resolved.parent}, which wtp holds while it writes there"
+    own = TEACH_FILES + REPLAY_FILES + REPORT_FILES + PART_FILES
+    if resolved.name in own and existing_session_files(resolved.parent):
+        return (f"is a file of the session in {resolved.parent} ({resolved.name}); writing there would replace "
+                f"it: name another file")
+    return None
+
+
 class FolderHoldsSession(WtpError):
     """The output folder already holds a taught session and the caller did not ask to replace it."""
 
