@@ -269,6 +269,21 @@ def test_a_file_of_another_kind_is_named_for_what_it_is(tmp_path):
         study.write_text(head + f"{axis} = [{json.dumps(str(value))}]\n")
         _one_line_refusal(runner.invoke(app, ["sweep", str(study), "--out", out]), f"axes.{axis}", words)
     assert not (tmp_path / "out").exists()
+    for given, words in ((program_file, "not a study but a teach program"), (tool_file, "not a study but a tool file")):
+        _one_line_refusal(runner.invoke(app, ["sweep", str(given), "--out", out]), str(given), words)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_file_given_for_a_session_folder_or_a_program_says_so(taught_and_replayed, tmp_path):
+    """`wtp replay DIR/program.json` said "no such folder (run wtp teach PROGRAM --out DIR/program.json first)";
+    `wtp teach DIR/program.json` a TOML syntax error (probe 6)."""
+    program_json = taught_and_replayed / "program.json"
+    for args in (["replay", str(program_json)], ["report", str(program_json)], ["recover", str(program_json)],
+                 ["export", str(program_json), "--format", "csv"]):
+        _one_line_refusal(runner.invoke(app, args), str(program_json), "is a file, not a session folder")
+    out = tmp_path / "out"
+    _one_line_refusal(runner.invoke(app, ["teach", str(program_json), "--out", str(out)]), "is JSON, not a TOML file")
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("command", ["teach", "batch"])

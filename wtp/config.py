@@ -21,6 +21,9 @@ FRAME_KEYS = ("position_m", "quaternion_wxyz", "rpy_deg")
 
 def read_toml(path: Path) -> dict:
     """The parsed TOML file, or a ConfigError naming it (missing, unreadable, not a file, too long, bad syntax)."""
+    if Path(path).suffix.lower() == ".json":  # teach's program.json given for its program: a TOML syntax error
+        raise ConfigError(path, "", "is JSON, not a TOML file: program.json, teach.json and trajectory.json are "
+                                    "what wtp writes; give their folder to wtp replay, report or export")
     return parse_toml(read_input_text(path), path)
 
 

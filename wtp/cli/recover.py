@@ -21,7 +21,7 @@ import numpy as np
 
 from wtp.errors import WtpError
 from wtp.files import FolderLock, signals_held, write_json_atomic
-from wtp.teach.outputs import INTERRUPTED_TEACH
+from wtp.teach.outputs import INTERRUPTED_TEACH, no_session_folder
 
 
 @dataclass
@@ -48,7 +48,7 @@ def recover_session(directory: Path) -> Recovered:
 
     directory = Path(directory)
     if not directory.is_dir():
-        raise WtpError(f"{directory}: no such folder")
+        raise no_session_folder(directory)
     with FolderLock(directory, "recover"):
         part = directory / INTERRUPTED_TEACH
         if not part.is_file():

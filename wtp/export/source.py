@@ -12,7 +12,7 @@ from wtp.files import file_problem
 from wtp.model.robot import JointLimits
 from wtp.replay.trajectory import check_taught_poses
 from wtp.replay.trajectory_file import TrajectoryFile, arm_limits, read_trajectory_file
-from wtp.teach.outputs import check_same_run
+from wtp.teach.outputs import check_same_run, no_session_folder
 from wtp.teach.program import SignificantPose, load_program
 
 
@@ -40,8 +40,8 @@ def load_export_source(directory: Path) -> ExportSource:
     """Read and check DIR/trajectory.json and DIR/program.json; a WtpError says which command to run first."""
     directory = Path(directory)
     if not directory.is_dir():
-        raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` and "
-                       f"`wtp replay {directory}` first)")
+        raise no_session_folder(directory, f"run `wtp teach PROGRAM --out {directory}` and `wtp replay {directory}` "
+                                           f"first")
     program_path, trajectory_path = directory / "program.json", directory / "trajectory.json"
     if (problem := file_problem(program_path)) not in (None, "missing"):
         raise WtpError(f"{program_path}: {problem}")

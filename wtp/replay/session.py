@@ -36,7 +36,8 @@ import numpy as np
 from wtp.files import FolderLock, new_run_id, write_all_atomic
 from wtp.errors import RecordingError, WtpError
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
-from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint, made_from_replay
+from wtp.teach.outputs import (TEACH_FILES, check_same_run, interrupted_teach_hint, made_from_replay,
+                               no_session_folder)
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
@@ -131,7 +132,7 @@ def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torq
     """Plan, replay and record; see the module docstring."""
     directory = Path(directory)
     if not directory.is_dir():
-        raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` first)")
+        raise no_session_folder(directory, f"run `wtp teach PROGRAM --out {directory}` first")
     with FolderLock(directory, "replay"), deferred_interrupts() as interrupts:
         return _replay(directory, timing, speed, torque, seed, record, on_tick, interrupts, jerk_limited)
 

@@ -37,11 +37,11 @@ def load_inputs(directory: Path) -> Inputs:
     from wtp.recording.reader import read_recording
     from wtp.teach.scenario import load_scenario
 
-    from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint
+    from wtp.teach.outputs import TEACH_FILES, check_same_run, interrupted_teach_hint, no_session_folder
 
     directory = Path(directory)
     if not directory.is_dir():
-        raise WtpError(f"{directory}: no such folder (run `wtp teach PROGRAM --out {directory}` first)")
+        raise no_session_folder(directory, f"run `wtp teach PROGRAM --out {directory}` first")
     hint = interrupted_teach_hint(directory)
     if hint is not None:
         raise WtpError(hint)

@@ -126,6 +126,7 @@ def load_study(path: str | Path) -> Study:
 
 def study_from_dict(data: dict, path: Path) -> Study:
     src = str(path)
+    refuse_other_kind(data, src, "study")
     name = read_header(data, _TOP_KEYS, src, FORMAT_VERSION)
     figures = _read_figures(require(data, "figures", src, ""), src)
     sample = read_table(data.get("sample", {}), src, "sample")

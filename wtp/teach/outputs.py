@@ -29,6 +29,15 @@ SESSION_FILES = TEACH_FILES + REPLAY_FILES + REPORT_FILES + EXPORT_FILES + PART_
 INTERRUPTED_TEACH = "teach.mcap.part"
 
 
+def no_session_folder(directory: Path, hint: str = "") -> WtpError:
+    """The error for a DIR argument that is no folder: a file given for it (program.json, a .toml) says so; a
+    missing one gets `hint` (what to run first)."""
+    directory = Path(directory)
+    if directory.exists() or directory.is_symlink():
+        return WtpError(f"{directory}: is a file, not a session folder: give the folder `wtp teach --out` wrote")
+    return WtpError(f"{directory}: no such folder{f' ({hint})' if hint else ''}")
+
+
 def session_file_problem(path: Path) -> str | None:
     """Words for an output path that is one of a session's own files (or the folder's lock) in a folder that holds
     a session: writing there would replace it (an export, a URDF, a JUnit file or a tool file named
