@@ -324,8 +324,8 @@ def new_run_id() -> str:
 
 def prepare_output_file(path: Path, what: str = "") -> Path:
     """The path of a single output file the user named: its folder created if missing; a WtpError
-    (one line) when it names a folder, a link, a device or pipe, a session's own file or a folder's lock, or
-    cannot be created."""
+    (one line) when it names a folder, a link, a device or pipe, or cannot be created. (A command's --out also
+    refuses a session's own file: wtp.teach.outputs.prepare_user_output_file.)"""
     path = Path(path)
     label = f"{what} {path}" if what else str(path)
     if path.is_symlink():  # /dev/stdout is one: the rename that puts a whole file in place would replace the link
@@ -335,10 +335,6 @@ def prepare_output_file(path: Path, what: str = "") -> Path:
         raise OutputError(f"{label}: is a folder; name the file to write")
     if path.exists() and not path.is_file():  # /dev/null: renamed over, it would be a file after (as root)
         raise OutputError(f"{label}: is a device, pipe or socket; name a regular file to write")
-    from wtp.teach.outputs import session_file_problem  # (wtp.teach.outputs imports this module)
-
-    if (problem := session_file_problem(path)) is not None:
-        raise OutputError(f"{label}: {problem}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:

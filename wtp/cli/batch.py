@@ -19,7 +19,7 @@ from rich.table import Table
 from wtp.batch.runner import ScenarioResult, default_jobs, default_programs, resolve_programs, run_batch, write_junit
 from wtp.console import PipeSafeConsole, escape
 from wtp.errors import WtpError
-from wtp.files import prepare_output_file
+from wtp.teach.outputs import prepare_user_output_file
 from wtp.names import MAX_JOBS
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
 
@@ -34,7 +34,7 @@ def run_batch_cli(programs: list[Path] | None, out: Path, jobs: int | None, juni
         raise WtpError(f"--jobs must be between 1 and {MAX_JOBS}, got {jobs}")
     programs = resolve_programs(programs or default_programs())  # a bad name or file is refused before the header
     if junit is not None:  # its folder made now (CI writes it into --out): a bad path fails before the batch runs
-        prepare_output_file(junit, "--junit")
+        prepare_user_output_file(junit, "--junit")
     jobs = jobs or default_jobs()
     start = time.perf_counter()
 

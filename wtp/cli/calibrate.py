@@ -10,7 +10,7 @@ from wtp.calibration.session import CalibrationResult, calibrate
 from wtp.calibration.summary import report_lines
 from wtp.calibration.toolfile import write_tool_file
 from wtp.errors import CalibrationError
-from wtp.files import prepare_output_file
+from wtp.teach.outputs import prepare_user_output_file
 
 
 def run_calibration_cli(tool_file: Path, out: Path, static: bool, seed: int, duration_s: float, method: str,
@@ -24,7 +24,7 @@ def run_calibration_cli(tool_file: Path, out: Path, static: bool, seed: int, dur
         raise CalibrationError(f"--out {out}: is a folder; name the tool file to write")
     if (Path(out).exists() or Path(out).is_symlink()) and not replace:
         raise CalibrationError(f"--out {out}: exists; give --force to replace it")
-    prepare_output_file(out, "--out")  # its folder made if missing, as export and urdf do
+    prepare_user_output_file(out, "--out")  # its folder made if missing, as export and urdf do
     result = calibrate(tool_file, static=static, seed=seed, duration_s=duration_s, method=method,
                        true_mass_scale=true_mass_scale)
     for line in report_lines(result):

@@ -6,8 +6,8 @@ from pathlib import Path
 
 from wtp.errors import WtpError
 from wtp.export.source import load_export_source
-from wtp.files import (FolderLock, FolderLocked, OutputError, prepare_output_file, write_all_atomic, write_bytes_atomic,
-                       write_text_atomic)
+from wtp.files import FolderLock, FolderLocked, OutputError, write_all_atomic, write_bytes_atomic, write_text_atomic
+from wtp.teach.outputs import prepare_user_output_file
 from wtp.names import EXPORT_DEFAULT_NAMES, EXPORT_FORMATS
 
 
@@ -41,7 +41,7 @@ def _export(directory: Path, fmt: str, out: Path | None) -> list[Path]:
     source = load_export_source(directory)
     out = Path(out) if out is not None else Path(directory) / EXPORT_DEFAULT_NAMES[fmt]
     for target in (out.with_suffix(".src"), out.with_suffix(".dat")) if fmt == "krl" else (out,):
-        prepare_output_file(target, "--out")  # the .dat beside a .src too: a link, a pipe, a session's file
+        prepare_user_output_file(target, "--out")  # the .dat beside a .src too: a link, a pipe, a session's file
     try:
         if fmt == "csv":
             from wtp.export.table import csv_text

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from wtp.errors import WtpError
-from wtp.files import prepare_output_file
+from wtp.teach.outputs import prepare_user_output_file
 from wtp.model.tool import load_tool
 from wtp.model.urdf import write_cell_urdf
 
@@ -13,7 +13,7 @@ from wtp.model.urdf import write_cell_urdf
 def run_urdf(out: Path, tool: Path | None) -> Path:
     """Generate and write the URDF (its folder created if missing); a WtpError names the file and the problem."""
     loaded = load_tool(tool) if tool is not None else None
-    out = prepare_output_file(out)
+    out = prepare_user_output_file(out)
     try:
         write_cell_urdf(out, loaded)
     except OSError as error:

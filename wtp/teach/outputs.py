@@ -17,7 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from wtp.errors import ConfigError, WtpError
-from wtp.files import OutputError, os_problem, read_input_text
+from wtp.files import OutputError, os_problem, prepare_output_file, read_input_text
 from wtp.names import EXPORT_DEFAULT_NAMES
 
 TEACH_FILES = ("teach.mcap", "program.json", "teach.json")
@@ -53,6 +53,15 @@ def session_file_problem(path: Path) -> str | None:
         return (f"is a file of the session in {resolved.parent} ({resolved.name}); writing there would replace "
                 f"it: name another file")
     return None
+
+
+def prepare_user_output_file(path: Path, what: str = "--out") -> Path:
+    """`wtp.files.prepare_output_file` for a file a command's option names (--out, --junit), refusing a session's
+    own file and a folder's lock too (`session_file_problem`): one line, an OutputError."""
+    problem = session_file_problem(path)
+    if problem is not None:
+        raise OutputError(f"{what} {path}: {problem}")
+    return prepare_output_file(path, what)
 
 
 class FolderHoldsSession(WtpError):
