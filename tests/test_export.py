@@ -379,3 +379,15 @@ def test_a_program_of_one_pose_says_why_it_does_not_export(tmp_path):
     result = runner.invoke(app, ["export", str(folder), "--format", "krl"])
     assert result.exit_code == 2 and "1 significant pose taught" in result.output, result.output
     assert len(result.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("speed, first", [(1.0, 25), (0.5, 25), (0.1, 10), (0.013, 2)])
+def test_the_krl_first_move_is_not_faster_than_the_programs_speed(speed, first, tmp_path):
+    """The first motion ran at 25 % whatever the trajectory's --speed: at --speed 0.1 (a first run on the cell at
+    reduced speed) it was the fastest motion of the program."""
+    folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(5), 3, speed=speed)
+    _export(folder, "krl", tmp_path / "p.src")
+    src = (tmp_path / "p.src").read_text().splitlines()
+    first_ptp = next(i for i, line in enumerate(src) if line.startswith("PTP "))
+    overrides = [int(line.split("=")[1]) for line in src[:first_ptp] if line.startswith(("$VEL_", "$ACC_"))]
+    assert overrides and set(overrides) == {first}, overrides

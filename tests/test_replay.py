@@ -252,3 +252,16 @@ def _report(runner, app, out):
     result = runner.invoke(app, ["report", str(out)])
     assert result.exit_code == 0, result.output
     return out / "report.json"
+
+
+def test_the_soft_start_is_not_faster_than_the_replays_speed(taught, tmp_path):
+    """The soft start ran at 25 % of the limits at any --speed: at --speed 0.1 faster than the program after it."""
+    import shutil
+
+    from wtp.replay.session import SOFT_START_SPEED, soft_start_speed
+
+    assert soft_start_speed(1.0) == soft_start_speed(0.5) == SOFT_START_SPEED and soft_start_speed(0.1) == 0.1
+    folder = tmp_path / "run"
+    shutil.copytree(taught[0], folder, ignore=shutil.ignore_patterns(".wtp.lock", "replay*", "trajectory.json"))
+    assert runner.invoke(app, ["replay", str(folder), "--speed", "0.1"]).exit_code == 0
+    assert json.loads((folder / "trajectory.json").read_text())["soft_start"]["speed_fraction"] == 0.1

@@ -10,7 +10,8 @@
 - Before each motion the axis velocity and acceleration overrides ($VEL_AXIS[1..6], $VEL_EXTAX[1],
   $ACC_AXIS, $ACC_EXTAX, integer percent) are set from the replay's trajectory: per axis, the peak
   |qd| (|qdd|) of that stretch over the model's velocity (acceleration) limit, rounded up, 1..100.
-  The first motion, from wherever the arm stands, runs at the replay's soft-start fraction.
+  The first motion, from wherever the arm stands, runs at the replay's soft-start fraction (25 %, or the
+  trajectory's --speed when lower).
 - The header says plainly that the program comes from a simulation and must be checked at reduced
   speed (T1) on the real cell.
 """
@@ -31,7 +32,8 @@ AXES = ("A1", "A2", "E1", "A3", "A4", "A5", "A6")
 APPROXIMATION_CPTP = 50
 """$APO.CPTP [%] for the vias."""
 FIRST_MOVE_PERCENT = 25
-"""Velocity and acceleration override [%] of the first motion (the replay's soft start is 25 % too)."""
+"""Velocity and acceleration override [%] of the first motion (the replay's soft start is 25 % too); a trajectory
+re-timed at a lower --speed moves first at that speed."""
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,23}")
 _POINT = re.compile(r"XP[0-9]+")
 KRL_KEYWORDS = frozenset("""
@@ -142,7 +144,8 @@ def krl_files(source: ExportSource, name: str) -> tuple[str, str]:
     ]
     src = ["&ACCESS RVP", "&REL 1", f"DEF {name}( )", *header,
            ";FOLD INI", "  BAS (#INITMOV,0 )", ";ENDFOLD (INI)", f"$APO.CPTP={APPROXIMATION_CPTP}"]
-    overrides = [([FIRST_MOVE_PERCENT] * 7, [FIRST_MOVE_PERCENT] * 7)] + segment_overrides(source)
+    first = max(1, min(FIRST_MOVE_PERCENT, math.ceil(100 * source.speed - 1e-9)))  # not above the program's --speed
+    overrides = [([first] * 7, [first] * 7)] + segment_overrides(source)
     for pose, (velocity, acceleration), rest in zip(source.poses, overrides, stop_rests(source)):
         label = f" {_comment(pose.label)}" if pose.label else ""
         src.append(f"; pose {pose.index}: {pose.kind}{label}")

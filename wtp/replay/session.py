@@ -50,6 +50,12 @@ from wtp.replay.trajectory import check_joint_vector, check_taught_poses
 
 SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
 SOFT_START_SPEED = 0.25  # fraction of the joint limits for the move to the first pose
+
+
+def soft_start_speed(speed: float) -> float:
+    """The soft start's fraction of the joint limits: SOFT_START_SPEED, or the program's --speed when that is
+    lower (a replay at --speed 0.1 moved to its first pose at 25 %, faster than the program it started)."""
+    return min(SOFT_START_SPEED, float(speed))
 MIN_SPEED = 0.01        # --speed: below 1 % of the joint limits a program would last for ever
 INTERRUPTED_NAME = "replay.interrupted.mcap"
 PROGRESS_EVERY_TICKS = 25  # progress callbacks every 50 ms of simulation
@@ -163,7 +169,8 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     from_q = teach_start(program, source, kinematics)
     if not np.array_equal(from_q, cell.home):  # a new cell is at rest at home already
         cell.reset(from_q)  # where the teach started: the home keyframe may put a long tool's TCP through the floor
-    start = timing_module.soft_start(from_q, trajectory.q[0], kinematics.limits, speed_fraction=SOFT_START_SPEED)
+    start_speed = soft_start_speed(speed)
+    start = timing_module.soft_start(from_q, trajectory.q[0], kinematics.limits, speed_fraction=start_speed)
     q_ref = np.concatenate([start.q, trajectory.q[1:]])
     qd_ref = np.concatenate([start.qd, trajectory.qd[1:]])
     qdd_ref = np.concatenate([start.qdd, trajectory.qdd[1:]])
@@ -207,7 +214,7 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
                           f"{kept}; replay.mcap and trajectory.json are as before", interrupts[0])
     wall = time.perf_counter() - wall_start - (compile_seconds() - compiled_before)  # a first run's compile left out
     summary = {**identity, **trajectory.to_dict()}
-    summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": SOFT_START_SPEED,
+    summary["soft_start"] = {"duration_s": start.duration_s, "speed_fraction": start_speed,
                              "from_q": from_q.tolist()}
     summary["speed"] = speed
     summary["time_optimal_duration_s"] = optimal.duration_s
