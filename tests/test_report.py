@@ -430,13 +430,17 @@ def test_the_replay_section_reports_how_close_the_replayed_arm_came_to_the_limit
     q[1, 3] = limits.position_upper[3] - np.radians(4.9)
     tcp = np.tile([0.5, 0.0, 0.4], (3, 1))
     tcp[2, 2] = safety.workspace_min_m[2] - 5e-4
-    inputs = SimpleNamespace(replay=SimpleNamespace(q=q, tcp_position=tcp), scenario=SimpleNamespace(safety=safety),
-                             notes=[])
-    margins = _replay_margins(inputs)
-    assert margins == {"joint_limit_distance_min_deg": pytest.approx(4.9), "workspace_margin_min_mm": pytest.approx(-0.5)}
-    assert len(inputs.notes) == 2, inputs.notes
-    assert inputs.notes[0].startswith("the replay came 4.90 deg from joint4's limit, inside the 5 deg margin")
-    assert inputs.notes[1].startswith("the replayed TCP went 0.50 mm outside the program's workspace box")
+    for extraction, why in (({}, "extracted without holding the path inside the margins and the box"),
+                            ({"bounds": {}}, "the servo's tracking error, or the path between two consecutive")):
+        inputs = SimpleNamespace(replay=SimpleNamespace(q=q, tcp_position=tcp), scenario=SimpleNamespace(safety=safety),
+                                 program=SimpleNamespace(extraction=extraction), notes=[])
+        margins = _replay_margins(inputs)
+        assert margins == {"joint_limit_distance_min_deg": pytest.approx(4.9),
+                           "workspace_margin_min_mm": pytest.approx(-0.5)}
+        assert len(inputs.notes) == 2, inputs.notes
+        assert inputs.notes[0].startswith("the replay came 4.90 deg from joint4's limit, inside the 5 deg margin")
+        assert inputs.notes[1].startswith("the replayed TCP went 0.50 mm outside the program's workspace box")
+        assert all(why in note for note in inputs.notes), inputs.notes
     unknown = SimpleNamespace(replay=inputs.replay, scenario=None, notes=[])  # the program cannot be read: its box
     assert _replay_margins(unknown) == {"joint_limit_distance_min_deg": pytest.approx(4.9),
                                         "workspace_margin_min_mm": None} and unknown.notes == []

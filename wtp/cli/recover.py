@@ -42,7 +42,7 @@ def recover_session(directory: Path) -> Recovered:
     from wtp.model.tool import load_tool
     from wtp.recording.reader import read_recording
     from wtp.recording.recovery import recover_recording
-    from wtp.teach.keyframes import extract_significant_poses
+    from wtp.teach.keyframes import PathBounds, extract_significant_poses
     from wtp.teach.program import TaughtProgram, write_program
     from wtp.teach.scenario import load_scenario
 
@@ -68,10 +68,10 @@ def recover_session(directory: Path) -> Recovered:
             tool = load_tool(meta.get("tool", ""))
         except WtpError as error:
             raise WtpError(f"{directory / 'teach.mcap'}: its tool file cannot be read ({error})") from None
-        settle_s, name, true_mass_kg = 0.0, meta.get("name"), tool.mass_kg
+        settle_s, name, true_mass_kg, safety = 0.0, meta.get("name"), tool.mass_kg, None
         try:
             scenario = load_scenario(meta["program"])
-            settle_s, name = scenario.teach.settle_s, scenario.name
+            settle_s, name, safety = scenario.teach.settle_s, scenario.name, scenario.safety
             true_mass_kg = tool.mass_kg * scenario.true_mass_scale
         except (KeyError, WtpError):
             tares = [e["time_s"] for e in recording.events if e["kind"] == "tare"]
@@ -81,9 +81,11 @@ def recover_session(directory: Path) -> Recovered:
         marks = [(k["time_s"], k["label"] or None) for k in recording.keyframes
                  if k["kind"] == "mark" and t[start] <= k["time_s"] <= t[-1]]
         kinematics = Kinematics(tool)
+        limits = kinematics.limits
         poses, extraction = extract_significant_poses(
             t[start:], recording.q[start:], recording.tcp_position[start:], recording.tcp_quaternion_xyzw[start:],
-            marks, fk=lambda q: kinematics.frame_pose(q, "tcp")[1])
+            marks, fk=lambda q: kinematics.frame_pose(q, "tcp")[1],
+            bounds=None if safety is None else PathBounds.of(safety, limits.position_lower, limits.position_upper))
         run_id = meta.get("run_id") or None
         dt = float(meta.get("control_dt_s", t[1] - t[0]))
         program = TaughtProgram(

@@ -115,6 +115,17 @@ class SafetyParams:
                               f"must be in [0, {JOINT_MARGIN_MAX_DEG:g}), got {self.joint_margin_deg!r}")
         object.__setattr__(self, "joint_margin_deg", margin)
 
+    def box_margin_m(self, p_tcp: np.ndarray) -> np.ndarray:
+        """How far inside the workspace box each TCP position (..., 3) is [m]: its distance to the nearest wall,
+        negative outside (then the largest overshoot of a wall)."""
+        p_tcp = np.asarray(p_tcp, dtype=float)
+        return np.min(np.minimum(p_tcp - self.workspace_min_m, self.workspace_max_m - p_tcp), axis=-1)
+
+    def joint_bounds(self, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joint range the teach holds [rad]: the position limits `lower`, `upper` less the margin."""
+        margin = math.radians(self.joint_margin_deg)
+        return np.asarray(lower, dtype=float) + margin, np.asarray(upper, dtype=float) - margin
+
 
 class SafetyMonitor:
     """Applies the caps to the admittance twist and watches the sensor; collects events (see `take_events`)."""

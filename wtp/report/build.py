@@ -102,15 +102,18 @@ def _replay_margins(inputs: Inputs) -> dict:
     p = inputs.replay.tcp_position
     if safety is None:
         return {"joint_limit_distance_min_deg": closest_deg, "workspace_margin_min_mm": None}
-    margin_mm = 1e3 * float(np.min(np.minimum(p - safety.workspace_min_m, safety.workspace_max_m - p)))
+    margin_mm = 1e3 * float(np.min(safety.box_margin_m(p)))
+    # program.json's poses from a wtp that did not hold its path inside the margins and the box (keyframes, step 4)
+    unbounded = "bounds" not in inputs.program.extraction
+    why = ("the path through poses taught at the {0} swings past it between them: these poses were extracted "
+           "without holding the path inside the margins and the box (an earlier wtp); the servo's tracking error adds"
+           if unbounded else "the servo's tracking error, or the path between two consecutive taught samples")
     if closest_deg < safety.joint_margin_deg - REPLAY_MARGIN_SLACK_DEG:
         inputs.notes.append(f"the replay came {closest_deg:.2f} deg from {JOINT_NAMES[joint]}'s limit, inside the "
-                            f"{safety.joint_margin_deg:g} deg margin the teach held (the path through poses "
-                            f"taught at the margin swings past it between them, and the servo's tracking error adds)")
+                            f"{safety.joint_margin_deg:g} deg margin the teach held ({why.format('margin')})")
     if margin_mm < -REPLAY_WALL_SLACK_MM:
         inputs.notes.append(f"the replayed TCP went {-margin_mm:.2f} mm outside the program's workspace box "
-                            f"(the path through poses taught at a wall swings past it between them, and the servo's "
-                            f"tracking error adds)")
+                            f"({why.format('wall')})")
     return {"joint_limit_distance_min_deg": closest_deg, "workspace_margin_min_mm": margin_mm}
 
 

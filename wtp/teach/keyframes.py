@@ -43,10 +43,19 @@ The rule (all figures are `ExtractionParams` fields; defaults in brackets):
    spline is usually the closer (its error grows with the 4th power of the pose spacing, the
    polyline's with the 2nd), so raising `linear_tolerance_m` gives fewer vias that still meet
    `path_tolerance_m` on the reference curve.
+4. BOUNDS (given `bounds`: the teach's joint range less its margin and its workspace box). A
+   spline through poses taught at a margin or a wall swings past it between them (0.05 deg into
+   the margin on the shipped joint_limit), and the replay would move the arm where the teach did
+   not let it go. So the reference curve must also stay inside the joint range and the box
+   wherever the taught path did: at each taught sample's point of the curve, every joint and the
+   TCP no farther out than both the bound and that sample (within `BOUND_SLACK_RAD`,
+   `BOUND_SLACK_M`). Where it is not, the sample that is farthest out becomes a via and steps 2-4
+   repeat, as for step 3 (with two poses the curve is the joint-space line, inside the joint
+   range but not always inside the box).
 
 The result figures (`extraction` dict): the parameters, the numbers of stops, vias, pauses and
-marks, the largest deviations achieved (linear and spline, [mm]; joint, [rad]) and, per stop,
-why it is one.
+marks, the largest deviations achieved (linear and spline, [mm]; joint, [rad]), the curve's
+closest approach to the bounds (with `bounds`) and, per stop, why it is one.
 
 Conventions: q in [rad] in `JOINT_NAMES` order; positions in [m] in world; quaternions x-y-z-w
 (Foxglove, Pinocchio order), unlike MuJoCo's w-x-y-z.
@@ -65,9 +74,48 @@ from wtp.errors import ConfigError, ProgramError
 from wtp.names import N_JOINTS
 from wtp.teach.program import SignificantPose
 
-__all__ = ["RULE", "ExtractionParams", "extract_significant_poses"]
+__all__ = ["RULE", "ExtractionParams", "PathBounds", "extract_significant_poses"]
 
 RULE = "stops (start, end, pauses, marks) + joint-space RDP checked in Cartesian space, linear and spline"
+BOUNDED_RULE = RULE + "; the spline inside the joint margins and the workspace box where the taught path was"
+
+BOUND_SLACK_RAD = 1e-5
+"""How far past the joint range less its margin [rad] the reference curve may go where the taught path did not
+(0.0006 deg: ten encoder counts of the measured path), at the taught samples' points of it; between two consecutive
+samples, where no via can go, a cubic through samples 2 ms apart goes a few 1e-5 rad farther where the taught path
+brakes onto its margin line (the rule's figures include those points)."""
+BOUND_SLACK_M = 1e-5
+"""How far outside the workspace box [m] the reference curve's TCP may go where the taught path did not."""
+
+
+@dataclass(frozen=True)
+class PathBounds:
+    """Where the replay's path must stay wherever the taught path did (rule, step 4).
+
+    Attributes:
+        joint_lower, joint_upper: (7,) the joint range less the teach's margin [rad].
+        box_min, box_max: (3,) the workspace box of the TCP in world [m].
+    """
+
+    joint_lower: np.ndarray
+    joint_upper: np.ndarray
+    box_min: np.ndarray
+    box_max: np.ndarray
+
+    @classmethod
+    def of(cls, safety, position_lower: np.ndarray, position_upper: np.ndarray) -> "PathBounds":
+        """The bounds a teach with `safety` (a `SafetyParams`) holds, for an arm with these limits [rad]."""
+        lower, upper = safety.joint_bounds(position_lower, position_upper)
+        return cls(lower, upper, np.asarray(safety.workspace_min_m, dtype=float),
+                   np.asarray(safety.workspace_max_m, dtype=float))
+
+    def joint_excess(self, q: np.ndarray) -> np.ndarray:
+        """(N, 7) how far past the range each joint is [rad] (0 inside)."""
+        return np.maximum(np.maximum(self.joint_lower - q, q - self.joint_upper), 0.0)
+
+    def box_excess(self, p: np.ndarray) -> np.ndarray:
+        """(N,) how far outside the box each TCP position is [m] (0 inside)."""
+        return np.maximum(np.max(np.maximum(self.box_min - p, p - self.box_max), axis=-1), 0.0)
 
 
 @dataclass(frozen=True)
@@ -122,6 +170,7 @@ def extract_significant_poses(
     *,
     fk: Callable[[np.ndarray], np.ndarray],
     params: ExtractionParams = ExtractionParams(),
+    bounds: PathBounds | None = None,
 ) -> tuple[list[SignificantPose], dict]:
     """Reduces a taught path to its significant poses by the rule of the module docstring.
 
@@ -133,13 +182,18 @@ def extract_significant_poses(
         marks: the operator's "mark this pose" events, (time [s], label or None).
         fk: q (7,) -> TCP position (3,) in world [m], for the tool used while teaching.
         params: the rule's parameters.
+        bounds: the joint range and box the reference curve must keep where the taught path did
+            (step 4; None: not checked).
 
     Returns:
         The poses in time order (stops and vias, `index` 0..n-1), and the `extraction` dict:
         {"rule", "params", "n_samples", "n_poses", "n_stops", "n_vias", "n_pauses", "n_marks",
         "max_deviation_mm" (the larger of the two below), "max_deviation_linear_mm",
         "max_deviation_spline_mm" (None without the spline check), "max_joint_deviation_rad",
-        "reference_spline", "stops": [{"pose", "time_s", "sources", "still_s"}]}.
+        "reference_spline", "stops": [{"pose", "time_s", "sources", "still_s"}]}; with `bounds`
+        also "bounds": {"joint_margin_min_rad", "box_margin_min_mm"}: the reference curve's
+        closest approach to the joint range less the margin and to the box's walls at the taught
+        samples' points (negative: that far past, where the taught path was too).
 
     Raises:
         ProgramError (a ValueError): the arrays do not fit together, times do not increase, a mark lies outside
@@ -164,7 +218,7 @@ def extract_significant_poses(
     _check_fk_residual(q, p, fk, min(params.path_tolerance_m, params.linear_tolerance_m))
     stop_sources, pauses, still_s = _find_stops(t, q, p, marks, params)
     stop_indices = sorted(stop_sources)
-    search = _ViaSearch(q, p, fk, params)
+    search = _ViaSearch(q, p, fk, params, bounds)
     kept, linear_max, spline_max, joint_max = search.run(stop_indices)
 
     stops = set(stop_indices)
@@ -182,7 +236,7 @@ def extract_significant_poses(
                                      tcp_position_m=p[k], tcp_quaternion_xyzw=quat[k], label=label))
     n_stops = len(stop_indices)
     extraction = {
-        "rule": RULE,
+        "rule": RULE if bounds is None else BOUNDED_RULE,
         "params": dataclasses.asdict(params),
         "n_samples": int(n),
         "n_poses": len(poses),
@@ -198,6 +252,9 @@ def extract_significant_poses(
                             "u = cumulative joint-space chord length between the segment's poses",
         "stops": stop_figures,
     }
+    if bounds is not None:
+        joint_margin, box_margin = search.closest_to_bounds(kept)
+        extraction["bounds"] = {"joint_margin_min_rad": joint_margin, "box_margin_min_mm": _mm(box_margin)}
     return poses, extraction
 
 
@@ -278,9 +335,10 @@ def _nearest(t: np.ndarray, time: float) -> int:
 
 
 class _ViaSearch:
-    """Steps 2 and 3 of the rule on the segments between stops."""
+    """Steps 2, 3 and 4 of the rule on the segments between stops."""
 
-    def __init__(self, q: np.ndarray, p: np.ndarray, fk: Callable, params: ExtractionParams):
+    def __init__(self, q: np.ndarray, p: np.ndarray, fk: Callable, params: ExtractionParams,
+                 bounds: PathBounds | None = None):
         self.q = q
         self.p = p
         self.fk = fk
@@ -289,35 +347,49 @@ class _ViaSearch:
         self.spline_tol = params.path_tolerance_m
         self.joint_tol = params.joint_tolerance_rad
         self.spline_check = params.spline_check
+        self.bounds = bounds
         # Coarse first look at every `stride`-th sample: splits far from tolerance cost little fk.
         self.stride = 8
         # Intervals (i, j) that met the linear tolerances -> (Cartesian, joint) deviation [m, rad].
         self.accepted: dict[tuple[int, int], tuple[float, float]] = {}
+        # The final curve's closest approach to the bounds (step 4) [rad, m].
+        self.joint_margin_min = math.inf
+        self.box_margin_min = math.inf
 
     def run(self, stop_indices: list[int]) -> tuple[list[int], float, float | None, float]:
         kept_all: list[int] = [stop_indices[0]]
         spline_max = 0.0
+        check_curve = self.spline_check or self.bounds is not None
         for a, b in zip(stop_indices[:-1], stop_indices[1:]):
             kept = self._simplify(a, b)
-            for _ in range(100 if self.spline_check else 0):
-                worst, bad = self._spline_deviation(kept)
-                if not bad:
-                    spline_max = max(spline_max, worst)
+            for _ in range(100 if check_curve else 0):
+                curve = self._check_curve(kept)
+                if not curve.bad:
                     break
                 # The worst samples become vias; step 2 again on the split intervals.
-                kept = sorted(set(kept) | set(bad))
+                kept = sorted(set(kept) | set(curve.bad))
                 refined = [kept[0]]
                 for i, j in zip(kept[:-1], kept[1:]):
                     refined.extend(self._simplify(i, j)[1:])
                 kept = refined
-            else:
-                if self.spline_check:  # not reached in practice: every split brings the curve closer
-                    spline_max = max(spline_max, self._spline_deviation(kept)[0])
+            else:  # not reached in practice: every split brings the curve closer
+                curve = self._check_curve(kept) if check_curve else None
+            if curve is not None:
+                spline_max = max(spline_max, curve.worst)
+                self.joint_margin_min = min(self.joint_margin_min, curve.joint_margin)
+                self.box_margin_min = min(self.box_margin_min, curve.box_margin)
             kept_all.extend(kept[1:])
         final = list(zip(kept_all[:-1], kept_all[1:]))
         linear_max = max((self.accepted[i][0] for i in final if i in self.accepted), default=0.0)
         joint_max = max((self.accepted[i][1] for i in final if i in self.accepted), default=0.0)
         return kept_all, linear_max, (spline_max if self.spline_check else None), joint_max
+
+    def closest_to_bounds(self, kept: list[int]) -> tuple[float, float]:
+        """The final curve's closest approach to the joint range less the margin [rad] and to the box [m],
+        over the taught samples' points of it and the poses."""
+        poses = _CurveCheck(joint_margin=self.joint_margin_min, box_margin=self.box_margin_min)
+        poses.closest(self.bounds, self.q[kept], self.p[kept])
+        return poses.joint_margin, poses.box_margin
 
     def _chord(self, i: int, j: int, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s_k, q_lin_k): projection of q_k onto the chord q_i -> q_j, and the point there."""
@@ -329,10 +401,12 @@ class _ViaSearch:
             s = np.clip((self.q[ks] - self.q[i]) @ d / dd, 0.0, 1.0)
         return s, self.q[i] + s[:, None] * d
 
-    def _cartesian(self, q_path: np.ndarray, ks: np.ndarray) -> np.ndarray:
+    def _positions(self, q_path: np.ndarray) -> np.ndarray:
         fk = self.fk
-        positions = np.array([fk(x) for x in q_path], dtype=float).reshape(len(ks), 3)
-        return np.linalg.norm(positions - self.p[ks], axis=1)
+        return np.array([fk(x) for x in q_path], dtype=float).reshape(len(q_path), 3)
+
+    def _cartesian(self, q_path: np.ndarray, ks: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(self._positions(q_path) - self.p[ks], axis=1)
 
     def _simplify(self, a: int, b: int) -> list[int]:
         """Kept samples a..b (both included) so that every interval meets the linear tolerances."""
@@ -369,25 +443,70 @@ class _ViaSearch:
                 todo.append((split, j))
         return sorted(kept)
 
-    def _spline_deviation(self, kept: list[int]) -> tuple[float, list[int]]:
-        """Largest deviation from the reference spline of a segment, and the worst sample of each bad interval."""
-        if len(kept) < 3:
-            return 0.0, []  # two poses: the spline is the straight line, already checked
+    def _check_curve(self, kept: list[int]) -> "_CurveCheck":
+        """The reference spline of a segment against the taught samples (step 3) and the bounds (step 4): the
+        largest deviation, the sample to add in each bad interval, the closest approach to the bounds."""
+        check = _CurveCheck()
+        if len(kept) < 3 and self.bounds is None:
+            return check  # two poses: the spline is the straight line, already checked
         from scipy.interpolate import CubicSpline
 
         q_kept = self.q[kept]
         u = np.concatenate([[0.0], np.cumsum(np.maximum(np.linalg.norm(np.diff(q_kept, axis=0), axis=1), 1e-9))])
-        spline = CubicSpline(u, q_kept, axis=0, bc_type="not-a-knot")
-        worst = 0.0
-        bad = []
+        spline = CubicSpline(u, q_kept, axis=0, bc_type="not-a-knot")  # two poses: the line
         for m, (i, j) in enumerate(zip(kept[:-1], kept[1:])):
             if j - i < 2:
+                if self.bounds is not None:
+                    self._closest_between(spline(u[m] + _BETWEEN * (u[m + 1] - u[m])), check)
                 continue
             ks = np.arange(i + 1, j)
             s, _ = self._chord(i, j, ks)
-            dev = self._cartesian(spline(u[m] + s * (u[m + 1] - u[m])), ks)
-            w = int(np.argmax(dev))
-            worst = max(worst, float(dev[w]))
-            if dev[w] > self.spline_tol:
-                bad.append(int(ks[w]))
-        return worst, bad
+            q_curve = spline(u[m] + s * (u[m + 1] - u[m]))
+            p_curve = self._positions(q_curve)
+            if self.spline_check and len(kept) >= 3:
+                dev = np.linalg.norm(p_curve - self.p[ks], axis=1)
+                w = int(np.argmax(dev))
+                check.worst = max(check.worst, float(dev[w]))
+                if dev[w] > self.spline_tol:
+                    check.bad.append(int(ks[w]))
+            if self.bounds is not None:
+                check.bad.extend(self._past_bounds(ks, q_curve, p_curve, check))
+        check.bad = sorted(set(check.bad))
+        return check
+
+    def _past_bounds(self, ks: np.ndarray, q_curve: np.ndarray, p_curve: np.ndarray, check: "_CurveCheck") -> list[int]:
+        """The samples of an interval whose curve points are farthest past the bounds where the taught samples were
+        not (one for the joints, one for the box; none if within the slack)."""
+        b = self.bounds
+        check.closest(b, q_curve, p_curve)
+        joint_past = np.max(b.joint_excess(q_curve) - b.joint_excess(self.q[ks]), axis=1) - BOUND_SLACK_RAD
+        box_past = b.box_excess(p_curve) - b.box_excess(self.p[ks]) - BOUND_SLACK_M
+        return [int(ks[np.argmax(past)]) for past in (joint_past, box_past) if np.max(past) > 0]
+
+
+    def _closest_between(self, q_curve: np.ndarray, check: "_CurveCheck") -> None:
+        """The curve between two consecutive taught samples, for the figures only: no sample there can become a via
+        (a cubic through samples 2 ms apart can go a few 1e-5 rad past the bounds where the taught path brakes
+        onto them, as the samples at each end do not)."""
+        check.closest(self.bounds, q_curve, self._positions(q_curve))
+
+
+_BETWEEN = np.array([0.25, 0.5, 0.75])
+"""Where the curve between two consecutive taught samples is checked against the bounds (fractions of the way)."""
+
+
+@dataclass
+class _CurveCheck:
+    """What `_ViaSearch._check_curve` found on one segment's curve [m, rad]."""
+
+    worst: float = 0.0
+    bad: list[int] = dataclasses.field(default_factory=list)
+    joint_margin: float = math.inf
+    box_margin: float = math.inf
+
+    def closest(self, bounds: PathBounds, q_curve: np.ndarray, p_curve: np.ndarray) -> None:
+        """Takes in the closest approach of these curve points to the joint range and to the box's walls."""
+        self.joint_margin = min(self.joint_margin, float(np.min(np.minimum(q_curve - bounds.joint_lower,
+                                                                           bounds.joint_upper - q_curve))))
+        self.box_margin = min(self.box_margin, float(np.min(np.minimum(p_curve - bounds.box_min,
+                                                                       bounds.box_max - p_curve))))

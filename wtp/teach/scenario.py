@@ -256,7 +256,6 @@ def check_setup(scenario: Scenario, kinematics: Kinematics, start_q: np.ndarray 
     """
     src, safety = scenario.source, scenario.safety
     limits = kinematics.limits
-    margin = math.radians(safety.joint_margin_deg)
     chosen = (scenario.teach.start_q is None and start_q is not None  # wtp's, for a TCP outside the box at home
               and not np.array_equal(start_q, kinematics.home))
     if start_q is None:
@@ -264,15 +263,15 @@ def check_setup(scenario: Scenario, kinematics: Kinematics, start_q: np.ndarray 
     start_q = np.asarray(start_q, dtype=float)
     key = ("teach.start_q" if scenario.teach.start_q is not None else
            "the start wtp chose" if chosen else "the home keyframe")
-    for name, q, lower, upper in zip(JOINT_NAMES, start_q, limits.position_lower + margin,
-                                     limits.position_upper - margin):
+    for name, q, lower, upper in zip(JOINT_NAMES, start_q, *safety.joint_bounds(limits.position_lower,
+                                                                                limits.position_upper)):
         if not lower <= q <= upper:
             raise ConfigError(src, "teach.start_q", f"{name} = {math.degrees(q):.2f} deg is outside its limits less "
                               f"the {safety.joint_margin_deg:g} deg margin [{math.degrees(lower):.1f}, "
                               f"{math.degrees(upper):.1f}] deg")
     low, high = safety.workspace_min_m, safety.workspace_max_m
     p_start = kinematics.frame_pose(start_q, "tcp")[1]
-    if np.any(p_start < low) or np.any(p_start > high):
+    if safety.box_margin_m(p_start) < 0:
         hint = "" if scenario.teach.start_q is not None else (
             "; no pose of the home orientation puts it inside (out of reach, or past a joint's margin): set "
             "[teach] start_q to a start with the TCP inside the box")
@@ -289,7 +288,7 @@ def check_setup(scenario: Scenario, kinematics: Kinematics, start_q: np.ndarray 
             continue
         target = np.array(step.position_m, dtype=float) if step.position_m is not None else target + step.offset_m
         where = f"{src}: steps[{i}].{'position_m' if step.position_m is not None else 'offset_m'}"
-        if np.any(target < low) or np.any(target > high):
+        if safety.box_margin_m(target) < 0:
             warnings.append(f"{where}: the target {_metres(target)} m is outside the workspace box "
                             f"{_metres(low)} .. {_metres(high)} m: the arm stops at the wall")
         distance = float(np.linalg.norm(target - shoulder))

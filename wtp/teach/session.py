@@ -32,7 +32,7 @@ from wtp.control.compensation import CompensationMode
 from wtp.control.controller import REST_SPEED_M_S, TARE_WINDOW_S, Command, Controller, ControllerParams, Event
 from wtp.files import FolderLock, new_run_id, output_folder, write_json_atomic
 from wtp.jit import compile_seconds, prepare
-from wtp.teach.keyframes import extract_significant_poses
+from wtp.teach.keyframes import PathBounds, extract_significant_poses
 from wtp.teach.program import TaughtProgram, write_program
 from wtp.teach.tick_log import RECORDED_FIELDS, SessionLog, fill_tick, recorded_offsets
 from wtp.operators.hand import HandCommand
@@ -301,10 +301,12 @@ class TeachSession:
         fk = lambda q: self.kin_meas.frame_pose(q, "tcp")[1]  # noqa: E731
         t = times[start:end]
         marks = [(time_s, label) for time_s, label in marks if t[0] <= time_s <= t[-1]]
+        sc = self.scenario
+        limits = self.kin_meas.limits
         poses, extraction = extract_significant_poses(
             t, log.view("q")[start:end], log.view("tcp_position")[start:end],
-            log.view("tcp_quaternion_xyzw")[start:end], marks, fk=fk)
-        sc = self.scenario
+            log.view("tcp_quaternion_xyzw")[start:end], marks, fk=fk,
+            bounds=PathBounds.of(sc.safety, limits.position_lower, limits.position_upper))
         return TaughtProgram(
             poses=tuple(poses), joint_names=JOINT_NAMES, teach_duration_s=float(t[-1] - t[0]),
             tool={"name": self.tool.name, "file": self._tool_file, "mass_kg": self.tool.mass_kg,
@@ -490,7 +492,7 @@ class TeachSession:
             "min_singular_value": float(np.min(log.view("min_singular_value"))) if n else None,
             "max_joint_speed_ratio": float(np.max(np.abs(log.view("qd_true")) / limits.velocity)) if n else None,
             "joint_limit_distance_min_deg": float(np.degrees(np.min(limit_distance))) if n else None,
-            "workspace_margin_min_mm": _workspace_margin_min_mm(log.view("tcp_true"), self.scenario.safety),
+            "workspace_margin_min_mm": _box_margin_min_mm(log.view("tcp_true"), self.scenario.safety),
             # limit counts are episodes (a limit biting again within EPISODE_GAP_S is one); limit_bites counts
             # every separate bite (what limit_events counted before episodes)
             "limit_events": sum(1 for e in events if e["kind"] == "limit"),
@@ -527,12 +529,9 @@ def _peak_tcp_motion(t: np.ndarray, p: np.ndarray, window_s: float = 0.02) -> tu
     return float(np.max(np.linalg.norm(velocity, axis=1))), float(np.max(np.linalg.norm(acceleration, axis=1)))
 
 
-def _workspace_margin_min_mm(p_tcp_true: np.ndarray, safety) -> float | None:
+def _box_margin_min_mm(p_tcp_true: np.ndarray, safety) -> float | None:
     """The true TCP's closest approach to the workspace box's walls [mm] (negative: that far outside)."""
-    if not p_tcp_true.shape[0]:
-        return None
-    inside = np.minimum(p_tcp_true - safety.workspace_min_m, safety.workspace_max_m - p_tcp_true)
-    return 1e3 * float(np.min(inside))
+    return 1e3 * float(np.min(safety.box_margin_m(p_tcp_true))) if p_tcp_true.shape[0] else None
 
 
 def _motion_after_first_fault_mm(log: SessionLog, events: list[dict]) -> float | None:

@@ -8,7 +8,6 @@ where the teach did (program.json `settings.start_q`).
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -24,10 +23,6 @@ _IK_ITERATIONS = 100
 _IK_TOLERANCE = 1e-9  # [m] and [rad], the norm of the pose error
 
 
-def box_violation(p: np.ndarray, low: np.ndarray, high: np.ndarray) -> bool:
-    return bool(np.any(p < low) or np.any(p > high))
-
-
 def start_pose(start_q: np.ndarray | None, safety: SafetyParams, kinematics: Kinematics) -> tuple[np.ndarray, str | None]:
     """The session's start joints [rad] and, when wtp chose them instead of the home keyframe, a line saying so
     (for the operator). `start_q`: the program's own (taken as it is: the set-up check judges it)."""
@@ -36,14 +31,13 @@ def start_pose(start_q: np.ndarray | None, safety: SafetyParams, kinematics: Kin
     home = kinematics.home
     rotation, p_home = kinematics.frame_pose(home, "tcp")
     low, high = np.asarray(safety.workspace_min_m), np.asarray(safety.workspace_max_m)
-    if not box_violation(p_home, low, high):
+    if safety.box_margin_m(p_home) >= 0:
         return home, None
     inset = np.minimum(START_INSIDE_BOX_M, (high - low) / 4)
     target = np.clip(p_home, low + inset, high - inset)
     q = _pose_ik(kinematics, home, rotation, target)
-    margin = math.radians(safety.joint_margin_deg)
-    limits = kinematics.limits
-    if q is None or np.any(q < limits.position_lower + margin) or np.any(q > limits.position_upper - margin):
+    lower, upper = safety.joint_bounds(kinematics.limits.position_lower, kinematics.limits.position_upper)
+    if q is None or np.any(q < lower) or np.any(q > upper):
         return home, None  # no such pose: the set-up check refuses the home keyframe, naming start_q
     values = ", ".join(f"{round(v, 4) + 0.0:.4f}" for v in q)  # + 0.0: no "-0.0000"
     return q, (f"the home keyframe puts the TCP at {_metres(p_home)} m, outside the workspace box: the session "
