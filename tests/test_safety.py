@@ -13,7 +13,7 @@ from wtp.cell.sim import Cell, SimParams
 from wtp.control.admittance import Admittance, AdmittanceParams
 from wtp.control.ik import DifferentialIK, IKParams
 from wtp.control.safety import SafetyMonitor, SafetyParams
-from wtp.errors import SimulationDiverged
+from wtp.errors import ConfigError, SimulationDiverged
 from wtp.model.robot import Kinematics
 from wtp.model.tool import load_tool
 from wtp.operators.hand import HandCommand
@@ -357,6 +357,54 @@ def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it
           f"steady {worst_steady_mm:.4f} mm")
     assert sessions >= 10 and at_wall >= 7
     assert worst_mm >= -0.2 and worst_steady_mm >= -0.05
+
+def test_a_long_tool_pressed_into_the_floor_while_a_joint_is_held_at_its_margin_stays_inside(tmp_path):
+    """8 scripted sessions with long random tools (0.4-2 kg, TCP 0.45-0.8 m out, mounts pitched 15-40 deg, the
+    shape of probe 6's 0.7 m spear): the hand drives the TCP 0.1-0.2 m down into the box's floor, holds, then
+    moves on along it with a turn that takes joint 6 to its margin. With joint 6 held the other joints are
+    singular in the arm's plane (two joints for three in-plane motions): the box's slide asked them for 1e5
+    rad/s, the uniform scaling stopped the recede from the deflected floor, and the true TCP stayed past the
+    floor by the arm's deflection (-0.32 and -0.30 mm in two of these sessions before; -0.41 mm on probe 6's).
+    Now within 0.05 mm of it throughout (the step down into the floor included)."""
+    rng = np.random.default_rng(1)
+    kept, pressed, worst_mm = 0, 0, np.inf
+    for run in range(8):
+        tool = tmp_path / f"spear{run}.toml"
+        tool.write_text(f"""format = 1
+name = "spear{run}"
+mass_kg = {rng.uniform(0.4, 2.0):.4g}
+com_m = [0.0, 0.0, {rng.uniform(0.05, 0.2):.4g}]
+[inertia]
+ixx = 0.01
+iyy = 0.01
+izz = 0.001
+[mount]
+position_m = [0.0, 0.0, 0.01]
+rpy_deg = [0.0, {rng.uniform(15.0, 40.0):.4g}, 0.0]
+[tcp]
+position_m = [0.0, 0.0, {rng.uniform(0.45, 0.8):.4g}]
+[grasp]
+position_m = [0.0, 0.0, 0.2]
+""")
+        steps = [{"action": "move", "offset_m": [0.0, 0.0, -float(rng.uniform(0.1, 0.2))], "duration_s": 2.0},
+                 {"action": "hold", "duration_s": 1.0},
+                 {"action": "move", "offset_m": [float(rng.uniform(-0.1, 0.15)), float(rng.uniform(-0.15, 0.15)), 0.1],
+                  "turn_deg": [0.0, float(rng.uniform(10.0, 30.0)), 0.0], "duration_s": 2.0},
+                 {"action": "hold", "duration_s": 1.0}, {"action": "release", "duration_s": 0.5}]
+        try:
+            scenario = scenario_from_dict({"format": 1, "name": f"spear{run}", "tool": str(tool), "seed": run,
+                                           "steps": steps}, tmp_path / f"spear{run}.program.toml")
+            summary = TeachSession(scenario).run(None).summary
+        except ConfigError:  # the home keyframe puts this tool's TCP under the floor, and no pose of its orientation
+            continue         # is inside the box (the set-up check refuses it)
+        kept += 1
+        worst_mm = min(worst_mm, summary["workspace_margin_min_mm"])
+        pressed += summary["workspace_margin_min_mm"] < 0.05 and summary["joint_margin_stops"] >= 1
+    print(f"{kept} of 8 sessions set up, {pressed} pressed into the floor with joint 6 held; closest approach "
+          f"{worst_mm:.4f} mm")
+    assert kept >= 5 and pressed >= 4
+    assert worst_mm >= -0.05
+
 
 # --- a diverging simulation ------------------------------------------------------------
 

@@ -291,7 +291,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
         free[i] = True
         at_margin[i] = False
     new_qd = np.empty(n)
-    if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
+    if not _damped_solve(J, twist, z, free, fixed_qd, lam2, 0.0, singular_threshold, new_qd):
         return sigma_min, 1.0, False, False, 0, 0.0, overpowered
     speed_scale = 1.0
     while True:
@@ -313,7 +313,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
                 over = True
         if not over:
             break
-        if not _damped_solve(J, twist, z, free, fixed_qd, lam2, new_qd):
+        if not _damped_solve(J, twist, z, free, fixed_qd, lam2, 0.0, singular_threshold, new_qd):
             return sigma_min, 1.0, False, False, 0, 0.0, overpowered
 
     # 3. acceleration limits, 4. the margin brake again and the TCP speed caps
@@ -356,7 +356,8 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
             free[i] = not at_margin[i]
             fixed_qd[i] = new_qd[i]
         slide = np.empty(n)
-        if _damped_solve(J, target, z, free, fixed_qd, lam2, slide):
+        # damped for the free joints' own singularity: the slide's recede must not ask 1e5 rad/s of them
+        if _damped_solve(J, target, z, free, fixed_qd, lam2, damping_max, singular_threshold, slide):
             _limit_acceleration(qd, velocity_step_max, slide)
             for i in range(n):
                 new_qd[i] = slide[i]
@@ -519,11 +520,15 @@ def _scale(scale, qd, twist):
 
 
 @kernel
-def _damped_solve(J, twist, z, free, fixed_qd, lam2, qd):
+def _damped_solve(J, twist, z, free, fixed_qd, lam2, damping_max, singular_threshold, qd):
     """qd = Jf^T (Jf Jf^T + lam2 I)^-1 (v - J_fixed qd_fixed - Jf z_f) + z_f over the free joints.
 
-    Fixed joints keep fixed_qd. A Cholesky solve of the 6x6 system; False if it is not
-    positive definite.
+    Fixed joints keep fixed_qd. With joints fixed and damping_max > 0, lam2 is at least Nakamura's rule for
+    Jf's own smallest singular value: the free joints can be singular where the whole arm is not (joint 6 held
+    at its margin with a long tool: the box's slide asked 1e5 rad/s, the uniform scaling then stopped the
+    recede, and the TCP stayed 0.4 mm past the floor). Steps 1-2 pass 0: there the exact direction scaled down
+    is what the operator feels (singular_path's scripted hand missed its target by 189 mm with the damping).
+    A Cholesky solve of the 6x6 system; False if it is not positive definite.
     """
     m, n = J.shape
     base = np.empty(n)  # z on the free joints, the held speed on the others
@@ -534,6 +539,13 @@ def _damped_solve(J, twist, z, free, fixed_qd, lam2, qd):
         for j in range(n):
             Jf[i, j] = J[i, j] if free[j] else 0.0
     A = gram(Jf, np.empty((m, m)))
+    held = False
+    for j in range(n):
+        held = held or not free[j]
+    if held and damping_max > 0.0:
+        sigma2 = max(smallest_eigenvalue(A, np.empty((m, m))), 0.0)
+        if sigma2 < singular_threshold * singular_threshold:
+            lam2 = max(lam2, (1.0 - sigma2 / (singular_threshold * singular_threshold)) * damping_max * damping_max)
     rhs = matvec(J, base, np.empty(m))
     for i in range(m):
         rhs[i] = twist[i] - rhs[i]
