@@ -556,3 +556,18 @@ def test_path_alignment_of_the_taught_path_itself_is_exact(reported):
     tick_rotation = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(quaternions[:-1] * quaternions[1:], 1)), 0, 1)))
     assert np.max(angle) < 5e-4 < 0.1 * np.max(tick_rotation)
     assert np.all((arc >= 0) & (arc <= cumulative[-1] + 1e-12))
+
+
+def test_a_teach_that_went_outside_the_box_is_a_note(reported, tmp_path):
+    """teach.json's workspace_margin_min_mm said the taught TCP went outside the box (probe 8: 2.3 mm through the floor
+    at a 0.5 m/s cap), and the only note blamed the replay's path: the report says so of the teach."""
+    folder = _copy(reported[0], tmp_path / "run")
+    summary = json.loads((folder / "teach.json").read_text())
+    assert summary["workspace_margin_min_mm"] > 0
+    assert not any("taught TCP went" in note for note in reported[1]["notes"])
+    summary["workspace_margin_min_mm"] = -2.273
+    (folder / "teach.json").write_text(json.dumps(summary))
+    result = runner.invoke(app, ["report", str(folder)])
+    assert result.exit_code == 0, result.output
+    notes = json.loads((folder / "report.json").read_text())["notes"]
+    assert sum("the taught TCP went 2.27 mm outside the program's workspace box" in note for note in notes) == 1, notes

@@ -406,6 +406,52 @@ position_m = [0.0, 0.0, 0.2]
     assert worst_mm >= -0.05
 
 
+def test_a_hand_guided_move_into_a_wall_at_the_speed_cap_stops_the_arm_at_the_wall(tmp_path):
+    """12 scripted sessions (random tools up to 7 kg, speed caps 0.25-1.2 m/s, a hand of 40-80 N): a 1.2 s move aims
+    0.3-0.6 m past a random wall of the box, then the hand holds. The reference stopped dead at the wall and the
+    lagging, torque-clipped arm overshot it: here 1.35 mm (0.53 m/s), 1.02 and 0.39 mm, and two sessions ended on
+    an "overpowered" fault (probe 8: 2.3 mm at 0.5 m/s, 9 mm at 0.8-1.2 m/s). Now the reference brakes towards the
+    wall (TCP_BRAKE_M_S2): the simulator's true TCP stays within 0.2 mm of it while the move drives it in, no fault.
+    Left (README): when the hand then holds, a reference whose joints still move fast (turning the tool, its TCP
+    slow) is stopped at once at the deflection's wall, which clips the motors: 0.4 mm in one session."""
+    rng = np.random.default_rng(17)
+    worst_moving_mm, worst_mm, fast, reached = np.inf, np.inf, 0, 0
+    for run in range(12):
+        tool_file = tmp_path / f"tool{run}.toml"
+        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
+        kin = Kinematics(load_tool(tool_file))
+        p0 = kin.frame_pose(kin.home, "tcp")[1]
+        cap = float(rng.uniform(0.25, 1.2))
+        axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
+        low, high = np.array([-0.3, -0.8, 0.02]), np.array([1.0, 0.8, 1.3])
+        if np.any(p0 < low + 0.05) or np.any(p0 > high - 0.05):
+            continue  # this tool's TCP is not well inside the default box at home
+        (high if sign > 0 else low)[axis] = p0[axis] + sign * rng.uniform(0.05, 0.15)
+        offset = np.zeros(3)
+        offset[axis] = sign * rng.uniform(0.3, 0.6)
+        scenario = scenario_from_dict({
+            "format": 1, "name": f"into_wall{run}", "tool": str(tool_file), "seed": run,
+            "safety": {"tcp_speed_max_m_s": cap, "tcp_angular_speed_max_rad_s": 3.0,
+                       "workspace_min_m": low.tolist(), "workspace_max_m": high.tolist()},
+            "hand": {"stiffness_N_m": 900.0, "damping_N_s_m": 30.0, "force_max_N": float(rng.uniform(40.0, 80.0))},
+            "steps": [{"action": "move", "offset_m": offset.tolist(), "duration_s": 1.2},
+                      {"action": "hold", "duration_s": 0.6}]}, tmp_path / f"into_wall{run}.toml")
+        session = TeachSession(scenario)
+        summary = session.run(None).summary
+        assert summary["ended_by"] == "script", (run, [e["message"] for e in summary["events"] if e["kind"] == "fault"])
+        tcp, t = session.log.view("tcp_true"), session.log.view("time_s")
+        inside_mm = 1e3 * np.minimum((tcp - low).min(axis=1), (high - tcp).min(axis=1))
+        moving = t < scenario.teach.settle_s + 1.2
+        worst_moving_mm = min(worst_moving_mm, float(inside_mm[moving].min()))
+        worst_mm = min(worst_mm, float(inside_mm.min()))
+        fast += summary["peak_tcp_speed_m_s"] > 0.4
+        reached += summary["workspace_margin_min_mm"] < 0.5
+    print(f"{reached} sessions at the wall, {fast} faster than 0.4 m/s; closest approach {worst_moving_mm:.4f} mm "
+          f"while moving in, {worst_mm:.4f} mm in all")
+    assert reached >= 8 and fast >= 3
+    assert worst_moving_mm >= -0.2 and worst_mm >= -0.5
+
+
 # --- a diverging simulation ------------------------------------------------------------
 
 
@@ -499,18 +545,20 @@ def test_teach_reports_a_speed_cap_flood_once_in_teach_json_and_on_events(tmp_pa
 
 @pytest.mark.parametrize("program, push, check", [
     ("floor", {"action": "push", "force_N": [0.0, 0.0, -250.0], "duration_s": 2.0}, "is bent"),
-    ("fast", None, "faster than 1.1x its speed limit"),
+    ("twist", None, "faster than 1.1x its speed limit"),
 ])
 def test_the_overpowered_fault_says_which_check_tripped(tmp_path, program, push, check):
     """The message always said "bent" (with a bend below the 2 deg threshold when the speed check had tripped).
-    A steady 250 N down on the cylinder bends joint 2; the 7 kg gripper uncompensated on its brisk program
-    (its weight and inertia seen as a push) runs joint 3 past its speed limit at the floor."""
+    A steady 250 N down on the cylinder bends joint 2; a sudden 60 N m twist about the vertical (the sensor's range
+    and the contact limit raised) spins joint 7 past its speed limit before it bends 2 deg. (The uncompensated 7 kg
+    gripper's brisk program did, at the floor, until the reference braked for the wall: it now stays inside.)"""
     if push is None:
-        from wtp.paths import PROGRAMS_DIR
-
-        data = _toml(PROGRAMS_DIR / "zoo" / "brisk_heavy_gripper.toml")
-        data["teach"] = {**data.get("teach", {}), "compensation": "none"}
-        scenario = scenario_from_dict(data, PROGRAMS_DIR / "zoo" / "brisk_heavy_gripper.toml")
+        scenario = scenario_from_dict({
+            "format": 1, "name": program, "tool": "hollow_cylinder", "seed": 2,
+            "sensor": {"range": [2000, 2000, 2000, 200, 200, 200]},
+            "safety": {"contact_force_max_N": 1e4, "contact_torque_max_Nm": 1e3},
+            "steps": [{"action": "hold", "duration_s": 0.3},
+                      {"action": "push", "torque_Nm": [0.0, 0.0, 60.0], "duration_s": 1.0}]}, tmp_path / "twist.toml")
     else:
         scenario = scenario_from_dict({
             "format": 1, "name": program, "tool": "hollow_cylinder", "seed": 2,
@@ -521,12 +569,6 @@ def test_the_overpowered_fault_says_which_check_tripped(tmp_path, program, push,
     assert summary["ended_by"] == "fault" and faults[0]["code"] == "overpowered", faults
     assert check in faults[0]["message"], faults[0]["message"]
     assert summary["motion_after_fault_mm"] < 3.0
-
-
-def _toml(path):
-    import tomllib
-
-    return tomllib.loads(path.read_text())
 
 
 def test_the_contact_limit_message_names_what_is_over():

@@ -26,7 +26,9 @@ Limits, in this order:
    margin, damping or a brake can turn the achieved TCP motion into a wall the commanded twist
    kept clear of). Where the reference TCP reaches this tick if the joints stop at its end,
    c = p + J qd_prev dt / 2 (trapezoidal rule), plus a full tick at the new speed, c + J qd dt,
-   must stay inside the box. Keeping that every tick keeps the reference TCP inside at every tick
+   must stay inside the box, and towards each wall the TCP moves no faster than it can brake to a
+   stop there (sqrt(2 a d), a = TCP_BRAKE_M_S2: a reference that stopped dead at the wall left the
+   lagging arm to overshoot it). Keeping that every tick keeps the reference TCP inside at every tick
    (by induction: qd = 0 always satisfies it), and the servo, critically damped, approaches its
    reference without overshoot. The box is moved in by the TCP's deflection under the operator's
    push (J times the joints' deflection, below, at most TCP_DEFLECTION_MAX_M), so the arm's true
@@ -74,6 +76,13 @@ DEFLECTION_FILTER_S = 0.005
 
 RECEDE_S = 0.01
 """A reference inside its deflection-corrected margin (or box) moves back out at (the shortfall) / RECEDE_S."""
+
+TCP_BRAKE_M_S2 = 3.0
+"""Towards a wall of the workspace box the reference TCP moves no faster than it can brake to a stop at the wall
+with this deceleration [m/s^2] (sqrt(2 a d), as the joints at their margins): a reference that stopped dead at the
+wall from 0.5-1.2 m/s left the lagging, torque-clipped arm to overshoot it by 2-9 mm (probe 8). Half the
+deceleration the joints' acceleration limits give at a 0.6 m reach; 6 mm of braking from 0.25 m/s, 0.24 m from
+1.2 m/s."""
 
 TCP_DEFLECTION_MAX_M = 0.01
 """The box moves in by the TCP's deflection (J times the joints') up to this much [m] per axis."""
@@ -193,7 +202,7 @@ class DifferentialIK:
             0.5 * params.joint_margin_rad, max(0.5 * params.joint_margin_rad, OVERPOWERED_PAST_MARGIN_RAD),
             self.q_measured_last, OVERPOWERED_SPEED_RATIO / params.speed_fraction, p.nullspace_gain, p.damping_max, p.singular_threshold,
             p.tcp_speed_max_m_s, p.tcp_angular_speed_max_rad_s, self.p_tcp, p.workspace_min_m, p.workspace_max_m,
-            self.achieved_twist, self.at_margin)
+            2.0 * TCP_BRAKE_M_S2, self.achieved_twist, self.at_margin)
         prepare(frame_jacobian, *self._jacobian_arguments)
         prepare(_inversion_step, self.J, np.zeros(6), self.q, *self._step_arguments)
 
@@ -237,7 +246,7 @@ class DifferentialIK:
 def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, two_brake, velocity_step_max, dt,
                     servo, servo_state, deflection_gain, recede_rate, deflection_max, past_margin_max, q_measured_last,
                     overspeed_ratio, nullspace_gain, damping_max, singular_threshold, tcp_speed_max, tcp_angular_speed_max, p_tcp,
-                    workspace_min, workspace_max, achieved_twist, at_margin):
+                    workspace_min, workspace_max, two_brake_tcp, achieved_twist, at_margin):
     """The module docstring's step, in place on q, qd, achieved_twist, at_margin, servo_state.
 
     Returns (smallest singular value of J, common speed scale, solved, stopped at the box, joints at their
@@ -343,15 +352,15 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
     outside = False  # the reference is past the box moved in by the deflection: it recedes
     for i in range(3):
         outside = outside or stop[i] < box_min[i] or stop[i] > box_max[i]
-    if outside or _box_scale(stop, achieved_twist, dt, box_min, box_max) < 1.0:
+    if outside or _box_scale(stop, achieved_twist, dt, box_min, box_max, two_brake_tcp) < 1.0:
         at_wall = True
         # slide along the wall: the into-wall components cut to what the box allows, solved again with
         # the same joints held (those the margins stopped)
         target = achieved_twist.copy()
         for i in range(3):  # past a wall (the deflection's box), back inside at (the distance) / RECEDE_S
             low, high = box_min[i] - stop[i], box_max[i] - stop[i]
-            target[i] = min(max(target[i], low * recede_rate if low > 0.0 else low / dt),
-                            high * recede_rate if high < 0.0 else high / dt)
+            target[i] = min(max(target[i], low * recede_rate if low > 0.0 else -_towards_wall(-low, two_brake_tcp, dt)),
+                            high * recede_rate if high < 0.0 else _towards_wall(high, two_brake_tcp, dt))
         for i in range(n):
             free[i] = not at_margin[i]
             fixed_qd[i] = new_qd[i]
@@ -371,7 +380,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
                 scale = min(scale, brake_down[i] / -new_qd[i])
         matvec(J, new_qd, achieved_twist)
         scale = min(scale, _cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max))
-        scale = min(scale, _box_scale(stop, achieved_twist, dt, box_min, box_max))
+        scale = min(scale, _box_scale(stop, achieved_twist, dt, box_min, box_max, two_brake_tcp))
         _scale(scale, new_qd, achieved_twist)
 
     # 6. a reference inside its deflection-corrected margin moves back out, within the acceleration limit and as
@@ -495,19 +504,28 @@ def _beyond_box(stop, twist, dt, workspace_min, workspace_max):
 
 
 @kernel
-def _box_scale(stop, twist, dt, workspace_min, workspace_max):
-    """The largest factor s <= 1 with stop + s v dt inside the box on every axis it moves towards.
+def _box_scale(stop, twist, dt, workspace_min, workspace_max, two_brake):
+    """The largest factor s <= 1 with s v no faster towards each wall than `_towards_wall` allows from `stop`.
 
     Axes where `stop` is already outside allow motion back inside only (s = 0 otherwise).
     """
     scale = 1.0
     for i in range(3):
-        step = twist[i] * dt
-        if step < 0.0:
-            scale = min(scale, max(stop[i] - workspace_min[i], 0.0) / -step)
-        elif step > 0.0:
-            scale = min(scale, max(workspace_max[i] - stop[i], 0.0) / step)
+        v = twist[i]
+        if v < 0.0:
+            scale = min(scale, _towards_wall(stop[i] - workspace_min[i], two_brake, dt) / -v)
+        elif v > 0.0:
+            scale = min(scale, _towards_wall(workspace_max[i] - stop[i], two_brake, dt) / v)
     return max(scale, 0.0)
+
+
+@kernel
+def _towards_wall(room, two_brake, dt):
+    """The fastest TCP speed [m/s] towards a wall `room` [m] away that still stops there: sqrt(2 a room), and no
+    more than the room in one tick (0 at or past the wall)."""
+    if room <= 0.0:
+        return 0.0
+    return min(math.sqrt(room * two_brake), room / dt)
 
 
 @kernel

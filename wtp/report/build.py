@@ -145,6 +145,10 @@ def teach_section(inputs: Inputs) -> dict:
                    program_duration_s=float(program.poses[-1].time_s - program.poses[0].time_s),
                    program=teach_program_file(program), program_name=program.settings.get("program_name"),
                    tool=program.tool.get("name"))
+    margin_mm = summary.get("workspace_margin_min_mm")
+    if isinstance(margin_mm, (int, float)) and margin_mm < -REPLAY_WALL_SLACK_MM:
+        inputs.notes.append(f"the taught TCP went {-margin_mm:.2f} mm outside the program's workspace box (the arm "
+                            f"yielding to a push, or its servo's overshoot; teach.workspace_margin_min_mm)")
     return section
 
 
@@ -171,6 +175,7 @@ def build_report(directory: Path, drawer=None) -> Report:
     from wtp.report.compensation import compensation_section
 
     compensation, compensation_series = compensation_section(inputs)
+    teach = teach_section(inputs)  # before the notes are taken: it adds one
     figures = {
         "format": REPORT_FORMAT,
         "version": REPORT_VERSION,
@@ -182,7 +187,7 @@ def build_report(directory: Path, drawer=None) -> Report:
         "notes": list(inputs.notes),
         "tracking": tracking,
         "compensation": compensation,
-        "teach": teach_section(inputs),
+        "teach": teach,
         "script": inputs.teach_summary.get("script"),
         "replay": replay,
         "performance": performance_section(inputs),
