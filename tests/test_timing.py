@@ -382,7 +382,7 @@ def test_recorded_timing_keeps_the_taught_pace(kin, limits):
 def test_recorded_timing_is_stretched_when_too_brisk(kin, limits):
     """A taught pace beyond the limits is slowed down uniformly until the samples hold them."""
     Q, kinds = program(kin, 1, 12)
-    times = np.linspace(0.0, 1.0, len(Q))  # 12 large moves in one second
+    times = np.linspace(0.0, 2.0, len(Q))  # 12 large moves in two seconds
     traj = time_recorded(times, Q, kinds, limits)
     assert traj.limits["time_scale"] > 1.0
     assert check_limits(traj, limits) == []
@@ -408,6 +408,16 @@ def rest_then_move(kin, rng):
     return Q, kinds, taught, rests
 
 
+def off_path(traj, Q, kinds):
+    """The largest joint-space distance [rad] of the samples from the path every timing shares (sampled 4e-6 rad of
+    its parameter apart: a sample on it is within a few 1e-6 of a path point)."""
+    from scipy.spatial import cKDTree
+
+    path = joint_path(Q, kinds)
+    points = path(np.linspace(0.0, path.length, int(path.length / 4e-6) + 2))
+    return float(np.max(cKDTree(points).query(traj.q)[0]))
+
+
 def box_excursion(traj, Q, k):
     """How far [rad] the samples between poses k and k + 1 leave the joint box of those two poses."""
     a, b = traj.pose_indices[k], traj.pose_indices[k + 1]
@@ -420,8 +430,10 @@ def test_recorded_timing_rests_where_the_hand_rested(kin, limits, seed):
     """Random rests of 0.5-5 s at a stop before a brisk move, and up to 1 s at the last stop: the arm
     holds the stop exactly for the rest (scaled by the stretch), passes every pose at its taught time
     (stretched), keeps the limits, and between a stop and its neighbouring via stays within 0.01 rad of
-    their joint box. Without the rests one spline spans the rest and the move, and swings 0.05-0.47 rad
-    out of that box (seen in a replay as 15 degrees on a joint that nobody taught)."""
+    their joint box. Without the rests one spline in time spanned the rest and the move, and swung 0.05-0.47
+    rad out of that box (seen in a replay as 15 degrees on a joint that nobody taught); the timing now follows
+    the path every timing shares (the curve the significant poses were checked against), which does not
+    depend on the times: on it with or without them."""
     rng = np.random.default_rng(seed)
     Q, kinds, taught, rests = rest_then_move(kin, rng)
     traj = time_recorded(taught, Q, kinds, limits, rests_s=rests)
@@ -431,10 +443,31 @@ def test_recorded_timing_rests_where_the_hand_rested(kin, limits, seed):
     np.testing.assert_allclose(traj.pose_times_s, np.rint(taught * scale / DT) * DT, atol=2 * DT)
     held = traj.q[: int(np.rint(rests[0, 1] * scale / DT)) + 1]
     np.testing.assert_array_equal(held, np.broadcast_to(Q[0], held.shape))
-    last = len(Q) - 2
-    assert box_excursion(traj, Q, 0) < 0.01 and box_excursion(traj, Q, last) < 0.01
-    swinging = time_recorded(taught, Q, kinds, limits)
-    assert box_excursion(swinging, Q, 0) > 0.04
+    # on the path every timing shares, with or without the rests (a spline in time through the poses left it)
+    assert off_path(traj, Q, kinds) < 1e-5
+    assert off_path(time_recorded(taught, Q, kinds, limits), Q, kinds) < 1e-5
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_recorded_timing_follows_the_shared_path_whatever_the_pace(kin, limits, seed):
+    """Random programs taught at an uneven pace (gaps between poses log-uniform over 0.02-1.5 s: a hand that arrives
+    briskly, then crawls along a wall): the samples lie on the path every timing shares, never go back along it,
+    pass every pose at its taught time and keep the limits. A spline in time through the poses left that path by
+    15 mm where the hand slowed after a brisk arrival, 14 mm through a floor the teach had kept (probe 8)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(400 + seed)
+    Q, kinds = walk_program(kin, int(rng.integers(1 << 30)), int(rng.integers(6, 25)), step=0.08)
+    taught = np.concatenate([[0.0], np.cumsum(np.exp(rng.uniform(np.log(0.02), np.log(1.5), size=len(Q) - 1)))])
+    traj = time_recorded(taught, Q, kinds, limits)
+    assert check_limits(traj, limits) == []
+    assert_passes_poses(traj, Q, np.arange(len(Q)), kinds)
+    assert off_path(traj, Q, kinds) < 1e-5
+    path = joint_path(Q, kinds)
+    s_grid = np.linspace(0.0, path.length, int(path.length / 4e-6) + 2)
+    s_samples = s_grid[cKDTree(path(s_grid)).query(traj.q)[1]]
+    assert np.all(np.diff(s_samples) >= -1e-5), float(np.min(np.diff(s_samples)))
+    assert traj.limits["on_path"] is True
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -1,8 +1,13 @@
-"""The taught timing: a C2 spline in time through the poses at their taught times (zero velocity at stops).
+"""The taught timing: the taught pace along the path every timing shares (zero velocity at stops).
 
 It reproduces the teaching's pace, not its every wiggle: the arm rests at a stop as long as the
-hand held it still there, then moves through the vias at their taught times. Taught times are
-rounded to the nearest sample.
+hand held it still there, then moves through the vias at their taught times, along the joint-space
+path through the poses that the significant poses were checked against (`wtp.replay.path`: within
+`path_tolerance_m` of the taught path, inside the teach's margins and box). Only the time law is
+the hand's: the path parameter s(t) through (taught time, s) of each pose, never backwards. (A
+spline in time through the poses, this module's first form, left the checked path by 15 mm where the
+hand arrived briskly at a wall and then slowed along it, and ran 14 mm through the floor: probe 8.)
+Taught times are rounded to the nearest sample.
 """
 
 from __future__ import annotations
@@ -11,10 +16,11 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicHermiteSpline, CubicSpline, PchipInterpolator
 
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
+from wtp.replay.path import JointPath
 from wtp.replay.trajectory import (
     DT_S,
     DUPLICATE_TOLERANCE_RAD,
@@ -45,11 +51,12 @@ MOVE_KEPT_S = 0.05
 def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimits | None = None,
                   speed: float = 1.0, dt: float = DT_S, *, rests_s: Any = None,
                   max_stretch_rounds: int = 10) -> JointTrajectory:
-    """The taught timing: per stop-to-stop segment, `CubicSpline(t, Q_segment, bc_type="clamped")`
-    through the poses at their taught times (zero velocity at the stops), sampled every dt.
+    """The taught timing: per stop-to-stop segment, the path through its poses (`JointPath`, the
+    curve every timing shares) at s(t) = `_time_law` through the poses' (taught time, s), at rest at
+    the stops, sampled every dt.
 
     It reproduces the teaching's pace, not its every wiggle: between significant poses the arm
-    follows the spline, not the taught samples. Times are made relative to the first pose, divided
+    follows the path, not the taught samples. Times are made relative to the first pose, divided
     by `speed` (0, 1] and rounded to the nearest sample (at least one sample apart).
 
     `rests_s` (K, 2): how long the arm stood still at each pose before and after its taught time
@@ -91,6 +98,7 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
     stops = [k for k, kind in enumerate(kinds) if kind == "stop"]
     rests = _rests_within_gaps(_check_rests(rests_s, kinds) / speed, relative, stops)
     scale = 1.0
+    paths: dict[tuple[int, int], JointPath] = {}  # per stop pair: the same at every stretch
     for _ in range(max_stretch_rounds + 1):
         n = np.rint(relative * scale / dt).astype(np.int64)
         for k in range(1, len(n)):
@@ -108,8 +116,15 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
             arrive = max(n[b] - int(np.rint(rests[b, 0] * scale / dt)), n[b - 1] + 1, leave + 1)
             knots = np.concatenate([[leave], n[a + 1:b], [arrive]])
             t = np.arange(arrive - leave + 1) * dt
-            spline = CubicSpline((knots - leave) * dt, Q[a:b + 1], axis=0, bc_type="clamped")
-            q, qd, qdd = spline(t), spline(t, 1), spline(t, 2)
+            if (a, b) not in paths:
+                paths[(a, b)] = JointPath(Q[a:b + 1], ("stop",) + ("via",) * (b - a - 1) + ("stop",))
+            path = paths[(a, b)]
+            law = _time_law((knots - leave) * dt, path.s_poses, t)
+            s_t = np.clip(law(t), 0.0, path.length)
+            s_dot, s_ddot = law(t, 1), law(t, 2)
+            q, q1, q2 = path(s_t), path(s_t, 1), path(s_t, 2)
+            qd = q1 * s_dot[:, None]
+            qdd = q2 * (s_dot ** 2)[:, None] + q1 * s_ddot[:, None]
             q[0], q[-1], qd[0], qd[-1] = Q[a], Q[b], 0.0, 0.0
             if leave > n[a]:
                 pieces.append(_hold(Q[a], leave - n[a] + 1))
@@ -129,7 +144,7 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
                            f"joint limits (poses taught too close in time): use --timing toppra")
     else:
         raise WtpError(f"the taught timing could not be stretched within the limits in {max_stretch_rounds} rounds")
-    used: dict = {"speed": speed, "time_scale": scale}
+    used: dict = {"speed": speed, "time_scale": scale, "on_path": True}
     if limits is not None:
         used.update(velocity=list(map(float, scaled.velocity)), acceleration=list(map(float, scaled.acceleration)))
     traj = assemble("recorded", dt, Q[0], pieces, n * dt if pieces else np.zeros(len(n)), used)
@@ -138,6 +153,19 @@ def time_recorded(times_s: Any, Q: Any, kinds: Sequence[str], limits: JointLimit
             if "position" in problem:
                 raise WtpError(f"the taught timing's spline leaves the joint limits: {problem}")
     return traj
+
+
+def _time_law(t_knots: np.ndarray, s_knots: np.ndarray, t: np.ndarray):
+    """s(t) [rad of path] through (t_k, s_k), at rest at both ends, never backwards: the clamped cubic spline (C2)
+    where it increases on the samples `t`, else the monotone piecewise-cubic Hermite curve (Fritsch-Carlson, as
+    scipy's PchipInterpolator, C1) with zero slope at the ends. The spline overshoots where the pace changes
+    sharply (a hand that arrives briskly, then crawls along a wall) and poses that coincide hold s still."""
+    spline = CubicSpline(t_knots, s_knots, bc_type="clamped")
+    if np.all(spline(t, 1) >= -1e-12) and np.all(np.diff(s_knots) > 0):
+        return spline
+    slopes = PchipInterpolator(t_knots, s_knots)(t_knots, 1)
+    slopes[0] = slopes[-1] = 0.0
+    return CubicHermiteSpline(t_knots, s_knots, slopes)
 
 
 def rests_from_extraction(extraction: dict, n_poses: int) -> np.ndarray:

@@ -52,7 +52,9 @@ def replay_section(inputs: Inputs) -> tuple[dict | None, dict]:
     jerk_peak, jerk_limit, jerk_ratio = _jerk(trajectory)
     optimal = trajectory.get("time_optimal_duration_s")
     deviation = limits.get("path_deviation") or {}
-    on_path = trajectory["method"] == "toppra"  # TOPP-RA's samples lie on the reference path by construction
+    # TOPP-RA's samples lie on the reference path by construction, and the recorded timing's since it follows that
+    # path (limits "on_path"; a trajectory.json of an earlier wtp's recorded timing, a spline in time, does not)
+    on_path = trajectory["method"] == "toppra" or limits.get("on_path") is True
     tcp_deviation = deviation.get("tcp_max_m")
     section = {
         "timing": trajectory["method"],
