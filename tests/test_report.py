@@ -571,3 +571,20 @@ def test_a_teach_that_went_outside_the_box_is_a_note(reported, tmp_path):
     assert result.exit_code == 0, result.output
     notes = json.loads((folder / "report.json").read_text())["notes"]
     assert sum("the taught TCP went 2.27 mm outside the program's workspace box" in note for note in notes) == 1, notes
+
+
+def test_the_replay_section_reports_the_replayed_tcp_speed_against_the_teach_cap(reported):
+    """A replay is bound by the joint limits, not by the teach's TCP speed cap, and report.json said nothing of the
+    replayed TCP's speed (probe 8: the shipped deburring_pass replays at 1.07 m/s, 4.3x its 0.25 m/s cap). Its peak
+    against a brute force over replay.mcap: the largest 20 ms chord's speed (within 3 %), and the ratio to the cap."""
+    from wtp.teach.scenario import load_scenario
+
+    folder, report, _ = reported
+    replay = read_recording(folder / "replay.mcap")
+    t, p = replay.time_s, replay.tcp_position
+    chord = np.linalg.norm(p[10:] - p[:-10], axis=1) / (t[10:] - t[:-10])
+    section = report["replay"]
+    assert section["peak_tcp_speed_m_s"] == pytest.approx(float(chord.max()), rel=0.03)
+    assert section["peak_tcp_acceleration_m_s2"] > 0
+    cap = load_scenario(report["program"]).safety.tcp_speed_max_m_s
+    assert section["tcp_speed_teach_cap_ratio"] == pytest.approx(section["peak_tcp_speed_m_s"] / cap, rel=1e-12)

@@ -78,6 +78,7 @@ def replay_section(inputs: Inputs) -> tuple[dict | None, dict]:
         "path_deviation_joint_max_rad": 0.0 if on_path else deviation.get("joint_max_rad"),
     }
     section.update(_replay_margins(inputs))
+    section.update(_replay_tcp_speed(inputs))
     for j, joint in enumerate(section["joints"]):
         joint.update(peak_jerk_rad_s3=jerk_peak[j], jerk_limit_rad_s3=jerk_limit[j], jerk_ratio=jerk_ratio[j])
     series = {"names": names, "velocity_ratio": v_ratio, "acceleration_ratio": a_ratio,
@@ -119,10 +120,26 @@ def _replay_margins(inputs: Inputs) -> dict:
     return {"joint_limit_distance_min_deg": closest_deg, "workspace_margin_min_mm": margin_mm}
 
 
+def _replay_tcp_speed(inputs: Inputs) -> dict:
+    """The replayed TCP's peak speed [m/s] and acceleration [m/s^2] (replay.mcap /tcp, smoothed as the teach's), and
+    the speed over the program's teach cap (null when the program cannot be read)."""
+    from wtp.teach.vibration import peak_tcp_motion
+
+    speed = acceleration = None
+    if inputs.replay is not None and inputs.replay.tcp_position.size:
+        speed, acceleration = peak_tcp_motion(inputs.replay.time_s, inputs.replay.tcp_position)
+    cap = inputs.scenario.safety.tcp_speed_max_m_s if inputs.scenario is not None else None
+    return {"peak_tcp_speed_m_s": speed, "peak_tcp_acceleration_m_s2": acceleration,
+            "tcp_speed_teach_cap_ratio": speed / cap if speed is not None and cap else None}
+
+
 REPLAY_MARGIN_SLACK_DEG = 0.01
 """How far inside the teach's joint margin [deg] a replay may come without a note (the encoders' resolution)."""
 REPLAY_WALL_SLACK_MM = 0.01
 """How far outside the workspace box [mm] a replayed TCP may go without a note."""
+TEACH_WALL_SLACK_MM = 0.05
+"""How far outside the workspace box [mm] the taught TCP may go without a note: what the deflection correction
+holds a hand that keeps pushing into a wall to (wtp.control.ik)."""
 
 
 def _jerk(trajectory: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,7 +165,7 @@ def teach_section(inputs: Inputs) -> dict:
                    program=teach_program_file(program), program_name=program.settings.get("program_name"),
                    tool=program.tool.get("name"))
     margin_mm = summary.get("workspace_margin_min_mm")
-    if isinstance(margin_mm, (int, float)) and margin_mm < -REPLAY_WALL_SLACK_MM:
+    if isinstance(margin_mm, (int, float)) and margin_mm < -TEACH_WALL_SLACK_MM:
         inputs.notes.append(f"the taught TCP went {-margin_mm:.2f} mm outside the program's workspace box (the arm "
                             f"yielding to a push, or its servo's overshoot; teach.workspace_margin_min_mm)")
     return section

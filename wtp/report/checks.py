@@ -29,7 +29,8 @@ REPLAY_KEYS = ("timing", "speed", "duration_s", "taught_duration_s", "duration_r
                "max_velocity_ratio", "max_acceleration_ratio", "joints", "measured_max_velocity_ratio",
                "jerk_limited", "time_optimal_duration_s", "duration_vs_time_optimal", "max_jerk_ratio",
                "path_deviation_max_mm", "path_deviation_joint_max_rad", "joint_limit_distance_min_deg",
-               "workspace_margin_min_mm")
+               "workspace_margin_min_mm", "peak_tcp_speed_m_s", "peak_tcp_acceleration_m_s2",
+               "tcp_speed_teach_cap_ratio")
 NULL_SECTIONS = {"tracking": TRACKING_KEYS, "replay": REPLAY_KEYS}
 """Sections that are null before a replay, with the keys they hold once there is one."""
 
@@ -194,6 +195,13 @@ DEFINITIONS = {
         "and the box on the arm it moves; the replay follows a path through the taught poses, which may swing a "
         "little past poses taught at a margin or a wall between them, and the servo's tracking error adds: a note "
         "says so."),
+    "replay.tcp_speed": (
+        "peak_tcp_speed_m_s, peak_tcp_acceleration_m_s2: the replayed TCP's (replay.mcap /tcp, measured), smoothed "
+        "over 20 ms as the teach's; tcp_speed_teach_cap_ratio: that speed over the program's [safety] "
+        "tcp_speed_max_m_s (null when the program cannot be read). The cap holds while teaching by hand; a replay "
+        "is bound by the joint limits times --speed, not by it (as a robot program in automatic mode): above 1 "
+        "the replay moves the TCP faster than the teach let the hand, which a first run on a real cell at reduced "
+        "speed (T1, 250 mm/s) would not."),
     "replay.path_deviation": (
         "How far the planned trajectory strays from the path the keyframes were checked against (the spline "
         "through the poses): toppra 0 (its samples lie on it); ruckig the largest TCP [mm] and joint [rad] "

@@ -38,7 +38,7 @@ from wtp.teach.tick_log import RECORDED_FIELDS, SessionLog, fill_tick, recorded_
 from wtp.operators.hand import HandCommand
 from wtp.operators.scripted import ScriptedOperator
 from wtp.teach.script_targets import script_figures
-from wtp.teach.vibration import band_motion_m, hands_off_at_rest, vibration_rms_um
+from wtp.teach.vibration import band_motion_m, hands_off_at_rest, peak_tcp_motion, vibration_rms_um
 from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
 from wtp.recording.writer import Recorder
 from wtp.model.robot import Kinematics
@@ -462,7 +462,7 @@ class TeachSession:
         drift, stop = self.hold_drift_mm(log)
         sim_s = n * self.dt
         ticks = log.view("tick_us")
-        speed, acceleration = _peak_tcp_motion(log.view("time_s"), log.view("tcp_position"))
+        speed, acceleration = peak_tcp_motion(log.view("time_s"), log.view("tcp_position"))
         limits, q_true = self.cell.limits, log.view("q_true")
         limit_distance = np.minimum(limits.position_upper - q_true, q_true - limits.position_lower)
         controlling = log.view("controlling")
@@ -507,26 +507,6 @@ class TeachSession:
             "tick_median_us": float(np.median(ticks)) if n else None,
             "tick_p99_us": float(np.percentile(ticks, 99)) if n else None,
         }
-
-
-def _peak_tcp_motion(t: np.ndarray, p: np.ndarray, window_s: float = 0.02) -> tuple[float | None, float | None]:
-    """Peak TCP speed [m/s] and acceleration [m/s^2] of a sampled path, smoothed over `window_s`.
-
-    The path comes from the encoders (quantised): a moving average before each difference keeps
-    the quantisation out of the figures.
-    """
-    if t.shape[0] < 8:
-        return None, None
-    dt = float(np.median(np.diff(t)))
-    width = max(1, int(round(window_s / dt)))
-    kernel = np.ones(width) / width
-
-    def smooth(x: np.ndarray) -> np.ndarray:
-        return np.column_stack([np.convolve(x[:, i], kernel, mode="valid") for i in range(x.shape[1])])
-
-    velocity = smooth(np.diff(smooth(p), axis=0) / dt)
-    acceleration = smooth(np.diff(velocity, axis=0) / dt)
-    return float(np.max(np.linalg.norm(velocity, axis=1))), float(np.max(np.linalg.norm(acceleration, axis=1)))
 
 
 def _box_margin_min_mm(p_tcp_true: np.ndarray, safety) -> float | None:

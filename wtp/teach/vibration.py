@@ -15,6 +15,9 @@ oscillation at all) decays slowly: an ideal instant stop from 87 mm/s reads 454 
 arm's stop after a release while moving (and the guided motion before it) made up nearly all of
 the hands-off figure (brisk zoo programs: 6-48 um with, 0.1-0.4 um without, static as full).
 The stop itself is not vibration; where it drifts on, the drift figure shows it.
+
+`peak_tcp_motion`: the peak TCP speed and acceleration of a sampled path, smoothed over 20 ms (the
+teach's and the replay's figures).
 """
 
 from __future__ import annotations
@@ -61,3 +64,23 @@ def hands_off_at_rest(t: np.ndarray, p: np.ndarray, hands_on: np.ndarray) -> np.
     last_busy = np.maximum.accumulate(np.where(busy, t, -np.inf))
     next_on = np.minimum.accumulate(np.where(hands_on, t, np.inf)[::-1])[::-1]
     return ~hands_on & (t - last_busy > REST_SETTLE_S) & (next_on - t > REST_SETTLE_S)
+
+
+def peak_tcp_motion(t: np.ndarray, p: np.ndarray, window_s: float = 0.02) -> tuple[float | None, float | None]:
+    """Peak TCP speed [m/s] and acceleration [m/s^2] of a sampled path, smoothed over `window_s`.
+
+    The path comes from the encoders (quantised): a moving average before each difference keeps
+    the quantisation out of the figures.
+    """
+    if t.shape[0] < 8:
+        return None, None
+    dt = float(np.median(np.diff(t)))
+    width = max(1, int(round(window_s / dt)))
+    kernel = np.ones(width) / width
+
+    def smooth(x: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.convolve(x[:, i], kernel, mode="valid") for i in range(x.shape[1])])
+
+    velocity = smooth(np.diff(smooth(p), axis=0) / dt)
+    acceleration = smooth(np.diff(velocity, axis=0) / dt)
+    return float(np.max(np.linalg.norm(velocity, axis=1))), float(np.max(np.linalg.norm(acceleration, axis=1)))
