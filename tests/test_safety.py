@@ -412,8 +412,10 @@ def test_a_hand_guided_move_into_a_wall_at_the_speed_cap_stops_the_arm_at_the_wa
     lagging, torque-clipped arm overshot it: here 1.35 mm (0.53 m/s), 1.02 and 0.39 mm, and two sessions ended on
     an "overpowered" fault (probe 8: 2.3 mm at 0.5 m/s, 9 mm at 0.8-1.2 m/s). Now the reference brakes towards the
     wall (TCP_BRAKE_M_S2): the simulator's true TCP stays within 0.2 mm of it while the move drives it in, no fault.
-    Left (README): when the hand then holds, a reference whose joints still move fast (turning the tool, its TCP
-    slow) is stopped at once at the deflection's wall, which clips the motors: 0.4 mm in one session."""
+    And when the hand then holds, a reference whose joints still moved fast (the tool turning, its TCP slow) was
+    stopped dead at the wall the deflection moved in (the slide re-solved the whole twist, the acceleration limit
+    shrank its cut with it, the uniform scale did the rest), which clipped the motors: 0.40 mm past it in one
+    session; the slide is now the smallest change that makes the cut (0.03 mm there)."""
     rng = np.random.default_rng(17)
     worst_moving_mm, worst_mm, fast, reached = np.inf, np.inf, 0, 0
     for run in range(12):
@@ -449,7 +451,7 @@ def test_a_hand_guided_move_into_a_wall_at_the_speed_cap_stops_the_arm_at_the_wa
     print(f"{reached} sessions at the wall, {fast} faster than 0.4 m/s; closest approach {worst_moving_mm:.4f} mm "
           f"while moving in, {worst_mm:.4f} mm in all")
     assert reached >= 8 and fast >= 3
-    assert worst_moving_mm >= -0.2 and worst_mm >= -0.5
+    assert worst_moving_mm >= -0.2 and worst_mm >= -0.2
 
 
 # --- a diverging simulation ------------------------------------------------------------

@@ -33,8 +33,9 @@ Limits, in this order:
    reference without overshoot. The box is moved in by the TCP's deflection under the operator's
    push (J times the joints' deflection, below, at most TCP_DEFLECTION_MAX_M), so the arm's true
    TCP stays inside too; a reference past that box moves back in at (the distance) / RECEDE_S.
-   When the box bites, the achieved twist with its into-wall components cut to
-   what the box allows is solved again with the same joints held (the TCP slides along the wall),
+   When the box bites, the into-wall components of the achieved twist are cut to what the box
+   allows by the smallest change of the free joints' speeds (the same joints held; the TCP slides
+   along the wall),
    limited as above, and scaled down uniformly until every limit and cap holds (a uniform
    scale towards zero keeps every joint, margin and cap limit that already held).
    Steps 4 and 5 only slow joints down, possibly faster than the acceleration limit.
@@ -361,15 +362,22 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
             low, high = box_min[i] - stop[i], box_max[i] - stop[i]
             target[i] = min(max(target[i], low * recede_rate if low > 0.0 else -_towards_wall(-low, two_brake_tcp, dt)),
                             high * recede_rate if high < 0.0 else _towards_wall(high, two_brake_tcp, dt))
+        # the smallest change of the free joints' speeds that makes the cut (a new solve of the whole twist moved
+        # every joint, the acceleration limit then shrank the cut with it, and the uniform scale below stopped
+        # fast-turning joints dead)
+        for i in range(m):
+            target[i] -= achieved_twist[i]
         for i in range(n):
             free[i] = not at_margin[i]
-            fixed_qd[i] = new_qd[i]
-        slide = np.empty(n)
+            fixed_qd[i] = 0.0
+        change = np.empty(n)
         # damped for the free joints' own singularity: the slide's recede must not ask 1e5 rad/s of them
-        if _damped_solve(J, target, z, free, fixed_qd, lam2, damping_max, singular_threshold, slide):
-            _limit_acceleration(qd, velocity_step_max, slide)
+        if _damped_solve(J, target, np.zeros(n), free, fixed_qd, lam2, damping_max, singular_threshold, change):
             for i in range(n):
-                new_qd[i] = slide[i]
+                change[i] += new_qd[i]
+            _limit_acceleration(qd, velocity_step_max, change)
+            for i in range(n):
+                new_qd[i] = change[i]
         # a uniform scale towards zero keeps every limit that holds and reaches the others (qd = 0 holds all)
         scale = 1.0
         for i in range(n):
