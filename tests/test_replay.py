@@ -265,3 +265,45 @@ def test_the_soft_start_is_not_faster_than_the_replays_speed(taught, tmp_path):
     shutil.copytree(taught[0], folder, ignore=shutil.ignore_patterns(".wtp.lock", "replay*", "trajectory.json"))
     assert runner.invoke(app, ["replay", str(folder), "--speed", "0.1"]).exit_code == 0
     assert json.loads((folder / "trajectory.json").read_text())["soft_start"]["speed_fraction"] == 0.1
+
+
+@pytest.mark.parametrize("what", ["box", "margin"])
+def test_a_planned_motion_outside_the_programs_box_or_margin_is_refused_before_the_arm_moves(taught, tmp_path, what):
+    """The replay held nothing of the program's [safety] (probe 8: a spline in time ran 14 mm through the floor, an
+    earlier wtp's poses swung 0.45 deg into a margin, and only the report said so afterwards). Now the planned motion,
+    soft start included, is checked against the teach program's box and joint margin before the arm moves: here the
+    program edited since the teach, its box's ceiling 5 mm under the highest taught TCP, or its margin 1 deg wider
+    than the taught poses' closest approach: one line, exit 2, nothing written."""
+    import tomllib
+
+    import tomli_w
+
+    from wtp.paths import PROGRAMS_DIR
+
+    folder = tmp_path / what
+    shutil.copytree(taught[0], folder)
+    data = json.loads((folder / "program.json").read_text())
+    program = tomllib.loads((PROGRAMS_DIR / "pick_and_place.toml").read_text())
+    safety = program.setdefault("safety", {})
+    if what == "box":
+        top = max(pose["tcp_position_m"][2] for pose in data["poses"])
+        safety["workspace_max_m"] = [1.0, 0.8, top - 0.005]
+        said = "mm outside the workspace box"
+    else:
+        limits = Kinematics(None).limits
+        q = np.array([pose["q"] for pose in data["poses"]])
+        closest = np.degrees(np.min(np.minimum(q - limits.position_lower, limits.position_upper - q)))
+        safety["joint_margin_deg"] = float(closest) + 1.0
+        said = "deg past the"
+    edited = tmp_path / f"{what}.toml"
+    edited.write_text(tomli_w.dumps(program))
+    data["settings"]["program"] = str(edited)
+    (folder / "program.json").write_text(json.dumps(data))
+    for name in ("replay.mcap", "trajectory.json"):
+        (folder / name).unlink(missing_ok=True)
+    result = runner.invoke(app, ["replay", str(folder)])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and said in lines[0] and "nothing was moved" in lines[0], result.output
+    assert not (folder / "replay.mcap").exists() and not (folder / "trajectory.json").exists()
+    assert not list(folder.glob("*.part")) and not list(folder.glob(".*.part"))

@@ -79,11 +79,8 @@ RECEDE_S = 0.01
 """A reference inside its deflection-corrected margin (or box) moves back out at (the shortfall) / RECEDE_S."""
 
 TCP_BRAKE_M_S2 = 3.0
-"""Towards a wall of the workspace box the reference TCP moves no faster than it can brake to a stop at the wall
-with this deceleration [m/s^2] (sqrt(2 a d), as the joints at their margins): a reference that stopped dead at the
-wall from 0.5-1.2 m/s left the lagging, torque-clipped arm to overshoot it by 2-9 mm (probe 8). Half the
-deceleration the joints' acceleration limits give at a 0.6 m reach; 6 mm of braking from 0.25 m/s, 0.24 m from
-1.2 m/s."""
+"""The reference TCP brakes to a stop at a wall with this deceleration [m/s^2] (sqrt(2 a d), as a joint at its
+margin; 6 mm from 0.25 m/s, 0.24 m from 1.2 m/s): stopped dead there, the lagging arm overshot it by 2-9 mm."""
 
 TCP_DEFLECTION_MAX_M = 0.01
 """The box moves in by the TCP's deflection (J times the joints') up to this much [m] per axis."""
@@ -362,9 +359,8 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
             low, high = box_min[i] - stop[i], box_max[i] - stop[i]
             target[i] = min(max(target[i], low * recede_rate if low > 0.0 else -_towards_wall(-low, two_brake_tcp, dt)),
                             high * recede_rate if high < 0.0 else _towards_wall(high, two_brake_tcp, dt))
-        # the smallest change of the free joints' speeds that makes the cut (a new solve of the whole twist moved
-        # every joint, the acceleration limit then shrank the cut with it, and the uniform scale below stopped
-        # fast-turning joints dead)
+        # the smallest change of the free joints' speeds that makes the cut (a new solve of the whole twist, shrunk
+        # by the acceleration limit, left the uniform scale below to stop fast-turning joints dead)
         for i in range(m):
             target[i] -= achieved_twist[i]
         for i in range(n):
@@ -550,11 +546,10 @@ def _damped_solve(J, twist, z, free, fixed_qd, lam2, damping_max, singular_thres
     """qd = Jf^T (Jf Jf^T + lam2 I)^-1 (v - J_fixed qd_fixed - Jf z_f) + z_f over the free joints.
 
     Fixed joints keep fixed_qd. With joints fixed and damping_max > 0, lam2 is at least Nakamura's rule for
-    Jf's own smallest singular value: the free joints can be singular where the whole arm is not (joint 6 held
-    at its margin with a long tool: the box's slide asked 1e5 rad/s, the uniform scaling then stopped the
-    recede, and the TCP stayed 0.4 mm past the floor). Steps 1-2 pass 0: there the exact direction scaled down
-    is what the operator feels (singular_path's scripted hand missed its target by 189 mm with the damping).
-    A Cholesky solve of the 6x6 system; False if it is not positive definite.
+    Jf's own smallest singular value: the free joints can be singular where the whole arm is not (the box's
+    slide with joint 6 held asked 1e5 rad/s). Steps 1-2 pass 0: there the exact direction scaled down is what
+    the operator feels (damped, singular_path's hand missed its target by 189 mm). A Cholesky solve of the 6x6
+    system; False if it is not positive definite.
     """
     m, n = J.shape
     base = np.empty(n)  # z on the free joints, the held speed on the others

@@ -172,6 +172,8 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     start_speed = soft_start_speed(speed)
     start = timing_module.soft_start(from_q, trajectory.q[0], kinematics.limits, speed_fraction=start_speed)
     q_ref = np.concatenate([start.q, trajectory.q[1:]])
+    check_planned_motion(program, source, kinematics, q_ref, kinematics.limits.position_lower,
+                         kinematics.limits.position_upper, cell.params.control_dt)
     qd_ref = np.concatenate([start.qd, trajectory.qd[1:]])
     qdd_ref = np.concatenate([start.qdd, trajectory.qdd[1:]])
     program_start_s = start.duration_s
@@ -316,6 +318,46 @@ def teach_start(program, source: Path, kinematics: Kinematics) -> np.ndarray:
                        f"rested after starting (at most {START_TO_FIRST_POSE_MAX_DEG:g}): the soft start would move "
                        f"the arm where nobody taught it; put back the start the teach wrote")
     return start_q
+
+
+def check_planned_motion(program, source: Path, kinematics: Kinematics, q_ref: np.ndarray, lower: np.ndarray,
+                         upper: np.ndarray, dt: float) -> None:
+    """WtpError before the arm moves when the planned motion (soft start and program, q_ref (N, 7) every dt [s])
+    takes a joint past the limits less the teach's margin by more than PLANNED_MARGIN_SLACK_DEG, or the TCP out of
+    the program's workspace box by more than PLANNED_WALL_SLACK_M: poses of an earlier wtp (whose spline could
+    swing past poses taught at a margin or a wall), a program edited since, a soft start whose joint-space move
+    swings the TCP out. Unchecked when the teach program cannot be read: its margin and box are unknown."""
+    from wtp.teach.program import teach_program_file
+    from wtp.teach.scenario import load_scenario
+
+    program_file = teach_program_file(program)
+    try:
+        safety = load_scenario(program_file).safety if program_file else None
+    except WtpError:
+        safety = None
+    if safety is None:
+        return
+    low, high = safety.joint_bounds(lower, upper)
+    past = np.maximum(low - q_ref, q_ref - high)
+    k, j = np.unravel_index(int(np.argmax(past)), past.shape)
+    if np.degrees(past[k, j]) > PLANNED_MARGIN_SLACK_DEG:
+        raise WtpError(f"{source}: the planned motion takes joint{j + 1} {np.degrees(past[k, j]):.2f} deg past the "
+                       f"{safety.joint_margin_deg:g} deg margin of {program_file} at t = {k * dt:.2f} s of the replay "
+                       f"(poses of an earlier wtp, or a program edited since the teach): nothing was moved; teach again")
+    p = tcp_positions(kinematics)(q_ref)
+    outside = -safety.box_margin_m(p)
+    k = int(np.argmax(outside))
+    if outside[k] > PLANNED_WALL_SLACK_M:
+        raise WtpError(f"{source}: the planned motion takes the TCP {1e3 * outside[k]:.2f} mm outside the workspace "
+                       f"box of {program_file} at t = {k * dt:.2f} s of the replay (poses of an earlier wtp, or a "
+                       f"program edited since the teach): nothing was moved; teach again")
+
+
+PLANNED_MARGIN_SLACK_DEG = 0.1
+"""How far past the teach's joint margin [deg] a planned replay may go: ruckig leaves the path by up to 1e-3 rad."""
+PLANNED_WALL_SLACK_M = 5e-4
+"""How far outside the workspace box [m] a planned replay's TCP may go: ruckig leaves the path by up to 0.3 mm, and
+the taught TCP itself can be 0.05 mm outside (the arm yielding to a push into the wall)."""
 
 
 START_TO_FIRST_POSE_MAX_DEG = 1.0

@@ -18,7 +18,8 @@ from wtp.names import JOINT_NAMES
 from wtp.report.checks import DEFINITIONS, PLOT_NAMES, REPORT_FORMAT, REPORT_VERSION
 from wtp.report.drawing import PlotDrawer, plot_jobs
 from wtp.report.figures import clean
-from wtp.report.inputs import Inputs, load_inputs, teach_program_file
+from wtp.report.inputs import Inputs, load_inputs
+from wtp.teach.program import teach_program_file
 from wtp.report.tracking import tracking_section
 
 __all__ = ["Report", "build_report", "performance_section", "replay_section", "teach_section", "write_report"]

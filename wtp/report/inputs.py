@@ -11,6 +11,7 @@ import numpy as np
 
 from wtp.errors import ConfigError, WtpError
 from wtp.files import file_problem, read_input_text
+from wtp.teach.program import teach_program_file
 
 __all__ = ["Inputs", "event_times", "load_inputs"]
 
@@ -102,15 +103,6 @@ def load_inputs(directory: Path) -> Inputs:
         raise WtpError(f"{replay_path} was replayed with {timing} timing but {trajectory_path} says "
                        f"{inputs.trajectory['method']}: run `wtp replay {directory}` again")
     return inputs
-
-
-def teach_program_file(program) -> str | None:
-    """The teach program a program.json came from: its absolute path, or the path as given if that one is gone
-    (older files stored only the path as given, relative to where teach ran)."""
-    stored, given = program.settings.get("program"), program.settings.get("program_as_given")
-    if stored and Path(stored).is_absolute() and not Path(stored).is_file() and given and Path(given).is_file():
-        return given
-    return stored
 
 
 def check_teach_summary(summary: object, path: Path) -> None:

@@ -22,7 +22,7 @@ from wtp.files import read_input_text, write_text_atomic
 from wtp.names import JOINT_NAMES, N_JOINTS, POSE_KINDS
 
 __all__ = ["FORMAT", "KINDS", "VERSION", "SignificantPose", "TaughtProgram", "load_program", "pose_kinds_array",
-           "program_from_dict", "program_to_dict", "tool_file_changed", "write_program"]
+           "program_from_dict", "program_to_dict", "teach_program_file", "tool_file_changed", "write_program"]
 
 FORMAT = "wtp.program"
 VERSION = 1
@@ -296,3 +296,12 @@ def _vector(value: object, length: int, source: str, key: str) -> np.ndarray:
         if not math.isfinite(x):
             raise ConfigError(source, f"{key}[{m}]", f"not a finite number: {x!r}")
     return np.array(value, dtype=float)
+
+
+def teach_program_file(program) -> str | None:
+    """The teach program a program.json came from: its absolute path, or the path as given if that one is gone
+    (older files stored only the path as given, relative to where teach ran)."""
+    stored, given = program.settings.get("program"), program.settings.get("program_as_given")
+    if stored and Path(stored).is_absolute() and not Path(stored).is_file() and given and Path(given).is_file():
+        return given
+    return stored
