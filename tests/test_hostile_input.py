@@ -426,3 +426,21 @@ def test_another_tool_pasted_into_program_json_is_refused(taught_and_replayed, t
     data["tool"]["toml"] = (TOOLS_DIR / "gripper.toml").read_text()
     (folder / "program.json").write_text(json.dumps(data))
     _one_line_refusal(runner.invoke(app, [command, str(folder)]), "program.json: tool.toml", "program.json was edited")
+
+
+def test_a_toml_nested_thousands_deep_is_one_line(tmp_path):
+    """`x = [[[...]]]` 5000 deep is valid TOML: tomllib's RecursionError was a 3000-line traceback, exit 1,
+    in every command that reads TOML (a program, a tool, a study)."""
+    from wtp.paths import PROGRAMS_DIR
+
+    deep = "\nx = " + "[" * 5000 + "]" * 5000 + "\n"
+    program, tool, study = tmp_path / "prog.toml", tmp_path / "tool.toml", tmp_path / "study.toml"
+    program.write_text((PROGRAMS_DIR / "hold_still.toml").read_text() + deep)
+    tool.write_text((TOOLS_DIR / "gripper.toml").read_text() + deep)
+    study.write_text((PROGRAMS_DIR / "studies" / "sensor_noise.toml").read_text() + deep)
+    for command, path in ((["teach", str(program)], program), (["urdf", "--tool", str(tool)], tool),
+                          (["calibrate", str(tool)], tool), (["sweep", str(study)], study),
+                          (["batch", str(program)], program)):
+        result = runner.invoke(app, [*command, "--out", str(tmp_path / "out")])
+        _one_line_refusal(result, str(path), "nested too deep")
+    assert not (tmp_path / "out").exists()

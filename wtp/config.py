@@ -28,11 +28,14 @@ def read_toml(path: Path) -> dict:
 
 
 def parse_toml(text: str, source: str | Path) -> dict:
-    """TOML text read from `source`, parsed; a ConfigError naming it on a syntax error."""
+    """TOML text read from `source`, parsed; a ConfigError naming it on a syntax error or on arrays or tables
+    nested deeper than Python's recursion limit lets tomllib read (valid TOML, but no wtp file nests so)."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(source, "", f"TOML syntax error: {e}") from None
+    except RecursionError:
+        raise ConfigError(source, "", "arrays or tables nested too deep to read (hundreds of levels)") from None
 
 
 def resolve_named_file(path: str | Path, folder: Path, what: str, elsewhere: dict[str, str] | None = None) -> Path:

@@ -65,8 +65,8 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from wtp.config import (check_keys, is_number, read_array, read_bound, read_header, read_string, read_table, read_toml,
-                        refuse_other_kind, require, resolve_named_file, short)
+from wtp.config import (check_keys, is_number, parse_toml, read_array, read_bound, read_header, read_string, read_table,
+                        read_toml, refuse_other_kind, require, resolve_named_file, short)
 from wtp.control.admittance import PAPER_DAMPING, PAPER_MASS
 from wtp.cell.sensor import FTSensorParams
 from wtp.errors import ConfigError
@@ -325,14 +325,12 @@ def _read_source(name: str, study_path: Path, folder: Path, what: str, src: str,
         else:
             p = resolve_named_file(p, folder, what, NOT_PROGRAMS if what == "program" else None)
         text = read_input_text(p)
-        data = tomllib.loads(text)
+        data = parse_toml(text, p)
         refuse_other_kind(data, str(p), what)
     except ConfigError as error:
         raise ConfigError(src, key, f"{error.path}: {error.problem}") from None
     except (OSError, UnicodeDecodeError) as error:
         raise ConfigError(src, key, f"{p}: cannot read ({getattr(error, 'strerror', None) or error})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(src, key, f"{p}: TOML syntax error: {error}") from None
     return _Source(path=p.resolve(), data=data, text=text)
 
 
