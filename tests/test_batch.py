@@ -111,7 +111,7 @@ def test_a_batch_worker_under_nohup_keeps_sighup_ignored(nohup):
         if {nohup}:
             signal.signal(signal.SIGHUP, signal.SIG_IGN)
         import wtp.batch.runner as runner
-        runner._die_with_parent = lambda: None
+        runner.die_with_parent = lambda: None
         runner.run_scenario = lambda program, out_root: signal.getsignal(signal.SIGHUP)
         class Connection:
             def send(self, value):

@@ -206,7 +206,7 @@ def test_an_output_folder_holds_one_study_written_by_one_sweep_at_a_time(tmp_pat
     other = load_study(write_study(tmp_path, SIX, name="other"))
     out = tmp_path / "out"
     first = ResultStore(out, study)
-    with pytest.raises(WtpError, match="another wtp sweep is writing"):
+    with pytest.raises(WtpError, match=rf"another wtp sweep is writing this folder \(wtp sweep, pid {os.getpid()}\)"):
         ResultStore(out, study)
     first.close()
     ResultStore(out, study).close()  # free again
@@ -340,6 +340,35 @@ def test_a_killed_study_resumes_with_only_the_missing_cases(tmp_path, engine, si
     assert [r["index"] for r in rows] == list(range(4))
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)  # it said "0 to run on the nothing"
     assert again.returncode == 0 and "4 done before, none to run;" in again.stdout, again.stdout
+
+
+def test_a_sweep_killed_outright_leaves_no_worker_holding_its_folder(tmp_path):
+    """SIGKILL to the sweep process: its forked worker lived on (reparented, waiting on its pipe for cases),
+    holding OUT/.lock, and every resume was refused for ever. It ends with the sweep now."""
+    import fcntl
+
+    study = write_study(tmp_path, '"teach.compensation" = ["static", "full"]')
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "wtp.cli", "sweep", str(study), "--out", str(out), "--jobs", "1"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "cases").glob("*/inputs")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        process.kill()
+        process.wait(timeout=10)
+        with open(out / ".lock") as lock:
+            deadline = time.monotonic() + 30
+            while True:
+                try:
+                    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    assert time.monotonic() < deadline, f"OUT/.lock still held: {(out / '.lock').read_text()!r}"
+                    time.sleep(0.1)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)  # the worker too, if it outlived the sweep
 
 
 def test_the_tables_column_types_do_not_depend_on_whether_a_case_failed(tmp_path):

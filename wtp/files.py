@@ -257,7 +257,11 @@ def own_sub_folder(path: Path, what: str) -> Path:
 
 
 class FolderLocked(WtpError):
-    """Another wtp process is writing into the folder."""
+    """Another wtp process is writing into the folder; `holder` is its note ("wtp teach, pid 123")."""
+
+    def __init__(self, message: str, holder: str):
+        super().__init__(message)
+        self.holder = holder
 
 
 class FolderLock:
@@ -266,11 +270,12 @@ class FolderLock:
     Args:
         folder: an existing folder.
         command: what takes the lock ("teach"), recorded in the lock file for the refusal message.
+        name: the lock file's name in DIR (a study's folder has its own, `.lock`).
     """
 
-    def __init__(self, folder: Path, command: str):
+    def __init__(self, folder: Path, command: str, name: str = LOCK_NAME):
         self.folder = Path(folder)
-        path = self.folder / LOCK_NAME
+        path = self.folder / name
         try:
             self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
         except OSError as e:
@@ -284,7 +289,7 @@ class FolderLock:
             os.close(self._fd)
             if e.errno in (errno.EWOULDBLOCK, errno.EACCES):
                 raise FolderLocked(f"{self.folder} is in use by another wtp run ({holder}); wait for it to end "
-                                   f"or choose another folder") from None
+                                   f"or choose another folder", holder) from None
             raise OutputError(f"cannot lock {self.folder}: {os_problem(e)}") from None
         try:
             os.ftruncate(self._fd, 0)

@@ -8,13 +8,15 @@ number otherwise (143 for SIGTERM, 129 for SIGHUP), as a shell reports a process
 
 from __future__ import annotations
 
+import ctypes
+import os
 import signal
 import threading
 from contextlib import contextmanager
 
 from wtp.errors import Interrupted
 
-__all__ = ["ENDING_SIGNALS", "Interrupted", "deferred_interrupts", "exit_code", "signal_name"]
+__all__ = ["ENDING_SIGNALS", "Interrupted", "deferred_interrupts", "die_with_parent", "exit_code", "signal_name"]
 
 ENDING_SIGNALS = tuple(signum for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
                        if not (signum == signal.SIGHUP and signal.getsignal(signum) is signal.SIG_IGN))
@@ -50,3 +52,14 @@ def deferred_interrupts(signals: tuple[int, ...] = ENDING_SIGNALS):
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+
+
+def die_with_parent() -> None:
+    """Ask Linux to send SIGTERM to this (worker) process when its parent ends (prctl PR_SET_PDEATHSIG);
+    end now if the parent has ended already."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the parent's own stop still ends its workers
+        pass
+    if os.getppid() == 1:  # the parent ended before the request
+        os._exit(1)

@@ -19,7 +19,6 @@ and the JUnit file are still written. A worker also gets SIGTERM if the batch pr
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing
 import os
 import signal
@@ -34,7 +33,7 @@ from wtp.config import resolve_named_file
 from wtp.errors import WtpError
 from wtp.files import FolderLock, file_problem, output_folder, write_text_atomic
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR
-from wtp.signals import ENDING_SIGNALS, Interrupted, signal_name
+from wtp.signals import ENDING_SIGNALS, Interrupted, die_with_parent, signal_name
 
 STOP_GRACE_S = 15.0  # how long stopped workers may take to close their outputs before SIGKILL
 _POLL_S = 0.2
@@ -244,20 +243,10 @@ def _worker_main(program: str, out_root: str, connection) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     # a hang-up ends it with the batch, unless the batch runs under nohup (wtp.signals.ENDING_SIGNALS)
     signal.signal(signal.SIGHUP, signal.SIG_DFL if signal.SIGHUP in ENDING_SIGNALS else signal.SIG_IGN)
-    _die_with_parent()
+    die_with_parent()
     result = run_scenario(program, out_root)
     connection.send(result)
     connection.close()
-
-
-def _die_with_parent() -> None:
-    """Ask Linux to send SIGTERM to this process when its parent ends (prctl PR_SET_PDEATHSIG)."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux: the batch's own stop still ends its workers
-        pass
-    if os.getppid() == 1:  # the batch ended before the request: end now
-        os._exit(1)
 
 
 def junit_xml(results: list[ScenarioResult]) -> str:

@@ -24,6 +24,7 @@ from typing import Iterator
 from wtp import __version__
 from wtp.errors import WtpError
 from wtp.names import SWEEP_ENGINES as ENGINES
+from wtp.signals import die_with_parent
 from wtp.sweep.case import CaseInterrupted, run_case
 
 CONNECT_TIMEOUT_S = 5.0
@@ -47,9 +48,27 @@ def open_engine(name: str, jobs: int, address: str | None) -> "LocalEngine | Das
 
 def _worker_signals() -> None:
     """Workers leave Ctrl-C to the parent (a teach session still ends cleanly on one: it installs its own
-    handler), and die on SIGTERM (the parent's SIGTERM handler, inherited by the fork, is not theirs)."""
+    handler), and die on SIGTERM (the parent's SIGTERM handler, inherited by the fork, is not theirs), which
+    they also get when the sweep dies (SIGKILL): an orphan waited for cases for ever, holding OUT's lock."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    global _SWEEP_PID
+    _SWEEP_PID = os.getppid()
+    die_with_parent()
+
+
+_SWEEP_PID: int | None = None
+"""In a local worker, the sweep process that forked it."""
+
+
+def _run_case_for_sweep(*args) -> dict:
+    """`run_case` in a local worker, which ends after it when the sweep has died meanwhile: the SIGTERM that
+    said so ended the case's teach at a tick, and the worker would then wait for the next case for ever."""
+    try:
+        return run_case(*args)
+    finally:
+        if os.getppid() != _SWEEP_PID:
+            os._exit(1)
 
 
 class LocalEngine:
@@ -69,7 +88,8 @@ class LocalEngine:
         if not tasks:
             return
         self._pool = ProcessPoolExecutor(max_workers=min(self.jobs, len(tasks)), initializer=_worker_signals)
-        futures = {self._pool.submit(run_case, spec, figures, "none" if figures_only else "here", str(folder)): case_id
+        outputs = "none" if figures_only else "here"
+        futures = {self._pool.submit(_run_case_for_sweep, spec, figures, outputs, str(folder)): case_id
                    for case_id, spec, folder in tasks}
         for future in as_completed(futures):
             try:

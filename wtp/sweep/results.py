@@ -17,14 +17,13 @@ kept also needs its folder. Table columns: `case`, `index`, each axis, each figu
 from __future__ import annotations
 
 import csv
-import fcntl
 import io
 import json
 import os
 from pathlib import Path
 
 from wtp.errors import WtpError
-from wtp.files import write_bytes_atomic, write_json_atomic, write_text_atomic
+from wtp.files import FolderLock, FolderLocked, write_bytes_atomic, write_json_atomic, write_text_atomic
 from wtp.sweep.study import Case, Study
 
 STATUSES = ("ok", "failed")
@@ -42,14 +41,13 @@ class ResultStore:
         try:
             self.rows_dir.mkdir(parents=True, exist_ok=True)
             self.cases_dir.mkdir(exist_ok=True)
-            self._lock = open(self.out / ".lock", "a")
         except OSError as error:
             raise WtpError(f"--out {out}: cannot write there ({error.strerror})") from None
         try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._lock.close()
-            raise WtpError(f"--out {out}: another wtp sweep is writing this folder") from None
+            self._lock = FolderLock(self.out, "sweep", name=".lock")
+        except FolderLocked as locked:
+            raise WtpError(f"--out {out}: another wtp sweep is writing this folder ({locked.holder}); wait for it "
+                           f"to end") from None
         marker = self.out / "study.json"
         if marker.is_file():
             try:
@@ -64,8 +62,7 @@ class ResultStore:
                                    "cases": [case.id for case in study.cases]})
 
     def close(self) -> None:
-        if not self._lock.closed:
-            self._lock.close()
+        self._lock.release()
 
     def case_folder(self, case: Case) -> Path:
         return self.cases_dir / case.id
