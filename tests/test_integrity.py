@@ -366,22 +366,28 @@ def test_report_check_works_from_another_folder(tmp_path, monkeypatch):
 
 def test_numeric_keys_are_the_reports_numbers(session):
     """NUMERIC_KEYS (what [expect] may name) holds every number of a real report.json, and nothing else."""
-    from wtp.report.checks import NUMERIC_KEYS
+    from wtp.report.checks import NUMERIC_KEYS, TEXT_KEYS
 
     assert runner.invoke(app, ["report", str(session)]).exit_code == 0
     report = json.loads((session / "report.json").read_text())
 
-    def leaves(value, prefix=""):
+    def leaves(value, prefix="", texts=False):
         if isinstance(value, dict):
             for key, item in value.items():
-                yield from leaves(item, f"{prefix}.{key}" if prefix else key)
-        elif (isinstance(value, (int, float)) and not isinstance(value, bool)) or value is None:
+                yield from leaves(item, f"{prefix}.{key}" if prefix else key, texts)
+        elif not texts and ((isinstance(value, (int, float)) and not isinstance(value, bool)) or value is None):
+            yield prefix
+        elif texts and (isinstance(value, (str, bool)) or (isinstance(value, list) and value and all(
+                v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in value))):
             yield prefix
 
     found = {key for key in leaves(report) if "." in key and not key.startswith(("definitions", "video"))}
     found |= {key for key in NUMERIC_KEYS if key.startswith("teach.") and key[6:] in report["teach"]}
     assert found - NUMERIC_KEYS == set()
     assert {k for k in NUMERIC_KEYS if not k.startswith(("tracking.", "replay."))} - found == set()
+    # and what a study's figures may name besides (the text, flags and lists of numbers)
+    texts = {key for key in leaves(report, texts=True) if not key.startswith(("definitions", "video", "notes"))}
+    assert texts - {"format", "wtp_version"} == TEXT_KEYS
 
 
 def test_keyboard_operator_shows_its_key_table_in_a_terminal(tmp_path):

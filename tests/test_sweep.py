@@ -277,20 +277,27 @@ def test_a_case_run_elsewhere_comes_back_as_its_folder(tmp_path):
     assert result.exit_code == 0, result.output
 
 
-def test_a_study_that_falls_short_exits_1_and_a_failed_case_is_a_row(tmp_path):
-    """A threshold no case meets: exit 1 naming it; a missing figure fails the cases (rows), not the study."""
+def test_a_study_that_falls_short_exits_1(tmp_path):
+    """A threshold no case meets: exit 1 naming it."""
     study = write_study(tmp_path, '"teach.compensation" = ["full"]\n"replay.speed" = [1.0]',
                         '[expect]\n"compensation.force_error_rms_N" = { max = 0.001 }\n')
     out = tmp_path / "out"
     result = runner.invoke(app, ["sweep", str(study), "--out", str(out), "--figures-only"])
     assert result.exit_code == 1, result.output
     assert "compensation.force_error_rms_N" in result.output and "max 0.001" in result.output
-    # a figure the report does not have fails each case, not the study; exit 0 without [expect]
-    study.write_text(study.read_text().replace('"teach.ended_by"', '"teach.no_such_figure"').split("[expect]")[0])
-    result = runner.invoke(app, ["sweep", str(study), "--out", str(out), "--figures-only"])
-    assert result.exit_code == 0, result.output
-    rows = read_table(out / "results.parquet")
-    assert rows[0]["status"] == "failed" and "teach.no_such_figure" in rows[0]["error"]
+
+
+def test_a_mistyped_figure_is_refused_before_any_case_runs(tmp_path):
+    """`figures` naming no figure of the report: every case ran (hours, on a real study), then failed, the
+    valid figures of each thrown away, exit 0 (probe 7). Refused up front now, as [expect] keys are."""
+    study = write_study(tmp_path, SIX)
+    study.write_text(study.read_text().replace('"teach.ended_by"', '"compensation.force_eror_rms_N"'))
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert result.output == (f"wtp: {study}: figures[3]: not a figure of the report; did you mean "
+                             f"'compensation.force_error_rms_N'? (the figures are wtp.report.checks.FIGURE_KEYS)\n")
+    assert not out.exists()
 
 
 def _ignore_sigint() -> None:

@@ -65,6 +65,20 @@ NUMERIC_KEYS = frozenset((
                 "tolerance_mm")),
 ))
 """Every number of report.json that an `[expect]` threshold may name (tests keep it equal to a real report's)."""
+TEXT_KEYS = frozenset((
+    "run_id", "directory", "program", "program_name",
+    "tracking.alignment", "tracking.position_axis_rms_mm", "tracking.position_axis_max_mm",
+    *(f"compensation.{k}" for k in ("mode", "motion", "offline_motion", "frame", "force_error_axis_rms_N",
+                                    "torque_error_axis_rms_Nm", "tare_times_s")),
+    *(f"compensation.offline.{mode}.{k}" for mode in OFFLINE_MODES
+      for k in ("force_error_axis_rms_N", "torque_error_axis_rms_Nm")),
+    *(f"teach.{k}" for k in ("run_id", "ended_by", "compensation", "motion", "stability.verdict", "program",
+                             "program_name", "tool")),
+    "replay.timing", "replay.jerk_limited",
+))
+"""The other figures of report.json a study may collect: strings, flags and lists of numbers (per axis)."""
+FIGURE_KEYS = NUMERIC_KEYS | TEXT_KEYS
+"""Every figure of report.json a study's `figures` may name (tests keep it equal to a real report's)."""
 MIN_SAMPLES = 50
 """A figure measured over fewer samples than this (0.1 s at 500 Hz) cannot pass a check: it proves nothing."""
 
@@ -251,11 +265,16 @@ def _timing_note(report: dict, key: str) -> str:
 def check_expect_keys(expect: dict, source: str) -> None:
     """A ConfigError for an `[expect]` key that names no number of the report (checked when the program loads)."""
     for key in expect:
-        if key not in NUMERIC_KEYS:
-            close = difflib.get_close_matches(key, sorted(NUMERIC_KEYS), n=1)
-            hint = f"did you mean {close[0]!r}? " if close else ""
-            raise ConfigError(source, f"expect.{key}", f"not a figure of the report; {hint}(the figures are "
-                                                       f"wtp.report.checks.NUMERIC_KEYS)")
+        check_figure_name(key, NUMERIC_KEYS, "NUMERIC_KEYS", source, f"expect.{key}")
+
+
+def check_figure_name(figure: str, known: frozenset[str], listed: str, source: str, where: str) -> None:
+    """A ConfigError(source, where) for a figure not in `known` (wtp.report.checks.`listed`), with the nearest."""
+    if figure not in known:
+        close = difflib.get_close_matches(figure, sorted(known), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ConfigError(source, where, f"not a figure of the report; {hint}(the figures are "
+                                         f"wtp.report.checks.{listed})")
 
 
 def _samples_behind(report: dict, key: str) -> tuple[str, Any] | None:

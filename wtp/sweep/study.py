@@ -73,7 +73,7 @@ from wtp.errors import ConfigError
 from wtp.files import read_input_text
 from wtp.model.tool import tool_from_dict
 from wtp.paths import NOT_PROGRAMS, PROGRAMS_DIR, TOOLS_DIR
-from wtp.report.checks import check_expect_keys
+from wtp.report.checks import FIGURE_KEYS, check_expect_keys, check_figure_name
 from wtp.teach.scenario import scenario_from_dict
 
 FORMAT_VERSION = 1
@@ -439,6 +439,7 @@ def _read_figures(value: object, src: str) -> tuple[str, ...]:
     for i, figure in enumerate(value):
         if not isinstance(figure, str) or not figure or any(not part for part in figure.split(".")):
             raise ConfigError(src, f"figures[{i}]", f"expected a dotted report.json key, got {short(figure)}")
+        check_figure_name(figure, FIGURE_KEYS, "FIGURE_KEYS", src, f"figures[{i}]")  # before hours of cases
     if len(set(value)) != len(value):
         raise ConfigError(src, "figures", "a figure is listed twice")
     return tuple(value)
