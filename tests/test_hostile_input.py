@@ -179,6 +179,15 @@ def taught_and_replayed(tmp_path_factory):
     (("samples", "qd", 3, 0), float("nan"), "samples.qd"),
     (("samples", "q", 5, 0), 10.0, "samples.q"),
     (("joint_names",), None, "joint_names"),
+    # the fields only the report's replay section reads: an AttributeError or TypeError traceback, or the bad
+    # value reported (probe 7)
+    (("limits",), -1, "trajectory.json: limits: expected an object, got -1"),
+    (("limits",), "[red]x[/red]", "trajectory.json: limits: expected an object, got '[red]x[/red]'"),
+    (("limits", "velocity"), [1.0] * 6, "limits.velocity: expected 7 positive numbers"),
+    (("time_optimal_duration_s",), {"a": 1}, "time_optimal_duration_s: expected a number of seconds"),
+    (("speed",), -1, "speed: expected a fraction of the limits in (0, 1], got -1"),
+    (("n_samples",), None, "n_samples: expected the number of samples"),
+    (("soft_start",), [], "soft_start: expected an object"),
 ])
 def test_report_refuses_a_corrupted_trajectory_as_export_does(taught_and_replayed, tmp_path, path, value, key):
     """One check of trajectory.json (wtp.replay.trajectory_file) for the exports and the report: the report read it

@@ -101,10 +101,50 @@ def _checked(data: object, where: Path, n_poses: int, min_samples: int) -> Traje
         raise WtpError(f"{where}: pose_times_s: expected one time per pose of program.json ({n_poses}); {again}")
     if not all(t is None or (is_number(t) and math.isfinite(t)) for t in pose_times):
         raise WtpError(f"{where}: pose_times_s: expected numbers or null")
+    _check_figures_in(data, where, len(q))
     speed = data.get("speed", 1.0)
     return TrajectoryFile(data=data, method=method, dt_s=float(dt), q=q, qd=qd, qdd=qdd,
                           pose_times_s=np.array([math.nan if t is None else float(t) for t in pose_times]),
                           speed=float(speed) if is_number(speed) else 1.0)
+
+
+def _check_figures_in(data: dict, where: Path, n_samples: int) -> None:
+    """The fields the report takes its replay figures from (speed, durations [s], the limits used) have the types
+    and ranges a replay writes; an optional one may be missing, a nullable one null."""
+    def check(ok: bool, key: str, expected: str, value: object) -> None:
+        if not ok:
+            raise WtpError(f"{where}: {key}: expected {expected}, got {value!r:.40}")
+
+    def seconds(value: object, key: str, nullable: bool = False) -> None:
+        check((nullable and value is None) or (is_number(value) and 0 <= value < math.inf), key,
+              "a number of seconds, at least 0" + (", or null" if nullable else ""), value)
+
+    def per_joint(value: object, key: str) -> None:
+        ok = value is None or (isinstance(value, list) and len(value) == 7
+                               and all(is_number(v) and 0 < v < math.inf for v in value))
+        check(ok, key, "7 positive numbers (one per joint) or null", value)
+
+    def table(value: object, key: str) -> dict:
+        check(isinstance(value, dict), key, "an object", value)
+        return value
+
+    seconds(data.get("duration_s", 0.0), "duration_s")  # the report's also need to be there
+    seconds(table(data.get("soft_start", {}), "soft_start").get("duration_s", 0.0), "soft_start.duration_s")
+    speed = data.get("speed", 1.0)
+    check(is_number(speed) and 0 < speed <= 1, "speed", "a fraction of the limits in (0, 1]", speed)
+    count = data.get("n_samples", n_samples)
+    check(type(count) is int and count == n_samples, "n_samples", f"the number of samples ({n_samples})", count)
+    seconds(data.get("time_optimal_duration_s"), "time_optimal_duration_s", nullable=True)
+    per_joint(data.get("jerk_limits_rad_s3"), "jerk_limits_rad_s3")
+    limits = table(data.get("limits", {}), "limits")
+    for key in ("velocity", "acceleration", "jerk"):
+        per_joint(limits.get(key), f"limits.{key}")
+    if limits.get("path_deviation") is not None:
+        deviation = table(limits["path_deviation"], "limits.path_deviation")
+        for key in ("tcp_max_m", "joint_max_rad"):
+            value = deviation.get(key)
+            check(value is None or (is_number(value) and 0 <= value < math.inf), f"limits.path_deviation.{key}",
+                  "a distance, at least 0, or null", value)
 
 
 def _array(value: object, shape: tuple, where: Path, key: str) -> np.ndarray:
