@@ -77,3 +77,41 @@ def test_version_help_and_no_arguments():
     bare = _wtp()  # the help, as click gives it, exit 2
     assert bare.returncode == 2 and "Usage: " in bare.stdout + bare.stderr and "teach" in bare.stdout + bare.stderr
     assert _wtp("teach", "--help").returncode == 0
+
+
+def _wtp_to(args, **streams):
+    """`wtp ARGS` with its standard streams as given (bytes)."""
+    return subprocess.run([sys.executable, "-m", "wtp.cli", *args], timeout=120, **streams)
+
+
+def test_a_closed_or_full_standard_output_is_said_in_one_line(tmp_path):
+    """stdout a pipe whose reader is gone: --version, --help and urdf exited 1, silently (a script reads
+    "fell short"); stdout /dev/full: an OSError traceback. As `wtp report` does: a closed pipe is said once and
+    the command ends as it would (0, the file written); a full device is one line, exit 2."""
+    import os
+
+    for args in (["--version"], ["--help"], ["urdf", "--out", str(tmp_path / "cell.urdf")]):
+        read, write = os.pipe()
+        os.close(read)
+        try:
+            result = _wtp_to(args, stdout=write, stderr=subprocess.PIPE, text=True)
+        finally:
+            os.close(write)
+        assert (result.returncode, result.stderr) == (
+            0, "wtp: standard output was closed (broken pipe); carrying on without printing\n"), args
+        with open("/dev/full", "w") as full:
+            result = _wtp_to(args, stdout=full, stderr=subprocess.PIPE, text=True)
+        assert result.returncode == 2 and result.stderr.count("\n") == 1, (args, result.stderr)
+        assert "No space left on device" in result.stderr and "Traceback" not in result.stderr, args
+    assert (tmp_path / "cell.urdf").is_file()
+
+
+def test_bad_input_exits_2_when_standard_error_is_closed_or_full(tmp_path):
+    """`wtp teach nonexist.toml 2>&-` (or 2>/dev/full) exited 1: the message failed, and the exit code with it."""
+    import os
+
+    result = _wtp_to(["teach", str(tmp_path / "nonexist.toml")], stdout=subprocess.PIPE, preexec_fn=lambda: os.close(2))
+    assert (result.returncode, result.stdout) == (2, b"")
+    with open("/dev/full", "w") as full:
+        result = _wtp_to(["teach", str(tmp_path / "nonexist.toml")], stdout=subprocess.PIPE, stderr=full)
+    assert (result.returncode, result.stdout) == (2, b"")

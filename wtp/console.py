@@ -14,7 +14,7 @@ import sys
 from rich.console import Console
 from rich.markup import escape
 
-__all__ = ["PipeSafeConsole", "escape"]
+__all__ = ["PipeSafeConsole", "echo", "escape", "stdout_closed"]
 
 
 class PipeSafeConsole(Console):
@@ -22,14 +22,32 @@ class PipeSafeConsole(Console):
 
     def on_broken_pipe(self) -> None:
         self.quiet = True
-        try:  # later writes (and the interpreter's final flush) go nowhere instead of failing again
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            os.close(devnull)
-        except (OSError, ValueError):
-            pass
-        try:
-            sys.stderr.write("wtp: standard output was closed (broken pipe); carrying on without printing\n")
-            sys.stderr.flush()
-        except (OSError, ValueError):
-            pass
+        stdout_closed()
+
+
+def stdout_closed() -> None:
+    """Standard output turned out a broken pipe: later writes (and the interpreter's final flush) go nowhere
+    instead of failing again, and standard error says so once."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+    except OSError:
+        pass
+    try:
+        sys.stderr.write("wtp: standard output was closed (broken pipe); carrying on without printing\n")
+        sys.stderr.flush()
+    except (AttributeError, OSError, ValueError):
+        pass
+
+
+_plain: PipeSafeConsole | None = None
+
+
+def echo(text: str) -> None:
+    """A line on standard output as written (no markup, not wrapped), through a `PipeSafeConsole`: a closed pipe
+    is said once and the command goes on; a full device raises the OSError."""
+    global _plain
+    if _plain is None:
+        _plain = PipeSafeConsole(soft_wrap=True, highlight=False, markup=False, emoji=False)
+    _plain.print(text)

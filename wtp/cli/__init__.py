@@ -4,9 +4,10 @@ __all__ = ["app", "main"]
 
 
 def main() -> None:
-    """Run the `wtp` command, with one-line signals while it starts (wtp.cli.startup)."""
-    from wtp.cli.startup import lines_on_signals_while_starting
+    """Run the `wtp` command, with its standard streams open and one-line signals while it starts (wtp.cli.startup)."""
+    from wtp.cli.startup import lines_on_signals_while_starting, standard_streams_open
 
+    standard_streams_open()
     lines_on_signals_while_starting()
     _typer_app()()
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import sys
 from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
@@ -29,12 +30,22 @@ class _Command(typer.Typer):
             if code == 2 and type(error).__name__ != "NoArgsIsHelpError":  # a usage error; `wtp` alone: the help
                 _usage_line(error)  # click's own is three lines; every other bad input is one
             else:
-                error.show()
+                with _unless_unwritable():
+                    error.show()
         except typer.Abort:
-            typer.echo("Aborted!", err=True)
+            _stderr_line("Aborted!")
             code = 1
         except SystemExit as ended:
             code = ended.code
+            if code == 1 and type(sys.stdout).__name__ == "PacifyFlushWrapper":
+                # click's answer to a broken pipe while it printed (--help | head -0): exit 1, nothing said
+                from wtp.console import stdout_closed
+
+                stdout_closed()
+                code = 0
+        except OSError as error:  # standard output on a full device while click printed (--help > /dev/full)
+            _stderr_line(f"wtp: standard output: {error.strerror or error}")
+            code = 2
         _end_on_signals_while_exiting()
         _exit(code)
 
@@ -43,8 +54,23 @@ def _usage_line(error) -> None:
     """A wrong option or argument (`--jobs abc`, a missing PROGRAM, a mistyped command) as one line: the
     command, what is wrong, where the options are listed."""
     where = error.ctx.command_path if error.ctx is not None else "wtp"
-    typer.secho(f"{where}: {' '.join(error.format_message().split()).rstrip('.')} (see `{where} --help`)", err=True,
-                fg=typer.colors.RED)
+    _stderr_line(f"{where}: {' '.join(error.format_message().split()).rstrip('.')} (see `{where} --help`)")
+
+
+def _stderr_line(text: str) -> None:
+    """One line on standard error (red on a terminal); nothing when that cannot be written (closed, full): the
+    exit code still says what happened."""
+    with _unless_unwritable():
+        typer.secho(text, err=True, fg=typer.colors.RED)
+        sys.stderr.flush()
+
+
+@contextmanager
+def _unless_unwritable():
+    try:
+        yield
+    except (AttributeError, OSError, ValueError):  # AttributeError: sys.stderr None (closed when Python started)
+        pass
 
 
 def _exit(code) -> NoReturn:
@@ -52,7 +78,6 @@ def _exit(code) -> NoReturn:
     then at once: a signal meanwhile still meets `_end_on_signals_while_exiting`'s handler."""
     import atexit
     import os
-    import sys
     import threading
 
     if code is None:
@@ -72,14 +97,12 @@ def _exit(code) -> NoReturn:
 
 def _end_on_signals_while_exiting() -> None:
     import os
-    import sys
 
     from wtp.signals import ENDING_SIGNALS, exit_code, signal_name
 
     def end(signum, frame):
-        typer.secho(f"wtp: {signal_name(signum)} while exiting: the command had ended, its outputs are as it "
-                    f"left them", err=True, fg=typer.colors.RED)
-        sys.stderr.flush()
+        _stderr_line(f"wtp: {signal_name(signum)} while exiting: the command had ended, its outputs are as it "
+                     f"left them")
         os._exit(exit_code(signum))
 
     for signum in ENDING_SIGNALS:
@@ -100,7 +123,9 @@ def _print_version(asked: bool) -> None:
     if asked:
         from wtp import __version__
 
-        typer.echo(f"wtp {__version__}")
+        from wtp.console import echo
+
+        echo(f"wtp {__version__}")
         raise typer.Exit(0)
 
 
@@ -111,7 +136,7 @@ def _options(version: bool = typer.Option(False, "--version", is_eager=True, cal
 
 
 def _fail(message: str, code: int = 2) -> NoReturn:
-    typer.secho(f"wtp: {' '.join(str(message).split())}", err=True, fg=typer.colors.RED)
+    _stderr_line(f"wtp: {' '.join(str(message).split())}")
     raise typer.Exit(code)
 
 
@@ -153,7 +178,6 @@ def _ends_on_signals(command: str, outputs: tuple[Path, ...] = (), kept: str = "
     Yields `watch(*paths)`, which adds outputs known only later (teach's default folder comes from the
     program's name)."""
     import os
-    import sys
 
     from wtp.signals import ENDING_SIGNALS, exit_code, signal_name
 
@@ -176,8 +200,7 @@ def _ends_on_signals(command: str, outputs: tuple[Path, ...] = (), kept: str = "
             sys.stdout.flush()
         except (OSError, ValueError):
             pass
-        typer.secho(f"wtp: {command} interrupted ({signal_name(signum)}): {what}", err=True, fg=typer.colors.RED)
-        sys.stderr.flush()
+        _stderr_line(f"wtp: {command} interrupted ({signal_name(signum)}): {what}")
         os._exit(exit_code(signum))
 
     try:
@@ -374,7 +397,9 @@ def calibrate(
     with _one_line_errors(), _ends_on_signals("calibrate", (out,), f"nothing was written ({out} is as it was)"):
         from wtp.cli.calibrate import run_calibration_cli
 
-        run_calibration_cli(tool, out, static, _seed(seed), duration, method, true_mass_scale, echo=typer.echo,
+        from wtp.console import echo
+
+        run_calibration_cli(tool, out, static, _seed(seed), duration, method, true_mass_scale, echo=echo,
                             replace=force)
 
 
@@ -389,8 +414,9 @@ def urdf(
     from wtp.cli.urdf import run_urdf
 
     with _one_line_errors(), _ends_on_signals("urdf", (out,)):
-        path = run_urdf(out, tool)
-    typer.echo(f"wrote {path}")
+        from wtp.console import echo
+
+        echo(f"wrote {run_urdf(out, tool)}")
 
 
 @app.command()
@@ -404,9 +430,11 @@ def recover(
             "teach.mcap", "program.json", "teach.json")), "nothing was written: run it again"):
         from wtp.cli.recover import recover_session
 
+        from wtp.console import echo
+
         result = recover_session(directory)
-    typer.echo(f"recovered {result.duration_s:.2f} s of teaching: {result.recording}, {result.program} "
-               f"({result.poses} significant poses)")
+        echo(f"recovered {result.duration_s:.2f} s of teaching: {result.recording}, {result.program} "
+             f"({result.poses} significant poses)")
 
 
 ExportFormat = _choices("ExportFormat", EXPORT_FORMATS)
@@ -429,6 +457,7 @@ def export(
     target = out if out is not None else directory / EXPORT_DEFAULT_NAMES[fmt.value]
     outputs = (target.with_suffix(".src"), target.with_suffix(".dat")) if fmt.value == "krl" else (target,)
     with _one_line_errors(), _ends_on_signals("export", outputs):
-        written = run_export(directory, fmt.value, out)
-    for path in written:
-        typer.echo(f"wrote {path}")
+        from wtp.console import echo
+
+        for path in run_export(directory, fmt.value, out):
+            echo(f"wrote {path}")

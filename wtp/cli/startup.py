@@ -16,6 +16,25 @@ _NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM", signal.SIGHUP: "SI
 _handlers_before_start: dict = {}  # the handlers replaced until a command takes over
 
 
+def standard_streams_open() -> None:
+    """A standard stream closed when wtp started (`wtp teach P 2>&-`) becomes /dev/null: else the first file wtp
+    opens takes its descriptor (and a message goes into it), and with Python's sys.stderr None a failure's message
+    failed in turn and the exit code with it (1, not 2)."""
+    import sys
+
+    for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
+        try:
+            os.fstat(fd)
+            continue
+        except OSError:
+            pass
+        devnull = os.open(os.devnull, os.O_RDWR)  # the lowest free descriptor: fd itself, the lower ones open
+        if devnull != fd:
+            os.dup2(devnull, fd)
+            os.close(devnull)
+        setattr(sys, name, open(fd, mode, closefd=False))
+
+
 def lines_on_signals_while_starting() -> None:
     """Until `command_started`: SIGINT, SIGTERM and SIGHUP end the process with one line, exit 128 + its number."""
     if threading.current_thread() is not threading.main_thread():

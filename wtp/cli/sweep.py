@@ -11,6 +11,7 @@ from rich.markup import escape
 from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                            TimeRemainingColumn)
 
+from wtp.console import PipeSafeConsole
 from wtp.signals import ENDING_SIGNALS
 from wtp.sweep.run import SweepResult, run_sweep
 from wtp.sweep.study import load_study
@@ -43,7 +44,7 @@ def ending_signals_as_interrupt():
 def run_sweep_cli(study_path: Path, out: Path, jobs: int, engine: str, address: str | None, figures_only: bool,
                   retry_failed: bool, console: Console | None = None) -> SweepResult:
     """Load (and validate) the study, run it, print where the results are and the [expect] verdict."""
-    console = console or Console(soft_wrap=True)  # paths and case lines stay whole, to copy
+    console = console or PipeSafeConsole(soft_wrap=True)  # paths and case lines stay whole, to copy
     study = load_study(study_path)
     name = escape(study.name)
 
