@@ -319,6 +319,25 @@ def test_default_outputs_land_in_the_folder(tmp_path):
          "wtp_program.src", "wtp_program.dat"])
 
 
+def test_a_krl_out_that_is_a_device_a_pipe_or_a_link_is_refused_as_given(tmp_path):
+    """`--format krl --out /dev/null` wrote /dev/null.src and /dev/null.dat (regular files in /dev), exit 0, where
+    csv refuses the device; a FIFO or a link as --out got NAME.src beside it the same way."""
+    import os
+
+    folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(0), 2)
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "lnk").symlink_to(tmp_path / "elsewhere")
+    device = "is a device, pipe or socket"
+    for out, problem in (("/dev/null", device), (str(tmp_path / "fifo"), device), (str(tmp_path / "lnk"), "is a link")):
+        before = sorted(os.listdir(os.path.dirname(out)))
+        result = runner.invoke(app, ["export", str(folder), "--format", "krl", "--out", out])
+        assert result.exit_code == 2, result.output
+        assert result.output.startswith(f"wtp: --out {out}: {problem}") and result.output.count("\n") == 1, result.output
+        assert sorted(os.listdir(os.path.dirname(out))) == before
+    _export(folder, "krl", tmp_path / "prog")  # a plain name is NAME.src and NAME.dat
+    assert (tmp_path / "prog.src").is_file() and (tmp_path / "prog.dat").is_file()
+
+
 @pytest.mark.parametrize("name, refused", [("END", "reserved word"), ("def", "reserved word"), ("Ptp", "reserved word"),
                                            ("E6AXIS", "reserved word"), ("bas", "reserved word"), ("XP1", "poses"), ("xp12", "poses"),
                                            ("pick_1", None), ("XP", None), ("XPA1", None), ("ending", None)])

@@ -40,8 +40,10 @@ def _lock(directory: Path) -> FolderLock | None:
 def _export(directory: Path, fmt: str, out: Path | None) -> list[Path]:
     source = load_export_source(directory)
     out = Path(out) if out is not None else Path(directory) / EXPORT_DEFAULT_NAMES[fmt]
-    for target in (out.with_suffix(".src"), out.with_suffix(".dat")) if fmt == "krl" else (out,):
-        prepare_user_output_file(target, "--out")  # the .dat beside a .src too: a link, a pipe, a session's file
+    # krl: what is written is NAME.src and NAME.dat, each checked; and --out /dev/null (a device, a pipe, a link)
+    # is refused as given, not taken as the NAME of /dev/null.src
+    for target in dict.fromkeys((out, out.with_suffix(".src"), out.with_suffix(".dat"))) if fmt == "krl" else (out,):
+        prepare_user_output_file(target, "--out")
     try:
         if fmt == "csv":
             from wtp.export.table import csv_text
