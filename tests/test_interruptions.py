@@ -237,3 +237,28 @@ def test_a_signal_while_the_replay_is_re_timed_writes_nothing_and_says_so(tmp_pa
     with pytest.raises(Interrupted, match="while the program was re-timed, before the arm moved: nothing was written"):
         session.run_replay(out)
     assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_a_teach_killed_before_it_recorded_anything_says_so_on_recover(tmp_path):
+    """Killed in its first second, a teach leaves a teach.mcap.part of no message (header, schemas, channels) or of
+    0 bytes: recover said "unexpected message content (KeyError: ('position', 0))" or "not an MCAP file (bad
+    magic)", every time, and the folder was stuck. One line saying nothing was recorded and what to do; the .part
+    is kept as it was."""
+    from wtp.recording.channels import RecordingParams
+    from wtp.recording.writer import Recorder
+
+    recorder = Recorder(tmp_path / "live" / "teach.mcap", params=RecordingParams(background_writes=False))
+    no_message = recorder.part_path.read_bytes()
+    recorder.close()
+    for name, content, found in (("no_message", no_message, "no complete message"), ("empty", b"", "an empty file"),
+                                 ("cut_in_magic", no_message[:5], "an empty file"),
+                                 ("cut_in_header", no_message[:40], "no channels")):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "teach.mcap.part").write_bytes(content)
+        for _ in range(2):
+            result = runner.invoke(app, ["recover", str(folder)])
+            assert (result.exit_code, result.stderr) == (2, (
+                f"wtp: {folder / 'teach.mcap.part'}: nothing was recorded before the teach was killed ({found}); "
+                f"teach again: `wtp teach PROGRAM --out {folder} --force`\n")), name
+        assert (folder / "teach.mcap.part").read_bytes() == content and not (folder / "teach.mcap").exists()

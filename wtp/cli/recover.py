@@ -41,7 +41,7 @@ def recover_session(directory: Path) -> Recovered:
     from wtp.names import JOINT_NAMES
     from wtp.model.tool import load_tool
     from wtp.recording.reader import read_recording
-    from wtp.recording.recovery import recover_recording
+    from wtp.recording.recovery import NothingRecorded, recover_recording
     from wtp.teach.keyframes import PathBounds, extract_significant_poses
     from wtp.teach.program import TaughtProgram, write_program
     from wtp.teach.scenario import load_scenario
@@ -60,10 +60,15 @@ def recover_session(directory: Path) -> Recovered:
                            f"sessions; move one away first")
         # the summary is written in place and the .part renamed last, once program.json and teach.json are
         # written: a failure on the way (a full disk) leaves the .part, and `wtp recover` can be run again
-        recording = read_recording(recover_recording(part, rename=False))
+        teach_again = f"teach again: `wtp teach PROGRAM --out {directory} --force`"
+        try:
+            recording = read_recording(recover_recording(part, rename=False))
+        except NothingRecorded as error:
+            raise WtpError(f"{part}: nothing was recorded before the teach was killed ({error.found}); "
+                           f"{teach_again}") from None
         meta = recording.metadata
         if recording.n_ticks < 2:
-            raise WtpError(f"{directory / 'teach.mcap'}: fewer than two ticks were saved; nothing was taught")
+            raise WtpError(f"{part}: fewer than two ticks were recorded before the teach was killed; {teach_again}")
         try:
             tool = load_tool(meta.get("tool", ""))
         except WtpError as error:

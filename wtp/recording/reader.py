@@ -315,6 +315,8 @@ def read_recording(path: str | os.PathLike) -> Recording:
     counts = summary.statistics.channel_message_counts
     message_counts = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
     tick_times = messages["/joint_states"][0]
+    if not tick_times:  # not a KeyError of the empty tables below
+        raise RecordingError(path, "no ticks recorded (no /joint_states message)")
 
     def numbers(topic: str, per_tick: bool = True) -> _Numbers:
         times, payloads = messages[topic]

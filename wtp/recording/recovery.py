@@ -17,7 +17,17 @@ from mcap.records import Channel, Chunk, ChunkIndex, Metadata, MetadataIndex, Sc
 from wtp.recording.channels import PART_SUFFIX, RecordingError
 from wtp.recording.framing import MAGIC, chunk_message_counts, summary_section
 
-__all__ = ["recover_recording"]
+__all__ = ["NothingRecorded", "recover_recording"]
+
+
+class NothingRecorded(RecordingError):
+    """The unfinished recording holds no message: its process died before it had written any (an empty file, a
+    header cut short, channels and no chunk); `found` says which."""
+
+    def __init__(self, path: object, found: str):
+        self.found = found
+        super().__init__(path, f"{found}: nothing to recover")
+
 
 def recover_recording(part_path: str | os.PathLike, rename: bool = True) -> Path:
     """Turns an unfinished recording NAME.part (its process died before `close()`) into NAME.
@@ -33,6 +43,8 @@ def recover_recording(part_path: str | os.PathLike, rename: bool = True) -> Path
         raise RecordingError(part_path, f"not an unfinished recording (expected an existing NAME{PART_SUFFIX})")
     final = part_path.with_name(part_path.name[: -len(PART_SUFFIX)])
     data = part_path.read_bytes()
+    if MAGIC.startswith(data):  # killed before the file's first bytes were out
+        raise NothingRecorded(part_path, "an empty file")
     if not data.startswith(MAGIC):
         raise RecordingError(part_path, "not an MCAP file (bad magic)")
     schemas: list[Schema] = []
@@ -102,7 +114,9 @@ def recover_recording(part_path: str | os.PathLike, rename: bool = True) -> Path
             good_end = position
     settle()
     if not channels:
-        raise RecordingError(part_path, "no channels: nothing to recover")
+        raise NothingRecorded(part_path, "no channels")
+    if not any(counts.values()):
+        raise NothingRecorded(part_path, "no complete message")
     summary = summary_section(good_end, zlib.crc32(data[:good_end]), schemas, channels, chunk_indexes,
                               {ch.id: counts.get(ch.id, 0) for ch in channels}, time_range, metadata_indexes)
     try:
