@@ -453,3 +453,26 @@ def test_a_toml_nested_thousands_deep_is_one_line(tmp_path):
         result = runner.invoke(app, [*command, "--out", str(tmp_path / "out")])
         _one_line_refusal(result, str(path), "nested too deep")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_killed_runs_temporary_files_go_with_the_session_they_belong_to(taught_and_replayed, tmp_path):
+    """A SIGKILLed replay left DIR/.replay.mcap.<hex>.part (2 MB), which no later replay nor `teach --force`
+    removed (each kill left another); --force also left an empty plots/. wtp's own temporary names go now; a
+    user's file of a like name stays."""
+    import shutil
+
+    from wtp.teach.outputs import claim_teach_folder
+
+    folder = shutil.copytree(taught_and_replayed, tmp_path / "run", ignore=shutil.ignore_patterns(".wtp.lock"))
+    ours = [".replay.mcap.0a4efc5a48f3.part", ".trajectory.json.k2j_x9ab.part"]
+    users = [".notes.txt.abc.part", "replay.mcap.bak", ".replay.mcap.part.keep"]
+    for name in ours + users:
+        (folder / name).write_bytes(b"x" * 100)
+    assert runner.invoke(app, ["replay", str(folder)]).exit_code == 0
+    assert sorted(p.name for p in folder.iterdir() if p.name in ours + users) == sorted(users)
+    (folder / "plots").mkdir()
+    (folder / "plots" / "tracking_position.png").write_bytes(b"png")
+    (folder / "plots" / ".replay_timing.png.a1b2c3d4.part").write_bytes(b"png")
+    (folder / ".report.html.zzzzzzzz.part").write_bytes(b"html")
+    claim_teach_folder(folder, replace=True)  # what `wtp teach --out DIR --force` does first
+    assert sorted(p.name for p in folder.iterdir() if p.name != ".wtp.lock") == sorted(users)

@@ -36,8 +36,8 @@ import numpy as np
 from wtp.files import FolderLock, new_run_id, write_all_atomic
 from wtp.errors import RecordingError, WtpError
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
-from wtp.teach.outputs import (TEACH_FILES, check_same_run, interrupted_teach_hint, made_from_replay,
-                               no_session_folder)
+from wtp.teach.outputs import (REPLAY_FILES, TEACH_FILES, check_same_run, interrupted_teach_hint,
+                               leftover_temporaries, made_from_replay, no_session_folder)
 from wtp.jit import compile_seconds, quaternion_xyzw
 from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
@@ -226,7 +226,9 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     # and the exports of the earlier replay go with them
     write_all_atomic([(directory / "trajectory.json", text.encode())],
                      staged=[(recorder.staged, directory / "replay.mcap")] if recorder is not None else [],
-                     superseded=made_from_replay(directory))
+                     superseded=made_from_replay(directory) + [
+                         path for path in leftover_temporaries(directory, REPLAY_FILES)
+                         if recorder is None or path != recorder.staged])  # a killed replay's
     (directory / INTERRUPTED_NAME).unlink(missing_ok=True)  # an earlier, interrupted replay's: superseded now
     return ReplayResult(out_dir=directory, timing=timing, duration_s=trajectory.duration_s,
                         soft_start_s=start.duration_s, time_s=log_t, q=log_q, q_reference=log_ref,

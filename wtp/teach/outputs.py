@@ -78,13 +78,30 @@ def existing_session_files(folder: Path) -> list[str]:
     return found
 
 
+def leftover_temporaries(folder: Path, names: tuple[str, ...] = SESSION_FILES) -> list[Path]:
+    """The temporary files a killed wtp run left in a (locked) session folder for its files `names`, and for the
+    plots in its plots/ with the default: `.NAME.XXXX.part`, as wtp.files and the replay's finished recording
+    name them until their rename. Only wtp's own names: nothing of the user's."""
+    folder = Path(folder)
+    where = [(folder, names)]
+    if names == SESSION_FILES and (folder / "plots").is_dir() and not (folder / "plots").is_symlink():
+        from wtp.report.checks import PLOT_NAMES
+        from wtp.report.video import GIF_NAME
+
+        where.append((folder / "plots", (*(f"{name}.png" for name in PLOT_NAMES), GIF_NAME)))
+    return sorted(path for place, own in where for path in place.glob(".*.part")
+                  if path.name[1:-len(".part")].rpartition(".")[0] in own)
+
+
 def claim_teach_folder(folder: Path, replace: bool) -> None:
-    """Apply the re-teach rule to an existing, locked folder: refuse, or remove the old session's files."""
+    """Apply the re-teach rule to an existing, locked folder: refuse, or remove the old session's files (with the
+    temporary files of a run killed there and an empty plots/ left)."""
     folder = Path(folder)
     found = existing_session_files(folder)
-    if not found:
+    leftovers = leftover_temporaries(folder)
+    if not found and not leftovers:
         return
-    if not replace:
+    if found and not replace:
         if INTERRUPTED_TEACH in found:
             raise FolderHoldsSession(f"{folder} holds an interrupted teach session ({INTERRUPTED_TEACH}): run "
                                      f"`wtp recover {folder}` to keep it, or teach again with --force to replace it")
@@ -95,10 +112,16 @@ def claim_teach_folder(folder: Path, replace: bool) -> None:
             if name == "plots/" and (folder / "plots").is_symlink():
                 (folder / "plots").unlink()  # the link, not what it points to: that is not this session's
             elif name == "plots/":
-                for png in (folder / "plots").glob("*.png"):
-                    png.unlink()
+                for plot in (folder / "plots").iterdir():
+                    if plot.suffix in (".png", ".gif"):  # the report's plots and its replay.gif
+                        plot.unlink()
             else:
                 (folder / name).unlink()  # a planted link is removed, not followed
+        for path in leftovers:
+            path.unlink(missing_ok=True)
+        plots = folder / "plots"
+        if found and plots.is_dir() and not plots.is_symlink() and not any(plots.iterdir()):
+            plots.rmdir()
     except OSError as e:
         raise OutputError(f"cannot replace the session in {folder}: {os_problem(e)}") from None
 
