@@ -332,7 +332,8 @@ def test_a_krl_out_that_is_a_device_a_pipe_or_a_link_is_refused_as_given(tmp_pat
         before = sorted(os.listdir(os.path.dirname(out)))
         result = runner.invoke(app, ["export", str(folder), "--format", "krl", "--out", out])
         assert result.exit_code == 2, result.output
-        assert result.output.startswith(f"wtp: --out {out}: {problem}") and result.output.count("\n") == 1, result.output
+        assert result.output.startswith(f"wtp: --out {out}: {problem}"), result.output
+        assert result.output.count("\n") == 1, result.output
         assert sorted(os.listdir(os.path.dirname(out))) == before
     _export(folder, "krl", tmp_path / "prog")  # a plain name is NAME.src and NAME.dat
     assert (tmp_path / "prog.src").is_file() and (tmp_path / "prog.dat").is_file()
