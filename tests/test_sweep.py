@@ -397,3 +397,18 @@ def test_the_tables_column_types_do_not_depend_on_whether_a_case_failed(tmp_path
     assert schemas[0] == schemas[1], (schemas[0], schemas[1])
     assert str(schemas[0].field("error").type) == "string" and str(schemas[0].field("teach.ended_by").type) == "string"
     assert str(schemas[0].field("compensation.force_error_rms_N").type) == "double"
+
+
+def test_a_hands_off_case_collects_its_null_per_axis_errors(tmp_path):
+    """A case whose operator never touched the tool has no guided samples: its per-axis force errors are
+    [null, null, null], and the case failed ("not a number, string or list of numbers"), its other figures lost."""
+    study = write_study(tmp_path, "seed = [1]", program="hands_off.toml")
+    (tmp_path / "hands_off.toml").write_text(TINY.split("[[steps]]")[0] + '[[steps]]\naction = "release"\n'
+                                             'duration_s = 0.4\n')
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(out), "--figures-only"])
+    assert result.exit_code == 0, result.output
+    [row] = read_table(out / "results.parquet")
+    assert row["status"] == "ok", row
+    assert list(row["compensation.force_error_axis_rms_N"]) == [None, None, None]
+    assert row["teach.peak_tcp_speed_m_s"] is not None

@@ -128,7 +128,9 @@ def _is_figure(value: object) -> bool:
         return True
     if isinstance(value, float):
         return math.isfinite(value)
-    return isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    # a list of numbers, some of them null where the report could not say (a hands-off case's per-axis errors)
+    return isinstance(value, list) and all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+                                           for v in value)
 
 
 def one_line(error: BaseException) -> str:

@@ -143,9 +143,10 @@ def _arrow_column(values: list, text: bool = False):
         return pa.array([None if v is None else float(v) for v in values], type=pa.float64())
     if all(isinstance(v, str) for v in present):
         return pa.array(values, type=pa.string())
-    if all(isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+    if all(isinstance(v, list) and all(x is None or (isinstance(x, (int, float)) and not isinstance(x, bool)) for x in v)
            for v in present):
-        return pa.array([None if v is None else [float(x) for x in v] for v in values], type=pa.list_(pa.float64()))
+        return pa.array([None if v is None else [None if x is None else float(x) for x in v] for v in values],
+                        type=pa.list_(pa.float64()))
     return pa.array([None if v is None else json.dumps(v) for v in values], type=pa.string())
 
 
