@@ -83,14 +83,15 @@ def leftover_temporaries(folder: Path, names: tuple[str, ...] = SESSION_FILES) -
     plots in its plots/ with the default: `.NAME.XXXX.part`, as wtp.files and the replay's finished recording
     name them until their rename. Only wtp's own names: nothing of the user's."""
     folder = Path(folder)
-    where = [(folder, names)]
-    if names == SESSION_FILES and (folder / "plots").is_dir() and not (folder / "plots").is_symlink():
-        from wtp.report.checks import PLOT_NAMES
-        from wtp.report.video import GIF_NAME
 
-        where.append((folder / "plots", (*(f"{name}.png" for name in PLOT_NAMES), GIF_NAME)))
-    return sorted(path for place, own in where for path in place.glob(".*.part")
-                  if path.name[1:-len(".part")].rpartition(".")[0] in own)
+    def named(path: Path) -> str:  # NAME of .NAME.XXXX.part
+        return path.name[1:-len(".part")].rpartition(".")[0]
+
+    found = [path for path in folder.glob(".*.part") if named(path) in names]
+    plots = folder / "plots"
+    if names == SESSION_FILES and plots.is_dir() and not plots.is_symlink():  # the report's: its plots and video
+        found += [path for path in plots.glob(".*.part") if Path(named(path)).suffix in (".png", ".gif")]
+    return sorted(found)
 
 
 def claim_teach_folder(folder: Path, replace: bool) -> None:
