@@ -187,8 +187,8 @@ def test_a_signal_while_recover_writes_waits_for_the_whole_session(tmp_path):
 
 
 @pytest.mark.parametrize("command, patch, words", [
-    # after urdf's own handling, before its last line: the default handler ended it silently (143)
-    (["urdf", "--out", "cell.urdf"], "typer:echo", ["interrupted (SIGTERM)", "stopped where it was"]),
+    # at urdf's last line (it printed after its own handling, and the default handler ended it silently: 143)
+    (["urdf", "--out", "cell.urdf"], "wtp.console:echo", ["urdf interrupted (SIGTERM)", "had been written whole"]),
     (["urdf", "--out", "cell.urdf"], "wtp.cli.urdf:run_urdf", ["urdf interrupted (SIGTERM)", "nothing was written"]),
     (["demo", "--out", "dm"], "wtp.cli.demo:run_demo", ["demo interrupted (SIGTERM)", "nothing was written"]),
 ])
