@@ -76,7 +76,8 @@ def _program(tmp_path, tool_text: str, extra: str = "") -> str:
 def test_a_long_tool_teaches_from_a_start_inside_the_box_and_replays_from_it(tmp_path):
     """teach says where it starts (one warning line), program.json keeps it, the replay starts there (its soft
     start from it) and the TCP stays inside the box all through the teach and the replay, soft start included;
-    `recover` keeps the start too. A program.json without settings.start_q (an earlier wtp) replays from home."""
+    `recover` keeps the start too. A program.json without settings.start_q (an earlier wtp) replays from home:
+    for this tool a soft start through the floor, refused before the arm moves."""
     rng = np.random.default_rng(5)
     program = _program(tmp_path, _long_tool_toml(rng, 0.45, tilted=False))
     out = tmp_path / "run"
@@ -96,13 +97,15 @@ def test_a_long_tool_teaches_from_a_start_inside_the_box_and_replays_from_it(tmp
     meta = read_recording(out / "teach.mcap").metadata
     from wtp.cli.recover import _start_q
     assert _start_q(meta) == {"start_q": start_q} and _start_q({}) == {} and _start_q({"start_q": "[1, 2]"}) == {}
-    # an earlier program.json: home, as before
+    # an earlier program.json: from home, as before, which takes this tool's TCP through the floor: refused
     data = json.loads((out / "program.json").read_text())
     del data["settings"]["start_q"]
     (out / "program.json").write_text(json.dumps(data))
-    assert runner.invoke(app, ["replay", str(out)]).exit_code == 0
+    before = (out / "trajectory.json").read_bytes()
+    refused = runner.invoke(app, ["replay", str(out)])
+    assert refused.exit_code == 2 and "mm outside the workspace box" in refused.output, refused.output
+    assert "at t = 0." in refused.output and (out / "trajectory.json").read_bytes() == before  # the soft start
     home = Kinematics(None).home
-    np.testing.assert_allclose(json.loads((out / "trajectory.json").read_text())["soft_start"]["from_q"], home)
     data["settings"]["start_q"] = [0.0, 9.0, 0, 0, 0, 0, 0]  # a hand-edited one outside the limits: one line
     (out / "program.json").write_text(json.dumps(data))
     refused = runner.invoke(app, ["replay", str(out)])
