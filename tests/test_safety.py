@@ -163,12 +163,17 @@ def run_saturating(session) -> tuple[dict, bool]:
     return summary, bool(np.any(torque_peak >= session.cell.limits.torque * (1 - 1e-9)))
 
 
+def random_tool_file(rng, tmp_path, run: int):
+    """A random tool file (up to 7 kg) written for this run, and its kinematics: (tool_file, kinematics)."""
+    tool_file = tmp_path / f"tool{run}.toml"
+    tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
+    return tool_file, Kinematics(load_tool(tool_file))
+
+
 def random_push_setup(rng, tmp_path, run: int, margin_deg: float):
     """A random tool file (up to 7 kg), its kinematics, a start with joints at their margins and a box whose walls
     are 0-20 mm from the TCP there: (tool_file, kinematics, start_q, box_min, box_max)."""
-    tool_file = tmp_path / f"tool{run}.toml"
-    tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
-    kin = Kinematics(load_tool(tool_file))
+    tool_file, kin = random_tool_file(rng, tmp_path, run)
     margin = np.radians(margin_deg)
     start_q = random_start(rng, kin.limits.position_lower + margin, kin.limits.position_upper - margin, kin.home)
     low, high = box_near(rng, kin.frame_pose(start_q, "tcp")[1], gap_max=0.02)
@@ -269,9 +274,7 @@ def test_a_hand_that_keeps_pushing_a_joint_into_its_margin_does_not_bend_the_arm
     margin = np.radians(margin_deg)
     worst_building, worst_steady, pushed_to_margin, steady_ticks = np.inf, np.inf, 0, 0
     for run in range(16):
-        tool_file = tmp_path / f"tool{run}.toml"
-        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
-        kin = Kinematics(load_tool(tool_file))
+        tool_file, kin = random_tool_file(rng, tmp_path, run)
         lower, upper = kin.limits.position_lower + margin, kin.limits.position_upper - margin
         start_q = np.clip(kin.home + rng.normal(scale=0.3, size=7), lower + 0.1, upper - 0.1)
         joint, up = int(rng.integers(7)), bool(rng.random() < 0.5)
@@ -323,9 +326,7 @@ def test_a_hand_that_keeps_pushing_into_a_wall_does_not_bend_the_tool_through_it
     rng = np.random.default_rng(43)
     worst_mm, worst_steady_mm, at_wall, sessions = np.inf, np.inf, 0, 0
     for run in range(20):
-        tool_file = tmp_path / f"tool{run}.toml"
-        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
-        kin = Kinematics(load_tool(tool_file))
+        tool_file, kin = random_tool_file(rng, tmp_path, run)
         margin = np.radians(5.0)
         start_q = np.clip(kin.home + rng.normal(scale=0.3, size=7), kin.limits.position_lower + margin + 0.2,
                           kin.limits.position_upper - margin - 0.2)
@@ -419,9 +420,7 @@ def test_a_hand_guided_move_into_a_wall_at_the_speed_cap_stops_the_arm_at_the_wa
     rng = np.random.default_rng(17)
     worst_moving_mm, worst_mm, fast, reached = np.inf, np.inf, 0, 0
     for run in range(12):
-        tool_file = tmp_path / f"tool{run}.toml"
-        tool_file.write_text(random_tool_toml(rng, f"tool{run}"))
-        kin = Kinematics(load_tool(tool_file))
+        tool_file, kin = random_tool_file(rng, tmp_path, run)
         p0 = kin.frame_pose(kin.home, "tcp")[1]
         cap = float(rng.uniform(0.25, 1.2))
         axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))

@@ -352,8 +352,8 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
         outside = outside or stop[i] < box_min[i] or stop[i] > box_max[i]
     if outside or _box_scale(stop, achieved_twist, dt, box_min, box_max, two_brake_tcp) < 1.0:
         at_wall = True
-        # slide along the wall: the into-wall components cut to what the box allows, solved again with
-        # the same joints held (those the margins stopped)
+        # slide along the wall: the into-wall components cut to what the box allows, the same joints held
+        # (those the margins stopped)
         target = achieved_twist.copy()
         for i in range(3):  # past a wall (the deflection's box), back inside at (the distance) / RECEDE_S
             low, high = box_min[i] - stop[i], box_max[i] - stop[i]
