@@ -412,3 +412,23 @@ def test_a_hands_off_case_collects_its_null_per_axis_errors(tmp_path):
     assert row["status"] == "ok", row
     assert list(row["compensation.force_error_axis_rms_N"]) == [None, None, None]
     assert row["teach.peak_tcp_speed_m_s"] is not None
+
+
+@pytest.mark.parametrize("options, said", [
+    (["--address", "tcp://127.0.0.1:9"], "only a cluster engine joins a cluster"),
+    (["--engine", "ray"], "--engine ray: not supported"),
+    (["--engine", "dask"], "dask.distributed is not installed"),
+])
+def test_engine_options_that_cannot_work_leave_no_folder(tmp_path, monkeypatch, options, said):
+    """An engine the options rule out (an address for the local engine, ray, dask without its extra) was refused
+    in one line, exit 2, after the study's folder had been made (.lock, cases/, rows/, study.json: probe 7)."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else real(name, *a))
+    study = write_study(tmp_path, SIX)
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["sweep", str(study), "--out", str(out), *options])
+    assert result.exit_code == 2, result.output
+    assert len(result.output.strip().splitlines()) == 1 and said in result.output, result.output
+    assert not out.exists()

@@ -33,15 +33,25 @@ WORKERS_TIMEOUT_S = 60.0
 Task = tuple[str, dict, Path]  # case id, spec, the case's folder in the study's output
 
 
-def open_engine(name: str, jobs: int, address: str | None) -> "LocalEngine | DaskEngine":
-    """The engine, ready to run; WtpError when it cannot be had (not installed, unreachable, no wtp on workers)."""
+def check_engine(name: str, address: str | None) -> None:
+    """WtpError when the engine's options cannot work whatever the cluster (an unknown or unsupported engine, an
+    address for the local one, dask.distributed not installed): checked before the study's folder is made."""
+    import importlib.util
+
     if name not in ENGINES:
         raise WtpError(f"--engine: unknown engine {name!r}; choose one of {', '.join(ENGINES)}")
     if name == "ray":
         raise WtpError("--engine ray: not supported by this wtp; use --engine dask (pip install 'wtp[cluster]')")
+    if name == "local" and address is not None:
+        raise WtpError("--address: only a cluster engine joins a cluster; add --engine dask")
+    if name == "dask" and importlib.util.find_spec("distributed") is None:
+        raise WtpError("--engine dask: dask.distributed is not installed (pip install 'wtp[cluster]')")
+
+
+def open_engine(name: str, jobs: int, address: str | None) -> "LocalEngine | DaskEngine":
+    """The engine, ready to run; WtpError when it cannot be had (not installed, unreachable, no wtp on workers)."""
+    check_engine(name, address)
     if name == "local":
-        if address is not None:
-            raise WtpError("--address: only a cluster engine joins a cluster; add --engine dask")
         return LocalEngine(jobs)
     return DaskEngine(jobs, address)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Callable
 
 from wtp.sweep.case import unzip_folder
-from wtp.sweep.engines import open_engine
+from wtp.sweep.engines import check_engine, open_engine
 from wtp.sweep.results import ResultStore, write_tables
 from wtp.sweep.study import Study, check_study
 
@@ -39,6 +39,7 @@ def run_sweep(study: Study, out: Path, engine: str = "local", jobs: int = 1, add
     """Run the study's missing cases; `on_start(to run, already done, engine)` once, `on_row(row)` per finished case."""
     out = Path(out)
     start = time.perf_counter()
+    check_engine(engine, address)  # before the folder is made: options that cannot work leave nothing behind
     store = ResultStore(out, study)
     try:
         rows: dict[str, dict] = {}
