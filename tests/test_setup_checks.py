@@ -109,3 +109,14 @@ def test_unreachable_and_walled_off_targets_are_warned_about_before_the_session_
     assert f"{program}: steps[1].position_m: the target [0.500, 0.000, -0.300] m is outside the workspace box" in warnings[0]
     assert f"{program}: steps[2].offset_m: the target [3.500, 0.000, -0.300] m is outside the workspace box" in warnings[1]
     assert f"{program}: steps[2].offset_m: the target [3.500, 0.000, -0.300] m is out of reach" in warnings[2]
+
+
+def test_a_sensor_fault_scheduled_after_the_session_is_warned_about(tmp_path):
+    """`[sensor] faults = [{start_s = 1e30, ...}]` was accepted without a word and never fired (probe 7): the program
+    meant a fault. One warning naming the fault and the session's end; one inside the session is not warned about."""
+    extra = ('[sensor]\nfaults = [{kind = "nan", start_s = 0.06, duration_s = 0.001}, '
+             '{kind = "drop", start_s = 1e30, duration_s = 0.01}]\n')
+    program, result = teach(tmp_path, extra=extra)
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("wtp: warning:")]
+    assert warnings == [f"wtp: warning: {program}: sensor.faults[1].start_s: 1e+30 s is after the scripted session's "
+                        f"end (0.07 s): the fault never happens"], result.stderr

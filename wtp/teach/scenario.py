@@ -295,6 +295,11 @@ def check_setup(scenario: Scenario, kinematics: Kinematics, start_q: np.ndarray 
         if distance > reach:
             warnings.append(f"{where}: the target {_metres(target)} m is out of reach ({distance:.3f} m from the "
                             f"shoulder; the arm with this tool reaches {reach:.3f} m)")
+    end_s = scenario.teach.settle_s + scenario.script_duration_s
+    for i, fault in enumerate(scenario.sensor.faults):
+        if fault.start_s >= end_s:  # accepted without a word: the program meant a fault and never had one
+            warnings.append(f"{src}: sensor.faults[{i}].start_s: {fault.start_s:g} s is after the scripted session's "
+                            f"end ({end_s:g} s): the fault never happens")
     return warnings
 
 
