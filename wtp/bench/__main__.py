@@ -276,7 +276,9 @@ def recording(ticks: int = 20_000, seed: int = 0, tf_rate_hz: float = 50.0,
     Prints and returns the figures [us] (see wtp.bench.recording.measure_record_cost)."""
     import tempfile
 
-    from wtp.bench.recording import measure_record_cost
+    from pathlib import Path
+
+    from wtp.bench.recording import measure_read_cost, measure_record_cost
     from wtp.recording.channels import RecordingParams
 
     if ticks < 1:
@@ -289,12 +291,18 @@ def recording(ticks: int = 20_000, seed: int = 0, tf_rate_hz: float = 50.0,
             with tempfile.TemporaryDirectory() as directory:
                 r = measure_record_cost(directory, ticks, seed, RecordingParams(
                     tf_rate_hz=tf_rate_hz, background_writes=background), form, loop_work_us)
+                if background and form == "dict":
+                    read = measure_read_cost(Path(directory) / "bench.mcap")
             name = f"{'background' if background else 'foreground'} writes, {form}"
             results[name] = r
             verdict = "within" if r["amortised_us"] <= RECORDING_TARGET_US else "OVER"
             print(f"  {name:27s} amortised {r['amortised_us']:5.1f} us ({verdict} {RECORDING_TARGET_US:.0f})   "
                   f"record median {r['median_us']:4.1f} p99 {r['p99_us']:4.1f} us   flush tick "
                   f"{r['flush_ms']:4.1f} ms   file {r['file_kib_per_s']:.0f} KiB per simulated s")
+    results["read"] = read
+    print(f"  reading it back (read_recording)  {read['read_us_per_tick']:5.1f} us per tick, memory peak "
+          f"{read['read_peak_bytes_per_tick']:.0f} bytes per tick ({read['read_peak_MB']:.0f} MB; the file "
+          f"{read['file_bytes_per_tick']:.0f} bytes per tick)")
     return results
 
 

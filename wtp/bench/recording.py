@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ from wtp.names import WRENCH_NAMES
 from wtp.recording.channels import TEACH_CHANNELS, RecordingParams
 from wtp.recording.writer import Recorder
 
-__all__ = ["measure_record_cost"]
+__all__ = ["measure_read_cost", "measure_record_cost"]
 
 
 def measure_record_cost(directory: str | os.PathLike, ticks: int = 20_000, seed: int = 0,
@@ -87,3 +88,24 @@ def measure_record_cost(directory: str | os.PathLike, ticks: int = 20_000, seed:
             "amortised_us": float(np.median(chunk_us)), "mean_us": float((elapsed.sum() + close_ns) / ticks / 1e3),
             "flush_ms": float(np.median(flush_ticks) / 1e6) if len(flush_ticks) else float("nan"),
             "close_ms": close_ns / 1e6, "file_kib_per_s": size / 1024 / (ticks * dt)}
+
+
+def measure_read_cost(path: str | os.PathLike, runs: int = 3) -> dict[str, float]:
+    """`read_recording` of the file `runs` times: median wall time per recorded tick [us] and the peak
+    of the memory it allocates (numpy's and Python's, traced) per tick [bytes] and in all [MB]."""
+    from wtp.recording.reader import read_recording
+
+    read_recording(path)  # the kernels loaded (or compiled) first
+    seconds = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        ticks = read_recording(path).n_ticks
+        seconds.append(time.perf_counter() - t0)
+    tracemalloc.start()
+    try:
+        read_recording(path)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return {"read_us_per_tick": float(np.median(seconds)) / ticks * 1e6, "read_peak_bytes_per_tick": peak / ticks,
+            "read_peak_MB": peak / 1e6, "file_bytes_per_tick": Path(path).stat().st_size / ticks}

@@ -1,14 +1,15 @@
 """Reading a wtp recording back: `read_recording` decodes it into numpy arrays, `summarize` counts its messages.
 
-Messages as the Recorder writes them (fixed-width numbers) are parsed vectorised
-(`fixed_width_numbers`); any other JSON rendering of the same schemas is decoded with json.loads.
+The chunks are read one at a time: a compiled pass finds a chunk's messages, and the numbers of
+each numeric channel are parsed there and then (wtp.recording.numbers), so that a long session's
+text is never in memory all at once. Messages as the Recorder writes them (fixed-width numbers)
+take the compiled path; any other JSON rendering of the same schemas is decoded with json.loads.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
 import struct
 import zlib
 from collections.abc import Sequence
@@ -22,7 +23,9 @@ from mcap.exceptions import InvalidMagic, McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 
+from wtp.jit import kernel
 from wtp.recording.channels import JOINT_NAMES, METADATA_NAME, PART_SUFFIX, REQUIRED_TOPICS, RecordingError
+from wtp.recording.numbers import Template, blank_numbers, fixed_width_numbers, leaf_paths
 
 __all__ = ["Recording", "fixed_width_numbers", "read_recording", "summarize"]
 
@@ -95,53 +98,160 @@ def _open_summary(path: Path, f):
     return reader, summary
 
 
-def _read_messages(path: Path, f, summary, topics: set[str]) -> dict[str, tuple[list[int], list[bytes]]]:
-    """topic -> (log times [ns], JSON payloads) for the wanted topics, in log-time order per topic."""
-    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
-    out: dict[str, tuple[list[int], list[bytes]]] = {topic: ([], []) for topic in wanted.values()}
-    decompressor = zstandard.ZstdDecompressor()
-    unpack_header = struct.Struct("<BQ").unpack_from
-    unpack_message = struct.Struct("<HIQ").unpack_from
-    for index in sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)):
-        if not any(cid in wanted for cid in index.message_index_offsets) and index.message_index_offsets:
-            continue
-        f.seek(index.chunk_start_offset)
-        raw = f.read(index.chunk_length)
-        try:
-            opcode, _ = unpack_header(raw, 0)
-            if opcode != Opcode.CHUNK:
-                raise ValueError(f"record at {index.chunk_start_offset} is not a chunk")
-            _, _, uncompressed_size, crc, compression_length = struct.unpack_from("<QQQII", raw, 9)
-            compression = raw[41:41 + compression_length].decode()
-            (records_length,) = struct.unpack_from("<Q", raw, 41 + compression_length)
-            body = 41 + compression_length + 8
-            records = raw[body:body + records_length]
-            if compression == "zstd":
-                data = decompressor.decompress(records, max_output_size=uncompressed_size)
-            elif compression == "":
-                data = records
+class _Channel:
+    """One wanted channel's messages, gathered chunk by chunk: log times [ns] and, for a numeric
+    channel, its numbers (parsed as each chunk is read, so the text is never all in memory at once);
+    for a list channel (/events, /keyframes) the JSON payloads."""
+
+    def __init__(self, topic: str, numeric: bool):
+        self.topic, self.numeric = topic, numeric
+        self.times: list[np.ndarray] = []
+        self.values: list[np.ndarray] = []
+        self.payloads: list[bytes] = []
+        self.first: Any = None  # the first message, decoded
+        self.paths: list[tuple] | None = None
+        self.templates: dict[bytes, Template | None] = {}  # by layout: a message with its numbers blanked
+
+    def add(self, path: Path, chunk: bytes, view: np.ndarray, times: np.ndarray, starts: np.ndarray,
+            lengths: np.ndarray) -> None:
+        """This chunk's messages of the channel (payload i at chunk[starts[i]:starts[i] + lengths[i]])."""
+        self.times.append(times)
+        if not self.numeric:
+            self.payloads += [chunk[s:s + n] for s, n in zip(starts.tolist(), lengths.tolist())]
+            return
+        if self.paths is None:
+            first = chunk[starts[0]:starts[0] + lengths[0]]
+            try:
+                self.first = json.loads(first)
+            except ValueError as e:
+                raise RecordingError(path, f"{self.topic}: invalid JSON message ({e})") from None
+            self.paths = leaf_paths(self.first)
+        first = chunk[starts[0]:starts[0] + lengths[0]]
+        layout = blank_numbers(first)
+        if layout not in self.templates:
+            self.templates[layout] = Template.of(first, self.paths)
+        template = self.templates[layout]
+        values = template.parse(view, starts, lengths) if template is not None else None
+        if values is None:  # several layouts in the chunk, an exponent, or another tool's JSON
+            values = _slow_numbers(path, self.topic, self.paths,
+                                   [chunk[s:s + n] for s, n in zip(starts.tolist(), lengths.tolist())])
+        self.values.append(values)
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(log times, numbers or None), in log-time order; the blocks are released."""
+        times = np.concatenate(self.times) if self.times else np.zeros(0, dtype=np.int64)
+        values = (np.concatenate(self.values) if self.values else np.zeros((0, 0))) if self.numeric else None
+        self.times, self.values = [], []
+        if np.any(times[1:] < times[:-1]):
+            order = np.argsort(times, kind="stable")
+            times = times[order]
+            if values is not None:
+                values = values[order]
             else:
-                raise ValueError(f"unsupported chunk compression {compression!r}")
-            if crc and zlib.crc32(data) != crc:
-                raise ValueError(f"chunk at {index.chunk_start_offset}: CRC mismatch")
-        except (ValueError, struct.error, zstandard.ZstdError) as e:
-            raise RecordingError(path, f"corrupt chunk ({e})") from None
-        position, size = 0, len(data)
-        while position < size:
-            opcode, length = unpack_header(data, position)
-            if opcode == Opcode.MESSAGE:
-                channel_id, _, log_time = unpack_message(data, position + 9)
-                topic = wanted.get(channel_id)
-                if topic is not None:
-                    times, payloads = out[topic]
-                    times.append(log_time)
-                    payloads.append(data[position + 31:position + 9 + length])
-            position += 9 + length
-    for topic, (times, payloads) in out.items():
-        if any(b < a for a, b in zip(times, times[1:])):
-            order = sorted(range(len(times)), key=times.__getitem__)
-            out[topic] = ([times[i] for i in order], [payloads[i] for i in order])
-    return out
+                self.payloads = [self.payloads[i] for i in order]
+        return times, values
+
+
+def _slow_numbers(path: Path, topic: str, paths: list[tuple], payloads: list[bytes]) -> np.ndarray:
+    """(n, leaves) numbers of messages the compiled pass did not take: vectorised if fixed-width, else json.loads."""
+    fast = fixed_width_numbers(payloads)
+    if fast is not None and fast[0] == paths:
+        return fast[1]
+    decoded = _decode(path, topic, payloads)
+
+    def get(message, leaf):
+        for key in leaf:
+            message = message[key]
+        return message
+
+    try:
+        return np.array([[get(m, leaf) for leaf in paths] for m in decoded], dtype=float).reshape(len(decoded),
+                                                                                                  len(paths))
+    except (KeyError, TypeError, IndexError, ValueError) as e:
+        raise RecordingError(path, f"{topic}: unexpected message content ({type(e).__name__}: {e})") from None
+
+
+def _read_channels(path: Path, f, summary, topics: set[str], list_topics: set[str]) -> dict[str, _Channel]:
+    """topic -> its _Channel for the wanted topics present, read chunk by chunk in log-time order."""
+    channels: dict[int, _Channel] = {cid: _Channel(ch.topic, ch.topic not in list_topics)
+                                     for cid, ch in summary.channels.items() if ch.topic in topics}
+    wanted = np.zeros(1 << 16, dtype=np.bool_)
+    wanted[list(channels)] = True
+    decompressor = zstandard.ZstdDecompressor()
+    for index in sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)):
+        if not any(cid in channels for cid in index.message_index_offsets) and index.message_index_offsets:
+            continue
+        data = _chunk_records(path, f, index, decompressor)
+        view = np.frombuffer(data, dtype=np.uint8)
+        capacity = len(data) // _MESSAGE_HEADER + 1
+        ids, times = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+        starts, lengths = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+        count = _scan_messages(view, wanted, ids, times, starts, lengths)
+        if count < 0:
+            raise RecordingError(path, f"corrupt chunk (a record at {index.chunk_start_offset} runs past its end)")
+        ids, times, starts, lengths = ids[:count], times[:count], starts[:count], lengths[:count]
+        for cid in np.unique(ids).tolist():
+            mine = ids == cid
+            channels[cid].add(path, data, view, times[mine], starts[mine], lengths[mine])
+    return {channel.topic: channel for channel in channels.values()}
+
+
+def _chunk_records(path: Path, f, index, decompressor) -> bytes:
+    """The decompressed records of the chunk `index` points to; a RecordingError if it is not one."""
+    f.seek(index.chunk_start_offset)
+    raw = f.read(index.chunk_length)
+    try:
+        opcode, _ = struct.unpack_from("<BQ", raw, 0)
+        if opcode != Opcode.CHUNK:
+            raise ValueError(f"record at {index.chunk_start_offset} is not a chunk")
+        _, _, uncompressed_size, crc, compression_length = struct.unpack_from("<QQQII", raw, 9)
+        compression = raw[41:41 + compression_length].decode()
+        (records_length,) = struct.unpack_from("<Q", raw, 41 + compression_length)
+        body = 41 + compression_length + 8
+        records = raw[body:body + records_length]
+        if compression == "zstd":
+            data = decompressor.decompress(records, max_output_size=uncompressed_size)
+        elif compression == "":
+            data = records
+        else:
+            raise ValueError(f"unsupported chunk compression {compression!r}")
+        if crc and zlib.crc32(data) != crc:
+            raise ValueError(f"chunk at {index.chunk_start_offset}: CRC mismatch")
+    except (ValueError, struct.error, zstandard.ZstdError) as e:
+        raise RecordingError(path, f"corrupt chunk ({e})") from None
+    return data
+
+
+_MESSAGE_HEADER = 31  # opcode, record length, channel id, sequence, log time, publish time [bytes]
+
+
+@kernel
+def _scan_messages(data, wanted, ids, times, starts, lengths):
+    """The MESSAGE records of decompressed chunk records (uint8) whose channel id is wanted: id, log
+    time [ns], payload start and length, in order; returns their number, -1 if a record runs past the end."""
+    position, size, count = 0, data.shape[0], 0
+    while position < size:
+        if position + 9 > size:
+            return -1
+        length = 0
+        for b in range(8):
+            length |= np.int64(data[position + 1 + b]) << (8 * b)
+        end = position + 9 + length
+        if length < 0 or end > size:
+            return -1
+        if data[position] == 0x05:  # MESSAGE
+            if length < _MESSAGE_HEADER - 9:
+                return -1
+            channel = np.int64(data[position + 9]) | (np.int64(data[position + 10]) << 8)
+            if wanted[channel]:
+                log_time = 0
+                for b in range(8):
+                    log_time |= np.int64(data[position + 15 + b]) << (8 * b)
+                ids[count], times[count] = channel, log_time
+                starts[count], lengths[count] = position + _MESSAGE_HEADER, end - position - _MESSAGE_HEADER
+                count += 1
+        position = end
+    return count
 
 
 def _decode(path: Path, topic: str, payloads: list[bytes]) -> list[dict]:
@@ -154,124 +264,12 @@ def _decode(path: Path, topic: str, payloads: list[bytes]) -> list[dict]:
         raise RecordingError(path, f"{topic}: invalid JSON message ({e})") from None
 
 
-_BLANK_NUMBER_CHARACTERS = bytes.maketrans(b"0123456789.-nul", b" " * 15)
-_JSON_NUMBER_TOKEN = re.compile(rb'"(?:[^"\\]|\\.)*"|(-?[0-9][0-9.eE+-]*|null)')
-
-
-def _leaf_paths(value: Any, prefix: tuple = ()) -> list[tuple]:
-    """Paths of the numeric (or null) leaves of a decoded JSON value, in document order."""
-    if isinstance(value, dict):
-        return [p for key, item in value.items() for p in _leaf_paths(item, prefix + (key,))]
-    if isinstance(value, list):
-        return [p for i, item in enumerate(value) for p in _leaf_paths(item, prefix + (i,))]
-    if value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
-        return [prefix]
-    return []
-
-
-def _parse_number_slots(chars: np.ndarray) -> np.ndarray | None:
-    """(n, k, w) ASCII slots, each a plain decimal JSON number or null padded with spaces ->
-    (n, k) floats, exactly as float() parses them; None if a slot holds anything else (an exponent,
-    more than 15 digits)."""
-    digit = (chars >= 48) & (chars <= 57)
-    dot, minus, space = chars == 46, chars == 45, chars == 32
-    null = (chars == 110).any(axis=-1)
-    plain = digit | dot | minus | space
-    if null.any():
-        nullish = space | (chars == 110) | (chars == 117) | (chars == 108)
-        if not nullish[null].all():
-            return None
-        plain[null] = True
-    if not plain.all() or (dot.sum(axis=-1) > 1).any() or (minus.sum(axis=-1) > 1).any():
-        return None
-    n_digits = digit.sum(axis=-1)
-    if n_digits.max(initial=0) > 15 or (n_digits[~null] == 0).any():
-        return None  # 15 digits: the mantissa is exact in a double, so one division rounds correctly
-    mantissa = np.zeros(chars.shape[:2], dtype=np.int64)
-    decimals = np.zeros(chars.shape[:2], dtype=np.int64)
-    seen_dot = np.zeros(chars.shape[:2], dtype=bool)
-    for p in range(chars.shape[2]):
-        d = digit[..., p]
-        mantissa = np.where(d, mantissa * 10 + chars[..., p].astype(np.int64) - 48, mantissa)
-        decimals += d & seen_dot
-        seen_dot |= dot[..., p]
-    values = mantissa / np.power(10.0, decimals)
-    np.negative(values, out=values, where=minus.any(axis=-1))
-    values[null] = np.nan
-    return values
-
-
-def fixed_width_numbers(payloads: list[bytes]) -> tuple[list[tuple], np.ndarray] | None:
-    """(leaf paths, (N, K) numbers) of messages that are fixed-width renderings of one JSON template
-    (as the Recorder writes them: same bytes but for space-padded numbers), parsed vectorised;
-    None when they are not (then json.loads decodes them)."""
-    groups: dict[bytes, list[int]] = {}  # messages by template: the bytes with number characters blanked
-    for i, payload in enumerate(payloads):
-        groups.setdefault(payload.translate(_BLANK_NUMBER_CHARACTERS), []).append(i)
-    if not payloads or len(groups) > 64:
-        return None
-    paths, out = None, None
-    for indices in groups.values():
-        first = payloads[indices[0]]
-        length = len(first)
-        try:
-            leaves = _leaf_paths(json.loads(first))
-        except ValueError:
-            return None
-        if paths is None:
-            paths, out = leaves, np.empty((len(payloads), len(leaves)))
-        elif leaves != paths:
-            return None
-        spans = [m.span(1) for m in _JSON_NUMBER_TOKEN.finditer(first) if m.group(1) is not None]
-        if len(spans) != len(paths):
-            return None
-        slots = []
-        for start, stop in spans:  # a slot: the number and the spaces around it
-            while start > 0 and first[start - 1] == 32:
-                start -= 1
-            while stop < length and first[stop] == 32:
-                stop += 1
-            slots.append((start, stop))
-        rows = np.frombuffer(b"".join(payloads[i] for i in indices), dtype=np.uint8).reshape(len(indices), length)
-        literal = np.ones(length, dtype=bool)
-        for start, stop in slots:
-            literal[start:stop] = False
-        if not (rows[:, literal] == rows[0, literal]).all():
-            return None
-        values = np.empty((len(indices), len(slots)))
-        by_width: dict[int, list[int]] = {}
-        for j, (start, stop) in enumerate(slots):
-            by_width.setdefault(stop - start, []).append(j)
-        for width, columns in by_width.items():
-            starts = np.array([slots[j][0] for j in columns], dtype=np.intp)
-            parsed = _parse_number_slots(rows[:, starts[:, None] + np.arange(width)])
-            if parsed is None:
-                return None
-            values[:, columns] = parsed
-        out[indices] = values
-    return paths, out
-
-
 class _Numbers:
     """The numeric leaves of a channel's messages as columns: path -> (N,) floats (NaN for null)."""
 
-    def __init__(self, path: Path, topic: str, payloads: list[bytes]):
-        self.topic, self.n = topic, len(payloads)
-        self.first = json.loads(payloads[0]) if payloads else None
-        fast = fixed_width_numbers(payloads)
-        if fast is not None:
-            paths, values = fast
-            self.columns = {leaf: values[:, j] for j, leaf in enumerate(paths)}
-            return
-        decoded = _decode(path, topic, payloads)
-        paths = _leaf_paths(decoded[0]) if decoded else []
-
-        def get(message, leaf):
-            for key in leaf:
-                message = message[key]
-            return message
-
-        self.columns = {leaf: np.array([get(m, leaf) for m in decoded], dtype=float) for leaf in paths}
+    def __init__(self, channel: _Channel, times: np.ndarray, values: np.ndarray):
+        self.topic, self.n, self.first, self.times = channel.topic, len(values), channel.first, times
+        self.columns = {leaf: values[:, j] for j, leaf in enumerate(channel.paths or [])}
 
     def block(self, prefix: tuple, keys: Sequence) -> np.ndarray:
         """(N, len(keys)) of the leaves prefix + (key,)."""
@@ -304,7 +302,7 @@ def read_recording(path: str | os.PathLike) -> Recording:
                 raise RecordingError(path, f"lacks channel {topic} (has: {', '.join(sorted(topics)) or 'none'})")
         wanted = {t for t in topics if t in ("/joint_states", "/tcp", "/tf", "/keyframes", "/events",
                                              "/tcp_reference", "/joint_reference") or t.startswith("/wrench/")}
-        messages = _read_messages(path, f, summary, wanted)
+        channels = _read_channels(path, f, summary, wanted, list_topics={"/keyframes", "/events"})
         metadata: dict[str, str] = {}
         try:
             for record in reader.iter_metadata():
@@ -314,16 +312,26 @@ def read_recording(path: str | os.PathLike) -> Recording:
             metadata = {}
     counts = summary.statistics.channel_message_counts
     message_counts = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
-    tick_times = messages["/joint_states"][0]
-    if not tick_times:  # not a KeyError of the empty tables below
+    tick_times, tick_values = channels["/joint_states"].finish()
+    if not len(tick_times):  # not a KeyError of the empty tables below
         raise RecordingError(path, "no ticks recorded (no /joint_states message)")
 
     def numbers(topic: str, per_tick: bool = True) -> _Numbers:
-        times, payloads = messages[topic]
-        if per_tick and times != tick_times:
+        """The topic's numbers; its channel is let go, so that its blocks are freed once its arrays are made."""
+        channel = channels.pop(topic)
+        times, values = (tick_times, tick_values) if topic == "/joint_states" else channel.finish()
+        if per_tick and not np.array_equal(times, tick_times):
             raise RecordingError(path, f"{topic} has {len(times)} messages at other times than the "
                                        f"{len(tick_times)} of /joint_states")
-        return _Numbers(path, topic, payloads)
+        return _Numbers(channel, times, values)
+
+    def listed(topic: str) -> list[tuple[dict, int]]:
+        """(message, log time [ns]) of a list channel (/events, /keyframes)."""
+        if topic not in channels:
+            return []
+        channel = channels.pop(topic)
+        times, _ = channel.finish()
+        return list(zip(_decode(path, topic, channel.payloads), times.tolist()))
 
     def joint_arrays(topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
         table = numbers(topic)
@@ -336,42 +344,40 @@ def read_recording(path: str | os.PathLike) -> Recording:
         return table.block(("pose", "position"), "xyz"), table.block(("pose", "orientation"), "xyzw")
 
     try:
-        time_s = np.array(tick_times, dtype=np.int64) / 1e9
+        time_s = tick_times / 1e9
         q, qd, tau, joint_names = joint_arrays("/joint_states")
         tcp_position, tcp_quaternion = pose_arrays("/tcp")
         wrenches = {}
-        for topic in sorted(t for t in messages if t.startswith("/wrench/")):
+        for topic in sorted(t for t in channels if t.startswith("/wrench/")):
             table = numbers(topic)
             wrenches[topic.removeprefix("/wrench/")] = np.hstack([table.block(("force",), "xyz"),
                                                                   table.block(("torque",), "xyz")])
         recording = Recording(path=path, time_s=time_s, q=q, qd=qd, tau=tau, tcp_position=tcp_position,
                               tcp_quaternion_xyzw=tcp_quaternion, wrenches=wrenches, joint_names=joint_names,
                               metadata=metadata, message_counts=message_counts)
-        if "/tf" in messages:
+        if "/tf" in channels:
             table = numbers("/tf", per_tick=False)
             frames = tuple(tr["child_frame_id"] for tr in table.first["transforms"]) if table.first else ()
-            recording.tf_time_s = np.array(messages["/tf"][0], dtype=np.int64) / 1e9
+            recording.tf_time_s = table.times / 1e9
             recording.tf_frames = frames
             recording.tf_poses = np.stack(
                 [np.hstack([table.block(("transforms", i, "translation"), "xyz"),
                             table.block(("transforms", i, "rotation"), "xyzw")]) for i in range(len(frames))],
                 axis=1) if frames else np.zeros((table.n, 0, 7))
-        if "/tcp_reference" in messages:
+        if "/tcp_reference" in channels:
             recording.tcp_reference_position, recording.tcp_reference_quaternion_xyzw = pose_arrays("/tcp_reference")
-        if "/joint_reference" in messages:
+        if "/joint_reference" in channels:
             q_ref, qd_ref, qdd_ref, _ = joint_arrays("/joint_reference")
             recording.q_reference, recording.qd_reference = q_ref, qd_ref
             recording.qdd_reference = qdd_ref if qdd_ref.shape[1] else None
-        for m, t in zip(_decode(path, "/keyframes", messages.get("/keyframes", ([], []))[1]),
-                        messages.get("/keyframes", ([], []))[0]):
+        for m, t in listed("/keyframes"):
             tcp = m["tcp"]
             recording.keyframes.append({
                 "time_s": t / 1e9, "index": m["index"], "kind": m["kind"], "label": m.get("label", ""),
                 "q": np.array(m["q"], dtype=float),
                 "tcp_position": np.array([tcp["position"][a] for a in "xyz"], dtype=float),
                 "tcp_quaternion_xyzw": np.array([tcp["orientation"][a] for a in "xyzw"], dtype=float)})
-        for m, t in zip(_decode(path, "/events", messages.get("/events", ([], []))[1]),
-                        messages.get("/events", ([], []))[0]):
+        for m, t in listed("/events"):
             recording.events.append({"time_s": t / 1e9, "kind": m["kind"], "message": m.get("message", ""),
                                      "data": m.get("data")})
     except (KeyError, TypeError, IndexError, ValueError) as e:
