@@ -476,3 +476,20 @@ def test_a_killed_runs_temporary_files_go_with_the_session_they_belong_to(taught
     (folder / ".report.html.zzzzzzzz.part").write_bytes(b"html")
     claim_teach_folder(folder, replace=True)  # what `wtp teach --out DIR --force` does first
     assert sorted(p.name for p in folder.iterdir() if p.name != ".wtp.lock") == sorted(users)
+
+
+@pytest.mark.parametrize("name, commands", [("trajectory.json", (["report"], ["export", "--format", "csv"])),
+                                            ("teach.json", (["report"], ["replay"]))])
+def test_a_session_file_longer_than_any_input_is_refused_unread(taught_and_replayed, tmp_path, name, commands):
+    """trajectory.json and teach.json were read whole whatever their length (a corrupted multi-GB file filled the
+    memory, program and tool files were bounded at 64 MB): now the same bound and one line, for every reader."""
+    import shutil
+
+    folder = shutil.copytree(taught_and_replayed, tmp_path / "run", ignore=shutil.ignore_patterns(".wtp.lock"))
+    with open(folder / name, "r+b") as f:
+        f.truncate(65 * 2**20)  # its JSON, then 65 MB of nothing (sparse)
+    before = _listing(tmp_path)
+    for command in commands:
+        _one_line_refusal(runner.invoke(app, [command[0], str(folder), *command[1:]]), str(folder / name),
+                          "65 MB long", "at most 64 MB")
+    assert _listing(tmp_path) == before

@@ -15,6 +15,8 @@
   set of files from two different runs is recognised and refused.
 - `read_input_bytes` reads a file the user named (a program, a tool, program.json): a regular file of
   a bounded size, so that /dev/zero, a named pipe or a folder is one line, not a hang or a full memory.
+  `check_input_sizes` holds a session's files to the same bound before a reader that does not bound them
+  (the run-id check) reads them whole.
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ def read_input_bytes(path: Path, limit: int | None = INPUT_BYTES_MAX) -> bytes:
             kind = "a folder" if stat.S_ISDIR(info.st_mode) else "a device, pipe or socket"
             raise ConfigError(path, "", f"is {kind}, not a file")
         if limit is not None and info.st_size > limit:
-            raise ConfigError(path, "", f"is {_megabytes(info.st_size)} long; an input file is at most {_megabytes(limit)}")
+            raise _too_long(path, info.st_size, limit)
         with os.fdopen(fd, "rb", closefd=False) as f:
             data = f.read() if limit is None else f.read(limit + 1)
     except OSError as e:
@@ -73,6 +75,23 @@ def read_input_bytes(path: Path, limit: int | None = INPUT_BYTES_MAX) -> bytes:
     if limit is not None and len(data) > limit:  # it grew while being read
         raise ConfigError(path, "", f"is longer than {_megabytes(limit)}; an input file is at most that")
     return data
+
+
+def check_input_sizes(*paths: Path, limit: int = INPUT_BYTES_MAX) -> None:
+    """The ConfigError `read_input_bytes` gives for a file longer than `limit` bytes, for the first of `paths`
+    that is one (a multi-GB trajectory.json, teach.json): before anything reads it whole. Nothing for a shorter
+    file, a missing one or one that is no regular file (its reader says what it is)."""
+    for path in paths:
+        try:
+            info = os.stat(path)
+        except OSError:
+            continue
+        if stat.S_ISREG(info.st_mode) and info.st_size > limit:
+            raise _too_long(Path(path), info.st_size, limit)
+
+
+def _too_long(path: Path, size: int, limit: int) -> ConfigError:
+    return ConfigError(path, "", f"is {_megabytes(size)} long; an input file is at most {_megabytes(limit)}")
 
 
 def file_problem(path: Path) -> str | None:

@@ -61,9 +61,9 @@ def read_trajectory_file(path: Path, n_poses: int, min_samples: int = 1) -> Traj
     sample: a report's; an export needs two)."""
     path = Path(path)
     try:
-        data = json.loads(read_input_text(path, limit=None))
+        data = json.loads(read_input_text(path))  # bounded as every input (a real one of 2 h is ~13 MB)
     except ConfigError as error:
-        raise WtpError(f"{path}: not readable JSON: {error.problem}") from None
+        raise WtpError(str(error)) from None  # missing, no file, too long, not UTF-8: said as for any input
     except json.JSONDecodeError as error:
         raise WtpError(f"{path}: not readable JSON: {error}") from None
     return _checked(data, path, n_poses, min_samples)

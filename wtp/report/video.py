@@ -59,7 +59,9 @@ def _program_overlay(directory: Path, kinematics):
     from wtp.teach.program import load_program
 
     program = load_program(directory / "program.json")
-    trajectory = json.loads((directory / "trajectory.json").read_text())
+    from wtp.files import read_input_text
+
+    trajectory = json.loads(read_input_text(directory / "trajectory.json"))
     q = np.asarray(trajectory["samples"]["q"], dtype=float)
     rows = np.unique(np.linspace(0, len(q) - 1, min(len(q), PATH_SEGMENTS_MAX + 1)).round().astype(int))
     path = np.array([kinematics.frame_pose(q[i], "tcp")[1] for i in rows])
