@@ -493,3 +493,19 @@ def test_a_session_file_longer_than_any_input_is_refused_unread(taught_and_repla
         _one_line_refusal(runner.invoke(app, [command[0], str(folder), *command[1:]]), str(folder / name),
                           "65 MB long", "at most 64 MB")
     assert _listing(tmp_path) == before
+
+
+@pytest.mark.parametrize("gone, beside", [("replay.mcap", "trajectory.json"), ("trajectory.json", "replay.mcap")])
+def test_a_replay_output_deleted_beside_the_other_is_named_not_taken_for_no_replay(taught_and_replayed, tmp_path,
+                                                                                 gone, beside):
+    """`wtp report` on a folder whose replay.mcap was deleted (trajectory.json there) said "no replay yet" and drew a
+    report without the replay: now one line naming the missing file and to replay again, exit 2, nothing written."""
+    import shutil
+
+    folder = shutil.copytree(taught_and_replayed, tmp_path / "run", ignore=shutil.ignore_patterns(".wtp.lock"))
+    (folder / gone).unlink()
+    before = _listing(tmp_path)
+    line = _one_line_refusal(runner.invoke(app, ["report", str(folder)]), str(folder / gone), f"missing beside {beside}",
+                             f"wtp replay {folder}")
+    assert "no replay yet" not in line
+    assert _listing(tmp_path) == before

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,13 +78,15 @@ def load_inputs(directory: Path) -> Inputs:
         inputs.notes.append(f"the teach program cannot be read ({error}): the offline comparison uses the default "
                             f"encoder model and leaves out mode none")
     replay_path, trajectory_path = directory / "replay.mcap", directory / "trajectory.json"
-    if not replay_path.exists():
+    if not any(map(os.path.lexists, (replay_path, trajectory_path))):
         inputs.notes.append("no replay yet: run `wtp replay DIR` for the tracking and replay sections")
         return inputs
-    for path in (replay_path, trajectory_path):
+    # a replay writes both together (wtp.files.write_all_atomic): one without the other was deleted or damaged since
+    for path, what, other in ((replay_path, "recording", trajectory_path), (trajectory_path, "trajectory", replay_path)):
         if (problem := file_problem(path)) is not None:
-            raise WtpError(f"{path}: {problem}, beside {'trajectory.json' if path == replay_path else 'replay.mcap'} "
-                           f"(an interrupted replay?); run `wtp replay {directory}` again")
+            problem = f"missing beside {other.name}: the replay's {what} was deleted or moved" if problem == "missing" \
+                else f"{problem} (the replay's {what})"
+            raise WtpError(f"{path}: {problem}; run `wtp replay {directory}` again")
     again = f"run `wtp replay {directory}` again"
     check_input_sizes(trajectory_path)  # the run-id checks read it whole
     check_same_run(directory, (*TEACH_FILES, "replay.mcap", "trajectory.json"), advice=again)
