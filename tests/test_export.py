@@ -229,8 +229,8 @@ def test_krl_reads_back_as_the_significant_poses(replayed, tmp_path):
     folder, program, _ = replayed
     _export(folder, "krl", tmp_path / "prog.src")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["prog.dat", "prog.src"]
-    src = (tmp_path / "prog.src").read_bytes().decode("ascii")
-    dat = (tmp_path / "prog.dat").read_bytes().decode("ascii")
+    src = (tmp_path / "prog.src").read_bytes().decode("cp1252")
+    dat = (tmp_path / "prog.dat").read_bytes().decode("cp1252")
     for text in (src, dat):
         assert "SIMULATION" in text and "T1" in text and "reduced" in text
         assert all(line.startswith(";") or ";" not in line.split(";")[0] for line in text.split("\r\n"))
@@ -254,12 +254,28 @@ def test_krl_reads_back_as_the_significant_poses(replayed, tmp_path):
     assert len(overrides) == 14 * len(program.poses) and all(1 <= v <= 100 for v in overrides)
 
 
+def test_krl_keeps_what_windows_1252_holds_and_says_which_label_it_changed(tmp_path):
+    """A KR C reads Windows-1252: é, ß, ° were written ? (ASCII only), silently. Now they are Windows-1252 bytes; a
+    character that code page has not is ?, and one warning line on stderr names the pose and its label."""
+    folder, program, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(3), 3)
+    data = json.loads((folder / "program.json").read_text())
+    for pose, label in zip(data["poses"], ["Schweißnaht 90° é", "ok ✓ \u2192", None]):
+        pose["label"] = label
+    (folder / "program.json").write_text(json.dumps(data))
+    result = _export(folder, "krl", tmp_path / "prog.src")
+    src, dat = ((tmp_path / name).read_bytes() for name in ("prog.src", "prog.dat"))
+    assert "; pose 0: stop Schweißnaht 90° é\r\n".encode("cp1252") in src and b"; pose 1: stop ok ? ?\r\n" in src
+    assert "; stop Schweißnaht 90° é\r\n".encode("cp1252") in dat and b"; stop ok ? ?\r\n" in dat
+    [warning] = result.stderr.strip().splitlines()
+    assert warning.startswith("wtp: warning: ") and "1 label" in warning and "pose 1: 'ok ✓ →' as 'ok ? ?'" in warning
+
+
 def test_krl_overrides_follow_the_trajectory(tmp_path):
     """Half speed gives at most about half the velocity overrides of full speed, and the first motion's are 25 %."""
     def velocity_overrides(speed, name):
         folder, _, _ = _replayed_folder(tmp_path / name, np.random.default_rng(5), 4, speed=speed)
         _export(folder, "krl", tmp_path / f"{name}.src")
-        src = (tmp_path / f"{name}.src").read_text()
+        src = (tmp_path / f"{name}.src").read_text(encoding="cp1252")
         values = [int(v) for v in re.findall(r"^\$VEL_(?:AXIS|EXTAX)\[\d\]=(\d+)", src, flags=re.M)]
         return np.array(values).reshape(-1, 7)
     full, half = velocity_overrides(1.0, "full"), velocity_overrides(0.5, "half")
@@ -365,7 +381,7 @@ def test_the_krl_program_waits_where_the_trajectory_rests_at_a_stop(seed, tmp_pa
     rng = np.random.default_rng(90 + seed)
     folder, program, data = _replayed_folder(tmp_path / "run", rng, 5)
     _export(folder, "krl", tmp_path / "plain.src")
-    assert "WAIT" not in (tmp_path / "plain.src").read_text()
+    assert "WAIT" not in (tmp_path / "plain.src").read_text(encoding="cp1252")
     dt, samples, times = data["dt_s"], data["samples"], list(data["pose_times_s"])
     waits = {}
     for k in reversed(range(1, len(program.poses) - 1)):  # from the end: earlier indices stay valid
@@ -383,7 +399,7 @@ def test_the_krl_program_waits_where_the_trajectory_rests_at_a_stop(seed, tmp_pa
     data.update(pose_times_s=times, n_samples=len(samples["q"]), duration_s=(len(samples["q"]) - 1) * dt)
     (folder / "trajectory.json").write_text(json.dumps(data))
     _export(folder, "krl", tmp_path / "rests.src")
-    lines = (tmp_path / "rests.src").read_text().splitlines()
+    lines = (tmp_path / "rests.src").read_text(encoding="cp1252").splitlines()
     found = {int(regex.fullmatch(r"PTP XP(\d+).*", lines[j - 1]).group(1)) - 1: float(line.split()[-1])
              for j, line in enumerate(lines) if line.startswith("WAIT SEC")}
     assert found == pytest.approx(waits, abs=0.005), (found, waits)
@@ -407,7 +423,7 @@ def test_the_krl_first_move_is_not_faster_than_the_programs_speed(speed, first, 
     reduced speed) it was the fastest motion of the program."""
     folder, _, _ = _replayed_folder(tmp_path / "run", np.random.default_rng(5), 3, speed=speed)
     _export(folder, "krl", tmp_path / "p.src")
-    src = (tmp_path / "p.src").read_text().splitlines()
+    src = (tmp_path / "p.src").read_text(encoding="cp1252").splitlines()
     first_ptp = next(i for i, line in enumerate(src) if line.startswith("PTP "))
     overrides = [int(line.split("=")[1]) for line in src[:first_ptp] if line.startswith(("$VEL_", "$ACC_"))]
     assert overrides and set(overrides) == {first}, overrides

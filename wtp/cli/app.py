@@ -459,5 +459,7 @@ def export(
     with _one_line_errors(), _ends_on_signals("export", outputs):
         from wtp.console import echo
 
-        for path in run_export(directory, fmt.value, out):
+        paths = run_export(directory, fmt.value, out,
+                           warn=lambda line: print(f"wtp: warning: {line}", file=sys.stderr, flush=True))
+        for path in paths:
             echo(f"wrote {path}")

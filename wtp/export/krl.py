@@ -14,6 +14,8 @@
   trajectory's --speed when lower).
 - The header says plainly that the program comes from a simulation and must be checked at reduced
   speed (T1) on the real cell.
+- Both files are Windows-1252 (`KRL_ENCODING`, what a KR C reads): a label keeps its é, ä, ß, °; a character
+  that code page has not (or a control character) is written ?, and `changed_labels` says which labels were.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from wtp.errors import WtpError
 from wtp.export.source import ExportSource
 from wtp.names import MAX_LABEL_CHARS
 
+KRL_ENCODING = "cp1252"
+"""The encoding of NAME.src and NAME.dat: a KR C reads Windows-1252."""
 AXES = ("A1", "A2", "E1", "A3", "A4", "A5", "A6")
 """KRL axis of wtp's joint1..joint7 (the LWR 4+ on a KR C: the third joint is E1)."""
 APPROXIMATION_CPTP = 50
@@ -62,9 +66,27 @@ def check_program_name(name: str) -> str:
 
 
 def _comment(text: str) -> str:
-    """Text made safe for one KRL comment line: printable ASCII only, at most MAX_LABEL_CHARS characters
-    (a label read from a program is never longer)."""
-    return "".join(c if " " <= c <= "~" else "?" for c in text)[:MAX_LABEL_CHARS]
+    """Text made safe for one KRL comment line: printable characters that Windows-1252 holds, any other ?, at most
+    MAX_LABEL_CHARS characters (a label read from a program is never longer; program.json's of earlier sessions
+    may be)."""
+    return "".join(c if _writable(c) else "?" for c in text)[:MAX_LABEL_CHARS]
+
+
+def _writable(c: str) -> bool:
+    if not c.isprintable():  # a line break, a tab, an escape, a format character
+        return False
+    try:
+        c.encode(KRL_ENCODING)
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def changed_labels(source: ExportSource) -> list[str]:
+    """Each pose label the KRL files hold with a ? for a character Windows-1252 has not (or a control character):
+    "pose I: 'taught' as 'written'" (see `_comment`)."""
+    return [f"pose {pose.index}: {pose.label!r} as {_comment(pose.label)!r}" for pose in source.poses
+            if pose.label and _comment(pose.label) != pose.label[:MAX_LABEL_CHARS]]
 
 
 def _percent(peak: np.ndarray, limit: np.ndarray) -> list[int]:
