@@ -12,6 +12,7 @@ import glob
 import json
 import math
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -160,3 +161,30 @@ def test_a_tool_name_too_long_or_of_two_lines_is_refused(tmp_path, name, problem
     with pytest.raises(ConfigError, match=problem) as e:
         load_tool(bad)
     assert e.value.key == "name" and str(bad) in str(e.value)
+
+
+# --- a refused number is shown as it was given -----------------------------------------------
+
+
+@given(value=st.floats(allow_nan=False))
+def test_a_number_in_a_message_reads_back_as_the_one_given(value):
+    """%g rounded to 6 digits: `--speed 1.0000001` was refused with "got 1"."""
+    from wtp.config import as_given
+
+    assert float(as_given(value)) == value and float(as_given(np.float64(value))) == value
+
+
+@pytest.mark.parametrize("speed", ["1.0000001", "0.0099999999", "1.0000000000000002"])
+def test_an_out_of_range_speed_is_refused_as_given(tmp_path, speed):
+    from test_hostile_input import _replayed
+
+    _replayed(tmp_path / "run")
+    _one_line_refusal(runner.invoke(app, ["replay", str(tmp_path / "run"), "--speed", speed]), "--speed",
+                      f"got {speed}")
+
+
+def test_a_mass_just_above_the_payload_is_refused_as_given(tmp_path):
+    from test_hostile_input import _tool_with
+
+    with pytest.raises(ConfigError, match=r"mass_kg: 7\.0000001 kg is above"):
+        load_tool(str(_tool_with(tmp_path, "mass_kg", "7.0000001")))

@@ -184,6 +184,18 @@ def read_string(value: object, source: str, key: str) -> str:
     return value
 
 
+def as_given(value: object) -> str:
+    """A number for a message as it was given: the shortest text that reads back as the same float (1.0000001,
+    where %g said 1 and "--speed must be at most 1, got 1" made no sense), an integral one without ".0" (2, not
+    2.0), an integer as written; numpy's scalars alike; anything else as `short`."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        text = repr(float(value))
+        return text[:-2] if text.endswith(".0") else text
+    return short(value)
+
+
 def short(value: object, limit: int = 60) -> str:
     text = repr(value).replace("\n", " ")
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -250,5 +262,5 @@ def param_number(owner: str, name: str, value, low: float = -np.inf, high: float
         raise ConfigError(owner, name, f"expected a finite number, got {short(value)}")
     if value < low or value > high or (low_open and value == low):
         bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
-        raise ConfigError(owner, name, f"must be in {bounds}, got {value!r}")
+        raise ConfigError(owner, name, f"must be in {bounds}, got {as_given(value)}")
     return float(value)

@@ -17,7 +17,7 @@ from wtp.calibration.excitation import (ExcitationParams, FourierExcitation, Sta
 from wtp.calibration.identification import (NOISE_FLOOR, CalibrationRecord, Conditioning, ParameterEstimate,
                                             identify_dynamic, identify_static, uncertainty_of)
 from wtp.cell.plant import Reference
-from wtp.config import frozen_array
+from wtp.config import as_given, frozen_array
 from wtp.errors import CalibrationError
 from wtp.names import CALIBRATION_METHODS
 
@@ -201,12 +201,12 @@ def _check_true_mass(mass_kg: float, scale: float) -> None:
     true_mass = mass_kg * scale
     if true_mass > RATED_PAYLOAD_KG:
         largest = math.floor(RATED_PAYLOAD_KG / mass_kg * 1e4) / 1e4  # rounded down: it is allowed
-        raise CalibrationError(f"--true-mass-scale {scale:g}: the simulated true tool would weigh {true_mass:.4g} kg "
-                               f"({mass_kg:g} kg x {scale:g}), above the LWR 4+'s rated payload of "
+        raise CalibrationError(f"--true-mass-scale {as_given(scale)}: the simulated true tool would weigh {true_mass:.4g} "
+                               f"kg ({mass_kg:g} kg x {as_given(scale)}), above the LWR 4+'s rated payload of "
                                f"{RATED_PAYLOAD_KG:g} kg; at most {largest:g} for this tool")
     if true_mass < MIN_MASS_KG:
-        raise CalibrationError(f"--true-mass-scale {scale:g}: the simulated true tool would weigh {true_mass:.4g} kg "
-                               f"({mass_kg:g} kg x {scale:g}), below the {MIN_MASS_KG:g} kg the sensor resolves")
+        raise CalibrationError(f"--true-mass-scale {as_given(scale)}: the simulated true tool would weigh {true_mass:.4g} "
+                               f"kg ({mass_kg:g} kg x {as_given(scale)}), below the {MIN_MASS_KG:g} kg the sensor resolves")
 
 
 CALIBRATION_DELAY_TICKS = 10

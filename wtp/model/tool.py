@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from wtp.config import (check_keys, is_number, parse_toml, read_array, read_frame, require, resolve_named_file,
-                        refuse_other_kind, short, shape_words, read_string, read_table)
+from wtp.config import (as_given, check_keys, is_number, parse_toml, read_array, read_frame, require,
+                        resolve_named_file, refuse_other_kind, short, shape_words, read_string, read_table)
 from wtp.errors import ConfigError
 from wtp.files import read_input_text
 from wtp.names import MAX_LABEL_CHARS
@@ -145,7 +145,7 @@ class Tool:
         src = self.source
         mass = _as_array(self.mass_kg, (), src, "mass_kg")
         if not mass >= MIN_MASS_KG:
-            raise ConfigError(src, "mass_kg", f"must be at least {MIN_MASS_KG:g} kg, got {float(mass):g}")
+            raise ConfigError(src, "mass_kg", f"must be at least {MIN_MASS_KG:g} kg, got {as_given(float(mass))}")
         object.__setattr__(self, "mass_kg", float(mass))
         for name in ("com_m", "mount_position_m", "tcp_position_m", "grasp_position_m"):
             _set(self, name, _as_array(getattr(self, name), (3,), src, name))
@@ -227,9 +227,9 @@ def check_mass(mass_kg: float, source: str, key: str = "mass_kg") -> None:
     """A ConfigError unless MIN_MASS_KG <= mass_kg <= RATED_PAYLOAD_KG."""
     if not mass_kg >= MIN_MASS_KG:
         raise ConfigError(source, key, f"must be at least {MIN_MASS_KG:g} kg (lighter is below what the sensor "
-                                       f"resolves), got {mass_kg:g}")
+                                       f"resolves), got {as_given(mass_kg)}")
     if mass_kg > RATED_PAYLOAD_KG:
-        raise ConfigError(source, key, f"{mass_kg:.6g} kg is above the LWR 4+'s rated payload of "
+        raise ConfigError(source, key, f"{as_given(mass_kg)} kg is above the LWR 4+'s rated payload of "
                                        f"{RATED_PAYLOAD_KG:g} kg (robots/lwr4plus/README.md)")
 
 

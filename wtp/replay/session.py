@@ -43,7 +43,7 @@ from wtp.teach.program import TaughtProgram, load_program
 from wtp.model.robot import Kinematics
 from wtp.cell.sim import Cell, SimParams
 from wtp.cell.plant import Reference
-from wtp.config import parse_toml
+from wtp.config import as_given, parse_toml
 from wtp.model.tool import Tool, load_tool, tool_from_dict, with_mass_scaled
 from wtp.names import TIMING_METHODS
 from wtp.replay.trajectory import check_joint_vector, check_taught_poses
@@ -110,7 +110,7 @@ def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: flo
     if timing not in TIMING_METHODS:
         raise WtpError(f"unknown timing {timing!r}; choose one of {', '.join(TIMING_METHODS)}")
     if not MIN_SPEED <= speed <= 1:
-        raise WtpError(f"--speed must be between {MIN_SPEED:g} and 1 (a fraction of the joint limits), got {speed:g}")
+        raise WtpError(f"--speed must be between {MIN_SPEED:g} and 1 (a fraction of the joint limits), got {as_given(speed)}")
     if torque and timing != "toppra":
         raise WtpError(f"--torque-limits applies to the toppra timing only, not to {timing}")
     Q = np.array([pose.q for pose in program.poses])

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from wtp.config import frozen_array
+from wtp.config import as_given, frozen_array
 from wtp.errors import WtpError
 from wtp.model.robot import JointLimits
 from wtp.names import JOINT_NAMES, POSE_KINDS, TRAJECTORY_METHODS
@@ -181,7 +181,7 @@ def check_duration(duration_s: float, method: str, speed: float | None, *, at_le
     if speed is None:
         advice = "raise --speed, or replay a shorter program"
     elif speed < 1.0:
-        advice = f"raise --speed (now {speed:g})"
+        advice = f"raise --speed (now {as_given(speed)})"
     else:
         advice = "split the program: it is too long to replay even at full speed"
     value = f"{duration_s:.0f}" if duration_s < 1e12 else f"{duration_s:.3g}"
