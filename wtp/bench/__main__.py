@@ -366,6 +366,12 @@ def _report(runs: int, program: str, directory: Path | None) -> dict[str, float]
     return report(runs, program, directory)
 
 
+def _planned_check(minutes: float, seed: int, tool: str) -> dict[str, float]:
+    from wtp.bench.planned_check import planned_check
+
+    return planned_check(minutes, seed, tool)
+
+
 def _live(runs: int, program: str) -> dict[str, float]:
     from wtp.bench.live import live
 
@@ -396,6 +402,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the random poses (default 0)")
     p.add_argument("--tool", default="hollow_cylinder", help="tool name in tools/ or path (default hollow_cylinder)")
     p.set_defaults(run=lambda args: timing(args.runs, args.poses, args.seed, args.tool))
+
+    p = benchmarks.add_parser("planned-check", help="the replay's box check of its planned motion: forward "
+                                                    "kinematics on every sample vs on few")
+    p.add_argument("--minutes", type=float, default=10.0, help="length of the planned motion [min] (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random poses (default 0)")
+    p.add_argument("--tool", default="hollow_cylinder", help="tool name in tools/ or path (default hollow_cylinder)")
+    p.set_defaults(run=lambda args: _planned_check(args.minutes, args.seed, args.tool))
 
     p = benchmarks.add_parser("recording", help="Recorder.record per tick, all teach channels, flushes amortised")
     p.add_argument("--ticks", type=int, default=20_000, help="number of timed ticks (default 20000)")

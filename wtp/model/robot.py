@@ -226,10 +226,30 @@ class Kinematics:
         self.update(q)
         return self.pose(frame)
 
+    def frame_position(self, q: np.ndarray, frame: str) -> np.ndarray:
+        """p_world_frame (3,) [m] at q, a copy: the numbers of `frame_pose`, in a third of its time (the joints'
+        kinematics and this one frame's; the other frames' poses are left as they were)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, self.frame_ids[frame]).translation.copy()
+
     def jacobian(self, q: np.ndarray, frame: str, world_aligned: bool = True) -> np.ndarray:
         """6x7 frame Jacobian [linear; angular]: world-aligned axes at the frame origin, or local axes."""
         ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED if world_aligned else pin.ReferenceFrame.LOCAL
         return pin.computeFrameJacobian(self.model, self.data, q, self.frame_ids[frame], ref)
+
+    def reach_bounds_m(self, frame: str) -> np.ndarray:
+        """(nq,) for each joint, an upper bound of its distance to `frame`'s origin in any configuration [m]: the
+        fixed distances along the chain from the joint's origin (on its axis) to the next joints' and to the frame's.
+        A joint turning by dq moves the frame's origin by at most bound * |dq|, so that for any q, q':
+        |p(q') - p(q)| <= sum_j bound_j |q'_j - q_j|. 0 for a joint that does not move the frame."""
+        model = self.model
+        placed = model.frames[self.frame_ids[frame]]
+        bounds, reach, joint = np.zeros(model.nq), float(np.linalg.norm(placed.placement.translation)), placed.parentJoint
+        while joint > 0:
+            bounds[model.joints[joint].idx_q] = reach
+            reach += float(np.linalg.norm(model.jointPlacements[joint].translation))
+            joint = model.parents[joint]
+        return bounds
 
     def gravity_torques(self, q: np.ndarray) -> np.ndarray:
         """Joint torques [N m] that hold the arm with its sensor and tool against gravity at q."""

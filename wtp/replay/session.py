@@ -46,6 +46,7 @@ from wtp.cell.plant import Reference
 from wtp.config import as_given, parse_toml
 from wtp.model.tool import Tool, load_tool, tool_from_dict, with_mass_scaled
 from wtp.names import TIMING_METHODS
+from wtp.replay.planned_motion import check_planned_motion, tcp_positions
 from wtp.replay.trajectory import check_joint_vector, check_taught_poses
 
 SETTLE_S = 0.3          # the arm rests this long after the last sample, for the servo to settle
@@ -124,13 +125,6 @@ def plan(program: TaughtProgram, kinematics: Kinematics, timing: str, speed: flo
     times = np.array([pose.time_s for pose in program.poses])
     rests = timing_module.rests_from_extraction(program.extraction, len(program.poses))
     return timing_module.time_recorded(times - times[0], Q, kinds, limits, speed=speed, rests_s=rests)
-
-
-def tcp_positions(kinematics: Kinematics):
-    """(N, 7) joints [rad] -> (N, 3) TCP positions [m] in world, for the tool of `kinematics`."""
-    def tcp(q: np.ndarray) -> np.ndarray:
-        return np.array([kinematics.frame_pose(row, "tcp")[1] for row in q]).reshape(len(q), 3)
-    return tcp
 
 
 def run_replay(directory: Path, timing: str = "toppra", speed: float = 1.0, torque: bool = False,
@@ -321,46 +315,6 @@ def teach_start(program, source: Path, kinematics: Kinematics) -> np.ndarray:
                        f"rested after starting (at most {START_TO_FIRST_POSE_MAX_DEG:g}): the soft start would move "
                        f"the arm where nobody taught it; put back the start the teach wrote")
     return start_q
-
-
-def check_planned_motion(program, source: Path, kinematics: Kinematics, q_ref: np.ndarray, lower: np.ndarray,
-                         upper: np.ndarray, dt: float) -> None:
-    """WtpError before the arm moves when the planned motion (soft start and program, q_ref (N, 7) every dt [s])
-    takes a joint past the limits less the teach's margin by more than PLANNED_MARGIN_SLACK_DEG, or the TCP out of
-    the program's workspace box by more than PLANNED_WALL_SLACK_M: poses of an earlier wtp (whose spline could
-    swing past poses taught at a margin or a wall), a program edited since, a soft start whose joint-space move
-    swings the TCP out. Unchecked when the teach program cannot be read: its margin and box are unknown."""
-    from wtp.teach.program import teach_program_file
-    from wtp.teach.scenario import load_scenario
-
-    program_file = teach_program_file(program)
-    try:
-        safety = load_scenario(program_file).safety if program_file else None
-    except WtpError:
-        safety = None
-    if safety is None:
-        return
-    low, high = safety.joint_bounds(lower, upper)
-    past = np.maximum(low - q_ref, q_ref - high)
-    k, j = np.unravel_index(int(np.argmax(past)), past.shape)
-    if np.degrees(past[k, j]) > PLANNED_MARGIN_SLACK_DEG:
-        raise WtpError(f"{source}: the planned motion takes joint{j + 1} {np.degrees(past[k, j]):.2f} deg past the "
-                       f"{safety.joint_margin_deg:g} deg margin of {program_file} at t = {k * dt:.2f} s of the replay "
-                       f"(poses of an earlier wtp, or a program edited since the teach): nothing was moved; teach again")
-    p = tcp_positions(kinematics)(q_ref)
-    outside = -safety.box_margin_m(p)
-    k = int(np.argmax(outside))
-    if outside[k] > PLANNED_WALL_SLACK_M:
-        raise WtpError(f"{source}: the planned motion takes the TCP {1e3 * outside[k]:.2f} mm outside the workspace "
-                       f"box of {program_file} at t = {k * dt:.2f} s of the replay (poses of an earlier wtp, or a "
-                       f"program edited since the teach): nothing was moved; teach again")
-
-
-PLANNED_MARGIN_SLACK_DEG = 0.1
-"""How far past the teach's joint margin [deg] a planned replay may go: ruckig leaves the path by up to 1e-3 rad."""
-PLANNED_WALL_SLACK_M = 5e-4
-"""How far outside the workspace box [m] a planned replay's TCP may go: ruckig leaves the path by up to 0.3 mm, and
-the taught TCP itself can be 0.05 mm outside (the arm yielding to a push into the wall)."""
 
 
 START_TO_FIRST_POSE_MAX_DEG = 1.0
