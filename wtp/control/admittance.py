@@ -17,7 +17,9 @@ wtp/control/estimation.md ("Vibration from the sensor's noise: the admittance's 
 Discretisation: exact for a wrench held over the control period (zero-order hold), for the
 filter and for the mass-damper: per axis v+ = e^(-dt/tau) v + (1 - e^(-dt/tau)) F / D,
 tau = Lambda / D, stable for every dt. The velocity the arm actually took (after speed caps,
-limits, IK) is fed back with `accept`, so that a capped motion does not wind up.
+limits, IK) is fed back with `accept`, so that a capped motion does not wind up; per axis no more than was
+asked and never against it: the limits' own motion (a recede, a held joint's neighbours swinging through their
+singularity) taken up as the state would be carried on by the mass-damper, hands off.
 """
 
 from __future__ import annotations
@@ -153,8 +155,9 @@ class Admittance:
                 self.filter_state, self.wrench_tcp_W, self.twist)
 
     def accept(self, achieved_twist: np.ndarray) -> None:
-        """The twist the arm really took (after caps and limits) becomes the admittance's state."""
-        self.twist[:] = achieved_twist
+        """The twist the arm really took (after caps and limits) becomes the admittance's state, per axis no
+        more than the twist asked and never against it (the limits' own motion is not taken up)."""
+        _accept(self.twist, achieved_twist)
 
 
 @kernel
@@ -202,3 +205,11 @@ def _admittance_step(F_S, F_unthresholded_S, threshold_S, R, p_sensor_W, p_tcp_W
         wrench_tcp_W[i] = state[i, 0]
     for i in range(6):
         twist[i] = decay[i] * twist[i] + gain[i] * wrench_tcp_W[i]
+
+
+@kernel
+def _accept(twist, achieved):
+    """twist[i] <- achieved[i] clipped to the interval between 0 and twist[i]."""
+    for i in range(6):
+        asked = twist[i]
+        twist[i] = min(max(achieved[i], min(asked, 0.0)), max(asked, 0.0))
