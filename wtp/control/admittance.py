@@ -110,6 +110,7 @@ class Admittance:
         self.wrench_tcp_W = np.zeros(6)  # the admittance's input: at the TCP, world axes, filtered, thresholded
         self.filter_state = np.zeros((6, 2))  # the filtered wrench (world axes, at the TCP) and its rate
         self._no_threshold = np.zeros(6)
+        prepare(_accept, self.twist, self.twist)
 
     def reset(self) -> None:
         """At rest, nothing pushed: the twist and the filter's state zero."""

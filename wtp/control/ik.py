@@ -35,8 +35,10 @@ Limits, in this order:
    TCP stays inside too; a reference past that box moves back in at (the distance) / RECEDE_S.
    When the box bites, the into-wall components of the achieved twist are cut to what the box
    allows by the smallest change of the free joints' speeds (the same joints held; the TCP slides
-   along the wall),
-   limited as above, and scaled down uniformly until every limit and cap holds (a uniform
+   along the wall), limited as above; what the acceleration limit left of the cut is cut by a
+   second, small change (a residual into-wall speed of 2e-7 m/s at the wall made the scale below
+   0: a dead stop from 0.9 rad/s, which clipped a 5 kg tool's motors, shook the arm and faulted);
+   then scaled down uniformly until every limit and cap holds (a uniform
    scale towards zero keeps every joint, margin and cap limit that already held).
    Steps 4 and 5 only slow joints down, possibly faster than the acceleration limit.
 The margins hold on the measured joints too. The servo resists the operator's push with no more
@@ -66,6 +68,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wtp.control.box import beyond_box, box_scale, cap_scale, towards_wall
 from wtp.control.safety import JOINT_MARGIN_MAX_DEG
 from wtp.errors import ConfigError, NumericalError
 from wtp.jit import checked, gram, kernel, matvec, prepare, rmatvec, smallest_eigenvalue
@@ -327,7 +330,7 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
     _limit_acceleration(qd, velocity_step_max, new_qd)
     _brake_at_margins(brake_up, brake_down, new_qd, at_margin)
     matvec(J, new_qd, achieved_twist)
-    _scale(_cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), new_qd, achieved_twist)
+    _scale(cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), new_qd, achieved_twist)
 
     # 5. the workspace box on the motion the joints will make
     carried = np.empty(m)  # the TCP's motion over this tick if the joints stop at its end, / (dt / 2)
@@ -350,15 +353,15 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
     outside = False  # the reference is past the box moved in by the deflection: it recedes
     for i in range(3):
         outside = outside or stop[i] < box_min[i] or stop[i] > box_max[i]
-    if outside or _box_scale(stop, achieved_twist, dt, box_min, box_max, two_brake_tcp) < 1.0:
+    if outside or box_scale(stop, achieved_twist, dt, box_min, box_max, two_brake_tcp) < 1.0:
         at_wall = True
         # slide along the wall: the into-wall components cut to what the box allows, the same joints held
         # (those the margins stopped)
         target = achieved_twist.copy()
         for i in range(3):  # past a wall (the deflection's box), back inside at (the distance) / RECEDE_S
             low, high = box_min[i] - stop[i], box_max[i] - stop[i]
-            target[i] = min(max(target[i], low * recede_rate if low > 0.0 else -_towards_wall(-low, two_brake_tcp, dt)),
-                            high * recede_rate if high < 0.0 else _towards_wall(high, two_brake_tcp, dt))
+            target[i] = min(max(target[i], low * recede_rate if low > 0.0 else -towards_wall(-low, two_brake_tcp, dt)),
+                            high * recede_rate if high < 0.0 else towards_wall(high, two_brake_tcp, dt))
         # the smallest change of the free joints' speeds that makes the cut (a new solve of the whole twist, shrunk
         # by the acceleration limit, left the uniform scale below to stop fast-turning joints dead)
         for i in range(m):
@@ -374,6 +377,18 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
             _limit_acceleration(qd, velocity_step_max, change)
             for i in range(n):
                 new_qd[i] = change[i]
+            # what the acceleration limit left of the cut (a tiny into-wall speed there made the scale below 0: a
+            # dead stop from 0.9 rad/s that clipped a heavy tool's motors), cut by a second, small change
+            matvec(J, new_qd, target)
+            for i in range(3):
+                v = target[i]
+                target[i] = min(max(v, -towards_wall(stop[i] - box_min[i], two_brake_tcp, dt)),
+                                towards_wall(box_max[i] - stop[i], two_brake_tcp, dt)) - v
+            for i in range(3, m):
+                target[i] = 0.0
+            if _damped_solve(J, target, np.zeros(n), free, fixed_qd, lam2, damping_max, singular_threshold, change):
+                for i in range(n):
+                    new_qd[i] += change[i]
         # a uniform scale towards zero keeps every limit that holds and reaches the others (qd = 0 holds all)
         scale = 1.0
         for i in range(n):
@@ -383,8 +398,8 @@ def _inversion_step(J, twist, q_measured, q, qd, home, lower, upper, speed_max, 
             elif new_qd[i] < -brake_down[i]:
                 scale = min(scale, brake_down[i] / -new_qd[i])
         matvec(J, new_qd, achieved_twist)
-        scale = min(scale, _cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max))
-        scale = min(scale, _box_scale(stop, achieved_twist, dt, box_min, box_max, two_brake_tcp))
+        scale = min(scale, cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max))
+        scale = min(scale, box_scale(stop, achieved_twist, dt, box_min, box_max, two_brake_tcp))
         _scale(scale, new_qd, achieved_twist)
 
     # 6. a reference inside its deflection-corrected margin moves back out, within the acceleration limit and as
@@ -442,15 +457,15 @@ def _recede(J, qd, fastest_up, fastest_down, velocity_step_max, stop, dt, tcp_sp
     if not pushed:
         return
     extra = matvec(J, push, np.empty(m))
-    cap_before = min(_cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), 1.0)
-    beyond_before = _beyond_box(stop, achieved_twist, dt, workspace_min, workspace_max)
+    cap_before = min(cap_scale(achieved_twist, tcp_speed_max, tcp_angular_speed_max), 1.0)
+    beyond_before = beyond_box(stop, achieved_twist, dt, workspace_min, workspace_max)
     trial = np.empty(m)
     low, high, s = 0.0, 1.0, 1.0
     for _ in range(40):
         for i in range(m):
             trial[i] = achieved_twist[i] + s * extra[i]
-        if (_cap_scale(trial, tcp_speed_max, tcp_angular_speed_max) >= cap_before
-                and _beyond_box(stop, trial, dt, workspace_min, workspace_max) <= beyond_before):
+        if (cap_scale(trial, tcp_speed_max, tcp_angular_speed_max) >= cap_before
+                and beyond_box(stop, trial, dt, workspace_min, workspace_max) <= beyond_before):
             if s == high:
                 break
             low = s
@@ -482,54 +497,6 @@ def _brake_at_margins(fastest_up, fastest_down, new_qd, at_margin):
         if new_qd[i] > fastest_up[i] or new_qd[i] < -fastest_down[i]:
             new_qd[i] = min(max(new_qd[i], -fastest_down[i]), fastest_up[i])
             at_margin[i] = True
-
-
-@kernel
-def _cap_scale(twist, speed_max, angular_speed_max):
-    """The largest factor <= 1 that keeps the twist's linear and angular speeds within their caps."""
-    speed = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
-    angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
-    scale = 1.0
-    if speed > speed_max:
-        scale = speed_max / speed
-    if angular > angular_speed_max:
-        scale = min(scale, angular_speed_max / angular)
-    return scale
-
-
-@kernel
-def _beyond_box(stop, twist, dt, workspace_min, workspace_max):
-    """How far [m] stop + v dt is past the box on its worst axis (0 inside)."""
-    beyond = 0.0
-    for i in range(3):
-        end = stop[i] + twist[i] * dt
-        beyond = max(beyond, workspace_min[i] - end, end - workspace_max[i])
-    return beyond
-
-
-@kernel
-def _box_scale(stop, twist, dt, workspace_min, workspace_max, two_brake):
-    """The largest factor s <= 1 with s v no faster towards each wall than `_towards_wall` allows from `stop`.
-
-    Axes where `stop` is already outside allow motion back inside only (s = 0 otherwise).
-    """
-    scale = 1.0
-    for i in range(3):
-        v = twist[i]
-        if v < 0.0:
-            scale = min(scale, _towards_wall(stop[i] - workspace_min[i], two_brake, dt) / -v)
-        elif v > 0.0:
-            scale = min(scale, _towards_wall(workspace_max[i] - stop[i], two_brake, dt) / v)
-    return max(scale, 0.0)
-
-
-@kernel
-def _towards_wall(room, two_brake, dt):
-    """The fastest TCP speed [m/s] towards a wall `room` [m] away that still stops there: sqrt(2 a room), and no
-    more than the room in one tick (0 at or past the wall)."""
-    if room <= 0.0:
-        return 0.0
-    return min(math.sqrt(room * two_brake), room / dt)
 
 
 @kernel
