@@ -20,7 +20,9 @@ arm gets there from `home` by a Ruckig `soft_start`, and back afterwards. Each j
 coefficients are scaled to the largest amplitude that keeps it inside its position limits
 (minus `position_margin_rad`), `max_amplitude_rad`, and `limit_fraction` of its velocity and
 acceleration limits, checked on the samples at dt; where the TCP would dip within
-`min_tcp_height_m` of the table, the amplitudes of joints 2-4 are shrunk until it does not. The
+`min_tcp_height_m` of the table, the amplitudes of joints 2-4 are shrunk until it does not (a long
+tool whose TCP hangs so low at home that no candidate clears it is excited about home's orientation with the
+TCP lifted to `min_tcp_height_m` + 0.1 m instead, `excitation.lifted_center`; the soft start takes it there). The
 coefficients' shape is chosen by a seeded random search followed by a (1+1) hill climb that
 minimises the condition number of the stacked, whitened and column-scaled regressor below,
 evaluated on the commanded motion of one period (~1-2 s of design).

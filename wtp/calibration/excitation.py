@@ -5,6 +5,7 @@ See the package docstring (wtp.calibration) for the excitation's design and the 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -16,10 +17,14 @@ from wtp.names import JOINT_NAMES
 from wtp.calibration.identification import NOISE_FLOOR, static_matrix, stacked_matrix
 
 __all__ = ["ExcitationParams", "FourierExcitation", "MIN_DURATION_S", "StaticParams", "design_excitation",
-           "excitation_reference", "static_poses"]
+           "excitation_reference", "lifted_center", "static_poses"]
 
 MIN_DURATION_S = 2.0
 """Shortest dynamic excitation [s] (its base frequency is then 0.5 Hz, harmonics up to 2.5 Hz)."""
+LIFT_ABOVE_MIN_M = 0.1
+"""When no excitation about home keeps the TCP above the table (a long tool whose TCP hangs within
+`min_tcp_height_m` of it at home), the excitation is centred on home's orientation with the TCP lifted to
+this much above `min_tcp_height_m` [m] (0.18 m by default), as `wtp teach` starts such a tool inside its box."""
 
 
 @dataclass(frozen=True)
@@ -33,7 +38,7 @@ class ExcitationParams:
         harmonics: L, the number of harmonics per joint (>= 3: two are spent on starting at rest).
         limit_fraction: share of the joints' velocity and acceleration limits the excitation may use.
         position_margin_rad: distance kept from the joints' position limits [rad].
-        max_amplitude_rad: largest deviation of a joint from home [rad].
+        max_amplitude_rad: largest deviation of a joint from the excitation's centre (home) [rad].
         min_tcp_height_m: the TCP stays this high above the table (z = 0) [m].
         soft_start_speed: speed fraction of the Ruckig moves from home and back (0, 1].
         rest_s: rest at home before the motion (noise estimate) and after it [s].
@@ -94,11 +99,13 @@ class FourierExcitation:
     """q(t) = center + sum_l a[:, l] sin(l w t) + b[:, l] cos(l w t), l = 1..L, w = 2 pi / period_s.
 
     Attributes:
-        center: (7,) [rad] (home).
+        center: (7,) [rad] (home, or `lifted_center` for a tool whose TCP hangs low at home).
         a, b: (7, L) coefficients [rad], meeting sum_l l a_jl = 0 and sum_l l^2 b_jl = 0 (at rest
             at t = 0 and every period).
         period_s: base period [s]. periods: how many are run.
         condition_number: of the design's whitened, column-scaled regressor (commanded motion).
+        home_tcp_height_m: set when the centre is `lifted_center`: the TCP's height above the table at home [m]
+            (None: about home).
     """
 
     center: np.ndarray
@@ -107,6 +114,7 @@ class FourierExcitation:
     period_s: float
     periods: int
     condition_number: float = float("nan")
+    home_tcp_height_m: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -140,18 +148,20 @@ def _project_to_rest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarr
 class _ExcitationDesign:
     """Scaling of candidate shapes to the limits and their conditioning cost (see the package docstring, wtp.calibration)."""
 
-    def __init__(self, kinematics, tool, params: ExcitationParams, dt: float, noise_std: np.ndarray):
+    def __init__(self, kinematics, tool, params: ExcitationParams, dt: float, noise_std: np.ndarray,
+                 center: np.ndarray | None = None):
         from wtp.control.estimation import SensorFrameKinematics
 
         self.params = params
         limits = kinematics.limits
-        self.center = np.array(kinematics.home, dtype=float)
+        self.center = np.array(kinematics.home if center is None else center, dtype=float)
         self.upper_room = np.minimum(limits.position_upper - params.position_margin_rad - self.center,
                                      params.max_amplitude_rad)
         self.lower_room = np.minimum(self.center - limits.position_lower - params.position_margin_rad,
                                      params.max_amplitude_rad)
         if np.any(self.upper_room <= 0) or np.any(self.lower_room <= 0):
-            raise CalibrationError("home is within the position margin of a joint limit: no room to excite")
+            raise CalibrationError(f"{'home' if center is None else 'the lifted centre'} is within the position "
+                                   f"margin of a joint limit: no room to excite")
         self.velocity = params.limit_fraction * limits.velocity
         self.acceleration = params.limit_fraction * limits.acceleration
         self.period_s = params.period_s
@@ -228,7 +238,9 @@ def condition_number(A: np.ndarray) -> float:
 
 def design_excitation(kinematics, tool, params: ExcitationParams | None = None, dt: float = 0.002,
                       noise_std: Sequence[float] | None = None) -> FourierExcitation:
-    """The Fourier excitation about home with the best-conditioned regressor found (wtp.calibration docstring).
+    """The Fourier excitation with the best-conditioned regressor found (wtp.calibration docstring), about home;
+    for a tool whose TCP no excitation about home keeps `min_tcp_height_m` above the table, about home's
+    orientation with the TCP lifted `LIFT_ABOVE_MIN_M` above that height (`lifted_center`).
 
     Args:
         kinematics: `wtp.model.robot.Kinematics` of the cell (limits, home, the sensor frame).
@@ -242,6 +254,40 @@ def design_excitation(kinematics, tool, params: ExcitationParams | None = None, 
     params = params or ExcitationParams()
     noise = np.asarray(IIT_NOISE_STD if noise_std is None else noise_std, dtype=float)
     design = _ExcitationDesign(kinematics, tool, params, dt, noise)
+    excitation = _search(design, params)
+    if excitation is not None:
+        return excitation
+    home_height = float(kinematics.frame_pose(kinematics.home, "tcp")[1][2])
+    center = lifted_center(kinematics, params)
+    if center is not None:
+        excitation = _search(_ExcitationDesign(kinematics, tool, params, dt, noise, center), params)
+        if excitation is not None:
+            return dataclasses.replace(excitation, home_tcp_height_m=home_height)
+    raise CalibrationError(
+        f"no calibration excitation keeps this tool's TCP {params.min_tcp_height_m:g} m above the table (at home "
+        f"it is {home_height:.3f} m above it{'' if center is None else ', and lifted it still dips'}): "
+        f"`wtp calibrate --static` identifies the mass and centre of mass from static poses instead")
+
+
+def lifted_center(kinematics, params: ExcitationParams) -> np.ndarray | None:
+    """Joints [rad] with home's TCP orientation and its TCP `LIFT_ABOVE_MIN_M` above `min_tcp_height_m`, straight
+    above home's TCP; None when no such pose is found within the joints' limits less `position_margin_rad`."""
+    from wtp.teach.start_pose import pose_ik
+
+    home = np.array(kinematics.home, dtype=float)
+    rotation, target = kinematics.frame_pose(home, "tcp")
+    target = np.array(target, dtype=float)
+    target[2] = params.min_tcp_height_m + LIFT_ABOVE_MIN_M
+    q = pose_ik(kinematics, home, rotation, target)
+    limits = kinematics.limits
+    if q is None or np.any(q < limits.position_lower + params.position_margin_rad) \
+            or np.any(q > limits.position_upper - params.position_margin_rad):
+        return None
+    return q
+
+
+def _search(design: _ExcitationDesign, params: ExcitationParams) -> FourierExcitation | None:
+    """The seeded random search and hill climb about `design.center`; None when no candidate clears the table."""
     rng = np.random.default_rng(params.seed)
     L = params.harmonics
     decay = 1.0 / np.arange(1, L + 1)
@@ -260,8 +306,7 @@ def design_excitation(kinematics, tool, params: ExcitationParams | None = None, 
         if cost < best[0]:
             best = (cost, a, b, shape)
     if not math.isfinite(best[0]):
-        raise CalibrationError("no excitation candidate kept the TCP above the table; lower min_tcp_height_m "
-                               "or max_amplitude_rad")
+        return None
     step = 0.3
     for _ in range(params.refinements):
         shape = best[3]
@@ -277,25 +322,35 @@ def design_excitation(kinematics, tool, params: ExcitationParams | None = None, 
 
 def excitation_reference(excitation: FourierExcitation, kinematics, params: ExcitationParams,
                          dt: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """The whole reference (q, qd) per tick: rest at home, soft start, the excitation, back home, rest.
+    """The whole reference (q, qd) per tick: rest at home, soft start, the excitation (about home, or about the
+    lifted centre), back home, rest.
 
     Returns (q_ref (N, 7), qd_ref (N, 7), rest_ticks). Raises a CalibrationError if a sample
     breaks the joints' position, velocity or acceleration limits.
     """
-    from wtp.replay.timing import soft_start
-
     home = np.array(kinematics.home, dtype=float)
     limits = kinematics.limits
     q_e, qd_e, qdd_e = excitation.samples(dt)
     rest = max(1, int(round(params.rest_s / dt)))
-    there = soft_start(home, q_e[0], limits, params.soft_start_speed, dt)
-    back = soft_start(q_e[-1], home, limits, params.soft_start_speed, dt)
+    # about a lifted centre, by way of it: a move straight from home (the TCP just above the table) to the
+    # excitation's first pose dipped the TCP below the table
+    via = [] if excitation.home_tcp_height_m is None else [np.asarray(excitation.center, dtype=float)]
+    there = _moves([home, *via, q_e[0]], limits, params.soft_start_speed, dt)
+    back = _moves([q_e[-1], *via, home], limits, params.soft_start_speed, dt)
     hold = np.broadcast_to(home, (rest, 7))
-    q = np.concatenate([hold, there.q[1:], q_e[1:], back.q[1:], hold])
-    qd = np.concatenate([np.zeros((rest, 7)), there.qd[1:], qd_e[1:], back.qd[1:], np.zeros((rest, 7))])
-    qdd = np.concatenate([np.zeros((rest, 7)), there.qdd[1:], qdd_e[1:], back.qdd[1:], np.zeros((rest, 7))])
+    q = np.concatenate([hold, there[0], q_e[1:], back[0], hold])
+    qd = np.concatenate([np.zeros((rest, 7)), there[1], qd_e[1:], back[1], np.zeros((rest, 7))])
+    qdd = np.concatenate([np.zeros((rest, 7)), there[2], qdd_e[1:], back[2], np.zeros((rest, 7))])
     _check_samples(q, qd, qdd, limits)
     return q, qd, rest
+
+
+def _moves(poses: list[np.ndarray], limits, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ruckig soft starts from rest to rest through `poses` [rad], as (q, qd, qdd) without the first sample."""
+    from wtp.replay.timing import soft_start
+
+    parts = [soft_start(start, end, limits, speed, dt) for start, end in zip(poses[:-1], poses[1:])]
+    return tuple(np.concatenate([getattr(part, name)[1:] for part in parts]) for name in ("q", "qd", "qdd"))
 
 
 def _check_samples(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, limits, tolerance: float = 1.0 + 1e-9) -> None:

@@ -18,7 +18,10 @@ def summary_lines(result: CalibrationResult) -> list[str]:
         ex = result.excitation
         what = ("dynamic: given joint motion" if ex is None else
                 f"dynamic: Fourier excitation, {ex.a.shape[1]} harmonics of {1 / ex.period_s:.3f} Hz, "
-                f"{ex.periods} period(s) of {ex.period_s:.1f} s") + f", {result.duration_s:.1f} s simulated"
+                f"{ex.periods} period(s) of {ex.period_s:.1f} s" + (
+                    "" if ex.home_tcp_height_m is None else
+                    f", about home's orientation with the TCP lifted (at home it is {ex.home_tcp_height_m:.3f} m "
+                    f"above the table)")) + f", {result.duration_s:.1f} s simulated"
     offset = "offset + linear drift" if result.drift_modelled else "constant offset (no drift term)"
     return [what + f", {result.samples} sensor samples, {offset}",
             f"estimate written: {result.method}; uncertainty: {UNCERTAINTY_SIGMAS:g} sigma of the LS covariance",

@@ -22,6 +22,8 @@ START_INSIDE_BOX_M = 0.05
 _IK_ITERATIONS = 100
 _IK_TOLERANCE = 1e-9  # [m] and [rad], the norm of the pose error
 
+__all__ = ["START_INSIDE_BOX_M", "pose_ik", "start_pose"]
+
 
 def start_pose(start_q: np.ndarray | None, safety: SafetyParams, kinematics: Kinematics) -> tuple[np.ndarray, str | None]:
     """The session's start joints [rad] and, when wtp chose them instead of the home keyframe, a line saying so
@@ -35,7 +37,7 @@ def start_pose(start_q: np.ndarray | None, safety: SafetyParams, kinematics: Kin
         return home, None
     inset = np.minimum(START_INSIDE_BOX_M, (high - low) / 4)
     target = np.clip(p_home, low + inset, high - inset)
-    q = _pose_ik(kinematics, home, rotation, target)
+    q = pose_ik(kinematics, home, rotation, target)
     lower, upper = safety.joint_bounds(kinematics.limits.position_lower, kinematics.limits.position_upper)
     if q is None or np.any(q < lower) or np.any(q > upper):
         return home, None  # no such pose: the set-up check refuses the home keyframe, naming start_q
@@ -45,7 +47,7 @@ def start_pose(start_q: np.ndarray | None, safety: SafetyParams, kinematics: Kin
                f"[teach] start_q to start elsewhere")
 
 
-def _pose_ik(kinematics: Kinematics, q0: np.ndarray, rotation: np.ndarray, target: np.ndarray) -> np.ndarray | None:
+def pose_ik(kinematics: Kinematics, q0: np.ndarray, rotation: np.ndarray, target: np.ndarray) -> np.ndarray | None:
     """Joints near q0 [rad] that put the TCP at `target` [m] with `rotation`, by damped Gauss-Newton; None when
     it does not converge (out of reach in that orientation)."""
     import pinocchio as pin
