@@ -2,7 +2,9 @@
 
 - a 0.1 kg tool whose TCP is 0.35 m along the sensor axis hangs 9 mm above the table at home: no
   excitation about home keeps it 0.08 m above the table, and calibrate refused it, naming settings that
-  are no option of the command; it is excited about a lifted pose now.
+  are no option of the command; it is excited about a lifted pose now;
+- `--method tls` on a 0.1 kg tool wrote a mass 6-7 g off beside the LS bound of about 1 g; the bound
+  written with TLS covers |TLS - LS| now.
 """
 
 import numpy as np
@@ -38,6 +40,27 @@ rpy_deg = [41.3261, 26.4595, -0.424703]
 position_m = [-0.0631745, -0.0550747, 0.0851939]
 """
 
+RT05 = """# probe 9 random tool 5: box [0.198335, 0.115944, 0.0352822] m, principal [0.000123735, 0.000341869, 0.00044463]
+format = 1
+name = "rt05"
+description = "probe9 random tool 5"
+mass_kg = 0.101091
+com_m = [-0.0243001, -0.0178475, 0.0347161]
+
+[inertia]
+about_com_kgm2 = [[0.000168149, 2.9968e-05, -0.000103684], [2.9968e-05, 0.000371965, -3.8493e-05], [-0.000103684, -3.8493e-05, 0.000370119]]
+
+[mount]
+position_m = [-0.006382, -0.00848825, 0.0370812]
+rpy_deg = [-98.1796, -76.3784, -32.3868]
+
+[tcp]
+position_m = [-0.0121501, -0.00892373, 0.195971]
+rpy_deg = [0, 0, 0]
+
+[grasp]
+position_m = [-0.039531, -0.0287817, 0.0471391]
+"""
 
 
 def _tcp_heights(kinematics, tool, q: np.ndarray) -> np.ndarray:
@@ -84,3 +107,19 @@ def test_cli_calibrates_the_long_tool_within_its_written_uncertainty(tmp_path):
 def tool_com(path) -> np.ndarray:
     return np.asarray(load_tool(str(path)).com_sensor_m)
 
+
+def test_tls_is_written_with_a_bound_that_covers_its_distance_from_ls(tmp_path):
+    """On a 0.1 kg tool TLS sits 6-7 LS sigmas off the truth: the written bound (3 sigma_LS + |TLS - LS|)
+    covers the truth for the mass, the COM and every inertia entry about the sensor origin."""
+    from wtp.control.compensation import inertial_vector
+
+    path = tmp_path / "rt05.toml"
+    path.write_text(RT05)
+    result = calibrate(str(path), method="tls", seed=2**63 - 1)
+    tls, ls, u = result.estimates["tls"], result.estimates["ls"], result.uncertainty
+    true_phi = inertial_vector(result.true_tool)
+    assert abs(tls.phi[0] - true_phi[0]) > 0.004  # TLS is off by far more than the LS 3 sigma (about 1 g)
+    assert abs(tls.phi[0] - true_phi[0]) <= u.mass_kg
+    assert np.all(np.abs(tls.phi[1:4] / tls.phi[0] - true_phi[1:4] / true_phi[0]) <= u.com_m)
+    assert np.all(np.abs(tls.phi[4:10] - true_phi[4:10]) <= u.inertia_kgm2)
+    assert abs(ls.phi[0] - true_phi[0]) <= u.mass_kg - abs(tls.phi[0] - ls.phi[0]) + 1e-12  # LS's own 3 sigma holds

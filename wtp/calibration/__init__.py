@@ -57,7 +57,9 @@ Estimators.
   The offset and drift columns are exact, so it is the mixed LS-TLS problem (Van Huffel and
   Vandewalle): the exact columns are projected out, TLS is solved on the unit-norm-scaled
   [A_V, y] (the right singular vector of its smallest singular value), then offset and drift
-  follow by LS.
+  follow by LS. TLS has no covariance of its own and may sit many LS sigmas from LS (a 0.1 kg tool: its
+  mass 6-7 g off, 6-7x the 1 g bound): written, its `[uncertainty]` is 3 sigma of C plus |TLS - LS| per
+  parameter, which covers it wherever LS's bound covers the truth.
 - Physical consistency: mass > 0, inertia about the COM positive definite and satisfying the
   triangle inequality. An estimate that is not is projected: the constrained fit minimises
   |R (x(theta) - x_hat)| (R: the Cholesky factor of the whitened A^T A, so that for LS this IS

@@ -17,7 +17,7 @@ from wtp.errors import CalibrationError
 
 __all__ = ["AXIS_NAMES", "PARAMETER_NAMES", "RANK_TOLERANCE", "CalibrationRecord", "Conditioning",
            "ParameterEstimate", "conditioning", "identify_dynamic", "identify_static",
-           "stacked_matrix", "static_matrix", "uncertainty_of"]
+           "stacked_matrix", "static_matrix", "uncertainty_of", "widened_for_tls"]
 
 PARAMETER_NAMES = ("m", "m*cx", "m*cy", "m*cz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
 """Names of phi's entries (eq. 6; inertia about the sensor origin, sensor axes)."""
@@ -258,6 +258,24 @@ def uncertainty_of(phi: np.ndarray, covariance: np.ndarray, inertia_bounds: np.n
         inertia_bounds = k * np.sqrt(np.maximum(np.diag(covariance)[4:10], 0.0))
     return ParameterUncertainty(mass_kg=k * math.sqrt(max(covariance[0, 0], 0.0)), com_m=k * com_sigma,
                                 inertia_kgm2=np.asarray(inertia_bounds, dtype=float))
+
+
+def widened_for_tls(uncertainty, tls_phi: np.ndarray, ls_phi: np.ndarray):
+    """The bound to write beside a TLS estimate: per parameter, the LS bound plus |TLS - LS| (mass, COM per sensor
+    axis, inertia about the sensor origin).
+
+    The covariance is the LS one; TLS has no covariance of its own and can sit many of those sigmas from LS (a
+    0.1 kg tool: mass 6-7 g off with a 1 g bound). LS is unbiased within its bound, so the truth lies within
+    3 sigma_LS of theta_LS, and then within |theta_TLS - theta_LS| + 3 sigma_LS of theta_TLS (the triangle
+    inequality): the sum, not the larger of the two, covers the estimate written."""
+    from wtp.model.tool import ParameterUncertainty
+
+    tls_phi, ls_phi = np.asarray(tls_phi, dtype=float), np.asarray(ls_phi, dtype=float)
+    com_difference = np.abs(tls_phi[1:4] / tls_phi[0] - ls_phi[1:4] / ls_phi[0])
+    return ParameterUncertainty(mass_kg=float(uncertainty.mass_kg) + abs(float(tls_phi[0] - ls_phi[0])),
+                                com_m=np.asarray(uncertainty.com_m, dtype=float) + com_difference,
+                                inertia_kgm2=np.asarray(uncertainty.inertia_kgm2, dtype=float)
+                                + np.abs(tls_phi[4:10] - ls_phi[4:10]))
 
 
 def _noise_std(reading: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ import numpy as np
 from wtp.calibration.excitation import (ExcitationParams, FourierExcitation, StaticParams, design_excitation, excitation_reference,
                                         static_poses)
 from wtp.calibration.identification import (NOISE_FLOOR, CalibrationRecord, Conditioning, ParameterEstimate,
-                                            identify_dynamic, identify_static, uncertainty_of)
+                                            identify_dynamic, identify_static, uncertainty_of, widened_for_tls)
 from wtp.cell.plant import Reference
 from wtp.config import as_given, frozen_array
 from wtp.errors import CalibrationError
@@ -297,6 +297,8 @@ def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, dur
         t0 = time.perf_counter()
         estimates, covariance, cond, noise, t_mid = identify_dynamic(record, drift, what, file_tool.mass_kg)
         uncertainty = uncertainty_of(estimates["ls"].phi, covariance, None)
+        if method == "tls":  # the LS covariance does not bound TLS: |tls - ls| is added (widened_for_tls)
+            uncertainty = widened_for_tls(uncertainty, estimates["tls"].phi, estimates["ls"].phi)
         wall["identification"] = time.perf_counter() - t0
         chosen, poses, duration, samples, drift_modelled = method, None, record.duration_s, \
             int(record.usable.sum()), drift

@@ -24,7 +24,8 @@ def summary_lines(result: CalibrationResult) -> list[str]:
                     f"above the table)")) + f", {result.duration_s:.1f} s simulated"
     offset = "offset + linear drift" if result.drift_modelled else "constant offset (no drift term)"
     return [what + f", {result.samples} sensor samples, {offset}",
-            f"estimate written: {result.method}; uncertainty: {UNCERTAINTY_SIGMAS:g} sigma of the LS covariance",
+            f"estimate written: {result.method}; uncertainty: {UNCERTAINTY_SIGMAS:g} sigma of the LS covariance"
+            + (" plus |tls - ls| per parameter (the LS covariance does not bound TLS)" if result.method == "tls" else ""),
             f"condition number {c.condition_number:.1f}, rank {c.rank}/{len(c.names)} (tolerance "
             f"{c.tolerance:g} x the largest singular value)"]
 
@@ -73,7 +74,8 @@ def report_lines(result: CalibrationResult) -> list[str]:
         lines.append(f"  {name}: {state}; residual RMS " + ", ".join(f"{v:.3g}" for v in est.residual_rms)
                      + (f"; {est.note}" if est.note else ""))
     u = result.uncertainty
-    lines.append(f"  uncertainty ({UNCERTAINTY_SIGMAS:g} sigma): mass {u.mass_kg:.2g} kg, COM "
+    sigmas = f"{UNCERTAINTY_SIGMAS:g} sigma" + (" + |tls - ls|" if result.method == "tls" else "")
+    lines.append(f"  uncertainty ({sigmas}): mass {u.mass_kg:.2g} kg, COM "
                  + ", ".join(f"{v * 1e3:.2g}" for v in u.com_m) + " mm, inertia "
                  + ", ".join(f"{v:.2g}" for v in u.inertia_kgm2) + " kg m^2"
                  + (" (the file's)" if result.static else ""))
