@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from wtp.config import param_number, param_vector
+from wtp.config import as_given, param_number, param_vector
 from wtp.errors import ConfigError
 from wtp.jit import checked, kernel, prepare
 
@@ -96,7 +96,7 @@ class SafetyParams:
             far = np.flatnonzero(np.abs(getattr(self, name)) > WORKSPACE_EXTENT_MAX_M)
             if len(far):
                 axis, value = "xyz"[far[0]], getattr(self, name)[far[0]]
-                raise ConfigError("safety", name, f"{axis} = {value:g} m is farther than {WORKSPACE_EXTENT_MAX_M:g} m "
+                raise ConfigError("safety", name, f"{axis} = {as_given(value)} m is farther than {WORKSPACE_EXTENT_MAX_M:g} m "
                                   "from the base, beyond the arm's reach with any tool: a wall there bounds nothing")
         for name in ("tcp_speed_max_m_s", "tcp_angular_speed_max_rad_s", "contact_force_max_N",
                      "contact_torque_max_Nm", "sensor_stale_s"):
@@ -107,7 +107,7 @@ class SafetyParams:
                 ("tcp_angular_speed_max_rad_s", TCP_ANGULAR_SPEED_CAP_MAX_RAD_S, "rad/s",
                  "a turn a second, twice the LWR's fastest joint")):
             if getattr(self, name) > high:
-                raise ConfigError("safety", name, f"{getattr(self, name):g} {unit} is above {high:.3g} {unit} ({why}): "
+                raise ConfigError("safety", name, f"{as_given(getattr(self, name))} {unit} is above {high:.3g} {unit} ({why}): "
                                   "a cap above what a hand-guided arm should do caps nothing")
         margin = param_number("safety", "joint_margin_deg", self.joint_margin_deg, 0.0)
         if not margin < JOINT_MARGIN_MAX_DEG:

@@ -57,8 +57,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wtp.control.admittance import AdmittanceParams
-from wtp.config import (check_keys, is_number, read_array, read_bound, read_header, read_string, read_table, read_toml,
-                        refuse_other_kind, require, resolve_named_file)
+from wtp.config import (as_given, check_keys, is_number, read_array, read_bound, read_header, read_string, read_table,
+                        read_toml, refuse_other_kind, require, resolve_named_file)
 from wtp.errors import ConfigError
 from wtp.model.tool import MIN_MASS_KG, RATED_PAYLOAD_KG, Tool, load_tool, with_mass_scaled
 from wtp.names import COMPENSATION_MODES, JOINT_NAMES, MAX_LABEL_CHARS, MAX_SEED, MOTION_SOURCES, TIMING_METHODS
@@ -336,7 +336,7 @@ def _read_step(table: dict, src: str, index: int) -> Step:
     if "duration_s" in table:
         fields["duration_s"] = float(read_array(table["duration_s"], (), src, f"{key}.duration_s"))
         if not 0 < fields["duration_s"] <= MAX_SCRIPT_S:
-            raise ConfigError(src, f"{key}.duration_s", f"must be in (0, {MAX_SCRIPT_S:g}] s, got {fields['duration_s']:g}")
+            raise ConfigError(src, f"{key}.duration_s", f"must be in (0, {MAX_SCRIPT_S:g}] s, got {as_given(fields['duration_s'])}")
     for vector in ("position_m", "offset_m", "rpy_deg", "turn_deg", "force_N", "torque_Nm"):
         if vector in table:
             fields[vector] = read_array(table[vector], (3,), src, f"{key}.{vector}")
@@ -394,13 +394,13 @@ def _read_teach(table: dict, src: str) -> TeachSettings:
             fields[name] = float(read_array(table[name], (), src, f"teach.{name}"))
             if not 0 < fields[name] <= SCRIPT_TOLERANCE_MAX[name]:
                 raise ConfigError(src, f"teach.{name}", f"must be in (0, {SCRIPT_TOLERANCE_MAX[name]:g}], "
-                                  f"got {fields[name]:g}")
+                                  f"got {as_given(fields[name])}")
     if "settle_s" in table:
         fields["settle_s"] = float(read_array(table["settle_s"], (), src, "teach.settle_s"))
         if fields["settle_s"] < 0.05:
             raise ConfigError(src, "teach.settle_s", "must be at least 0.05 s (the tare needs a rest)")
         if fields["settle_s"] > MAX_SETTLE_S:
-            raise ConfigError(src, "teach.settle_s", f"at most {MAX_SETTLE_S:g} s, got {fields['settle_s']:g}")
+            raise ConfigError(src, "teach.settle_s", f"at most {MAX_SETTLE_S:g} s, got {as_given(fields['settle_s'])}")
     return TeachSettings(**fields)
 
 
