@@ -1,12 +1,14 @@
-"""Refused values are shown as given (wtp.config.as_given).
+"""Refused values are shown as given (wtp.config.as_given), and the run-id check reads within the input bound.
 
 - A program's settle_s, a step's duration_s, script_tolerance_*, and [safety]'s speed cap and workspace walls
   were shown rounded (%g): `settle_s = 60.0000001` was refused with "at most 60 s, got 60".
+- `run_id_of` (the check that a folder's files are from one run) read a file whole whatever its length.
 """
 
 import pytest
 
-from wtp.errors import ConfigError
+from wtp.errors import ConfigError, WtpError
+from wtp.teach.outputs import run_id_of
 from wtp.teach.scenario import load_scenario
 
 PROGRAM = """format = 1
@@ -35,3 +37,14 @@ def test_a_refused_value_just_past_its_bound_is_shown_as_given(tmp_path, tables,
     message = str(refused.value)
     assert str(path) in message and key in message and shown in message, message
 
+
+def test_the_run_id_check_holds_a_session_file_to_the_input_bound(tmp_path):
+    """A teach.json of 65 MB (its JSON, then nothing): refused naming the file and the bound, not read whole."""
+    path = tmp_path / "teach.json"
+    path.write_text('{"run_id": "abc"}')
+    with open(path, "r+b") as f:
+        f.truncate(65 * 2**20)
+    with pytest.raises(WtpError) as refused:
+        run_id_of(path)
+    assert str(path) in str(refused.value) and "65 MB long" in str(refused.value) \
+        and "at most 64 MB" in str(refused.value)

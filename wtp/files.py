@@ -15,8 +15,8 @@
   set of files from two different runs is recognised and refused.
 - `read_input_bytes` reads a file the user named (a program, a tool, program.json): a regular file of
   a bounded size, so that /dev/zero, a named pipe or a folder is one line, not a hang or a full memory.
-  `check_input_sizes` holds a session's files to the same bound before a reader that does not bound them
-  (the run-id check) reads them whole.
+  `check_input_sizes` holds files to the same bound before a reader that does not bound them reads them
+  whole (every wtp reader bounds them now, the run-id check too).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from wtp.errors import WtpError
-from wtp.files import check_input_sizes, file_problem
+from wtp.files import file_problem
 from wtp.model.robot import JointLimits
 from wtp.replay.trajectory import check_taught_poses
 from wtp.replay.trajectory_file import TrajectoryFile, arm_limits, read_trajectory_file
@@ -58,7 +58,6 @@ def load_export_source(directory: Path) -> ExportSource:
         raise WtpError(f"{program_path}: {len(program.poses)} significant pose taught: an exported program moves "
                        f"through two or more (teach again with a move, or a mark where it should go)")
     # as the report: a trajectory.json of another session's replay (a copied folder, a teach --force since)
-    check_input_sizes(trajectory_path)  # the run-id check reads it whole
     check_same_run(directory, ("program.json", "trajectory.json"), advice=f"run `wtp replay {directory}` again")
     trajectory = read_trajectory_file(trajectory_path, len(program.poses), min_samples=2)
     limits = arm_limits()

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wtp.files import FolderLock, check_input_sizes, new_run_id, write_all_atomic
+from wtp.files import FolderLock, new_run_id, write_all_atomic
 from wtp.errors import RecordingError, WtpError
 from wtp.signals import Interrupted, deferred_interrupts, signal_name
 from wtp.teach.outputs import (REPLAY_FILES, TEACH_FILES, check_same_run, interrupted_teach_hint,
@@ -146,7 +146,6 @@ def _replay(directory: Path, timing: str, speed: float, torque: bool, seed: int,
     if hint is not None:
         raise WtpError(hint)
     program = load_program(source)
-    check_input_sizes(directory / "teach.json")  # the run-id check reads it whole
     run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
     tool, true_tool = tools_of(program, source)
     kinematics = Kinematics(tool)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from wtp.errors import ConfigError, WtpError
-from wtp.files import check_input_sizes, file_problem, read_input_text
+from wtp.files import file_problem, read_input_text
 from wtp.teach.program import teach_program_file
 
 __all__ = ["Inputs", "event_times", "load_inputs"]
@@ -52,7 +52,6 @@ def load_inputs(directory: Path) -> Inputs:
             raise WtpError(f"{directory / name}: {problem} (run `wtp teach PROGRAM --out {directory}` first)")
     program = load_program(directory / "program.json")
     changed = tool_file_changed(program)
-    check_input_sizes(directory / "teach.json")  # the run-id check reads it whole
     run_id = check_same_run(directory, TEACH_FILES, advice=f"teach again into {directory} with --force")
     try:
         teach_summary = json.loads(read_input_text(directory / "teach.json"))
@@ -88,7 +87,6 @@ def load_inputs(directory: Path) -> Inputs:
                 else f"{problem} (the replay's {what})"
             raise WtpError(f"{path}: {problem}; run `wtp replay {directory}` again")
     again = f"run `wtp replay {directory}` again"
-    check_input_sizes(trajectory_path)  # the run-id checks read it whole
     check_same_run(directory, (*TEACH_FILES, "replay.mcap", "trajectory.json"), advice=again)
     check_same_run(directory, ("replay.mcap", "trajectory.json"), key="replay_id", advice=again)
     from wtp.replay.trajectory_file import read_trajectory_file

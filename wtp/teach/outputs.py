@@ -167,7 +167,7 @@ def run_id_of(path: Path, key: str = "run_id") -> str | None:
     import json
 
     try:
-        data = json.loads(read_input_text(path, limit=None))  # a regular file (trajectory.json may be long)
+        data = json.loads(read_input_text(path))  # a regular file, bounded as every input
     except ConfigError as e:
         raise WtpError(f"{path}: cannot read ({e.problem})") from None
     except ValueError as e:
