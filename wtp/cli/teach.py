@@ -127,6 +127,10 @@ def print_summary(console: Console, session: TeachSession, result: TeachResult) 
         None if s["vibration_guided_um"] is None else
         f"{s['vibration_guided_um']:.1f} / " + ("-" if s["vibration_hands_off_um"] is None else f"{s['vibration_hands_off_um']:.1f}"),
         "um", "{}")
+    threshold = s.get("threshold_force_N") or {}
+    if threshold.get("median") is not None:
+        row("dead band: largest force threshold median / max", f"{threshold['median']:.2f} / {threshold['max']:.2f}",
+            "N", "{}")
     if s["stability"] is not None:
         row("loop stability (inertia margin)", f"{s['stability']['verdict']} ({s['stability']['inertia_margin']:.1f}x)",
             fmt="{}")

@@ -60,6 +60,7 @@ NUMERIC_KEYS = frozenset((
                                     "windows.windows_full_worse_than_static")),
     *(f"teach.{k}" for k in ("vibration_guided_um", "vibration_hands_off_um", "stability.damping_ratio",
                              "stability.frequency_hz", "stability.inertia_margin", "stability.spectral_radius")),
+    *(f"teach.{k}.{stat}" for k in ("threshold_force_N", "threshold_torque_Nm") for stat in ("median", "max")),
     *(f"{section}{k}" for section in ("script.", "teach.script.")
       for k in ("missed", "moves", "orientation_error_max_deg", "position_error_max_mm", "tolerance_deg",
                 "tolerance_mm")),
@@ -184,6 +185,12 @@ DEFINITIONS = {
         "looked for from 0.1 to 0.6 s after the release: let go while moving, the arm stops at its joints' "
         "acceleration limits); hold_drift_mm, the largest distance [mm] from where it rested to the step's end "
         "(an arm not at rest 0.6 s after the release is drifting: measured from 0.1 s after the release)."),
+    "teach.threshold": (
+        "The adaptive threshold's dead band (eq. 11: |V dphi| + F_min, sensor axes) the session applied, over the "
+        "ticks the controller ran: threshold_force_N, the median and the max of its largest force component [N] (a "
+        "push along that sensor axis below it moved nothing); threshold_torque_Nm likewise [N m]. A tool file "
+        "without [uncertainty] gets 5 % of the mass: about 4.2 N on a 7 kg tool; `wtp calibrate` writes bounds "
+        "that let 1-2 N through."),
     "replay.ratios": (
         "Peak |qd| and |qdd| of the planned program trajectory (trajectory.json samples, soft start "
         "excluded) per joint, divided by the limit it was planned with (trajectory.json limits: the robot's "

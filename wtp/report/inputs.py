@@ -116,7 +116,7 @@ def check_teach_summary(summary: object, path: Path) -> None:
 
     if not isinstance(summary, dict):
         raise WtpError(f"{path}: expected a JSON object")
-    for key in ("stability", "script"):
+    for key in ("stability", "script", "threshold_force_N", "threshold_torque_Nm"):
         if summary.get(key) is not None and not isinstance(summary[key], dict):
             raise WtpError(f"{path}: {key}: expected an object or null, got {summary[key]!r:.40}")
     for key in sorted(k.split(".", 1)[1] for k in NUMERIC_KEYS if k.startswith("teach.")):  # "stability.x" too

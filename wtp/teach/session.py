@@ -48,6 +48,7 @@ from wtp.errors import SimulationDiverged
 from wtp.teach.outputs import claim_teach_folder
 from wtp.teach.scenario import Scenario, check_setup, load_program_tools
 from wtp.teach.start_pose import start_pose
+from wtp.teach.threshold import dead_band_warning, threshold_figures
 from wtp.signals import deferred_interrupts
 from wtp.cell.sim import Cell, SimParams
 
@@ -102,6 +103,10 @@ class TeachSession:
         self.warnings = check_setup(scenario, self.kin_meas, self.start_q)  # for the operator, before the session
         if chosen is not None:
             self.warnings.insert(0, f"{scenario.source}: {chosen}")
+        dead_band = dead_band_warning(self.tool, self.kin_meas, self.start_q, self.mode.value,
+                                      scenario.teach.adaptive_threshold, scenario.teach.f_min)
+        if dead_band is not None:
+            self.warnings.append(dead_band)
         self.cell.reset(self.start_q)
         teach = scenario.teach
         self.controller = Controller(self.tool, ControllerParams(
@@ -367,8 +372,9 @@ class TeachSession:
         cell, command, truth = self.cell, self._command, self.cell.truth
         self._q_measured = cell.q_measured
         self._tick_sources = (command.qd_estimate, cell.actuator_torques(), cell.ft_reading, command.F_nc, command.F_c,
-                              command.F_c_unthresholded, truth.operator_S, truth.q, truth.qd, self._hand_views[1],
-                              self._reference, command.q, command.qd, self._recorder_row, self._recorded_offsets)
+                              command.F_c_unthresholded, self.compensator.F_th, truth.operator_S, truth.q, truth.qd,
+                              self._hand_views[1], self._reference, command.q, command.qd, self._recorder_row,
+                              self._recorded_offsets)
 
     def _prepare_kernels(self, log: SessionLog) -> None:
         """Load the kernels of `_operate` and `_record` before the first tick, as the controller and the cell
@@ -484,6 +490,7 @@ class TeachSession:
             "vibration_guided_um": vibration_rms_um(band, hands_on),
             "vibration_hands_off_um": vibration_rms_um(band, hands_off_at_rest(t_run, p_run, hands_on)),
             "stability": None if self.stability is None else self.stability.as_dict(),
+            **threshold_figures(log.view("threshold"), controlling),
             "script": (script_figures(self.operator.move_ends, events, self.scenario.teach.script_tolerance_mm,
                                       self.scenario.teach.script_tolerance_deg)
                        if isinstance(self.operator, ScriptedOperator) else None),

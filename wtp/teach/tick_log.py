@@ -25,7 +25,7 @@ class SessionLog:
 
     COLUMNS = {"time_s": (), "q": (7,), "tcp_position": (3,), "tcp_quaternion_xyzw": (4,),
                "contact_error": (6,), "tick_us": (), "hands_on": (), "q_true": (7,), "qd_true": (7,), "tcp_true": (3,),
-               "controlling": (), "min_singular_value": ()}
+               "controlling": (), "min_singular_value": (), "threshold": (6,)}
 
     def __init__(self, capacity: int):
         self.n = 0
@@ -66,9 +66,9 @@ def _put(row, offset, values):
 
 @kernel
 def fill_tick(i, time_s, q, tcp_position, tcp_quaternion, contact_error, tick_us, hands_on, q_true, qd_true,
-              tcp_true, controlling, min_singular_value,
+              tcp_true, controlling, min_singular_value, threshold,
               t, tick_duration_us, hands_on_now, controlling_now, singular_value,
-              q_measured, R_tcp, p_tcp, qd_estimate, tau, reading, F_nc, F_c, F_c_unthresholded, operator_S,
+              q_measured, R_tcp, p_tcp, qd_estimate, tau, reading, F_nc, F_c, F_c_unthresholded, F_th, operator_S,
               q_truth, qd_truth, p_tcp_truth, reference, q_sent, qd_sent, row, offsets):
     """Row i of the log's columns (SessionLog.COLUMNS order) and, when `row` is not empty, the
     recorder's row at `offsets` (`recorded_offsets`) from the tick's numbers; the TCP quaternion
@@ -92,6 +92,7 @@ def fill_tick(i, time_s, q, tcp_position, tcp_quaternion, contact_error, tick_us
         tcp_true[i, j] = p_tcp_truth[j]
     for j in range(6):
         contact_error[i, j] = F_c_unthresholded[j] - operator_S[j]
+        threshold[i, j] = F_th[j]  # the deadband's (eq. 11) this tick: teach.json threshold_force_N
     if row.shape[0]:
         _put(row, offsets[0], q_measured)
         _put(row, offsets[1], qd_estimate)
