@@ -123,3 +123,20 @@ def test_tls_is_written_with_a_bound_that_covers_its_distance_from_ls(tmp_path):
     assert np.all(np.abs(tls.phi[1:4] / tls.phi[0] - true_phi[1:4] / true_phi[0]) <= u.com_m)
     assert np.all(np.abs(tls.phi[4:10] - true_phi[4:10]) <= u.inertia_kgm2)
     assert abs(ls.phi[0] - true_phi[0]) <= u.mass_kg - abs(tls.phi[0] - ls.phi[0]) + 1e-12  # LS's own 3 sigma holds
+
+
+def test_an_excitation_no_pose_can_clear_says_what_the_user_can_do(tmp_path):
+    """Where no excitation clears the table even lifted (here: a clearance of 1.25 m asked), the message gives the
+    TCP's height at home and `--static`, not settings the command has no option for."""
+    import pytest
+
+    from wtp.errors import CalibrationError
+
+    path = tmp_path / "rt01.toml"
+    path.write_text(RT01)
+    tool = load_tool(str(path))
+    with pytest.raises(CalibrationError) as refused:
+        design_excitation(Kinematics(tool), tool, ExcitationParams(min_tcp_height_m=1.25, random_candidates=5))
+    message = str(refused.value)
+    assert "at home it is 0.009 m above it" in message and "wtp calibrate --static" in message
+    assert "min_tcp_height_m" not in message and "max_amplitude_rad" not in message
