@@ -14,9 +14,8 @@
 - `new_run_id` is the identity of one teach session, written into each of its outputs so that a
   set of files from two different runs is recognised and refused.
 - `read_input_bytes` reads a file the user named (a program, a tool, program.json): a regular file of
-  a bounded size, so that /dev/zero, a named pipe or a folder is one line, not a hang or a full memory.
-  `check_input_sizes` holds files to the same bound before a reader that does not bound them reads them
-  whole (every wtp reader bounds them now, the run-id check too).
+  a bounded size, so that /dev/zero, a named pipe or a folder is one line, not a hang or a full memory
+  (every wtp reader of a session file bounds it so, the run-id check too).
 """
 
 from __future__ import annotations
@@ -75,19 +74,6 @@ def read_input_bytes(path: Path, limit: int | None = INPUT_BYTES_MAX) -> bytes:
     if limit is not None and len(data) > limit:  # it grew while being read
         raise ConfigError(path, "", f"is longer than {_megabytes(limit)}; an input file is at most that")
     return data
-
-
-def check_input_sizes(*paths: Path, limit: int = INPUT_BYTES_MAX) -> None:
-    """The ConfigError `read_input_bytes` gives for a file longer than `limit` bytes, for the first of `paths`
-    that is one (a multi-GB trajectory.json, teach.json): before anything reads it whole. Nothing for a shorter
-    file, a missing one or one that is no regular file (its reader says what it is)."""
-    for path in paths:
-        try:
-            info = os.stat(path)
-        except OSError:
-            continue
-        if stat.S_ISREG(info.st_mode) and info.st_size > limit:
-            raise _too_long(Path(path), info.st_size, limit)
 
 
 def _too_long(path: Path, size: int, limit: int) -> ConfigError:
