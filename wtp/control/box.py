@@ -2,6 +2,10 @@
 
 Towards a wall the reference TCP moves no faster than it can brake to a stop there (sqrt(2 a d)), and no
 more than the room in one tick; an axis already past its wall allows motion back inside only.
+
+The inversion's kernel (wtp.control.ik) compiles these into itself, and numba's on-disk cache keys a kernel on
+its own module's file only: after editing this file in a checkout, delete wtp/control/__pycache__/ik.* (an install
+writes every file anew, so it recompiles).
 """
 
 from __future__ import annotations
@@ -10,7 +14,10 @@ import math
 
 from wtp.jit import kernel
 
-__all__ = ["beyond_box", "box_scale", "cap_scale", "towards_wall"]
+__all__ = ["ROUNDING_M", "beyond_box", "box_scale", "cap_scale", "towards_wall"]
+
+ROUNDING_M = 1e-12
+"""A motion [m] over a tick below this is rounding, not motion: the box does not stop the arm for it."""
 
 
 @kernel
@@ -54,6 +61,8 @@ def box_scale(stop, twist, dt, workspace_min, workspace_max, two_brake):
     scale = 1.0
     for i in range(3):
         v = twist[i]
+        if abs(v) * dt < ROUNDING_M:  # a rounding-level speed (1e-13 m/s past a wall left by the slide) is no motion
+            continue
         if v < 0.0:
             scale = min(scale, towards_wall(stop[i] - workspace_min[i], two_brake, dt) / -v)
         elif v > 0.0:
