@@ -206,8 +206,21 @@ def test_static_calibration_identifies_mass_com_and_offset_and_keeps_the_file_in
     path = write_tool_file(result, tmp_path / "static.toml")
     tool = load_tool(path)
     np.testing.assert_allclose(tool.inertia_com_kgm2, file_tool.inertia_com_kgm2, atol=1e-15)
-    np.testing.assert_allclose(tool.uncertainty.inertia_kgm2, file_tool.uncertainty.inertia_kgm2)
+    assert np.all(tool.uncertainty.inertia_kgm2 >= file_tool.uncertainty.inertia_kgm2)  # widened by the mass error
     assert "inertia kept from" in path.read_text()
+
+
+@pytest.mark.parametrize("scale", [0.7, 1.4])
+def test_static_calibration_widens_the_kept_inertia_bound_by_the_mass_error_it_finds(scale):
+    """--static on a tool whose true mass (and inertia) is `scale` times its file's: the inertia kept from the file is
+    off by (scale - 1) of it, and the written bound covers that (before: the file's bound alone, 2.8-3.7x short)."""
+    from wtp.control.compensation import inertial_vector
+
+    result = calibrate("gripper", static=True, seed=SEED, true_mass_scale=scale)
+    error = np.abs(result.estimate.phi[4:10] - inertial_vector(result.true_tool)[4:10])
+    bound = np.asarray(result.uncertainty.inertia_kgm2)
+    assert np.all(error <= bound), (error / bound).max()
+    assert np.all(bound > np.asarray(result.file_tool.uncertainty.inertia_kgm2))
 
 
 def _pure_joint1_rotation(home, seconds=4.0, dt=0.002):

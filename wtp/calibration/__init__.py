@@ -70,5 +70,7 @@ Estimators.
 Static (`static=True`). The arm holds `static_poses` (>= 6, chosen greedily for a well
 conditioned static regressor among wrist orientations), the readings of each hold are
 averaged, and m, m c, offset (and drift) follow by LS on the gravity-only rows
-reading = -V(0, 0, 0, g) phi + offset + drift (t - t_mid). The inertia is kept from the file.
+reading = -V(0, 0, 0, g) phi + offset + drift (t - t_mid). The inertia is kept from the file; its bound
+is the file's plus that inertia times the relative mass error the poses found (a tool found 40 % heavier than its
+file is, for the same shape, 40 % more inert).
 """

@@ -271,8 +271,7 @@ def calibrate(tool_file: str | Path, *, static: bool = False, seed: int = 0, dur
         t0 = time.perf_counter()
         x, covariance, cond, t_mid, residual = identify_static(times, readings, gravity, noise, per_pose, sp.drift)
         estimate = _static_estimate(x, file_tool, residual, noise, per_pose, sp.drift)
-        uncertainty = uncertainty_of(estimate.phi, _pad_covariance(covariance),
-                                   np.asarray(file_tool.uncertainty.inertia_kgm2))
+        uncertainty = uncertainty_of(estimate.phi, _pad_covariance(covariance), _kept_inertia_bound(file_tool, x[0]))
         wall["identification"] = time.perf_counter() - t0
         estimates, chosen, excitation, samples, drift_modelled = {"static": estimate}, "static", None, \
             len(poses) * per_pose, sp.drift
@@ -317,6 +316,15 @@ def _pad_covariance(covariance: np.ndarray) -> np.ndarray:
     out = np.zeros((10, 10))
     out[:4, :4] = covariance[:4, :4]
     return out
+
+
+def _kept_inertia_bound(file_tool, mass_kg: float) -> np.ndarray:
+    """The bound [kg m^2] (6,) beside the inertia a static calibration keeps from the file: the file's, plus the
+    inertia about the COM times the relative mass error the poses found (a tool 40 % heavier than its file, of the
+    same shape, has a 40 % larger inertia: the file's bound alone was 2.8-3.7x short of the truth, probe 9)."""
+    I = file_tool.inertia_com_sensor_kgm2
+    entries = np.abs(np.array([I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]]))
+    return np.asarray(file_tool.uncertainty.inertia_kgm2, dtype=float) + abs(mass_kg / file_tool.mass_kg - 1.0) * entries
 
 
 def _static_estimate(x: np.ndarray, file_tool, residual: np.ndarray, noise: np.ndarray, per_pose: int,

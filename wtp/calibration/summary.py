@@ -25,7 +25,9 @@ def summary_lines(result: CalibrationResult) -> list[str]:
     offset = "offset + linear drift" if result.drift_modelled else "constant offset (no drift term)"
     return [what + f", {result.samples} sensor samples, {offset}",
             f"estimate written: {result.method}; uncertainty: {UNCERTAINTY_SIGMAS:g} sigma of the LS covariance"
-            + (" plus |tls - ls| per parameter (the LS covariance does not bound TLS)" if result.method == "tls" else ""),
+            + (" plus |tls - ls| per parameter (the LS covariance does not bound TLS)" if result.method == "tls" else "")
+            + ("; inertia: the file's bound plus its inertia times the relative mass error found" if result.static
+               else ""),
             f"condition number {c.condition_number:.1f}, rank {c.rank}/{len(c.names)} (tolerance "
             f"{c.tolerance:g} x the largest singular value)"]
 
