@@ -80,7 +80,7 @@ def report_lines(result: CalibrationResult) -> list[str]:
     lines.append(f"  uncertainty ({sigmas}): mass {u.mass_kg:.2g} kg, COM "
                  + ", ".join(f"{v * 1e3:.2g}" for v in u.com_m) + " mm, inertia "
                  + ", ".join(f"{v:.2g}" for v in u.inertia_kgm2) + " kg m^2"
-                 + (" (the file's)" if result.static else ""))
+                 + (" (the file's, plus its inertia times the relative mass error found)" if result.static else ""))
     w = result.wall_s
     lines.append(f"  wall time {w['total']:.1f} s (design {w['design']:.1f} s, simulation {w['simulation']:.1f} s, "
                  f"identification {w['identification']:.1f} s)")
